@@ -1,0 +1,217 @@
+//! `wriggler`: run pipelines, list plugins, query the lake.
+//!
+//! A thin binary over the library crates: arguments are parsed by clap, errors are printed once with their
+//! context as `wriggler: ...`, and the exit code says what kind of failure it was (2: invalid input, 1: a
+//! run failed, 130: interrupted).
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use wriggler_lake::Lake;
+use wriggler_lake::query::{OutputFormat, format_frame, list_tables, sql};
+use wriggler_pipeline::{LoadOptions, PipelineError, RunOptions, StepOutcome};
+use wriggler_plugin::{Interrupt, Registry, Shard, StepError};
+
+#[derive(Parser)]
+#[command(name = "wriggler", version, about = "Fine-tune swimming gaits of a simulated mosquito larva")]
+struct Cli {
+    /// The lake folder (created on first write).
+    #[arg(long, global = true, default_value = "lake")]
+    lake: PathBuf,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a pipeline (one run, or one per sweep combination with --multirun).
+    Run {
+        /// The pipeline file.
+        pipeline: PathBuf,
+        /// Override a value: `-s steps.sim.config.cycles=4`, `-s sim.cycles=1,2` (sweep), `range(1,4)`.
+        #[arg(short = 's', long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+        /// Run every combination of the sweep.
+        #[arg(short = 'm', long)]
+        multirun: bool,
+        /// Recompute instead of reusing cached steps and rollouts.
+        #[arg(long)]
+        force: bool,
+        /// Run only shard I of N of the independent runs (`--shard 0/4`).
+        #[arg(long, value_name = "I/N", default_value = "0/1")]
+        shard: String,
+        /// Print no progress lines.
+        #[arg(short, long)]
+        quiet: bool,
+    },
+    /// Check a pipeline and print the runs it expands to, without running anything.
+    Check {
+        /// The pipeline file.
+        pipeline: PathBuf,
+        /// Overrides, as for `run`.
+        #[arg(short = 's', long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+        /// Accept sweeps.
+        #[arg(short = 'm', long)]
+        multirun: bool,
+    },
+    /// List every registered plugin.
+    Plugins {
+        /// Machine-readable: kind, name, description, slots, config fields with types and defaults.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run polars SQL over the lake's tables (see `wriggler tables`).
+    Query {
+        /// The query, e.g. "SELECT run, status, displacement FROM rollouts".
+        sql: String,
+        /// Output format.
+        #[arg(long, value_enum, default_value = "table")]
+        format: Format,
+    },
+    /// List the lake's tables.
+    Tables,
+    /// Report the linked libtorch and whether CUDA is usable.
+    Doctor,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Format {
+    Table,
+    Csv,
+    Json,
+}
+
+/// A failure with its exit code.
+struct Failure {
+    code: u8,
+    error: anyhow::Error,
+}
+
+impl<E: Into<anyhow::Error>> From<E> for Failure {
+    fn from(error: E) -> Self {
+        let error = error.into();
+        let code = match error.downcast_ref::<PipelineError>() {
+            Some(PipelineError::Invalid(_) | PipelineError::Read { .. }) => 2,
+            Some(PipelineError::StepFailed { source: StepError::Interrupted, .. }) => 130,
+            _ => 1,
+        };
+        Self { code, error }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match execute(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(failure) => {
+            eprintln!("wriggler: {:#}", failure.error);
+            ExitCode::from(failure.code)
+        }
+    }
+}
+
+fn registry() -> Result<&'static Registry> {
+    wriggler_plugins::link_all();
+    Ok(Registry::global()?)
+}
+
+fn execute(cli: Cli) -> std::result::Result<(), Failure> {
+    match cli.command {
+        Command::Run { pipeline, set, multirun, force, shard, quiet } => {
+            let registry = registry()?;
+            let shard = Shard::parse(&shard).map_err(|m| Failure { code: 2, error: anyhow::anyhow!(m) })?;
+            let runs = wriggler_pipeline::load(&pipeline, registry, &LoadOptions { overrides: set, multirun })?;
+            let lake = Lake::open(&cli.lake)?;
+            let interrupt = Interrupt::new();
+            let handler = interrupt.clone();
+            ctrlc::set_handler(move || {
+                if handler.is_raised() {
+                    std::process::exit(130);
+                }
+                eprintln!("wriggler: interrupting; partial results are kept (Ctrl-C again to quit at once)");
+                handler.raise();
+            })
+            .context("cannot install the Ctrl-C handler")?;
+            let options = RunOptions { force, shard, interrupt, quiet, ..RunOptions::default() };
+            let mut failures = Vec::new();
+            for (unit, run) in runs.iter().enumerate() {
+                if !shard.owns(unit) {
+                    continue;
+                }
+                match wriggler_pipeline::run(run, &lake, registry, &options) {
+                    Ok(outcome) => {
+                        let cached = outcome.steps.iter().filter(|(_, o)| matches!(o, StepOutcome::Cached { .. })).count();
+                        if outcome.served_from_cache {
+                            println!("{}: complete (served from cache; --force to recompute)", outcome.run_id);
+                        } else {
+                            println!("{}: complete ({} steps, {cached} from cache)", outcome.run_id, outcome.steps.len());
+                        }
+                    }
+                    Err(err @ PipelineError::StepFailed { source: StepError::Interrupted, .. }) => return Err(err.into()),
+                    Err(err) if runs.len() > 1 => {
+                        eprintln!("wriggler: {err:#}");
+                        failures.push(run.run_id.clone());
+                    }
+                    Err(err) => return Err(err.into()),
+                }
+            }
+            if !failures.is_empty() {
+                return Err(anyhow::anyhow!("{} of {} runs failed: {}", failures.len(), runs.len(), failures.join(", ")).into());
+            }
+            Ok(())
+        }
+        Command::Check { pipeline, set, multirun } => {
+            let runs = wriggler_pipeline::load(&pipeline, registry()?, &LoadOptions { overrides: set, multirun })?;
+            for run in &runs {
+                let sweep: Vec<String> = run.assignments.iter().map(|(p, v)| format!("{p}={v}")).collect();
+                println!("{} [{}/{}] {}", run.run_id, run.index + 1, run.total, sweep.join(" "));
+                for step in &run.steps {
+                    let inputs: Vec<String> = step.inputs.iter().map(|(s, (t, o))| format!("{s}<-{t}.{o}")).collect();
+                    println!("  {:<12} {:<24} {}", step.id, step.plugin, inputs.join(" "));
+                }
+            }
+            Ok(())
+        }
+        Command::Plugins { json } => {
+            let registry = registry()?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&registry.describe()).context("serialising plugins")?);
+            } else {
+                println!("{:<22} {:<26} DESCRIPTION", "PLUGIN", "CRATE");
+                for p in registry.plugins() {
+                    let id = p.id();
+                    println!("{:<22} {:<26} {}", id, registry.crate_of(&id).unwrap_or("?"), p.description());
+                }
+            }
+            Ok(())
+        }
+        Command::Query { sql: query, format } => {
+            let lake = Lake::open_read_only(&cli.lake)?;
+            let frame = sql(&lake, &query)?;
+            let format = match format {
+                Format::Table => OutputFormat::Table,
+                Format::Csv => OutputFormat::Csv,
+                Format::Json => OutputFormat::Json,
+            };
+            print!("{}", format_frame(&frame, format)?);
+            Ok(())
+        }
+        Command::Tables => {
+            let lake = Lake::open_read_only(&cli.lake)?;
+            for table in list_tables(&lake)? {
+                println!("{:<10} {:>5} files  {}", table.name, table.files, table.description);
+            }
+            Ok(())
+        }
+        Command::Doctor => {
+            let probe = tch::Tensor::from_slice(&[1.0f32, 2.0, 3.0]).sum(tch::Kind::Float);
+            println!("libtorch:     {}", env!("WRIGGLER_LIBTORCH_LIB"));
+            println!("tensor check: sum(1, 2, 3) = {}", probe.double_value(&[]));
+            println!("cuda:         {} (devices: {})", tch::Cuda::is_available(), tch::Cuda::device_count());
+            println!("device:       {:?}", tch::Device::cuda_if_available());
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,465 @@
+//! SQL over the lake's tables with polars, and rendering of query results as text.
+//!
+//! Each table `tables/<name>/run=<run>/shard=<n>/*.parquet` is scanned with hive
+//! partitioning, so `run` (string) and `shard` (u32) are columns of every table.
+
+use std::collections::BTreeSet;
+use std::fmt::Write as _;
+use std::fs::{self, File};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use polars::prelude::*;
+use polars::sql::{SQLContext, extract_table_identifiers};
+
+use crate::error::{LakeError, Result};
+use crate::layout::Lake;
+
+/// How [`format_frame`] renders a result.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputFormat {
+    /// An aligned text table with every row and column (for terminals).
+    Table,
+    /// RFC 4180 CSV with a header row; nulls are empty fields.
+    Csv,
+    /// A JSON array of one object per row; nulls and non-finite numbers are `null`.
+    Json,
+}
+
+/// A table of the lake and how many files it has.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TableInfo {
+    /// Table name (folder under `tables/`).
+    pub name: String,
+    /// What a row is; "(undocumented)" for tables not in [`TABLES`].
+    pub description: &'static str,
+    /// Parquet files it holds.
+    pub files: usize,
+}
+
+/// The documented tables, with what one row of each is.
+pub const TABLES: &[(&str, &str)] = &[
+    (
+        "rollouts",
+        "one row per rollout: identity, solver, gait p01..p12, status and reason, frames, displacement, heading change, mean speed, wall time, MCAP path",
+    ),
+    (
+        "frames",
+        "one row per recorded frame of a rollout: time, centre-of-mass position and velocity, heading, speed, net force, torque",
+    ),
+    ("runs", "one row per run: its configuration and outcome"),
+    ("steps", "one row per pipeline step of a run"),
+    (
+        "training",
+        "one row per training update (optimiser iteration) of a run",
+    ),
+    ("episodes", "one row per training episode of a run"),
+];
+
+const UNDOCUMENTED: &str = "(undocumented)";
+
+fn read_dir_sorted(dir: &Path) -> Result<Vec<(String, PathBuf, bool)>> {
+    let entries = match fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(source) => {
+            return Err(LakeError::Read {
+                path: dir.to_path_buf(),
+                source,
+            });
+        }
+    };
+    let mut out = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|source| LakeError::Read {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+        let path = entry.path();
+        let is_dir = path.is_dir();
+        out.push((
+            entry.file_name().to_string_lossy().into_owned(),
+            path,
+            is_dir,
+        ));
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The Parquet files of a table, sorted: `run=*/shard=*/*.parquet`, skipping hidden
+/// (temporary) files and anything outside the partition layout.
+pub fn table_files(lake: &Lake, table: &str) -> Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for (run, run_path, is_dir) in read_dir_sorted(&lake.table_root(table))? {
+        if !is_dir || !run.starts_with("run=") {
+            continue;
+        }
+        for (shard, shard_path, is_dir) in read_dir_sorted(&run_path)? {
+            if !is_dir || !shard.starts_with("shard=") {
+                continue;
+            }
+            for (name, path, is_dir) in read_dir_sorted(&shard_path)? {
+                if !is_dir && !name.starts_with('.') && name.ends_with(".parquet") {
+                    files.push(path);
+                }
+            }
+        }
+    }
+    Ok(files)
+}
+
+/// Every documented table (with 0 files if it has none yet), then any other table folder.
+pub fn list_tables(lake: &Lake) -> Result<Vec<TableInfo>> {
+    let mut out = Vec::new();
+    for (name, description) in TABLES {
+        out.push(TableInfo {
+            name: name.to_string(),
+            description,
+            files: table_files(lake, name)?.len(),
+        });
+    }
+    for (name, _, is_dir) in read_dir_sorted(&lake.root().join("tables"))? {
+        if is_dir && !name.starts_with('.') && !TABLES.iter().any(|(t, _)| *t == name) {
+            let files = table_files(lake, &name)?.len();
+            out.push(TableInfo {
+                name,
+                description: UNDOCUMENTED,
+                files,
+            });
+        }
+    }
+    Ok(out)
+}
+
+fn query_error(lake: &Lake, e: impl std::fmt::Display) -> LakeError {
+    LakeError::Query {
+        root: lake.root().to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// The column types of every file of a table, merged: a column missing from some files
+/// (added by a later version) reads as null there. Reads only the files' footers, and is
+/// where a corrupt file is caught and named.
+fn union_schema(files: &[PathBuf]) -> Result<Schema> {
+    let mut union = Schema::default();
+    for path in files {
+        let file = File::open(path).map_err(|source| LakeError::Read {
+            path: path.clone(),
+            source,
+        })?;
+        let arrow_schema =
+            ParquetReader::new(file)
+                .schema()
+                .map_err(|e| LakeError::CorruptParquet {
+                    path: path.clone(),
+                    message: e.to_string(),
+                })?;
+        for (name, dtype) in Schema::from_arrow_schema(&arrow_schema).iter() {
+            match union.get(name) {
+                None => {
+                    union.with_column(name.clone(), dtype.clone());
+                }
+                Some(seen) if seen == dtype => {}
+                Some(seen) => {
+                    return Err(LakeError::SchemaConflict {
+                        path: path.clone(),
+                        column: name.to_string(),
+                        expected: seen.to_string(),
+                        found: dtype.to_string(),
+                    });
+                }
+            }
+        }
+    }
+    Ok(union)
+}
+
+/// `k=v` folders above the table's own partitions: polars parses the whole path for hive
+/// partitions, so these must be declared (and are dropped again) or they would break it.
+fn foreign_hive_keys(table_root: &Path) -> Vec<String> {
+    table_root
+        .components()
+        .filter_map(|c| {
+            let part = c.as_os_str().to_str()?;
+            let (k, v) = part.split_once('=')?;
+            (!v.contains('=') && !v.contains('*')).then(|| k.to_string())
+        })
+        .collect::<BTreeSet<_>>()
+        .into_iter()
+        .collect()
+}
+
+fn scan(lake: &Lake, table: &str, files: &[PathBuf], validate: bool) -> Result<LazyFrame> {
+    let schema = if validate {
+        Some(Arc::new(union_schema(files)?))
+    } else {
+        None
+    };
+    let foreign = foreign_hive_keys(&lake.table_root(table));
+    let mut hive = Schema::default();
+    for key in &foreign {
+        hive.with_column(key.as_str().into(), DataType::String);
+    }
+    hive.with_column("run".into(), DataType::String);
+    hive.with_column("shard".into(), DataType::UInt32);
+    let args = ScanArgsParquet {
+        schema,
+        allow_missing_columns: true,
+        // Paths are passed one by one; a '[' in the lake root must not be read as a glob.
+        glob: false,
+        hive_options: HiveOptions {
+            enabled: Some(true),
+            hive_start_idx: 0,
+            schema: Some(Arc::new(hive)),
+            try_parse_dates: false,
+        },
+        ..Default::default()
+    };
+    let paths: Vec<PlRefPath> = files
+        .iter()
+        .map(|p| PlRefPath::try_from_path(p))
+        .collect::<PolarsResult<_>>()
+        .map_err(|e| query_error(lake, e))?;
+    let lf = LazyFrame::scan_parquet_files(paths.into(), args).map_err(|e| query_error(lake, e))?;
+    Ok(if foreign.is_empty() {
+        lf
+    } else {
+        lf.drop(by_name(foreign, true, false))
+    })
+}
+
+/// A lazy scan of one table (with `run` and `shard` columns), or `None` if it has no files.
+/// Every file's footer is checked, so a corrupt file is reported by name here.
+pub fn scan_table(lake: &Lake, table: &str) -> Result<Option<LazyFrame>> {
+    let files = table_files(lake, table)?;
+    if files.is_empty() {
+        return Ok(None);
+    }
+    scan(lake, table, &files, true).map(Some)
+}
+
+/// Names of the tables that have files.
+fn tables_with_data(lake: &Lake) -> Result<Vec<(String, Vec<PathBuf>)>> {
+    let mut out = Vec::new();
+    for info in list_tables(lake)? {
+        if info.files > 0 {
+            let files = table_files(lake, &info.name)?;
+            out.push((info.name, files));
+        }
+    }
+    Ok(out)
+}
+
+/// Runs a SQL query over every table that has files.
+///
+/// A table the query names that has no files is an error listing the tables that do.
+pub fn sql(lake: &Lake, query: &str) -> Result<DataFrame> {
+    let referenced: BTreeSet<String> = extract_table_identifiers(query, false, true)
+        .map_err(|e| query_error(lake, e))?
+        .into_iter()
+        .collect();
+    let tables = tables_with_data(lake)?;
+    let available = || {
+        let names: Vec<&str> = tables.iter().map(|(n, _)| n.as_str()).collect();
+        if names.is_empty() {
+            "none".to_string()
+        } else {
+            names.join(", ")
+        }
+    };
+    let mut ctx = SQLContext::new();
+    for (name, files) in &tables {
+        // Only tables the query reads pay for reading every footer; the others are
+        // registered too, so that e.g. SHOW TABLES sees them.
+        let lf = scan(lake, name, files, referenced.contains(name))?;
+        ctx.register(name, lf);
+    }
+    let result = ctx.execute(query).and_then(|lf| lf.collect());
+    result.map_err(|e| {
+        let message = e.to_string();
+        match unknown_relation(&message) {
+            Some(table) => LakeError::UnknownTable {
+                root: lake.root().to_path_buf(),
+                table,
+                available: available(),
+            },
+            None => query_error(lake, message),
+        }
+    })
+}
+
+/// The table name in polars' "relation 'x' was not found".
+fn unknown_relation(message: &str) -> Option<String> {
+    let rest = &message[message.find("relation '")? + "relation '".len()..];
+    let end = rest.find("' was not found")?;
+    Some(rest[..end].to_string())
+}
+
+/// A cell as text for the table view; strings unquoted, nulls as "null".
+fn cell_text(v: &AnyValue) -> String {
+    match v {
+        AnyValue::Null => "null".to_string(),
+        v => match v.get_str() {
+            Some(s) => s.to_string(),
+            None => v.to_string(),
+        },
+    }
+}
+
+fn column_values(df: &DataFrame) -> Result<Vec<Vec<AnyValue<'_>>>> {
+    df.columns()
+        .iter()
+        .map(|c| {
+            (0..df.height())
+                .map(|i| c.get(i))
+                .collect::<PolarsResult<Vec<_>>>()
+        })
+        .collect::<PolarsResult<Vec<_>>>()
+        .map_err(|e| LakeError::Format {
+            message: e.to_string(),
+        })
+}
+
+/// Renders a query result.
+///
+/// `Table` draws every row and column in polars' style (name and type headers), without
+/// polars' row and column limits; `Csv` and `Json` print numbers with full precision.
+pub fn format_frame(df: &DataFrame, format: OutputFormat) -> Result<String> {
+    let values = column_values(df)?;
+    let names: Vec<&str> = df.columns().iter().map(|c| c.name().as_str()).collect();
+    Ok(match format {
+        OutputFormat::Table => render_table(df, &names, &values),
+        OutputFormat::Csv => render_csv(df.height(), &names, &values),
+        OutputFormat::Json => render_json(df.height(), &names, &values),
+    })
+}
+
+fn render_table(df: &DataFrame, names: &[&str], values: &[Vec<AnyValue>]) -> String {
+    let types: Vec<String> = df.columns().iter().map(|c| c.dtype().to_string()).collect();
+    let cells: Vec<Vec<String>> = values
+        .iter()
+        .map(|col| col.iter().map(cell_text).collect())
+        .collect();
+    let width = |text: &str| text.chars().count();
+    let widths: Vec<usize> = (0..names.len())
+        .map(|j| {
+            cells[j]
+                .iter()
+                .map(|c| width(c))
+                .chain([width(names[j]), width(&types[j])])
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let rule = |left: &str, mid: &str, right: &str, fill: &str| {
+        let parts: Vec<String> = widths.iter().map(|w| fill.repeat(w + 2)).collect();
+        format!("{left}{}{right}\n", parts.join(mid))
+    };
+    let line = |texts: &mut dyn Iterator<Item = &str>| {
+        let mut s = String::from("│");
+        for (text, w) in texts.zip(&widths) {
+            let pad = w - width(text);
+            let _ = write!(s, " {text}{} │", " ".repeat(pad));
+        }
+        s.push('\n');
+        s
+    };
+    let mut out = format!("shape: ({}, {})\n", df.height(), names.len());
+    if names.is_empty() {
+        return out;
+    }
+    out += &rule("┌", "┬", "┐", "─");
+    out += &line(&mut names.iter().copied());
+    out += &line(&mut types.iter().map(String::as_str));
+    out += &rule("╞", "╪", "╡", "═");
+    for i in 0..df.height() {
+        out += &line(&mut cells.iter().map(|col| col[i].as_str()));
+    }
+    out += &rule("└", "┴", "┘", "─");
+    out
+}
+
+fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
+    }
+}
+
+/// A number or string cell as plain text with full float precision; `None` for null.
+fn plain_text(v: &AnyValue) -> Option<String> {
+    Some(match v {
+        AnyValue::Null => return None,
+        AnyValue::Float64(x) => x.to_string(),
+        AnyValue::Float32(x) => x.to_string(),
+        v => match v.get_str() {
+            Some(s) => s.to_string(),
+            None => v.to_string(),
+        },
+    })
+}
+
+fn render_csv(height: usize, names: &[&str], values: &[Vec<AnyValue>]) -> String {
+    let mut out = names
+        .iter()
+        .map(|n| csv_field(n))
+        .collect::<Vec<_>>()
+        .join(",");
+    out.push('\n');
+    for i in 0..height {
+        let row: Vec<String> = values
+            .iter()
+            .map(|col| {
+                plain_text(&col[i])
+                    .map(|t| csv_field(&t))
+                    .unwrap_or_default()
+            })
+            .collect();
+        out += &row.join(",");
+        out.push('\n');
+    }
+    out
+}
+
+fn json_value(v: &AnyValue) -> serde_json::Value {
+    use serde_json::Value;
+    match v {
+        AnyValue::Null => Value::Null,
+        AnyValue::Boolean(b) => Value::Bool(*b),
+        AnyValue::UInt8(x) => (*x).into(),
+        AnyValue::UInt16(x) => (*x).into(),
+        AnyValue::UInt32(x) => (*x).into(),
+        AnyValue::UInt64(x) => (*x).into(),
+        AnyValue::Int8(x) => (*x).into(),
+        AnyValue::Int16(x) => (*x).into(),
+        AnyValue::Int32(x) => (*x).into(),
+        AnyValue::Int64(x) => (*x).into(),
+        AnyValue::Float32(x) => serde_json::Number::from_f64(f64::from(*x))
+            .map(Value::Number)
+            .unwrap_or(Value::Null),
+        AnyValue::Float64(x) => serde_json::Number::from_f64(*x)
+            .map(Value::Number)
+            .unwrap_or(Value::Null),
+        v => Value::String(plain_text(v).unwrap_or_default()),
+    }
+}
+
+fn render_json(height: usize, names: &[&str], values: &[Vec<AnyValue>]) -> String {
+    let rows: Vec<serde_json::Value> = (0..height)
+        .map(|i| {
+            let obj: serde_json::Map<String, serde_json::Value> = names
+                .iter()
+                .zip(values)
+                .map(|(n, col)| (n.to_string(), json_value(&col[i])))
+                .collect();
+            serde_json::Value::Object(obj)
+        })
+        .collect();
+    let mut out =
+        serde_json::to_string_pretty(&rows).expect("JSON values built here always serialise");
+    out.push('\n');
+    out
+}

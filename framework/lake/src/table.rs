@@ -1,0 +1,203 @@
+//! Column layouts of the tables the lake itself writes (frames, rollouts), as Arrow batches.
+//!
+//! `run` and `shard` are never columns: they come from the hive partition folders.
+
+use std::sync::Arc;
+
+use arrow::array::{ArrayRef, Float64Array, StringArray, UInt64Array};
+use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
+use arrow::error::ArrowError;
+use arrow::record_batch::RecordBatch;
+
+use crate::frame::Frame;
+use crate::mcap_rec::StateMessage;
+use crate::rollout::{RolloutMeta, RolloutSummary};
+
+/// Table of every recorded frame: one row per frame.
+pub const FRAMES: &str = "frames";
+/// Table of every rollout: one row per rollout, whatever its status.
+pub const ROLLOUTS: &str = "rollouts";
+
+/// The per-frame numbers that go into the frames table.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FrameRow {
+    /// Frame index within the rollout, from 0.
+    pub frame: u64,
+    /// Simulation time (s).
+    pub time: f64,
+    /// Centre of mass x (m).
+    pub x: f64,
+    /// Centre of mass y (m).
+    pub y: f64,
+    /// Velocity x (m/s).
+    pub vx: f64,
+    /// Velocity y (m/s).
+    pub vy: f64,
+    /// Heading (rad).
+    pub heading: f64,
+    /// Heading rate (rad/s).
+    pub heading_rate: f64,
+    /// |v| (m/s).
+    pub speed: f64,
+    /// Net force x (N per unit depth).
+    pub fx: f64,
+    /// Net force y (N per unit depth).
+    pub fy: f64,
+    /// Torque (N m per unit depth).
+    pub torque: f64,
+}
+
+impl FrameRow {
+    /// The row for frame number `frame`.
+    pub fn from_frame(frame: u64, f: &Frame) -> Self {
+        Self::from_state(frame, &StateMessage::from_frame(f))
+    }
+
+    /// The row for a recorded state message (used when recovering a killed rollout).
+    pub fn from_state(frame: u64, s: &StateMessage) -> Self {
+        FrameRow {
+            frame,
+            time: s.time,
+            x: s.x,
+            y: s.y,
+            vx: s.vx,
+            vy: s.vy,
+            heading: s.heading,
+            heading_rate: s.heading_rate,
+            speed: s.vx.hypot(s.vy),
+            fx: s.net_force[0],
+            fy: s.net_force[1],
+            torque: s.torque,
+        }
+    }
+}
+
+fn f64_field(name: &str) -> Field {
+    Field::new(name, DataType::Float64, false)
+}
+
+/// Columns of the frames table.
+pub fn frames_schema() -> SchemaRef {
+    let mut fields = vec![
+        Field::new("rollout_id", DataType::Utf8, false),
+        Field::new("frame", DataType::UInt64, false),
+    ];
+    fields.extend(
+        [
+            "time",
+            "x",
+            "y",
+            "vx",
+            "vy",
+            "heading",
+            "heading_rate",
+            "speed",
+            "fx",
+            "fy",
+            "torque",
+        ]
+        .map(f64_field),
+    );
+    Arc::new(Schema::new(fields))
+}
+
+/// The frames table rows of one rollout.
+pub fn frames_batch(rollout_id: &str, rows: &[FrameRow]) -> Result<RecordBatch, ArrowError> {
+    let col = |get: fn(&FrameRow) -> f64| -> ArrayRef {
+        Arc::new(Float64Array::from_iter_values(rows.iter().map(get)))
+    };
+    RecordBatch::try_new(
+        frames_schema(),
+        vec![
+            Arc::new(StringArray::from_iter_values(std::iter::repeat_n(
+                rollout_id,
+                rows.len(),
+            ))),
+            Arc::new(UInt64Array::from_iter_values(rows.iter().map(|r| r.frame))),
+            col(|r| r.time),
+            col(|r| r.x),
+            col(|r| r.y),
+            col(|r| r.vx),
+            col(|r| r.vy),
+            col(|r| r.heading),
+            col(|r| r.heading_rate),
+            col(|r| r.speed),
+            col(|r| r.fx),
+            col(|r| r.fy),
+            col(|r| r.torque),
+        ],
+    )
+}
+
+/// Names of the gait parameter columns, `p01`..`p12`, in paper order.
+pub fn gait_columns() -> [String; 12] {
+    std::array::from_fn(|i| format!("p{:02}", i + 1))
+}
+
+/// Columns of the rollouts table.
+pub fn rollouts_schema() -> SchemaRef {
+    let text = |name: &str| Field::new(name, DataType::Utf8, false);
+    let mut fields = vec![
+        text("rollout_id"),
+        text("step_id"),
+        text("solver"),
+        text("status"),
+        Field::new("reason", DataType::Utf8, true),
+        text("config_hash"),
+    ];
+    fields.extend(gait_columns().iter().map(|n| f64_field(n)));
+    fields.push(f64_field("cycles"));
+    fields.push(Field::new("frames", DataType::UInt64, false));
+    fields.extend(
+        [
+            "duration",
+            "displacement",
+            "dx",
+            "dy",
+            "heading_change",
+            "mean_speed",
+            "wall_seconds",
+        ]
+        .map(f64_field),
+    );
+    fields.push(text("started_at"));
+    fields.push(text("mcap"));
+    Arc::new(Schema::new(fields))
+}
+
+/// The rollouts table row of one rollout; `mcap` is the recording's path relative to the
+/// lake root.
+pub fn rollouts_batch(
+    meta: &RolloutMeta,
+    summary: &RolloutSummary,
+    mcap: &str,
+) -> Result<RecordBatch, ArrowError> {
+    let text = |s: &str| -> ArrayRef { Arc::new(StringArray::from(vec![s])) };
+    let num = |v: f64| -> ArrayRef { Arc::new(Float64Array::from(vec![v])) };
+    let mut columns = vec![
+        text(&summary.rollout_id),
+        text(&meta.step_id),
+        text(&meta.solver),
+        text(&summary.status),
+        Arc::new(StringArray::from(vec![summary.reason.as_deref()])) as ArrayRef,
+        text(&meta.config_hash),
+    ];
+    columns.extend(meta.gait.iter().map(|p| num(*p)));
+    columns.push(num(meta.cycles));
+    columns.push(Arc::new(UInt64Array::from(vec![summary.frames])));
+    columns.extend(
+        [
+            summary.duration,
+            summary.displacement,
+            summary.dx,
+            summary.dy,
+            summary.heading_change,
+            summary.mean_speed,
+            summary.wall_seconds,
+        ]
+        .map(num),
+    );
+    columns.push(text(&crate::rollout::format_time(&meta.started_at)));
+    columns.push(text(mcap));
+    RecordBatch::try_new(rollouts_schema(), columns)
+}

@@ -1,0 +1,218 @@
+//! Hydra-style command-line overrides (`-s steps.sim.config.cycles=4`) and sweep axes: a comma list
+//! (`-s gait.omega=20,30`), a range (`range(1,4)` = 1, 2, 3) or the file's `sweep:` block. Each axis has
+//! one or more values; the cartesian product of all axes is the set of runs.
+
+use serde_json::Value;
+use wriggler_plugin::{ConfigPath, PathSeg};
+
+/// The top-level keys of a pipeline file; an override path starting with anything else is shorthand for
+/// `steps.<step>.config.<rest>`.
+const TOP_LEVEL: [&str; 5] = ["name", "description", "seed", "sweep", "steps"];
+
+/// One parsed `-s path=value` override.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Override {
+    /// The text as typed.
+    pub text: String,
+    /// The target path (shorthand expanded).
+    pub path: ConfigPath,
+    /// One value, or several for a sweep axis.
+    pub values: Vec<Value>,
+}
+
+/// Parses `path=value`; `value` is YAML (numbers, booleans, strings, `[flow, lists]`); top-level commas
+/// or `range(start, stop[, step])` make a sweep axis.
+pub fn parse_override(text: &str, tree: &Value) -> Result<Override, String> {
+    let (path_text, value_text) = text
+        .split_once('=')
+        .ok_or_else(|| "expected PATH=VALUE, e.g. steps.sim.config.cycles=4".to_string())?;
+    let path_text = path_text.trim();
+    if path_text.is_empty() {
+        return Err("empty path before `=`".into());
+    }
+    let path = expand_shorthand(ConfigPath::parse(path_text), tree);
+    let values = parse_values(value_text.trim())?;
+    Ok(Override { text: text.to_string(), path, values })
+}
+
+/// `gait.omega` → `steps.gait.config.omega` when `gait` is a step and not a top-level key.
+fn expand_shorthand(path: ConfigPath, tree: &Value) -> ConfigPath {
+    if let Some(PathSeg::Key(first)) = path.0.first()
+        && !TOP_LEVEL.contains(&first.as_str())
+        && tree.get("steps").and_then(|s| s.get(first)).is_some()
+    {
+        let mut segs = vec![PathSeg::Key("steps".into()), PathSeg::Key(first.clone()), PathSeg::Key("config".into())];
+        segs.extend(path.0[1..].iter().cloned());
+        return ConfigPath(segs);
+    }
+    path
+}
+
+/// The values of one override or sweep entry written as text.
+pub fn parse_values(text: &str) -> Result<Vec<Value>, String> {
+    if let Some(args) = text.strip_prefix("range(").and_then(|t| t.strip_suffix(')')) {
+        return parse_range(args);
+    }
+    let parts = split_top_level(text);
+    parts.iter().map(|p| parse_scalar(p)).collect()
+}
+
+/// The values of one entry of the file's `sweep:` block: a list, or a string as in [`parse_values`].
+pub fn sweep_values(value: &Value) -> Result<Vec<Value>, String> {
+    match value {
+        Value::Array(items) if items.is_empty() => Err("a sweep axis needs at least one value".into()),
+        Value::Array(items) => Ok(items.clone()),
+        Value::String(text) => parse_values(text),
+        other => Ok(vec![other.clone()]),
+    }
+}
+
+fn parse_scalar(text: &str) -> Result<Value, String> {
+    let text = text.trim();
+    if text.is_empty() {
+        return Ok(Value::String(String::new()));
+    }
+    let yaml: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| format!("value `{text}`: {e}"))?;
+    serde_json::to_value(yaml).map_err(|e| format!("value `{text}`: {e}"))
+}
+
+fn parse_range(args: &str) -> Result<Vec<Value>, String> {
+    let nums: Vec<&str> = args.split(',').map(str::trim).collect();
+    if !(2..=3).contains(&nums.len()) {
+        return Err(format!("range({args}): expected range(start, stop) or range(start, stop, step)"));
+    }
+    let all_int = nums.iter().all(|n| n.parse::<i64>().is_ok());
+    if all_int {
+        let v: Vec<i64> = nums.iter().map(|n| n.parse().unwrap()).collect();
+        let step = v.get(2).copied().unwrap_or(1);
+        if step == 0 {
+            return Err(format!("range({args}): step must not be 0"));
+        }
+        let mut out = Vec::new();
+        let mut x = v[0];
+        while (step > 0 && x < v[1]) || (step < 0 && x > v[1]) {
+            out.push(Value::from(x));
+            x += step;
+        }
+        return nonempty(out, args);
+    }
+    let v: Vec<f64> = nums
+        .iter()
+        .map(|n| n.parse::<f64>().map_err(|_| format!("range({args}): `{n}` is not a number")))
+        .collect::<Result<_, _>>()?;
+    let step = v.get(2).copied().unwrap_or(1.0);
+    if step == 0.0 || !step.is_finite() {
+        return Err(format!("range({args}): step must be a non-zero number"));
+    }
+    // Count by index so that floating-point steps do not drift past the stop value.
+    let count = ((v[1] - v[0]) / step - 1e-9).ceil().max(0.0) as usize;
+    nonempty((0..count).map(|i| Value::from(v[0] + i as f64 * step)).collect(), args)
+}
+
+fn nonempty(values: Vec<Value>, args: &str) -> Result<Vec<Value>, String> {
+    if values.is_empty() {
+        Err(format!("range({args}) is empty"))
+    } else {
+        Ok(values)
+    }
+}
+
+/// Splits at commas that are not inside brackets, braces or quotes.
+fn split_top_level(text: &str) -> Vec<String> {
+    let mut parts = Vec::new();
+    let mut depth = 0i32;
+    let mut quote: Option<char> = None;
+    let mut current = String::new();
+    for c in text.chars() {
+        match (quote, c) {
+            (Some(q), c) if c == q => quote = None,
+            (Some(_), _) => {}
+            (None, '"' | '\'') => quote = Some(c),
+            (None, '[' | '{') => depth += 1,
+            (None, ']' | '}') => depth -= 1,
+            (None, ',') if depth == 0 => {
+                parts.push(std::mem::take(&mut current));
+                continue;
+            }
+            _ => {}
+        }
+        current.push(c);
+    }
+    parts.push(current);
+    parts
+}
+
+/// Sets the value at `path`, creating missing mappings on the way; indices must address existing items (or
+/// the next one, which appends).
+pub fn set_path(tree: &mut Value, path: &ConfigPath, value: Value) -> Result<(), String> {
+    let mut node = tree;
+    for (i, seg) in path.0.iter().enumerate() {
+        let last = i + 1 == path.0.len();
+        let here = ConfigPath(path.0[..i].to_vec());
+        match seg {
+            PathSeg::Key(key) => {
+                if node.is_null() {
+                    *node = Value::Object(serde_json::Map::new());
+                }
+                let Value::Object(map) = node else {
+                    return Err(format!("`{here}` is not a mapping, cannot set `{key}` in it"));
+                };
+                if last {
+                    map.insert(key.clone(), value);
+                    return Ok(());
+                }
+                node = map.entry(key.clone()).or_insert(Value::Null);
+            }
+            PathSeg::Index(index) => {
+                let Value::Array(items) = node else {
+                    return Err(format!("`{here}` is not a list, cannot index it with {index}"));
+                };
+                if *index > items.len() {
+                    return Err(format!("`{here}` has {} items, cannot set item {index}", items.len()));
+                }
+                if *index == items.len() {
+                    items.push(Value::Null);
+                }
+                if last {
+                    items[*index] = value;
+                    return Ok(());
+                }
+                node = &mut items[*index];
+            }
+        }
+    }
+    *node = value;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn comma_lists_and_ranges_become_axes() {
+        let tree = json!({"steps": {"model": {"uses": "model/lstm"}}});
+        let o = parse_override("model.depth=1,2,3", &tree).unwrap();
+        assert_eq!(o.path.to_string(), "steps.model.config.depth");
+        assert_eq!(o.values, vec![json!(1), json!(2), json!(3)]);
+        let r = parse_override("steps.model.config.depth=range(1,4)", &tree).unwrap();
+        assert_eq!(r.values, vec![json!(1), json!(2), json!(3)]);
+        let f = parse_values("range(0.1, 0.4, 0.1)").unwrap();
+        assert_eq!(f.len(), 3);
+        let list = parse_override("steps.x.config.knots=[1, 2]", &tree).unwrap();
+        assert_eq!(list.values, vec![json!([1, 2])]);
+        assert!(parse_override("no-equals", &tree).is_err());
+        assert!(parse_values("range(3,1)").is_err());
+    }
+
+    #[test]
+    fn set_path_creates_mappings_and_indexes_lists() {
+        let mut tree = json!({"steps": {"g": {"config": {"amplitude": [0, 0, 1]}}}});
+        set_path(&mut tree, &ConfigPath::parse("steps.g.config.amplitude.2"), json!(5)).unwrap();
+        set_path(&mut tree, &ConfigPath::parse("steps.g.config.new.deep"), json!(true)).unwrap();
+        assert_eq!(tree["steps"]["g"]["config"]["amplitude"][2], json!(5));
+        assert_eq!(tree["steps"]["g"]["config"]["new"]["deep"], json!(true));
+        assert!(set_path(&mut tree, &ConfigPath::parse("steps.g.config.amplitude.9"), json!(1)).is_err());
+    }
+}

@@ -1,0 +1,433 @@
+//! Running a resolved pipeline against the lake.
+//!
+//! - Every run has a record (`runs/<run>/run.json`): the resolved config and its hash, the git revision, the
+//!   seeds, the overrides and one entry per attempt with timestamps and status; step records sit beside it.
+//! - A step whose content hash (plugin, config, seed, input artifacts) matches a completed step anywhere in the
+//!   lake is served from the cache (`cache/steps/<hash>.json`) unless `--force`.
+//! - Re-running a run that was killed resumes it: its run id is the same (it derives from the config hash),
+//!   completed steps come from the cache, and partial rollouts left by the kill are recovered as `interrupted`.
+//! - `--force` on a completed run starts a new run id (`<run>-2`, ...), so nothing in the lake is overwritten.
+//! - Each attempt appends rows to the `runs` and `steps` tables.
+
+use crate::{PipelineError, ResolvedRun, Result};
+use arrow::array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt64Array};
+use arrow::datatypes::{DataType, Field, Schema};
+use chrono::{DateTime, Utc};
+use indicatif::MultiProgress;
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+use wriggler_lake::Lake;
+use wriggler_plugin::hash::content_hash;
+use wriggler_plugin::{Inputs, Interrupt, Outputs, Registry, Shard, StepContext, StepError};
+
+/// How to run.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Recompute every step and rollout instead of reusing cached results.
+    pub force: bool,
+    /// Which shard of the independent units this process runs.
+    pub shard: Shard,
+    /// Raised by Ctrl-C.
+    pub interrupt: Interrupt,
+    /// Where progress bars go.
+    pub progress: MultiProgress,
+    /// Print no step-by-step lines.
+    pub quiet: bool,
+}
+
+/// One attempt at a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Attempt {
+    /// When it started.
+    pub started_at: DateTime<Utc>,
+    /// When it ended (missing if the process was killed).
+    pub finished_at: Option<DateTime<Utc>>,
+    /// `running`, `complete`, `failed` or `interrupted`.
+    pub status: String,
+}
+
+/// The record of a run, `runs/<run>/run.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// Run id.
+    pub run_id: String,
+    /// Pipeline name.
+    pub name: String,
+    /// The pipeline file.
+    pub pipeline: String,
+    /// Content hash of the resolved configuration.
+    pub config_hash: String,
+    /// Git revision of the project (`-dirty` when the work tree had changes), or `unknown`.
+    pub git_revision: String,
+    /// Master seed and each step's seed.
+    pub seeds: BTreeMap<String, u64>,
+    /// Overrides as typed.
+    pub overrides: Vec<String>,
+    /// This run's sweep values.
+    pub assignments: Vec<(String, Value)>,
+    /// The resolved steps (configs with defaults, inputs, seeds).
+    pub resolved: Value,
+    /// Latest status: `running`, `complete`, `failed`, `interrupted`.
+    pub status: String,
+    /// Every attempt, oldest first.
+    pub attempts: Vec<Attempt>,
+}
+
+/// The record of one step of a run, `runs/<run>/steps/<step>.json`; completed ones double as cache entries.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    /// Run id.
+    pub run_id: String,
+    /// Step id.
+    pub step_id: String,
+    /// Plugin id.
+    pub plugin: String,
+    /// Content hash of plugin, config, seed and inputs.
+    pub step_hash: String,
+    /// The step's seed.
+    pub seed: u64,
+    /// `complete`, `failed` or `interrupted`.
+    pub status: String,
+    /// The run that computed the outputs (differs from `run_id` when served from cache).
+    pub source_run: String,
+    /// The outputs.
+    pub outputs: Outputs,
+    /// Why it failed.
+    pub error: Option<String>,
+    /// Start time.
+    pub started_at: DateTime<Utc>,
+    /// End time.
+    pub finished_at: DateTime<Utc>,
+    /// Wall time spent (s); 0 when cached.
+    pub wall_seconds: f64,
+}
+
+/// How a step was satisfied.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StepOutcome {
+    /// Computed now.
+    Ran,
+    /// Reused from an earlier run.
+    Cached {
+        /// The run that computed it.
+        from_run: String,
+    },
+}
+
+/// The result of a run.
+#[derive(Clone, Debug)]
+pub struct RunOutcome {
+    /// The run id (a new one under `--force`).
+    pub run_id: String,
+    /// The whole run was already complete and nothing ran.
+    pub served_from_cache: bool,
+    /// Each step's outcome.
+    pub steps: Vec<(String, StepOutcome)>,
+    /// Rollouts recovered from a killed earlier attempt.
+    pub recovered: usize,
+    /// Each step's outputs.
+    pub outputs: BTreeMap<String, Outputs>,
+}
+
+/// Runs one resolved run.
+pub fn run(resolved: &ResolvedRun, lake: &Lake, registry: &Registry, options: &RunOptions) -> Result<RunOutcome> {
+    let mut run_id = resolved.run_id.clone();
+    let mut existing: Option<RunRecord> = Lake::read_json(&run_file(lake, &run_id))?;
+    if let Some(record) = &existing
+        && record.status == "complete"
+    {
+        if !options.force {
+            return served_from_cache(lake, record);
+        }
+        let mut n = 2;
+        while lake.run_dir(&format!("{run_id}-{n}")).exists() {
+            n += 1;
+        }
+        run_id = format!("{run_id}-{n}");
+        existing = None;
+    }
+    let recovered = if existing.is_some() { wriggler_lake::recover_partial_rollouts(lake, &run_id)?.len() } else { 0 };
+    let mut record = existing.unwrap_or_else(|| new_record(resolved, &run_id));
+    record.status = "running".into();
+    record.attempts.push(Attempt { started_at: Utc::now(), finished_at: None, status: "running".into() });
+    let attempt = record.attempts.len();
+    Lake::write_json_atomic(&run_file(lake, &run_id), &record)?;
+    say(options, &format!("run {run_id} ({}/{}) attempt {attempt}", resolved.index + 1, resolved.total));
+    if recovered > 0 {
+        say(options, &format!("  recovered {recovered} partial rollout(s) of the killed attempt as `interrupted`"));
+    }
+
+    let mut outputs: BTreeMap<String, Outputs> = BTreeMap::new();
+    let mut outcomes = Vec::new();
+    let mut step_records = Vec::new();
+    for step in &resolved.steps {
+        let plugin = registry.get(&step.plugin).expect("resolved plugins are registered");
+        let mut inputs = Inputs::new();
+        for (slot, (producer, output)) in &step.inputs {
+            let artifact = outputs.get(producer).and_then(|o| o.get(output)).cloned().ok_or_else(|| {
+                PipelineError::StepFailed {
+                    run_id: run_id.clone(),
+                    step: step.id.clone(),
+                    source: StepError::Input {
+                        slot: slot.clone(),
+                        message: format!("step `{producer}` did not produce output `{output}`"),
+                    },
+                }
+            })?;
+            inputs.insert(slot.clone(), artifact);
+        }
+        let step_hash = content_hash(&json!({
+            "plugin": step.plugin, "config": step.config, "seed": step.seed, "inputs": inputs,
+        }));
+        let cache_path = lake.cache_path("steps", &step_hash);
+        let started_at = Utc::now();
+        if !options.force
+            && let Some(cached) = Lake::read_json::<StepRecord>(&cache_path)?
+            && cached.status == "complete"
+        {
+            let rec = StepRecord {
+                run_id: run_id.clone(),
+                started_at,
+                finished_at: Utc::now(),
+                wall_seconds: 0.0,
+                ..cached.clone()
+            };
+            Lake::write_json_atomic(&step_file(lake, &run_id, &step.id), &rec)?;
+            say(options, &format!("  {:<12} {:<24} cached (from {})", step.id, step.plugin, cached.source_run));
+            outputs.insert(step.id.clone(), cached.outputs.clone());
+            outcomes.push((step.id.clone(), StepOutcome::Cached { from_run: cached.source_run.clone() }));
+            step_records.push((rec, true));
+            continue;
+        }
+        let clock = Instant::now();
+        let result = if options.interrupt.is_raised() {
+            Err(StepError::Interrupted)
+        } else {
+            let mut ctx = StepContext {
+                lake,
+                run_id: &run_id,
+                step_id: &step.id,
+                shard: options.shard,
+                seed: step.seed,
+                force: options.force,
+                interrupt: &options.interrupt,
+                progress: &options.progress,
+            };
+            plugin.run(&step.config, &inputs, &mut ctx).and_then(|out| {
+                let missing: Vec<&str> =
+                    plugin.outputs().iter().map(|s| s.name).filter(|n| !out.contains_key(*n)).collect();
+                if missing.is_empty() {
+                    Ok(out)
+                } else {
+                    Err(StepError::Other(format!("plugin {} did not produce outputs {missing:?}", step.plugin)))
+                }
+            })
+        };
+        let wall_seconds = clock.elapsed().as_secs_f64();
+        let (status, error, out) = match &result {
+            Ok(out) => ("complete", None, out.clone()),
+            Err(StepError::Interrupted) => ("interrupted", Some("interrupted".to_string()), Outputs::new()),
+            Err(err) => ("failed", Some(err.to_string()), Outputs::new()),
+        };
+        let rec = StepRecord {
+            run_id: run_id.clone(),
+            step_id: step.id.clone(),
+            plugin: step.plugin.clone(),
+            step_hash: step_hash.clone(),
+            seed: step.seed,
+            status: status.into(),
+            source_run: run_id.clone(),
+            outputs: out.clone(),
+            error,
+            started_at,
+            finished_at: Utc::now(),
+            wall_seconds,
+        };
+        Lake::write_json_atomic(&step_file(lake, &run_id, &step.id), &rec)?;
+        step_records.push((rec.clone(), false));
+        match result {
+            Ok(_) => {
+                Lake::write_json_atomic(&cache_path, &rec)?;
+                say(options, &format!("  {:<12} {:<24} done in {wall_seconds:.2} s", step.id, step.plugin));
+                outputs.insert(step.id.clone(), out);
+                outcomes.push((step.id.clone(), StepOutcome::Ran));
+            }
+            Err(source) => {
+                say(options, &format!("  {:<12} {:<24} {status}: {source}", step.id, step.plugin));
+                finish(lake, &mut record, status, attempt, &step_records)?;
+                return Err(PipelineError::StepFailed { run_id, step: step.id.clone(), source });
+            }
+        }
+    }
+    finish(lake, &mut record, "complete", attempt, &step_records)?;
+    Ok(RunOutcome { run_id, served_from_cache: false, steps: outcomes, recovered, outputs })
+}
+
+fn say(options: &RunOptions, line: &str) {
+    if !options.quiet {
+        options.progress.suspend(|| eprintln!("{line}"));
+    }
+}
+
+fn run_file(lake: &Lake, run_id: &str) -> std::path::PathBuf {
+    lake.run_dir(run_id).join("run.json")
+}
+
+fn step_file(lake: &Lake, run_id: &str, step_id: &str) -> std::path::PathBuf {
+    lake.run_dir(run_id).join("steps").join(format!("{step_id}.json"))
+}
+
+fn new_record(resolved: &ResolvedRun, run_id: &str) -> RunRecord {
+    let mut seeds = BTreeMap::new();
+    seeds.insert("pipeline".to_string(), resolved.seed);
+    for step in &resolved.steps {
+        seeds.insert(step.id.clone(), step.seed);
+    }
+    let dir = resolved.file.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    RunRecord {
+        run_id: run_id.to_string(),
+        name: resolved.name.clone(),
+        pipeline: resolved.file.display().to_string(),
+        config_hash: resolved.config_hash.clone(),
+        git_revision: git_revision(dir),
+        seeds,
+        overrides: resolved.overrides.clone(),
+        assignments: resolved.assignments.clone(),
+        resolved: serde_json::to_value(&resolved.steps).expect("steps serialise"),
+        status: "running".into(),
+        attempts: Vec::new(),
+    }
+}
+
+fn served_from_cache(lake: &Lake, record: &RunRecord) -> Result<RunOutcome> {
+    let mut steps = Vec::new();
+    let mut outputs = BTreeMap::new();
+    if let Some(resolved) = record.resolved.as_array() {
+        for step in resolved {
+            let id = step["id"].as_str().unwrap_or_default().to_string();
+            if let Some(rec) = Lake::read_json::<StepRecord>(&step_file(lake, &record.run_id, &id))? {
+                outputs.insert(id.clone(), rec.outputs);
+                steps.push((id, StepOutcome::Cached { from_run: rec.source_run }));
+            }
+        }
+    }
+    Ok(RunOutcome { run_id: record.run_id.clone(), served_from_cache: true, steps, recovered: 0, outputs })
+}
+
+/// Closes an attempt: run record, then one `runs` row and the attempt's `steps` rows.
+fn finish(
+    lake: &Lake,
+    record: &mut RunRecord,
+    status: &str,
+    attempt: usize,
+    steps: &[(StepRecord, bool)],
+) -> Result<()> {
+    record.status = status.to_string();
+    let last = record.attempts.last_mut().expect("an attempt is open");
+    last.status = status.to_string();
+    last.finished_at = Some(Utc::now());
+    let last = last.clone();
+    Lake::write_json_atomic(&run_file(lake, &record.run_id), record)?;
+
+    let meta = vec![("wriggler.config_hash".to_string(), record.config_hash.clone())];
+    let stem = format!("attempt-{attempt}");
+    let s = |v: &str| Arc::new(StringArray::from(vec![v.to_string()])) as ArrayRef;
+    let runs = batch(
+        &[
+            ("name", DataType::Utf8),
+            ("pipeline", DataType::Utf8),
+            ("config_hash", DataType::Utf8),
+            ("git_revision", DataType::Utf8),
+            ("seed", DataType::UInt64),
+            ("status", DataType::Utf8),
+            ("attempt", DataType::UInt64),
+            ("started_at", DataType::Utf8),
+            ("finished_at", DataType::Utf8),
+            ("overrides", DataType::Utf8),
+        ],
+        vec![
+            s(&record.name),
+            s(&record.pipeline),
+            s(&record.config_hash),
+            s(&record.git_revision),
+            Arc::new(UInt64Array::from(vec![record.seeds.get("pipeline").copied().unwrap_or(0)])),
+            s(status),
+            Arc::new(UInt64Array::from(vec![attempt as u64])),
+            s(&last.started_at.to_rfc3339()),
+            s(&last.finished_at.map(|t| t.to_rfc3339()).unwrap_or_default()),
+            s(&record.overrides.join(" ")),
+        ],
+    );
+    lake.write_table("runs", &record.run_id, 0, &stem, &runs, &meta)?;
+    if !steps.is_empty() {
+        let col = |f: &dyn Fn(&StepRecord) -> String| {
+            Arc::new(StringArray::from(steps.iter().map(|(r, _)| f(r)).collect::<Vec<_>>())) as ArrayRef
+        };
+        let step_batch = batch(
+            &[
+                ("step_id", DataType::Utf8),
+                ("plugin", DataType::Utf8),
+                ("step_hash", DataType::Utf8),
+                ("seed", DataType::UInt64),
+                ("status", DataType::Utf8),
+                ("cached", DataType::Boolean),
+                ("source_run", DataType::Utf8),
+                ("error", DataType::Utf8),
+                ("started_at", DataType::Utf8),
+                ("finished_at", DataType::Utf8),
+                ("wall_seconds", DataType::Float64),
+                ("attempt", DataType::UInt64),
+            ],
+            vec![
+                col(&|r| r.step_id.clone()),
+                col(&|r| r.plugin.clone()),
+                col(&|r| r.step_hash.clone()),
+                Arc::new(UInt64Array::from(steps.iter().map(|(r, _)| r.seed).collect::<Vec<_>>())),
+                col(&|r| r.status.clone()),
+                Arc::new(BooleanArray::from(steps.iter().map(|(_, c)| *c).collect::<Vec<_>>())),
+                col(&|r| r.source_run.clone()),
+                Arc::new(StringArray::from(steps.iter().map(|(r, _)| r.error.clone()).collect::<Vec<_>>())),
+                col(&|r| r.started_at.to_rfc3339()),
+                col(&|r| r.finished_at.to_rfc3339()),
+                Arc::new(Float64Array::from(steps.iter().map(|(r, _)| r.wall_seconds).collect::<Vec<_>>())),
+                Arc::new(UInt64Array::from(vec![attempt as u64; steps.len()])),
+            ],
+        );
+        lake.write_table("steps", &record.run_id, 0, &stem, &step_batch, &meta)?;
+    }
+    Ok(())
+}
+
+fn batch(fields: &[(&str, DataType)], columns: Vec<ArrayRef>) -> RecordBatch {
+    let nullable = |name: &str| matches!(name, "error");
+    let schema = Schema::new(
+        fields.iter().map(|(n, t)| Field::new(*n, t.clone(), nullable(n))).collect::<Vec<_>>(),
+    );
+    RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
+}
+
+/// The git revision of the project holding `dir`, with `-dirty` when its work tree has changes.
+pub fn git_revision(dir: &Path) -> String {
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .arg("-C")
+            .arg(dir)
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match git(&["rev-parse", "HEAD"]) {
+        Some(rev) => {
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
+            if dirty { format!("{rev}-dirty") } else { rev }
+        }
+        None => "unknown".to_string(),
+    }
+}
+

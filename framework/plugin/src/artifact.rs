@@ -1,0 +1,128 @@
+//! Artifacts: the typed values that pipeline steps produce and consume by reference.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt;
+use wriggler_swimmer::GaitParams;
+
+/// The type of an artifact, as declared by a plugin's input and output slots.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ArtifactType {
+    /// A gait: the 12 parameters of the paper's Eq. 2.
+    Gait,
+    /// Rollouts stored in the lake.
+    Rollouts,
+    /// A dataset on disk.
+    Dataset,
+    /// A trained model checkpoint on disk.
+    Model,
+    /// A generated report (Markdown, figures).
+    Report,
+}
+
+impl fmt::Display for ArtifactType {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            ArtifactType::Gait => "gait",
+            ArtifactType::Rollouts => "rollouts",
+            ArtifactType::Dataset => "dataset",
+            ArtifactType::Model => "model",
+            ArtifactType::Report => "report",
+        })
+    }
+}
+
+/// A rollout stored in the lake (the run that holds it may be an earlier run when it was served from cache).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RolloutRef {
+    /// Rollout id, unique in the lake (derived from its content hash).
+    pub rollout_id: String,
+    /// The run whose partition holds the rollout's files.
+    pub run_id: String,
+    /// `complete`, `failed` or `interrupted`.
+    pub status: String,
+    /// Displacement of the COM over the rollout (m).
+    pub displacement: f64,
+}
+
+/// A value handed from one step to another. Serialisable, so a cached step's outputs can be restored.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum Artifact {
+    /// A gait.
+    Gait {
+        /// The parameters.
+        params: GaitParams,
+        /// Where it came from (free text).
+        label: String,
+    },
+    /// Rollouts in the lake.
+    Rollouts {
+        /// The rollouts, in the order the step ran them.
+        rollouts: Vec<RolloutRef>,
+    },
+    /// A dataset folder with its manifest.
+    Dataset {
+        /// Folder of the dataset.
+        path: String,
+        /// Content hash of the manifest.
+        content_hash: String,
+    },
+    /// A model checkpoint.
+    Model {
+        /// Checkpoint file.
+        path: String,
+        /// Content hash of the checkpoint.
+        content_hash: String,
+    },
+    /// A report file.
+    Report {
+        /// The report's main file.
+        path: String,
+    },
+}
+
+impl Artifact {
+    /// The artifact's type.
+    pub fn ty(&self) -> ArtifactType {
+        match self {
+            Artifact::Gait { .. } => ArtifactType::Gait,
+            Artifact::Rollouts { .. } => ArtifactType::Rollouts,
+            Artifact::Dataset { .. } => ArtifactType::Dataset,
+            Artifact::Model { .. } => ArtifactType::Model,
+            Artifact::Report { .. } => ArtifactType::Report,
+        }
+    }
+}
+
+/// A declared input or output of a plugin.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SlotSpec {
+    /// Slot name, as used in a step's `inputs:` map and in references `step.slot`.
+    pub name: &'static str,
+    /// The artifact type the slot carries.
+    #[serde(rename = "type")]
+    pub ty: ArtifactType,
+    /// Whether a step must connect this input (outputs are always produced).
+    pub required: bool,
+    /// What the slot is.
+    pub description: &'static str,
+}
+
+impl SlotSpec {
+    /// A required slot.
+    pub const fn required(name: &'static str, ty: ArtifactType, description: &'static str) -> Self {
+        Self { name, ty, required: true, description }
+    }
+
+    /// An optional slot.
+    pub const fn optional(name: &'static str, ty: ArtifactType, description: &'static str) -> Self {
+        Self { name, ty, required: false, description }
+    }
+}
+
+/// The artifacts a step receives, by input slot name.
+pub type Inputs = BTreeMap<String, Artifact>;
+/// The artifacts a step produces, by output slot name.
+pub type Outputs = BTreeMap<String, Artifact>;

@@ -1,0 +1,32 @@
+//! The contracts every wriggler plugin is written against.
+//!
+//! - [`PluginKind`]: what a plugin is for (solver, model, optimiser, ...).
+//! - [`Plugin`] and [`SolverPlugin`]: the typed traits a plugin implements; [`register_plugin!`] and
+//!   [`register_solver!`] put it into the global [`Registry`] (via `inventory`) from the plugin's own crate.
+//! - [`Artifact`]: what steps hand to each other (a gait, rollouts in the lake, a dataset, a model, a report).
+//! - [`Solver`]: the step-wise interface shared by every solver (reset, advance under a joint-angle source,
+//!   read state) and [`run_rollout`], the one whole-rollout driver built on it.
+//! - [`StepContext`]: what a running step may touch (the lake, its run, seed, shard, interrupt flag, progress).
+
+mod artifact;
+mod context;
+mod error;
+pub mod hash;
+mod kind;
+mod path;
+mod registry;
+pub mod solver;
+
+pub use artifact::{Artifact, ArtifactType, Inputs, Outputs, RolloutRef, SlotSpec};
+pub use context::{Interrupt, Shard, StepContext};
+pub use error::{ConfigIssue, SolverError, StepError};
+pub use kind::PluginKind;
+pub use path::{ConfigPath, PathSeg};
+pub use registry::{
+    DynPlugin, Plugin, PluginAdapter, Registration, Registry, RegistryError, SolverAdapter,
+    SolverFactory, SolverPlugin,
+};
+pub use solver::{RolloutPlan, Solver, SolverStepConfig, StartPose, run_rollout};
+
+#[doc(hidden)]
+pub use inventory;

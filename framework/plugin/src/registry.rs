@@ -1,0 +1,440 @@
+//! The plugin registry: typed plugin traits, their type-erased form, and the global list that
+//! `inventory` assembles from every linked plugin crate.
+
+use crate::solver::{SolverStepConfig, run_solver_step};
+use crate::{
+    ArtifactType, ConfigIssue, ConfigPath, Inputs, Outputs, PluginKind, SlotSpec, Solver,
+    SolverError, StepContext, StepError,
+};
+use schemars::JsonSchema;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use serde_json::{Value, json};
+use std::collections::{BTreeMap, BTreeSet};
+use std::marker::PhantomData;
+use std::sync::OnceLock;
+
+/// A pipeline step plugin with a typed configuration.
+///
+/// The config type is its own documentation: `deny_unknown_fields`, defaults via `#[serde(default)]`, and doc
+/// comments on every field (they become the descriptions in `wriggler plugins --json`).
+pub trait Plugin: Send + Sync + 'static {
+    /// The step's configuration (the `config:` block of the step).
+    type Config: DeserializeOwned + Serialize + JsonSchema;
+    /// The plugin's kind.
+    const KIND: PluginKind;
+    /// The plugin's name within its kind.
+    const NAME: &'static str;
+    /// One line saying what the plugin does.
+    const DESCRIPTION: &'static str;
+
+    /// Input slots the step may connect.
+    fn inputs() -> Vec<SlotSpec> {
+        Vec::new()
+    }
+
+    /// Output slots the step produces.
+    fn outputs() -> Vec<SlotSpec> {
+        Vec::new()
+    }
+
+    /// Checks that go beyond types (ranges, consistency), before anything runs.
+    fn check(_config: &Self::Config) -> Result<(), ConfigIssue> {
+        Ok(())
+    }
+
+    /// Runs the step.
+    fn run(config: &Self::Config, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError>;
+}
+
+/// A solver plugin: builds a [`Solver`] from its configuration. Registered with [`register_solver!`], it is both
+/// a pipeline step (`solver/NAME`, which runs one rollout of its input gait into the lake) and a component that
+/// optimisers and dataset builders instantiate through [`DynPlugin::solver_factory`].
+pub trait SolverPlugin: Send + Sync + 'static {
+    /// The solver's own configuration (the `solver:` block of a solver step).
+    type Config: DeserializeOwned + Serialize + JsonSchema + Default + Clone;
+    /// The solver's name (the plugin id is `solver/NAME`).
+    const NAME: &'static str;
+    /// One line saying what the solver simulates.
+    const DESCRIPTION: &'static str;
+
+    /// Checks that go beyond types (stability ranges), before anything runs.
+    fn check(_config: &Self::Config) -> Result<(), ConfigIssue> {
+        Ok(())
+    }
+
+    /// Builds a solver, ready for [`Solver::reset`].
+    fn build(config: &Self::Config) -> Result<Box<dyn Solver>, SolverError>;
+}
+
+/// Builds solvers from an untyped solver configuration (the `solver:` block).
+pub trait SolverFactory: Sync {
+    /// Validates a solver configuration and returns it with defaults filled in.
+    fn check_solver_config(&self, config: &Value) -> Result<Value, ConfigIssue>;
+    /// Builds a solver from a configuration.
+    fn build_solver(&self, config: &Value) -> Result<Box<dyn Solver>, StepError>;
+}
+
+/// A plugin with its types erased, as the registry holds it.
+pub trait DynPlugin: Sync {
+    /// The kind.
+    fn kind(&self) -> PluginKind;
+    /// The name within the kind.
+    fn name(&self) -> &'static str;
+    /// One-line description.
+    fn description(&self) -> &'static str;
+    /// JSON Schema of the step configuration.
+    fn config_schema(&self) -> Value;
+    /// Input slots.
+    fn inputs(&self) -> Vec<SlotSpec>;
+    /// Output slots.
+    fn outputs(&self) -> Vec<SlotSpec>;
+    /// Deserialises and checks a step configuration; returns it with every default filled in (what gets hashed
+    /// and stored), or the first problem with its path inside the config.
+    fn check_config(&self, config: &Value) -> Result<Value, ConfigIssue>;
+    /// Runs the step with a configuration previously accepted by [`DynPlugin::check_config`].
+    fn run(&self, config: &Value, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError>;
+    /// For solvers: the factory that builds solver instances.
+    fn solver_factory(&self) -> Option<&dyn SolverFactory> {
+        None
+    }
+
+    /// `kind/name`.
+    fn id(&self) -> String {
+        format!("{}/{}", self.kind(), self.name())
+    }
+}
+
+/// Deserialises a typed configuration, reporting the path of the first bad value.
+fn typed_config<C: DeserializeOwned>(value: &Value) -> Result<C, ConfigIssue> {
+    serde_path_to_error::deserialize(value).map_err(|err| {
+        let path = ConfigPath::from_serde(err.path());
+        ConfigIssue { path, message: err.into_inner().to_string() }
+    })
+}
+
+fn normalised<C: Serialize>(config: &C) -> Value {
+    serde_json::to_value(config).expect("plugin configs serialise to JSON")
+}
+
+fn schema_of<C: JsonSchema>() -> Value {
+    schemars::schema_for!(C).to_value()
+}
+
+/// Type-erases a [`Plugin`]; [`register_plugin!`] registers one.
+pub struct PluginAdapter<P>(PhantomData<fn() -> P>);
+
+impl<P> PluginAdapter<P> {
+    /// The adapter value the registry points at.
+    pub const INSTANCE: Self = Self(PhantomData);
+}
+
+impl<P: Plugin> DynPlugin for PluginAdapter<P> {
+    fn kind(&self) -> PluginKind {
+        P::KIND
+    }
+    fn name(&self) -> &'static str {
+        P::NAME
+    }
+    fn description(&self) -> &'static str {
+        P::DESCRIPTION
+    }
+    fn config_schema(&self) -> Value {
+        schema_of::<P::Config>()
+    }
+    fn inputs(&self) -> Vec<SlotSpec> {
+        P::inputs()
+    }
+    fn outputs(&self) -> Vec<SlotSpec> {
+        P::outputs()
+    }
+    fn check_config(&self, config: &Value) -> Result<Value, ConfigIssue> {
+        let typed: P::Config = typed_config(config)?;
+        P::check(&typed)?;
+        Ok(normalised(&typed))
+    }
+    fn run(&self, config: &Value, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError> {
+        let typed: P::Config = typed_config(config).map_err(StepError::Config)?;
+        P::run(&typed, inputs, ctx)
+    }
+}
+
+/// Type-erases a [`SolverPlugin`]; [`register_solver!`] registers one.
+pub struct SolverAdapter<S>(PhantomData<fn() -> S>);
+
+impl<S> SolverAdapter<S> {
+    /// The adapter value the registry points at.
+    pub const INSTANCE: Self = Self(PhantomData);
+}
+
+impl<S: SolverPlugin> DynPlugin for SolverAdapter<S> {
+    fn kind(&self) -> PluginKind {
+        PluginKind::Solver
+    }
+    fn name(&self) -> &'static str {
+        S::NAME
+    }
+    fn description(&self) -> &'static str {
+        S::DESCRIPTION
+    }
+    fn config_schema(&self) -> Value {
+        schema_of::<SolverStepConfig<S::Config>>()
+    }
+    fn inputs(&self) -> Vec<SlotSpec> {
+        vec![SlotSpec::optional(
+            "gait",
+            ArtifactType::Gait,
+            "the gait to simulate (default: the larva gait)",
+        )]
+    }
+    fn outputs(&self) -> Vec<SlotSpec> {
+        vec![SlotSpec::required("rollouts", ArtifactType::Rollouts, "the rollout, in the lake")]
+    }
+    fn check_config(&self, config: &Value) -> Result<Value, ConfigIssue> {
+        let typed: SolverStepConfig<S::Config> = typed_config(config)?;
+        typed.check()?;
+        S::check(&typed.solver).map_err(|issue| ConfigIssue {
+            path: ConfigPath::root().key("solver").join(&issue.path),
+            message: issue.message,
+        })?;
+        Ok(normalised(&typed))
+    }
+    fn run(&self, config: &Value, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError> {
+        let typed: SolverStepConfig<S::Config> = typed_config(config).map_err(StepError::Config)?;
+        run_solver_step::<S>(&typed, inputs, ctx)
+    }
+    fn solver_factory(&self) -> Option<&dyn SolverFactory> {
+        Some(self)
+    }
+}
+
+impl<S: SolverPlugin> SolverFactory for SolverAdapter<S> {
+    fn check_solver_config(&self, config: &Value) -> Result<Value, ConfigIssue> {
+        let typed: S::Config = typed_config(config)?;
+        S::check(&typed)?;
+        Ok(normalised(&typed))
+    }
+    fn build_solver(&self, config: &Value) -> Result<Box<dyn Solver>, StepError> {
+        let typed: S::Config = typed_config(config).map_err(StepError::Config)?;
+        Ok(S::build(&typed)?)
+    }
+}
+
+/// One plugin submitted to the registry by its crate.
+pub struct Registration {
+    /// The plugin.
+    pub plugin: &'static dyn DynPlugin,
+    /// The crate that registered it (`CARGO_PKG_NAME`), so tests can prove every plugin crate is linked.
+    pub crate_name: &'static str,
+}
+
+inventory::collect!(Registration);
+
+/// Registers a [`Plugin`] from the crate that defines it.
+#[macro_export]
+macro_rules! register_plugin {
+    ($plugin:ty) => {
+        $crate::inventory::submit! {
+            $crate::Registration {
+                plugin: &$crate::PluginAdapter::<$plugin>::INSTANCE,
+                crate_name: env!("CARGO_PKG_NAME"),
+            }
+        }
+    };
+}
+
+/// Registers a [`SolverPlugin`] from the crate that defines it.
+#[macro_export]
+macro_rules! register_solver {
+    ($solver:ty) => {
+        $crate::inventory::submit! {
+            $crate::Registration {
+                plugin: &$crate::SolverAdapter::<$solver>::INSTANCE,
+                crate_name: env!("CARGO_PKG_NAME"),
+            }
+        }
+    };
+}
+
+/// The registry could not be assembled.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum RegistryError {
+    /// Two registrations share a `kind/name`.
+    #[error("plugin {id} is registered twice (by crates {first} and {second})")]
+    Duplicate {
+        /// `kind/name`.
+        id: String,
+        /// The first crate.
+        first: &'static str,
+        /// The second crate.
+        second: &'static str,
+    },
+}
+
+/// Every plugin the binary links, sorted by kind and name.
+pub struct Registry {
+    entries: Vec<&'static Registration>,
+}
+
+impl Registry {
+    /// The registry of every linked plugin crate. Registering a `kind/name` twice is an error, not an
+    /// overwrite.
+    pub fn global() -> Result<&'static Registry, RegistryError> {
+        static GLOBAL: OnceLock<Result<Registry, RegistryError>> = OnceLock::new();
+        GLOBAL
+            .get_or_init(|| Registry::from_registrations(inventory::iter::<Registration>))
+            .as_ref()
+            .map_err(Clone::clone)
+    }
+
+    /// Builds a registry from registrations.
+    pub fn from_registrations(
+        registrations: impl IntoIterator<Item = &'static Registration>,
+    ) -> Result<Self, RegistryError> {
+        let mut by_id: BTreeMap<(PluginKind, &'static str), &'static Registration> = BTreeMap::new();
+        for reg in registrations {
+            let key = (reg.plugin.kind(), reg.plugin.name());
+            if let Some(first) = by_id.insert(key, reg) {
+                return Err(RegistryError::Duplicate {
+                    id: reg.plugin.id(),
+                    first: first.crate_name,
+                    second: reg.crate_name,
+                });
+            }
+        }
+        Ok(Self { entries: by_id.into_values().collect() })
+    }
+
+    /// The plugin `kind/name`, if registered.
+    pub fn get(&self, id: &str) -> Option<&'static dyn DynPlugin> {
+        let (kind, name) = id.split_once('/')?;
+        let kind = PluginKind::parse(kind)?;
+        self.entries
+            .iter()
+            .find(|r| r.plugin.kind() == kind && r.plugin.name() == name)
+            .map(|r| r.plugin)
+    }
+
+    /// Every plugin, sorted by kind and name.
+    pub fn plugins(&self) -> impl Iterator<Item = &'static dyn DynPlugin> + '_ {
+        self.entries.iter().map(|r| r.plugin)
+    }
+
+    /// Every `kind/name`.
+    pub fn ids(&self) -> Vec<String> {
+        self.plugins().map(|p| p.id()).collect()
+    }
+
+    /// The crates that registered plugins.
+    pub fn crates(&self) -> BTreeSet<&'static str> {
+        self.entries.iter().map(|r| r.crate_name).collect()
+    }
+
+    /// The crate that registered `kind/name`.
+    pub fn crate_of(&self, id: &str) -> Option<&'static str> {
+        self.entries.iter().find(|r| r.plugin.id() == id).map(|r| r.crate_name)
+    }
+
+    /// A machine-readable description of every plugin: kind, name, description, slots and config fields
+    /// (name, type, default, description, required) plus the full JSON Schema.
+    pub fn describe(&self) -> Value {
+        Value::Array(
+            self.entries
+                .iter()
+                .map(|r| {
+                    let p = r.plugin;
+                    let schema = p.config_schema();
+                    json!({
+                        "id": p.id(),
+                        "kind": p.kind(),
+                        "name": p.name(),
+                        "description": p.description(),
+                        "crate": r.crate_name,
+                        "inputs": p.inputs(),
+                        "outputs": p.outputs(),
+                        "config": config_fields(&schema, &schema, ""),
+                        "schema": schema,
+                    })
+                })
+                .collect(),
+        )
+    }
+}
+
+/// Flattens a JSON Schema's properties into `{name, type, default, description, required}` rows, descending
+/// into nested objects (`solver.body.length`).
+fn config_fields(root: &Value, schema: &Value, prefix: &str) -> Vec<Value> {
+    let schema = deref(root, schema);
+    let required: BTreeSet<&str> = schema
+        .get("required")
+        .and_then(Value::as_array)
+        .map(|a| a.iter().filter_map(Value::as_str).collect())
+        .unwrap_or_default();
+    let mut rows = Vec::new();
+    let Some(props) = schema.get("properties").and_then(Value::as_object) else {
+        return rows;
+    };
+    for (name, prop) in props {
+        let full = if prefix.is_empty() { name.clone() } else { format!("{prefix}.{name}") };
+        let target = deref(root, prop);
+        let description = prop
+            .get("description")
+            .or_else(|| target.get("description"))
+            .cloned()
+            .unwrap_or(Value::Null);
+        rows.push(json!({
+            "name": full,
+            "type": type_name(root, prop),
+            "default": prop.get("default").cloned().unwrap_or(Value::Null),
+            "required": required.contains(name.as_str()),
+            "description": description,
+        }));
+        if target.get("properties").is_some() {
+            rows.extend(config_fields(root, target, &full));
+        }
+    }
+    rows
+}
+
+fn deref<'a>(root: &'a Value, schema: &'a Value) -> &'a Value {
+    if let Some(r) = schema.get("$ref").and_then(Value::as_str) {
+        let pointer = r.trim_start_matches('#');
+        if let Some(target) = root.pointer(pointer) {
+            return target;
+        }
+    }
+    if let Some(first) = schema.get("allOf").and_then(Value::as_array).and_then(|a| a.first()) {
+        return deref(root, first);
+    }
+    schema
+}
+
+fn type_name(root: &Value, schema: &Value) -> String {
+    if let Some(r) = schema.get("$ref").and_then(Value::as_str) {
+        return r.rsplit('/').next().unwrap_or(r).to_string();
+    }
+    let target = deref(root, schema);
+    if !std::ptr::eq(target, schema) {
+        return type_name(root, target);
+    }
+    if let Some(variants) = schema.get("oneOf").or_else(|| schema.get("anyOf")).and_then(Value::as_array) {
+        let names: Vec<String> = variants.iter().map(|v| type_name(root, v)).collect();
+        return names.join(" | ");
+    }
+    if let Some(values) = schema.get("enum").and_then(Value::as_array) {
+        let names: Vec<String> = values.iter().map(|v| v.to_string()).collect();
+        return names.join(" | ");
+    }
+    match schema.get("type") {
+        Some(Value::String(t)) if t == "array" => {
+            let item = schema.get("items").map(|i| type_name(root, i)).unwrap_or_else(|| "any".into());
+            match (schema.get("minItems"), schema.get("maxItems")) {
+                (Some(min), Some(max)) if min == max => format!("[{item}; {min}]"),
+                _ => format!("[{item}]"),
+            }
+        }
+        Some(Value::String(t)) => t.clone(),
+        Some(Value::Array(ts)) => ts.iter().filter_map(Value::as_str).collect::<Vec<_>>().join(" | "),
+        _ => "any".to_string(),
+    }
+}

@@ -1,0 +1,268 @@
+//! The solver interface shared by every solver, the whole-rollout driver built on it, and the generic
+//! pipeline step that runs one rollout of a gait into the lake.
+
+use crate::hash::content_hash;
+use crate::{Artifact, ConfigIssue, Inputs, Outputs, RolloutRef, SolverError, SolverPlugin, StepContext, StepError};
+use indicatif::{ProgressBar, ProgressStyle};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::time::Instant;
+use wriggler_lake::{Frame, FrameSink, RolloutMeta, RolloutStatus, RolloutSummary, RolloutWriter};
+use wriggler_swimmer::{Gait, GaitParams, Kinematics, RigidState, check_gait};
+
+/// Where and how a rollout starts: the swimmer at rest, straight-ish in the gait's t = 0 shape.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct StartPose {
+    /// COM x position (m).
+    pub x: f64,
+    /// COM y position (m).
+    pub y: f64,
+    /// Heading: the direction the head points (rad, 0 = +x).
+    pub heading: f64,
+}
+
+impl Default for StartPose {
+    fn default() -> Self {
+        Self { x: 0.0, y: 0.0, heading: 0.0 }
+    }
+}
+
+/// The configuration of a solver used as a pipeline step: how long to simulate, from where, and the solver's
+/// own settings under `solver:`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+#[serde(bound(serialize = "C: Serialize", deserialize = "C: Deserialize<'de> + Default"))]
+#[schemars(bound = "C: JsonSchema + Default + Serialize")]
+pub struct SolverStepConfig<C> {
+    /// Duration of the rollout in swimming cycles (periods of the gait). Default 2.
+    pub cycles: f64,
+    /// Initial pose of the swimmer.
+    pub start: StartPose,
+    /// The solver's own settings.
+    pub solver: C,
+}
+
+impl<C: Default> Default for SolverStepConfig<C> {
+    fn default() -> Self {
+        Self { cycles: 2.0, start: StartPose::default(), solver: C::default() }
+    }
+}
+
+impl<C> SolverStepConfig<C> {
+    /// Range checks of the rollout settings.
+    pub fn check(&self) -> Result<(), ConfigIssue> {
+        if !(self.cycles.is_finite() && self.cycles > 0.0 && self.cycles <= 10_000.0) {
+            return Err(ConfigIssue::at("cycles", format!("must be in (0, 10000], got {}", self.cycles)));
+        }
+        for (name, v) in [("start.x", self.start.x), ("start.y", self.start.y), ("start.heading", self.start.heading)] {
+            if !v.is_finite() {
+                return Err(ConfigIssue::at(name, "must be finite"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The rollout plan these settings describe.
+    pub fn plan(&self) -> RolloutPlan {
+        RolloutPlan { cycles: self.cycles, start: self.start.clone() }
+    }
+}
+
+/// How long to run a rollout and from where.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RolloutPlan {
+    /// Duration in periods of the gait.
+    pub cycles: f64,
+    /// Initial pose.
+    pub start: StartPose,
+}
+
+/// A swimmer simulation, advanced step by step.
+///
+/// The joint angles come from a [`Gait`] passed to every call, so a controller (an RL policy adding residuals
+/// per control interval) drives the solver by updating its gait between calls to [`Solver::advance`]; a whole
+/// rollout of a parametric gait is [`run_rollout`].
+pub trait Solver: Send {
+    /// The plugin id (`solver/NAME`).
+    fn name(&self) -> &str;
+    /// The body the solver simulates.
+    fn kinematics(&self) -> &Kinematics;
+    /// Puts the swimmer at rest at `start` in the shape of `gait` at t = 0 and the clock at 0.
+    fn reset(&mut self, gait: &dyn Gait, start: &StartPose) -> Result<(), SolverError>;
+    /// Advances the simulation by `duration` seconds (rounded to whole solver time steps) with joint angles
+    /// from `gait`, recording frames into `sink` at the solver's recording interval.
+    fn advance(&mut self, gait: &dyn Gait, duration: f64, sink: &mut dyn FrameSink) -> Result<(), SolverError>;
+    /// Simulated time (s).
+    fn time(&self) -> f64;
+    /// The rigid-body state of the swimmer now.
+    fn state(&self) -> &RigidState;
+    /// The current instant as a lake frame (outline, forces, state).
+    fn frame(&self) -> Frame;
+}
+
+/// How a rollout ended.
+#[derive(Debug)]
+pub enum RolloutEnd {
+    /// Ran the whole plan.
+    Complete,
+    /// The solver stopped with an error.
+    Failed(SolverError),
+    /// The interrupt flag was raised.
+    Interrupted,
+}
+
+/// Chunks per cycle at which the driver polls the interrupt flag and moves the progress bar.
+const CHUNKS_PER_CYCLE: f64 = 20.0;
+
+/// Runs a whole rollout: checks that the gait's outline never self-intersects over a period, resets the solver,
+/// records the initial frame, then advances in chunks, polling `interrupt` between them.
+pub fn run_rollout(
+    solver: &mut dyn Solver,
+    gait: &dyn Gait,
+    plan: &RolloutPlan,
+    sink: &mut dyn FrameSink,
+    interrupt: &crate::Interrupt,
+    progress: &ProgressBar,
+) -> RolloutEnd {
+    if let Err(err) = check_gait(solver.kinematics(), gait, 64) {
+        return RolloutEnd::Failed(err.into());
+    }
+    if let Err(err) = solver.reset(gait, &plan.start) {
+        return RolloutEnd::Failed(err);
+    }
+    if let Err(err) = sink.record(&solver.frame()) {
+        return RolloutEnd::Failed(err.into());
+    }
+    let period = gait.period();
+    let chunks = (plan.cycles * CHUNKS_PER_CYCLE).ceil().max(1.0) as u64;
+    let end_time = plan.cycles * period;
+    progress.set_length(chunks);
+    for chunk in 1..=chunks {
+        if interrupt.is_raised() {
+            return RolloutEnd::Interrupted;
+        }
+        let target = end_time * chunk as f64 / chunks as f64;
+        if let Err(err) = solver.advance(gait, target - solver.time(), sink) {
+            return RolloutEnd::Failed(err);
+        }
+        progress.set_position(chunk);
+    }
+    RolloutEnd::Complete
+}
+
+/// The cached record of a complete rollout, keyed by the rollout's content hash.
+#[derive(Serialize, Deserialize)]
+struct CachedRollout {
+    rollout: RolloutRef,
+}
+
+/// The pipeline step of a solver plugin: one rollout of the input gait (default: the larva gait) into the lake,
+/// reused from the lake when an identical complete rollout exists (unless `--force`).
+pub(crate) fn run_solver_step<S: SolverPlugin>(
+    config: &SolverStepConfig<S::Config>,
+    inputs: &Inputs,
+    ctx: &mut StepContext<'_>,
+) -> Result<Outputs, StepError> {
+    let gait = match inputs.get("gait") {
+        None => GaitParams::larva_default(),
+        Some(Artifact::Gait { params, .. }) => params.clone(),
+        Some(other) => {
+            return Err(StepError::Input {
+                slot: "gait".into(),
+                message: format!("expected a gait, got {}", other.ty()),
+            });
+        }
+    };
+    gait.validate().map_err(|e| StepError::Input { slot: "gait".into(), message: e.to_string() })?;
+    let solver_id = format!("solver/{}", S::NAME);
+    let identity = json!({
+        "solver": solver_id,
+        "config": config.solver,
+        "gait": gait,
+        "cycles": config.cycles,
+        "start": config.start,
+    });
+    let hash = content_hash(&identity);
+    let cache_path = ctx.lake.cache_path("rollouts", &hash);
+    if !ctx.force
+        && let Some(cached) = wriggler_lake::Lake::read_json::<CachedRollout>(&cache_path)?
+    {
+        return Ok(rollouts_output(cached.rollout));
+    }
+
+    let rollout_id = unique_rollout_id(ctx.lake, &format!("r{}", &hash[..16]));
+    let mut solver = S::build(&config.solver)?;
+    let meta = RolloutMeta {
+        run_id: ctx.run_id.to_string(),
+        shard: ctx.shard.index,
+        rollout_id: rollout_id.clone(),
+        step_id: ctx.step_id.to_string(),
+        solver: solver_id,
+        config_hash: hash.clone(),
+        gait: gait.to_vector(),
+        cycles: config.cycles,
+        started_at: chrono::Utc::now(),
+    };
+    let mut writer = RolloutWriter::create(ctx.lake, meta)?;
+    let bar = ctx.progress.add(ProgressBar::new(1));
+    bar.set_style(
+        ProgressStyle::with_template("{prefix:>12} [{bar:30}] {percent:>3}% {elapsed_precise} eta {eta}")
+            .expect("valid progress template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("{} {}", ctx.step_id, S::NAME));
+    let started = Instant::now();
+    let end = run_rollout(solver.as_mut(), &gait, &config.plan(), &mut writer, ctx.interrupt, &bar);
+    bar.finish_and_clear();
+    let wall = started.elapsed().as_secs_f64();
+    let (status, failure) = match end {
+        RolloutEnd::Complete => (RolloutStatus::Complete, None),
+        RolloutEnd::Failed(err) => (RolloutStatus::Failed(err.to_string()), Some(StepError::RolloutFailed { rollout_id, source: err })),
+        RolloutEnd::Interrupted => (RolloutStatus::Interrupted("interrupted by the user".into()), Some(StepError::Interrupted)),
+    };
+    let summary = writer.finish(status, wall)?;
+    if let Some(err) = failure {
+        return Err(err);
+    }
+    let rollout = rollout_ref(&summary);
+    wriggler_lake::Lake::write_json_atomic(&cache_path, &CachedRollout { rollout: rollout.clone() })?;
+    Ok(rollouts_output(rollout))
+}
+
+/// A rollout id not yet used anywhere in the lake: `base`, or `base-2`, `base-3`, ... when an identical
+/// rollout was recorded before (a forced recomputation, or a retry after a failed or interrupted attempt).
+fn unique_rollout_id(lake: &wriggler_lake::Lake, base: &str) -> String {
+    let mcap_root = lake.root().join("mcap");
+    let taken: Vec<String> = std::fs::read_dir(&mcap_root)
+        .into_iter()
+        .flatten()
+        .filter_map(Result::ok)
+        .flat_map(|run| std::fs::read_dir(run.path()).into_iter().flatten().filter_map(Result::ok))
+        .filter_map(|f| f.file_name().to_str().and_then(|n| n.split('.').next()).map(str::to_string))
+        .filter(|stem| stem.starts_with(base))
+        .collect();
+    let mut id = base.to_string();
+    let mut n = 1;
+    while taken.contains(&id) {
+        n += 1;
+        id = format!("{base}-{n}");
+    }
+    id
+}
+
+fn rollout_ref(summary: &RolloutSummary) -> RolloutRef {
+    RolloutRef {
+        rollout_id: summary.rollout_id.clone(),
+        run_id: summary.run_id.clone(),
+        status: summary.status.clone(),
+        displacement: summary.displacement,
+    }
+}
+
+fn rollouts_output(rollout: RolloutRef) -> Outputs {
+    let mut out = Outputs::new();
+    out.insert("rollouts".into(), Artifact::Rollouts { rollouts: vec![rollout] });
+    out
+}

@@ -1,0 +1,136 @@
+//! `cargo wriggler ...`: installs libtorch on first use, then runs the wriggler binary or the test suite.
+//!
+//! libtorch comes from PyPI's `torch==2.11.0` wheel (the version `tch 0.24` is built for), installed into a
+//! virtual environment in a per-user cache folder keyed by the torch version (`$WRIGGLER_CACHE`, else
+//! `$XDG_CACHE_HOME/wriggler`, else `~/.cache/wriggler`), so every clone and CI run on the machine shares
+//! one install. The repository's `.wriggler/libtorch` link points at it; `.cargo/config.toml` hands that
+//! path to `torch-sys` as `LIBTORCH`, so plain `cargo build` works once this has run.
+//!
+//! - `cargo wriggler test [ARGS]`: the whole test suite (`cargo test --workspace`).
+//! - `cargo wriggler lint`: `cargo fmt --check` and `cargo clippy -D warnings` over the workspace.
+//! - `cargo wriggler ARGS`: `wriggler ARGS`, built in release mode.
+
+use std::env;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+
+const TORCH_VERSION: &str = "2.11.0";
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(code) => code,
+        Err(message) => {
+            eprintln!("wriggler-setup: {message}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run() -> Result<ExitCode, String> {
+    let args: Vec<String> = env::args().skip(1).collect();
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let repo = repo.canonicalize().map_err(|e| format!("cannot find the repository at {}: {e}", repo.display()))?;
+    let torch = ensure_libtorch()?;
+    link_libtorch(&repo, &torch)?;
+
+    let cargo = env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let lib = torch.join("lib");
+    let ld_path = match env::var("LD_LIBRARY_PATH") {
+        Ok(old) if !old.is_empty() => format!("{}:{old}", lib.display()),
+        _ => lib.display().to_string(),
+    };
+    let cargo_cmd = |cargo_args: &[&str], extra: &[String]| {
+        let mut cmd = Command::new(&cargo);
+        cmd.current_dir(&repo)
+            .args(cargo_args)
+            .args(extra)
+            .env("LIBTORCH", &torch)
+            .env("LD_LIBRARY_PATH", &ld_path);
+        cmd
+    };
+    let status = |mut cmd: Command| -> Result<bool, String> {
+        cmd.status().map(|s| s.success()).map_err(|e| format!("cannot run cargo: {e}"))
+    };
+    let ok = match args.first().map(String::as_str) {
+        Some("test") => status(cargo_cmd(&["test", "--workspace"], &args[1..]))?,
+        Some("lint") => {
+            status(cargo_cmd(&["fmt", "--all", "--check"], &[]))?
+                && status(cargo_cmd(&["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"], &[]))?
+        }
+        _ => {
+            // The user's paths are relative to where they typed the command, not the repository.
+            let mut cmd = cargo_cmd(&["run", "--quiet", "--release", "--package", "wriggler-cli", "--manifest-path"], &[]);
+            cmd.arg(repo.join("Cargo.toml")).arg("--").args(&args);
+            cmd.current_dir(env::current_dir().map_err(|e| format!("no current directory: {e}"))?);
+            status(cmd)?
+        }
+    };
+    Ok(if ok { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}
+
+fn cache_root() -> Result<PathBuf, String> {
+    if let Ok(dir) = env::var("WRIGGLER_CACHE") {
+        return Ok(PathBuf::from(dir));
+    }
+    if let Ok(dir) = env::var("XDG_CACHE_HOME") {
+        return Ok(PathBuf::from(dir).join("wriggler"));
+    }
+    let home = env::var("HOME").map_err(|_| "HOME is not set; set WRIGGLER_CACHE to a cache folder".to_string())?;
+    Ok(PathBuf::from(home).join(".cache/wriggler"))
+}
+
+/// The `torch` package folder (with `include/` and `lib/`), installing it if needed.
+fn ensure_libtorch() -> Result<PathBuf, String> {
+    let venv = cache_root()?.join(format!("torch-{TORCH_VERSION}"));
+    let marker = venv.join(".wriggler-complete");
+    if !marker.exists() {
+        eprintln!(
+            "wriggler-setup: installing libtorch (PyPI torch=={TORCH_VERSION}, about 4.6 GB) into {} -- first use only",
+            venv.display()
+        );
+        let python = ["python3", "python"]
+            .into_iter()
+            .find(|p| Command::new(p).arg("--version").output().is_ok_and(|o| o.status.success()))
+            .ok_or("python3 is needed to install libtorch from PyPI, and none was found")?;
+        if !venv.join("bin/pip").exists() {
+            run_checked(Command::new(python).args(["-m", "venv"]).arg(&venv), "create the virtual environment")?;
+        }
+        run_checked(
+            Command::new(venv.join("bin/pip"))
+                .args(["install", "--disable-pip-version-check", "--progress-bar", "off"])
+                .arg(format!("torch=={TORCH_VERSION}")),
+            "install torch from PyPI",
+        )?;
+    }
+    let torch = find_torch(&venv).ok_or_else(|| {
+        format!("torch {TORCH_VERSION} is not in {}: delete that folder and run again", venv.display())
+    })?;
+    if !marker.exists() {
+        std::fs::write(&marker, TORCH_VERSION).map_err(|e| format!("cannot write {}: {e}", marker.display()))?;
+    }
+    Ok(torch)
+}
+
+fn find_torch(venv: &Path) -> Option<PathBuf> {
+    let lib = std::fs::read_dir(venv.join("lib")).ok()?;
+    lib.filter_map(Result::ok)
+        .map(|e| e.path().join("site-packages/torch"))
+        .find(|t| t.join("lib/libtorch_cpu.so").exists() && t.join("include").exists())
+}
+
+fn run_checked(cmd: &mut Command, what: &str) -> Result<(), String> {
+    let status = cmd.status().map_err(|e| format!("cannot {what}: {e}"))?;
+    if status.success() { Ok(()) } else { Err(format!("could not {what} ({status})")) }
+}
+
+/// Points `<repo>/.wriggler/libtorch` at the installed torch package.
+fn link_libtorch(repo: &Path, torch: &Path) -> Result<(), String> {
+    let dir = repo.join(".wriggler");
+    let link = dir.join("libtorch");
+    if std::fs::read_link(&link).is_ok_and(|target| target == torch) {
+        return Ok(());
+    }
+    std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let _ = std::fs::remove_file(&link);
+    std::os::unix::fs::symlink(torch, &link).map_err(|e| format!("cannot link {}: {e}", link.display()))
+}

@@ -1,0 +1,19 @@
+//! Links every plugin crate into the binary. `inventory` only sees plugins whose crate is linked, and a crate
+//! the binary never references can be dropped silently; this crate references each one, and
+//! [`PLUGIN_CRATES`] lets a test prove that each of them registered its plugins.
+
+pub use wriggler_analysis as analysis;
+pub use wriggler_gait as gait;
+pub use wriggler_solver_kinematic as kinematic;
+
+/// Every crate that registers plugins.
+pub const PLUGIN_CRATES: &[&str] = &["wriggler-gait", "wriggler-solver-kinematic", "wriggler-analysis"];
+
+/// Forces the linker to keep every plugin crate: call it once before reading the registry.
+pub fn link_all() {
+    std::hint::black_box((
+        std::any::type_name::<gait::Parametric>(),
+        std::any::type_name::<kinematic::KinematicPlugin>(),
+        std::any::type_name::<analysis::Summary>(),
+    ));
+}

@@ -1,0 +1,146 @@
+//! Every pipeline under `pipelines/` is valid; every `tests/fixtures/invalid-*.yaml` is rejected with a
+//! message naming the file, the line and column, and the problem.
+
+use std::path::{Path, PathBuf};
+use wriggler_pipeline::{LoadOptions, PipelineError, load};
+use wriggler_plugin::Registry;
+
+fn registry() -> &'static Registry {
+    wriggler_plugins::link_all();
+    Registry::global().unwrap()
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn yaml_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            yaml_files(&path, out);
+        } else if path.extension().is_some_and(|e| e == "yaml" || e == "yml") {
+            out.push(path);
+        }
+    }
+}
+
+#[test]
+fn every_pipeline_in_the_repository_is_valid() {
+    let mut files = Vec::new();
+    yaml_files(&root().join("pipelines"), &mut files);
+    assert!(!files.is_empty());
+    for file in files {
+        let runs = load(&file, registry(), &LoadOptions { overrides: vec![], multirun: true })
+            .unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        assert!(!runs.is_empty());
+    }
+}
+
+fn invalid(name: &str, overrides: &[&str]) -> String {
+    let file = root().join("tests/fixtures").join(name);
+    let options = LoadOptions { overrides: overrides.iter().map(|s| s.to_string()).collect(), multirun: false };
+    match load(&file, registry(), &options) {
+        Err(err @ PipelineError::Invalid(_)) => err.to_string(),
+        Err(other) => panic!("{name}: expected an invalid-pipeline error, got {other}"),
+        Ok(_) => panic!("{name} was accepted"),
+    }
+}
+
+#[test]
+fn unknown_plugin_suggests_the_nearest_name() {
+    let msg = invalid("invalid-unknown-plugin.yaml", &[]);
+    assert!(msg.contains("invalid-unknown-plugin.yaml:3:11"), "{msg}");
+    assert!(msg.contains("unknown plugin `solver/kinematc`; did you mean `solver/kinematic`?"), "{msg}");
+}
+
+#[test]
+fn unknown_field_points_at_its_key() {
+    let msg = invalid("invalid-unknown-field.yaml", &[]);
+    assert!(msg.contains("invalid-unknown-field.yaml:6:7"), "{msg}");
+    assert!(msg.contains("unknown field `cyclez`"), "{msg}");
+}
+
+#[test]
+fn wrong_type_points_at_the_value() {
+    let msg = invalid("invalid-wrong-type.yaml", &[]);
+    assert!(msg.contains("invalid-wrong-type.yaml:6:26"), "{msg}");
+    assert!(msg.contains("steps.sim.config.solver.steps_per_cycle"), "{msg}");
+}
+
+#[test]
+fn dangling_reference_is_reported_with_a_suggestion() {
+    let msg = invalid("invalid-dangling-reference.yaml", &[]);
+    assert!(msg.contains(":7:13"), "{msg}");
+    assert!(msg.contains("no step `gaitt`; did you mean `gait`?"), "{msg}");
+}
+
+#[test]
+fn cycles_are_reported() {
+    let msg = invalid("invalid-cycle.yaml", &[]);
+    assert!(msg.contains("cycle"), "{msg}");
+    // c takes a gait from a's report: a type mismatch is reported as well, all at once.
+    assert!(msg.contains("input `gait` takes a gait, but `a.report` is a report") || msg.contains("has no input"), "{msg}");
+}
+
+#[test]
+fn missing_required_input_is_reported() {
+    let msg = invalid("invalid-missing-input.yaml", &[]);
+    assert!(msg.contains("required input `rollouts`"), "{msg}");
+    assert!(msg.contains("invalid-missing-input.yaml:2:3"), "{msg}");
+}
+
+#[test]
+fn malformed_yaml_is_reported_with_its_place() {
+    let msg = invalid("invalid-malformed.yaml", &[]);
+    assert!(msg.contains("invalid-malformed.yaml:4:"), "{msg}");
+    assert!(msg.contains("malformed YAML"), "{msg}");
+}
+
+#[test]
+fn out_of_range_values_are_reported() {
+    let msg = invalid("invalid-range.yaml", &[]);
+    assert!(msg.contains("steps.sim.config.cycles"), "{msg}");
+    assert!(msg.contains("must be in (0, 10000]"), "{msg}");
+}
+
+#[test]
+fn unknown_top_level_key_is_reported() {
+    let msg = invalid("invalid-top-level.yaml", &[]);
+    assert!(msg.contains("unknown field `stepz`"), "{msg}");
+    assert!(msg.contains(":1:1"), "{msg}");
+}
+
+#[test]
+fn bad_override_names_the_override() {
+    let quickstart = root().join("pipelines/quickstart.yaml");
+    let options = LoadOptions { overrides: vec!["sim.cyclez=3".into()], multirun: false };
+    let msg = load(&quickstart, registry(), &options).unwrap_err().to_string();
+    assert!(msg.contains("override `-s sim.cyclez=3`"), "{msg}");
+    assert!(msg.contains("unknown field `cyclez`"), "{msg}");
+}
+
+#[test]
+fn a_sweep_needs_multirun_and_expands_to_the_product() {
+    let quickstart = root().join("pipelines/quickstart.yaml");
+    let sweep = vec!["sim.cycles=1,2,3".to_string(), "gait.omega=range(20,40,10)".to_string()];
+    let err = load(&quickstart, registry(), &LoadOptions { overrides: sweep.clone(), multirun: false }).unwrap_err();
+    assert!(err.to_string().contains("expands to 6 runs"), "{err}");
+    let runs = load(&quickstart, registry(), &LoadOptions { overrides: sweep, multirun: true }).unwrap();
+    assert_eq!(runs.len(), 6);
+    let ids: std::collections::BTreeSet<_> = runs.iter().map(|r| r.run_id.clone()).collect();
+    assert_eq!(ids.len(), 6, "each combination is its own run");
+    assert_eq!(runs[1].assignments[0].1, serde_json::json!(1));
+    assert_eq!(runs[1].assignments[1].1, serde_json::json!(30));
+}
+
+#[test]
+fn identical_configs_hash_identically_and_defaults_count() {
+    let quickstart = root().join("pipelines/quickstart.yaml");
+    let a = load(&quickstart, registry(), &LoadOptions::default()).unwrap();
+    // Setting a value to its default changes nothing: the hash is over the defaulted config.
+    let b = load(&quickstart, registry(), &LoadOptions { overrides: vec!["sim.solver.body.segments=12".into()], multirun: false }).unwrap();
+    let c = load(&quickstart, registry(), &LoadOptions { overrides: vec!["sim.solver.body.segments=10".into()], multirun: false }).unwrap();
+    assert_eq!(a[0].config_hash, b[0].config_hash);
+    assert_ne!(a[0].config_hash, c[0].config_hash);
+}

@@ -1,0 +1,190 @@
+//! Runs through the lake, read back by independent readers: the `mcap` crate's reader (every message decoded),
+//! polars over the Parquet tables, and the `parquet` crate for file metadata. Also caching, `--force`,
+//! interrupted runs resuming, and failed rollouts kept as failed.
+
+use foxglove::Decode;
+use polars::prelude::*;
+use std::path::{Path, PathBuf};
+use wriggler_lake::Lake;
+use wriggler_lake::query::sql;
+use wriggler_pipeline::{LoadOptions, PipelineError, ResolvedRun, RunOptions, StepOutcome, load, run};
+use wriggler_plugin::{Artifact, Registry, StepError};
+
+fn registry() -> &'static Registry {
+    wriggler_plugins::link_all();
+    Registry::global().unwrap()
+}
+
+fn quickstart(overrides: &[&str]) -> ResolvedRun {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/quickstart.yaml");
+    let options = LoadOptions { overrides: overrides.iter().map(|s| s.to_string()).collect(), multirun: false };
+    load(&file, registry(), &options).unwrap().remove(0)
+}
+
+fn quiet() -> RunOptions {
+    RunOptions { quiet: true, ..RunOptions::default() }
+}
+
+fn rollout_of(outcome: &wriggler_pipeline::RunOutcome) -> String {
+    match &outcome.outputs["sim"]["rollouts"] {
+        Artifact::Rollouts { rollouts } => rollouts[0].rollout_id.clone(),
+        other => panic!("{other:?}"),
+    }
+}
+
+fn mcap_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let p = entry.unwrap().path();
+        if p.is_dir() {
+            out.extend(mcap_files(&p));
+        } else if p.extension().is_some_and(|e| e == "mcap") {
+            out.push(p);
+        }
+    }
+    out
+}
+
+#[test]
+fn quickstart_writes_mcap_and_parquet_that_independent_readers_decode() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path().join("lake")).unwrap();
+    let resolved = quickstart(&[]);
+    let outcome = run(&resolved, &lake, registry(), &quiet()).unwrap();
+    assert_eq!(outcome.steps.len(), 3);
+    let rollout = rollout_of(&outcome);
+
+    // MCAP: every message on every channel decodes.
+    let files = mcap_files(&lake.root().join("mcap"));
+    assert_eq!(files.len(), 1);
+    let bytes = std::fs::read(&files[0]).unwrap();
+    let mut counts = std::collections::BTreeMap::new();
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        let topic = message.channel.topic.clone();
+        match message.channel.message_encoding.as_str() {
+            "json" => {
+                let value: serde_json::Value = serde_json::from_slice(&message.data).unwrap();
+                if topic == "/swimmer/surface" {
+                    assert_eq!(value["points"].as_array().unwrap().len(), 400);
+                    assert_eq!(value["forces"].as_array().unwrap().len(), 400);
+                }
+            }
+            "protobuf" => {
+                let scene = foxglove::schemas::SceneUpdate::decode(&message.data[..]).unwrap();
+                assert_eq!(scene.entities.len(), 1);
+                assert_eq!(scene.entities[0].lines[0].points.len(), 400);
+            }
+            other => panic!("unexpected encoding {other} on {topic}"),
+        }
+        *counts.entry(topic).or_insert(0usize) += 1;
+    }
+    // 2 cycles at 50 frames per cycle, plus the initial frame, on each of the four channels.
+    for topic in ["/swimmer/state", "/swimmer/joints", "/swimmer/surface", "/swimmer/scene"] {
+        assert_eq!(counts.get(topic), Some(&101), "{topic}: {counts:?}");
+    }
+
+    // Parquet through polars SQL.
+    let rollouts = sql(&lake, "SELECT run, rollout_id, status, frames, displacement, p12 FROM rollouts").unwrap();
+    assert_eq!(rollouts.height(), 1);
+    let status = rollouts.column("status").unwrap().str().unwrap().get(0).unwrap().to_string();
+    assert_eq!(status, "complete");
+    assert_eq!(rollouts.column("run").unwrap().str().unwrap().get(0).unwrap(), outcome.run_id);
+    assert_eq!(rollouts.column("frames").unwrap().cast(&DataType::UInt64).unwrap().u64().unwrap().get(0), Some(101));
+    let omega = rollouts.column("p12").unwrap().f64().unwrap().get(0).unwrap();
+    assert!((omega - wriggler_swimmer::GaitParams::larva_default().omega).abs() < 1e-12);
+    // In vacuum the COM does not move.
+    let displacement = rollouts.column("displacement").unwrap().f64().unwrap().get(0).unwrap();
+    assert!(displacement.abs() < 1e-12, "displacement {displacement}");
+    let frames = sql(&lake, &format!("SELECT time FROM frames WHERE rollout_id = '{rollout}' ORDER BY time")).unwrap();
+    assert_eq!(frames.height(), 101);
+    let runs = sql(&lake, "SELECT run, status, config_hash FROM runs").unwrap();
+    assert_eq!(runs.height(), 1);
+    assert_eq!(runs.column("config_hash").unwrap().str().unwrap().get(0).unwrap(), resolved.config_hash);
+    let steps = sql(&lake, "SELECT step_id, status FROM steps ORDER BY step_id").unwrap();
+    assert_eq!(steps.height(), 3);
+
+    // The config hash sits in every Parquet file's metadata (read with the parquet crate).
+    let run_table = lake.table_dir("runs", &outcome.run_id, 0).join("attempt-1.parquet");
+    let reader = parquet::file::serialized_reader::SerializedFileReader::new(std::fs::File::open(&run_table).unwrap()).unwrap();
+    use parquet::file::reader::FileReader;
+    let kv = reader.metadata().file_metadata().key_value_metadata().unwrap();
+    assert!(kv.iter().any(|k| k.key == "wriggler.config_hash" && k.value.as_deref() == Some(resolved.config_hash.as_str())));
+
+    // The resolved config, git revision, seeds and timestamps are stored with the run.
+    let record: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(lake.run_dir(&outcome.run_id).join("run.json")).unwrap()).unwrap();
+    assert_eq!(record["config_hash"], resolved.config_hash.as_str());
+    assert!(record["git_revision"].as_str().is_some());
+    assert!(record["seeds"]["sim"].as_u64().is_some());
+    assert!(record["attempts"][0]["finished_at"].as_str().is_some());
+}
+
+#[test]
+fn identical_rerun_is_served_from_cache_and_force_starts_a_new_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path()).unwrap();
+    let resolved = quickstart(&["sim.cycles=1"]);
+    let first = run(&resolved, &lake, registry(), &quiet()).unwrap();
+    assert!(first.steps.iter().all(|(_, o)| *o == StepOutcome::Ran));
+    let again = run(&resolved, &lake, registry(), &quiet()).unwrap();
+    assert!(again.served_from_cache);
+    assert_eq!(again.run_id, first.run_id);
+    assert_eq!(rollout_of(&again), rollout_of(&first));
+
+    // A different pipeline (another seed) with the same gait and sim steps reuses them step by step.
+    let other = quickstart(&["sim.cycles=1", "seed=5", "steps.summary.config.print=false"]);
+    assert_ne!(other.run_id, first.run_id);
+
+    let forced = run(&resolved, &lake, registry(), &RunOptions { force: true, ..quiet() }).unwrap();
+    assert_eq!(forced.run_id, format!("{}-2", first.run_id));
+    assert!(forced.steps.iter().all(|(_, o)| *o == StepOutcome::Ran));
+    // Nothing was overwritten: both runs' rollouts are in the lake.
+    let rows = sql(&lake, "SELECT run FROM rollouts").unwrap();
+    assert_eq!(rows.height(), 2);
+}
+
+#[test]
+fn an_interrupted_run_resumes_where_it_stopped() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path()).unwrap();
+    let resolved = quickstart(&["sim.cycles=1"]);
+    let interrupted = RunOptions { quiet: true, ..RunOptions::default() };
+    interrupted.interrupt.raise();
+    match run(&resolved, &lake, registry(), &interrupted) {
+        Err(PipelineError::StepFailed { source: StepError::Interrupted, step, .. }) => assert_eq!(step, "gait"),
+        other => panic!("expected an interrupted run, got {other:?}"),
+    }
+    let record: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(lake.run_dir(&resolved.run_id).join("run.json")).unwrap()).unwrap();
+    assert_eq!(record["status"], "interrupted");
+
+    let resumed = run(&resolved, &lake, registry(), &quiet()).unwrap();
+    assert_eq!(resumed.run_id, resolved.run_id);
+    assert!(!resumed.served_from_cache);
+    let record: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(lake.run_dir(&resolved.run_id).join("run.json")).unwrap()).unwrap();
+    assert_eq!(record["status"], "complete");
+    assert_eq!(record["attempts"].as_array().unwrap().len(), 2);
+    let runs = sql(&lake, "SELECT status FROM runs ORDER BY attempt").unwrap();
+    let status = runs.column("status").unwrap().str().unwrap().clone();
+    let statuses: Vec<_> = (0..status.len()).filter_map(|i| status.get(i)).collect();
+    assert_eq!(statuses, vec!["interrupted", "complete"]);
+}
+
+#[test]
+fn a_failing_rollout_is_recorded_as_failed_with_its_reason() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path()).unwrap();
+    // Ten times the larva's amplitude curls the body through itself.
+    let resolved = quickstart(&["gait.amplitude=[0, 0, 22.5, -15, 0, 0]", "sim.cycles=1"]);
+    let err = run(&resolved, &lake, registry(), &quiet()).unwrap_err();
+    assert!(err.to_string().contains("step `sim` failed"), "{err}");
+    let rows = sql(&lake, "SELECT status, reason FROM rollouts").unwrap();
+    assert_eq!(rows.height(), 1);
+    assert_eq!(rows.column("status").unwrap().str().unwrap().get(0), Some("failed"));
+    let reason = rows.column("reason").unwrap().str().unwrap().get(0).unwrap().to_string();
+    assert!(reason.contains("self-intersect"), "{reason}");
+    let steps = sql(&lake, "SELECT step_id, status FROM steps WHERE status = 'failed'").unwrap();
+    assert_eq!(steps.height(), 1);
+}
