@@ -31,15 +31,25 @@ fn every_pipeline_in_the_repository_is_valid() {
     yaml_files(&root().join("pipelines"), &mut files);
     assert!(!files.is_empty());
     for file in files {
-        let runs = load(&file, registry(), &LoadOptions { overrides: vec![], multirun: true })
-            .unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        let runs = load(
+            &file,
+            registry(),
+            &LoadOptions {
+                overrides: vec![],
+                multirun: true,
+            },
+        )
+        .unwrap_or_else(|e| panic!("{}: {e}", file.display()));
         assert!(!runs.is_empty());
     }
 }
 
 fn invalid(name: &str, overrides: &[&str]) -> String {
     let file = root().join("tests/fixtures").join(name);
-    let options = LoadOptions { overrides: overrides.iter().map(|s| s.to_string()).collect(), multirun: false };
+    let options = LoadOptions {
+        overrides: overrides.iter().map(|s| s.to_string()).collect(),
+        multirun: false,
+    };
     match load(&file, registry(), &options) {
         Err(err @ PipelineError::Invalid(_)) => err.to_string(),
         Err(other) => panic!("{name}: expected an invalid-pipeline error, got {other}"),
@@ -51,7 +61,10 @@ fn invalid(name: &str, overrides: &[&str]) -> String {
 fn unknown_plugin_suggests_the_nearest_name() {
     let msg = invalid("invalid-unknown-plugin.yaml", &[]);
     assert!(msg.contains("invalid-unknown-plugin.yaml:3:11"), "{msg}");
-    assert!(msg.contains("unknown plugin `solver/kinematc`; did you mean `solver/kinematic`?"), "{msg}");
+    assert!(
+        msg.contains("unknown plugin `solver/kinematc`; did you mean `solver/kinematic`?"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -65,14 +78,20 @@ fn unknown_field_points_at_its_key() {
 fn wrong_type_points_at_the_value() {
     let msg = invalid("invalid-wrong-type.yaml", &[]);
     assert!(msg.contains("invalid-wrong-type.yaml:6:26"), "{msg}");
-    assert!(msg.contains("steps.sim.config.solver.steps_per_cycle"), "{msg}");
+    assert!(
+        msg.contains("steps.sim.config.solver.steps_per_cycle"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn dangling_reference_is_reported_with_a_suggestion() {
     let msg = invalid("invalid-dangling-reference.yaml", &[]);
     assert!(msg.contains(":7:13"), "{msg}");
-    assert!(msg.contains("no step `gaitt`; did you mean `gait`?"), "{msg}");
+    assert!(
+        msg.contains("no step `gaitt`; did you mean `gait`?"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -80,7 +99,11 @@ fn cycles_are_reported() {
     let msg = invalid("invalid-cycle.yaml", &[]);
     assert!(msg.contains("cycle"), "{msg}");
     // c takes a gait from a's report: a type mismatch is reported as well, all at once.
-    assert!(msg.contains("input `gait` takes a gait, but `a.report` is a report") || msg.contains("has no input"), "{msg}");
+    assert!(
+        msg.contains("input `gait` takes a gait, but `a.report` is a report")
+            || msg.contains("has no input"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -114,8 +137,13 @@ fn unknown_top_level_key_is_reported() {
 #[test]
 fn bad_override_names_the_override() {
     let quickstart = root().join("pipelines/quickstart.yaml");
-    let options = LoadOptions { overrides: vec!["sim.cyclez=3".into()], multirun: false };
-    let msg = load(&quickstart, registry(), &options).unwrap_err().to_string();
+    let options = LoadOptions {
+        overrides: vec!["sim.cyclez=3".into()],
+        multirun: false,
+    };
+    let msg = load(&quickstart, registry(), &options)
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("override `-s sim.cyclez=3`"), "{msg}");
     assert!(msg.contains("unknown field `cyclez`"), "{msg}");
 }
@@ -123,10 +151,29 @@ fn bad_override_names_the_override() {
 #[test]
 fn a_sweep_needs_multirun_and_expands_to_the_product() {
     let quickstart = root().join("pipelines/quickstart.yaml");
-    let sweep = vec!["sim.cycles=1,2,3".to_string(), "gait.omega=range(20,40,10)".to_string()];
-    let err = load(&quickstart, registry(), &LoadOptions { overrides: sweep.clone(), multirun: false }).unwrap_err();
+    let sweep = vec![
+        "sim.cycles=1,2,3".to_string(),
+        "gait.omega=range(20,40,10)".to_string(),
+    ];
+    let err = load(
+        &quickstart,
+        registry(),
+        &LoadOptions {
+            overrides: sweep.clone(),
+            multirun: false,
+        },
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("expands to 6 runs"), "{err}");
-    let runs = load(&quickstart, registry(), &LoadOptions { overrides: sweep, multirun: true }).unwrap();
+    let runs = load(
+        &quickstart,
+        registry(),
+        &LoadOptions {
+            overrides: sweep,
+            multirun: true,
+        },
+    )
+    .unwrap();
     assert_eq!(runs.len(), 6);
     let ids: std::collections::BTreeSet<_> = runs.iter().map(|r| r.run_id.clone()).collect();
     assert_eq!(ids.len(), 6, "each combination is its own run");
@@ -139,8 +186,24 @@ fn identical_configs_hash_identically_and_defaults_count() {
     let quickstart = root().join("pipelines/quickstart.yaml");
     let a = load(&quickstart, registry(), &LoadOptions::default()).unwrap();
     // Setting a value to its default changes nothing: the hash is over the defaulted config.
-    let b = load(&quickstart, registry(), &LoadOptions { overrides: vec!["sim.solver.body.segments=12".into()], multirun: false }).unwrap();
-    let c = load(&quickstart, registry(), &LoadOptions { overrides: vec!["sim.solver.body.segments=10".into()], multirun: false }).unwrap();
+    let b = load(
+        &quickstart,
+        registry(),
+        &LoadOptions {
+            overrides: vec!["sim.solver.body.segments=12".into()],
+            multirun: false,
+        },
+    )
+    .unwrap();
+    let c = load(
+        &quickstart,
+        registry(),
+        &LoadOptions {
+            overrides: vec!["sim.solver.body.segments=10".into()],
+            multirun: false,
+        },
+    )
+    .unwrap();
     assert_eq!(a[0].config_hash, b[0].config_hash);
     assert_ne!(a[0].config_hash, c[0].config_hash);
 }

@@ -7,8 +7,10 @@ use polars::prelude::*;
 use std::path::{Path, PathBuf};
 use wriggler_lake::Lake;
 use wriggler_lake::query::sql;
-use wriggler_pipeline::{LoadOptions, PipelineError, ResolvedRun, RunOptions, StepOutcome, load, run};
-use wriggler_plugin::{Artifact, Registry, StepError};
+use wriggler_pipeline::{
+    LoadOptions, PipelineError, ResolvedRun, RunOptions, StepOutcome, load, run,
+};
+use wriggler_plugin::{Artifact, Registry};
 
 fn registry() -> &'static Registry {
     wriggler_plugins::link_all();
@@ -17,12 +19,18 @@ fn registry() -> &'static Registry {
 
 fn quickstart(overrides: &[&str]) -> ResolvedRun {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/quickstart.yaml");
-    let options = LoadOptions { overrides: overrides.iter().map(|s| s.to_string()).collect(), multirun: false };
+    let options = LoadOptions {
+        overrides: overrides.iter().map(|s| s.to_string()).collect(),
+        multirun: false,
+    };
     load(&file, registry(), &options).unwrap().remove(0)
 }
 
 fn quiet() -> RunOptions {
-    RunOptions { quiet: true, ..RunOptions::default() }
+    RunOptions {
+        quiet: true,
+        ..RunOptions::default()
+    }
 }
 
 fn rollout_of(outcome: &wriggler_pipeline::RunOutcome) -> String {
@@ -80,40 +88,111 @@ fn quickstart_writes_mcap_and_parquet_that_independent_readers_decode() {
         *counts.entry(topic).or_insert(0usize) += 1;
     }
     // 2 cycles at 50 frames per cycle, plus the initial frame, on each of the four channels.
-    for topic in ["/swimmer/state", "/swimmer/joints", "/swimmer/surface", "/swimmer/scene"] {
+    for topic in [
+        "/swimmer/state",
+        "/swimmer/joints",
+        "/swimmer/surface",
+        "/swimmer/scene",
+    ] {
         assert_eq!(counts.get(topic), Some(&101), "{topic}: {counts:?}");
     }
 
     // Parquet through polars SQL.
-    let rollouts = sql(&lake, "SELECT run, rollout_id, status, frames, displacement, p12 FROM rollouts").unwrap();
+    let rollouts = sql(
+        &lake,
+        "SELECT run, rollout_id, status, frames, displacement, p12 FROM rollouts",
+    )
+    .unwrap();
     assert_eq!(rollouts.height(), 1);
-    let status = rollouts.column("status").unwrap().str().unwrap().get(0).unwrap().to_string();
+    let status = rollouts
+        .column("status")
+        .unwrap()
+        .str()
+        .unwrap()
+        .get(0)
+        .unwrap()
+        .to_string();
     assert_eq!(status, "complete");
-    assert_eq!(rollouts.column("run").unwrap().str().unwrap().get(0).unwrap(), outcome.run_id);
-    assert_eq!(rollouts.column("frames").unwrap().cast(&DataType::UInt64).unwrap().u64().unwrap().get(0), Some(101));
-    let omega = rollouts.column("p12").unwrap().f64().unwrap().get(0).unwrap();
+    assert_eq!(
+        rollouts
+            .column("run")
+            .unwrap()
+            .str()
+            .unwrap()
+            .get(0)
+            .unwrap(),
+        outcome.run_id
+    );
+    assert_eq!(
+        rollouts
+            .column("frames")
+            .unwrap()
+            .cast(&DataType::UInt64)
+            .unwrap()
+            .u64()
+            .unwrap()
+            .get(0),
+        Some(101)
+    );
+    let omega = rollouts
+        .column("p12")
+        .unwrap()
+        .f64()
+        .unwrap()
+        .get(0)
+        .unwrap();
     assert!((omega - wriggler_swimmer::GaitParams::larva_default().omega).abs() < 1e-12);
     // In vacuum the COM does not move.
-    let displacement = rollouts.column("displacement").unwrap().f64().unwrap().get(0).unwrap();
+    let displacement = rollouts
+        .column("displacement")
+        .unwrap()
+        .f64()
+        .unwrap()
+        .get(0)
+        .unwrap();
     assert!(displacement.abs() < 1e-12, "displacement {displacement}");
-    let frames = sql(&lake, &format!("SELECT time FROM frames WHERE rollout_id = '{rollout}' ORDER BY time")).unwrap();
+    let frames = sql(
+        &lake,
+        &format!("SELECT time FROM frames WHERE rollout_id = '{rollout}' ORDER BY time"),
+    )
+    .unwrap();
     assert_eq!(frames.height(), 101);
     let runs = sql(&lake, "SELECT run, status, config_hash FROM runs").unwrap();
     assert_eq!(runs.height(), 1);
-    assert_eq!(runs.column("config_hash").unwrap().str().unwrap().get(0).unwrap(), resolved.config_hash);
+    assert_eq!(
+        runs.column("config_hash")
+            .unwrap()
+            .str()
+            .unwrap()
+            .get(0)
+            .unwrap(),
+        resolved.config_hash
+    );
     let steps = sql(&lake, "SELECT step_id, status FROM steps ORDER BY step_id").unwrap();
     assert_eq!(steps.height(), 3);
 
     // The config hash sits in every Parquet file's metadata (read with the parquet crate).
-    let run_table = lake.table_dir("runs", &outcome.run_id, 0).join("attempt-1.parquet");
-    let reader = parquet::file::serialized_reader::SerializedFileReader::new(std::fs::File::open(&run_table).unwrap()).unwrap();
+    let run_table = lake
+        .table_dir("runs", &outcome.run_id, 0)
+        .join("attempt-1.parquet");
+    let reader = parquet::file::serialized_reader::SerializedFileReader::new(
+        std::fs::File::open(&run_table).unwrap(),
+    )
+    .unwrap();
     use parquet::file::reader::FileReader;
-    let kv = reader.metadata().file_metadata().key_value_metadata().unwrap();
-    assert!(kv.iter().any(|k| k.key == "wriggler.config_hash" && k.value.as_deref() == Some(resolved.config_hash.as_str())));
+    let kv = reader
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .unwrap();
+    assert!(kv.iter().any(|k| k.key == "wriggler.config_hash"
+        && k.value.as_deref() == Some(resolved.config_hash.as_str())));
 
     // The resolved config, git revision, seeds and timestamps are stored with the run.
-    let record: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(lake.run_dir(&outcome.run_id).join("run.json")).unwrap()).unwrap();
+    let record: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(lake.run_dir(&outcome.run_id).join("run.json")).unwrap(),
+    )
+    .unwrap();
     assert_eq!(record["config_hash"], resolved.config_hash.as_str());
     assert!(record["git_revision"].as_str().is_some());
     assert!(record["seeds"]["sim"].as_u64().is_some());
@@ -136,7 +215,16 @@ fn identical_rerun_is_served_from_cache_and_force_starts_a_new_run() {
     let other = quickstart(&["sim.cycles=1", "seed=5", "steps.summary.config.print=false"]);
     assert_ne!(other.run_id, first.run_id);
 
-    let forced = run(&resolved, &lake, registry(), &RunOptions { force: true, ..quiet() }).unwrap();
+    let forced = run(
+        &resolved,
+        &lake,
+        registry(),
+        &RunOptions {
+            force: true,
+            ..quiet()
+        },
+    )
+    .unwrap();
     assert_eq!(forced.run_id, format!("{}-2", first.run_id));
     assert!(forced.steps.iter().all(|(_, o)| *o == StepOutcome::Ran));
     // Nothing was overwritten: both runs' rollouts are in the lake.
@@ -149,21 +237,30 @@ fn an_interrupted_run_resumes_where_it_stopped() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = Lake::open(tmp.path()).unwrap();
     let resolved = quickstart(&["sim.cycles=1"]);
-    let interrupted = RunOptions { quiet: true, ..RunOptions::default() };
+    let interrupted = RunOptions {
+        quiet: true,
+        ..RunOptions::default()
+    };
     interrupted.interrupt.raise();
     match run(&resolved, &lake, registry(), &interrupted) {
-        Err(PipelineError::StepFailed { source: StepError::Interrupted, step, .. }) => assert_eq!(step, "gait"),
+        Err(err @ PipelineError::StepFailed { .. }) if err.is_interrupted() => {
+            assert!(err.to_string().contains("step `gait`"), "{err}")
+        }
         other => panic!("expected an interrupted run, got {other:?}"),
     }
-    let record: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(lake.run_dir(&resolved.run_id).join("run.json")).unwrap()).unwrap();
+    let record: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(lake.run_dir(&resolved.run_id).join("run.json")).unwrap(),
+    )
+    .unwrap();
     assert_eq!(record["status"], "interrupted");
 
     let resumed = run(&resolved, &lake, registry(), &quiet()).unwrap();
     assert_eq!(resumed.run_id, resolved.run_id);
     assert!(!resumed.served_from_cache);
-    let record: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(lake.run_dir(&resolved.run_id).join("run.json")).unwrap()).unwrap();
+    let record: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(lake.run_dir(&resolved.run_id).join("run.json")).unwrap(),
+    )
+    .unwrap();
     assert_eq!(record["status"], "complete");
     assert_eq!(record["attempts"].as_array().unwrap().len(), 2);
     let runs = sql(&lake, "SELECT status FROM runs ORDER BY attempt").unwrap();
@@ -182,9 +279,23 @@ fn a_failing_rollout_is_recorded_as_failed_with_its_reason() {
     assert!(err.to_string().contains("step `sim` failed"), "{err}");
     let rows = sql(&lake, "SELECT status, reason FROM rollouts").unwrap();
     assert_eq!(rows.height(), 1);
-    assert_eq!(rows.column("status").unwrap().str().unwrap().get(0), Some("failed"));
-    let reason = rows.column("reason").unwrap().str().unwrap().get(0).unwrap().to_string();
+    assert_eq!(
+        rows.column("status").unwrap().str().unwrap().get(0),
+        Some("failed")
+    );
+    let reason = rows
+        .column("reason")
+        .unwrap()
+        .str()
+        .unwrap()
+        .get(0)
+        .unwrap()
+        .to_string();
     assert!(reason.contains("self-intersect"), "{reason}");
-    let steps = sql(&lake, "SELECT step_id, status FROM steps WHERE status = 'failed'").unwrap();
+    let steps = sql(
+        &lake,
+        "SELECT step_id, status FROM steps WHERE status = 'failed'",
+    )
+    .unwrap();
     assert_eq!(steps.height(), 1);
 }

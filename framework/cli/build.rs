@@ -6,7 +6,9 @@ fn main() {
     match std::env::var("DEP_TCH_LIBTORCH_LIB") {
         Ok(lib) => {
             // Resolve the repository's `.wriggler/libtorch` link so the binary keeps working if moved.
-            let lib = std::fs::canonicalize(&lib).map(|p| p.display().to_string()).unwrap_or(lib);
+            let lib = std::fs::canonicalize(&lib)
+                .map(|p| p.display().to_string())
+                .unwrap_or(lib);
             println!("cargo:rustc-link-arg=-Wl,-rpath,{lib}");
             println!("cargo:rustc-env=WRIGGLER_LIBTORCH_LIB={lib}");
         }

@@ -11,10 +11,14 @@ use std::process::ExitCode;
 use wriggler_lake::Lake;
 use wriggler_lake::query::{OutputFormat, format_frame, list_tables, sql};
 use wriggler_pipeline::{LoadOptions, PipelineError, RunOptions, StepOutcome};
-use wriggler_plugin::{Interrupt, Registry, Shard, StepError};
+use wriggler_plugin::{Interrupt, Registry, Shard};
 
 #[derive(Parser)]
-#[command(name = "wriggler", version, about = "Fine-tune swimming gaits of a simulated mosquito larva")]
+#[command(
+    name = "wriggler",
+    version,
+    about = "Fine-tune swimming gaits of a simulated mosquito larva"
+)]
 struct Cli {
     /// The lake folder (created on first write).
     #[arg(long, global = true, default_value = "lake")]
@@ -94,7 +98,7 @@ impl<E: Into<anyhow::Error>> From<E> for Failure {
         let error = error.into();
         let code = match error.downcast_ref::<PipelineError>() {
             Some(PipelineError::Invalid(_) | PipelineError::Read { .. }) => 2,
-            Some(PipelineError::StepFailed { source: StepError::Interrupted, .. }) => 130,
+            Some(err) if err.is_interrupted() => 130,
             _ => 1,
         };
         Self { code, error }
@@ -119,10 +123,27 @@ fn registry() -> Result<&'static Registry> {
 
 fn execute(cli: Cli) -> std::result::Result<(), Failure> {
     match cli.command {
-        Command::Run { pipeline, set, multirun, force, shard, quiet } => {
+        Command::Run {
+            pipeline,
+            set,
+            multirun,
+            force,
+            shard,
+            quiet,
+        } => {
             let registry = registry()?;
-            let shard = Shard::parse(&shard).map_err(|m| Failure { code: 2, error: anyhow::anyhow!(m) })?;
-            let runs = wriggler_pipeline::load(&pipeline, registry, &LoadOptions { overrides: set, multirun })?;
+            let shard = Shard::parse(&shard).map_err(|m| Failure {
+                code: 2,
+                error: anyhow::anyhow!(m),
+            })?;
+            let runs = wriggler_pipeline::load(
+                &pipeline,
+                registry,
+                &LoadOptions {
+                    overrides: set,
+                    multirun,
+                },
+            )?;
             let lake = Lake::open(&cli.lake)?;
             let interrupt = Interrupt::new();
             let handler = interrupt.clone();
@@ -134,7 +155,13 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                 handler.raise();
             })
             .context("cannot install the Ctrl-C handler")?;
-            let options = RunOptions { force, shard, interrupt, quiet, ..RunOptions::default() };
+            let options = RunOptions {
+                force,
+                shard,
+                interrupt,
+                quiet,
+                ..RunOptions::default()
+            };
             let mut failures = Vec::new();
             for (unit, run) in runs.iter().enumerate() {
                 if !shard.owns(unit) {
@@ -142,14 +169,25 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                 }
                 match wriggler_pipeline::run(run, &lake, registry, &options) {
                     Ok(outcome) => {
-                        let cached = outcome.steps.iter().filter(|(_, o)| matches!(o, StepOutcome::Cached { .. })).count();
+                        let cached = outcome
+                            .steps
+                            .iter()
+                            .filter(|(_, o)| matches!(o, StepOutcome::Cached { .. }))
+                            .count();
                         if outcome.served_from_cache {
-                            println!("{}: complete (served from cache; --force to recompute)", outcome.run_id);
+                            println!(
+                                "{}: complete (served from cache; --force to recompute)",
+                                outcome.run_id
+                            );
                         } else {
-                            println!("{}: complete ({} steps, {cached} from cache)", outcome.run_id, outcome.steps.len());
+                            println!(
+                                "{}: complete ({} steps, {cached} from cache)",
+                                outcome.run_id,
+                                outcome.steps.len()
+                            );
                         }
                     }
-                    Err(err @ PipelineError::StepFailed { source: StepError::Interrupted, .. }) => return Err(err.into()),
+                    Err(err) if err.is_interrupted() => return Err(err.into()),
                     Err(err) if runs.len() > 1 => {
                         eprintln!("wriggler: {err:#}");
                         failures.push(run.run_id.clone());
@@ -158,17 +196,48 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                 }
             }
             if !failures.is_empty() {
-                return Err(anyhow::anyhow!("{} of {} runs failed: {}", failures.len(), runs.len(), failures.join(", ")).into());
+                return Err(anyhow::anyhow!(
+                    "{} of {} runs failed: {}",
+                    failures.len(),
+                    runs.len(),
+                    failures.join(", ")
+                )
+                .into());
             }
             Ok(())
         }
-        Command::Check { pipeline, set, multirun } => {
-            let runs = wriggler_pipeline::load(&pipeline, registry()?, &LoadOptions { overrides: set, multirun })?;
+        Command::Check {
+            pipeline,
+            set,
+            multirun,
+        } => {
+            let runs = wriggler_pipeline::load(
+                &pipeline,
+                registry()?,
+                &LoadOptions {
+                    overrides: set,
+                    multirun,
+                },
+            )?;
             for run in &runs {
-                let sweep: Vec<String> = run.assignments.iter().map(|(p, v)| format!("{p}={v}")).collect();
-                println!("{} [{}/{}] {}", run.run_id, run.index + 1, run.total, sweep.join(" "));
+                let sweep: Vec<String> = run
+                    .assignments
+                    .iter()
+                    .map(|(p, v)| format!("{p}={v}"))
+                    .collect();
+                println!(
+                    "{} [{}/{}] {}",
+                    run.run_id,
+                    run.index + 1,
+                    run.total,
+                    sweep.join(" ")
+                );
                 for step in &run.steps {
-                    let inputs: Vec<String> = step.inputs.iter().map(|(s, (t, o))| format!("{s}<-{t}.{o}")).collect();
+                    let inputs: Vec<String> = step
+                        .inputs
+                        .iter()
+                        .map(|(s, (t, o))| format!("{s}<-{t}.{o}"))
+                        .collect();
                     println!("  {:<12} {:<24} {}", step.id, step.plugin, inputs.join(" "));
                 }
             }
@@ -177,12 +246,21 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
         Command::Plugins { json } => {
             let registry = registry()?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&registry.describe()).context("serialising plugins")?);
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&registry.describe())
+                        .context("serialising plugins")?
+                );
             } else {
                 println!("{:<22} {:<26} DESCRIPTION", "PLUGIN", "CRATE");
                 for p in registry.plugins() {
                     let id = p.id();
-                    println!("{:<22} {:<26} {}", id, registry.crate_of(&id).unwrap_or("?"), p.description());
+                    println!(
+                        "{:<22} {:<26} {}",
+                        id,
+                        registry.crate_of(&id).unwrap_or("?"),
+                        p.description()
+                    );
                 }
             }
             Ok(())
@@ -201,7 +279,10 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
         Command::Tables => {
             let lake = Lake::open_read_only(&cli.lake)?;
             for table in list_tables(&lake)? {
-                println!("{:<10} {:>5} files  {}", table.name, table.files, table.description);
+                println!(
+                    "{:<10} {:>5} files  {}",
+                    table.name, table.files, table.description
+                );
             }
             Ok(())
         }
@@ -209,7 +290,11 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
             let probe = tch::Tensor::from_slice(&[1.0f32, 2.0, 3.0]).sum(tch::Kind::Float);
             println!("libtorch:     {}", env!("WRIGGLER_LIBTORCH_LIB"));
             println!("tensor check: sum(1, 2, 3) = {}", probe.double_value(&[]));
-            println!("cuda:         {} (devices: {})", tch::Cuda::is_available(), tch::Cuda::device_count());
+            println!(
+                "cuda:         {} (devices: {})",
+                tch::Cuda::is_available(),
+                tch::Cuda::device_count()
+            );
             println!("device:       {:?}", tch::Device::cuda_if_available());
             Ok(())
         }

@@ -27,8 +27,16 @@ fn plugins_json_lists_every_plugin_with_config_fields() {
     let out = wriggler(tmp.path(), &["plugins", "--json"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let plugins: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let ids: Vec<&str> = plugins.as_array().unwrap().iter().map(|p| p["id"].as_str().unwrap()).collect();
-    assert_eq!(ids, vec!["gait/parametric", "solver/kinematic", "analysis/summary"]);
+    let ids: Vec<&str> = plugins
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        ids,
+        vec!["gait/parametric", "solver/kinematic", "analysis/summary"]
+    );
     let table = wriggler(tmp.path(), &["plugins"]);
     assert!(text(&table.stdout).contains("solver/kinematic"));
 }
@@ -37,16 +45,58 @@ fn plugins_json_lists_every_plugin_with_config_fields() {
 fn quickstart_runs_is_cached_and_answers_queries() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = tmp.path().join("lake");
-    let out = wriggler(&lake, &["run", "pipelines/quickstart.yaml", "-s", "sim.cycles=1", "--quiet"]);
+    let out = wriggler(
+        &lake,
+        &[
+            "run",
+            "pipelines/quickstart.yaml",
+            "-s",
+            "sim.cycles=1",
+            "--quiet",
+        ],
+    );
     assert!(out.status.success(), "{}", text(&out.stderr));
-    assert!(text(&out.stdout).contains(": complete (3 steps, 0 from cache)"), "{}", text(&out.stdout));
-    let again = wriggler(&lake, &["run", "pipelines/quickstart.yaml", "-s", "sim.cycles=1", "--quiet"]);
-    assert!(text(&again.stdout).contains("served from cache"), "{}", text(&again.stdout));
+    assert!(
+        text(&out.stdout).contains(": complete (3 steps, 0 from cache)"),
+        "{}",
+        text(&out.stdout)
+    );
+    let again = wriggler(
+        &lake,
+        &[
+            "run",
+            "pipelines/quickstart.yaml",
+            "-s",
+            "sim.cycles=1",
+            "--quiet",
+        ],
+    );
+    assert!(
+        text(&again.stdout).contains("served from cache"),
+        "{}",
+        text(&again.stdout)
+    );
 
-    let csv = wriggler(&lake, &["query", "SELECT status, frames FROM rollouts", "--format", "csv"]);
+    let csv = wriggler(
+        &lake,
+        &[
+            "query",
+            "SELECT status, frames FROM rollouts",
+            "--format",
+            "csv",
+        ],
+    );
     assert!(csv.status.success(), "{}", text(&csv.stderr));
     assert_eq!(text(&csv.stdout).trim(), "status,frames\ncomplete,51");
-    let json = wriggler(&lake, &["query", "SELECT count(*) AS n FROM frames", "--format", "json"]);
+    let json = wriggler(
+        &lake,
+        &[
+            "query",
+            "SELECT count(*) AS n FROM frames",
+            "--format",
+            "json",
+        ],
+    );
     let rows: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
     assert_eq!(rows[0]["n"], 51);
     let tables = wriggler(&lake, &["tables"]);
@@ -56,23 +106,64 @@ fn quickstart_runs_is_cached_and_answers_queries() {
 #[test]
 fn a_sweep_runs_once_per_combination() {
     let tmp = tempfile::tempdir().unwrap();
-    let out = wriggler(tmp.path(), &["run", "pipelines/quickstart.yaml", "-s", "sim.cycles=0.5,1", "--quiet"]);
-    assert_eq!(out.status.code(), Some(2), "a sweep without --multirun is refused");
-    assert!(text(&out.stderr).contains("pass --multirun"), "{}", text(&out.stderr));
-    let out = wriggler(tmp.path(), &["run", "pipelines/quickstart.yaml", "-s", "sim.cycles=0.5,1", "--multirun", "--quiet"]);
+    let out = wriggler(
+        tmp.path(),
+        &[
+            "run",
+            "pipelines/quickstart.yaml",
+            "-s",
+            "sim.cycles=0.5,1",
+            "--quiet",
+        ],
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "a sweep without --multirun is refused"
+    );
+    assert!(
+        text(&out.stderr).contains("pass --multirun"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = wriggler(
+        tmp.path(),
+        &[
+            "run",
+            "pipelines/quickstart.yaml",
+            "-s",
+            "sim.cycles=0.5,1",
+            "--multirun",
+            "--quiet",
+        ],
+    );
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let q = wriggler(tmp.path(), &["query", "SELECT cycles FROM rollouts ORDER BY cycles", "--format", "csv"]);
+    let q = wriggler(
+        tmp.path(),
+        &[
+            "query",
+            "SELECT cycles FROM rollouts ORDER BY cycles",
+            "--format",
+            "csv",
+        ],
+    );
     assert_eq!(text(&q.stdout).trim(), "cycles\n0.5\n1");
 }
 
 #[test]
 fn an_invalid_pipeline_exits_2_with_file_line_and_column() {
     let tmp = tempfile::tempdir().unwrap();
-    let out = wriggler(tmp.path(), &["run", "tests/fixtures/invalid-unknown-field.yaml"]);
+    let out = wriggler(
+        tmp.path(),
+        &["run", "tests/fixtures/invalid-unknown-field.yaml"],
+    );
     assert_eq!(out.status.code(), Some(2));
     let err = text(&out.stderr);
     assert!(err.starts_with("wriggler: pipeline is invalid"), "{err}");
-    assert!(err.contains("tests/fixtures/invalid-unknown-field.yaml:6:7"), "{err}");
+    assert!(
+        err.contains("tests/fixtures/invalid-unknown-field.yaml:6:7"),
+        "{err}"
+    );
     assert!(!tmp.path().join("runs").exists(), "nothing ran");
 }
 
@@ -85,7 +176,10 @@ fn an_unwritable_lake_is_a_clear_error() {
     let out = wriggler(&lake, &["run", "pipelines/quickstart.yaml", "--quiet"]);
     assert_eq!(out.status.code(), Some(1));
     let err = text(&out.stderr);
-    assert!(err.contains(&lake.display().to_string()) || err.contains(&file.display().to_string()), "{err}");
+    assert!(
+        err.contains(&lake.display().to_string()) || err.contains(&file.display().to_string()),
+        "{err}"
+    );
 }
 
 #[test]
@@ -97,11 +191,153 @@ fn querying_a_missing_lake_or_a_corrupt_file_names_it() {
     assert!(text(&out.stderr).contains("nope"), "{}", text(&out.stderr));
 
     let lake = tmp.path().join("lake");
-    assert!(wriggler(&lake, &["run", "pipelines/quickstart.yaml", "-s", "sim.cycles=0.5", "--quiet"]).status.success());
+    assert!(
+        wriggler(
+            &lake,
+            &[
+                "run",
+                "pipelines/quickstart.yaml",
+                "-s",
+                "sim.cycles=0.5",
+                "--quiet"
+            ]
+        )
+        .status
+        .success()
+    );
     let bad_dir = lake.join("tables/rollouts/run=broken/shard=0");
     std::fs::create_dir_all(&bad_dir).unwrap();
     std::fs::write(bad_dir.join("junk.parquet"), b"not parquet at all").unwrap();
     let out = wriggler(&lake, &["query", "SELECT * FROM rollouts"]);
     assert!(!out.status.success());
-    assert!(text(&out.stderr).contains("junk.parquet"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("junk.parquet"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+fn partial_mcap(dir: &Path) -> Option<PathBuf> {
+    for entry in std::fs::read_dir(dir).ok()?.filter_map(Result::ok) {
+        let path = entry.path();
+        if path.is_dir() {
+            if let Some(found) = partial_mcap(&path) {
+                return Some(found);
+            }
+        } else if path.to_string_lossy().ends_with(".mcap.partial")
+            && std::fs::metadata(&path).is_ok_and(|m| m.len() > 50_000)
+        {
+            return Some(path);
+        }
+    }
+    None
+}
+
+#[test]
+fn a_killed_run_resumes_and_keeps_the_partial_rollout_as_interrupted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = tmp.path().join("lake");
+    let args = [
+        "run",
+        "pipelines/quickstart.yaml",
+        "-s",
+        "sim.cycles=300",
+        "-s",
+        "sim.solver.record_every=20",
+        "--quiet",
+    ];
+    let mut child = Command::new(env!("CARGO_BIN_EXE_wriggler"))
+        .arg("--lake")
+        .arg(&lake)
+        .args(args)
+        .current_dir(repo())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it (SIGKILL: no chance to clean up) once whole chunks of the rollout are on disk.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while partial_mcap(&lake.join("mcap")).is_none() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run finished before it could be killed"
+        );
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no partial MCAP appeared"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+
+    let out = wriggler(&lake, &args);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let q = wriggler(
+        &lake,
+        &[
+            "query",
+            "SELECT status, frames FROM rollouts ORDER BY status",
+            "--format",
+            "csv",
+        ],
+    );
+    let csv = text(&q.stdout);
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 3, "{csv}");
+    assert_eq!(rows[1], "complete,3001");
+    let interrupted: Vec<&str> = rows[2].split(',').collect();
+    assert_eq!(interrupted[0], "interrupted");
+    assert!(
+        interrupted[1].parse::<u64>().unwrap() > 0,
+        "the killed rollout kept its frames: {csv}"
+    );
+    let runs = wriggler(
+        &lake,
+        &[
+            "query",
+            "SELECT status FROM runs ORDER BY attempt",
+            "--format",
+            "csv",
+        ],
+    );
+    // The killed attempt is recorded as interrupted when the run resumes.
+    assert_eq!(text(&runs.stdout).trim(), "status\ninterrupted\ncomplete");
+}
+
+#[test]
+fn shards_split_a_multirun_and_the_lake_reads_them_as_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    for shard in ["0/2", "1/2"] {
+        let out = wriggler(
+            tmp.path(),
+            &[
+                "run",
+                "pipelines/quickstart.yaml",
+                "-s",
+                "sim.cycles=0.5,1",
+                "--multirun",
+                "--shard",
+                shard,
+                "--quiet",
+            ],
+        );
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        assert_eq!(
+            text(&out.stdout).lines().count(),
+            1,
+            "one run per shard: {}",
+            text(&out.stdout)
+        );
+    }
+    let q = wriggler(
+        tmp.path(),
+        &[
+            "query",
+            "SELECT shard, cycles FROM rollouts ORDER BY cycles",
+            "--format",
+            "csv",
+        ],
+    );
+    assert_eq!(text(&q.stdout).trim(), "shard,cycles\n0,0.5\n1,1");
 }

@@ -519,7 +519,7 @@ fn killed_writer_leaves_partial_that_recovery_turns_into_interrupted_data() {
     )
     .unwrap();
     assert_eq!(strs(&df, "status"), [Some("interrupted".to_string())]);
-    assert_eq!(strs(&df, "reason"), [s.reason.clone()]);
+    assert_eq!(strs(&df, "reason")[0], s.reason);
     let df = sql(&lake, "SELECT frame, x FROM frames ORDER BY frame").unwrap();
     assert_eq!(
         f64s(&df, "x"),

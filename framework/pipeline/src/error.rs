@@ -77,14 +77,27 @@ pub enum PipelineError {
         /// The step.
         step: String,
         /// Why.
-        source: StepError,
+        source: Box<StepError>,
     },
     /// The plugin registry is broken (a plugin registered twice).
     #[error(transparent)]
     Registry(#[from] wriggler_plugin::RegistryError),
     /// Reading or writing the lake failed.
     #[error(transparent)]
-    Lake(#[from] LakeError),
+    Lake(Box<LakeError>),
+}
+
+impl From<LakeError> for PipelineError {
+    fn from(err: LakeError) -> Self {
+        Self::Lake(Box::new(err))
+    }
+}
+
+impl PipelineError {
+    /// Whether the run stopped because the user interrupted it.
+    pub fn is_interrupted(&self) -> bool {
+        matches!(self, PipelineError::StepFailed { source, .. } if matches!(**source, StepError::Interrupted))
+    }
 }
 
 fn render(diagnostics: &[Diagnostic]) -> String {

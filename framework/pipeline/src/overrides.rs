@@ -32,7 +32,11 @@ pub fn parse_override(text: &str, tree: &Value) -> Result<Override, String> {
     }
     let path = expand_shorthand(ConfigPath::parse(path_text), tree);
     let values = parse_values(value_text.trim())?;
-    Ok(Override { text: text.to_string(), path, values })
+    Ok(Override {
+        text: text.to_string(),
+        path,
+        values,
+    })
 }
 
 /// `gait.omega` → `steps.gait.config.omega` when `gait` is a step and not a top-level key.
@@ -41,7 +45,11 @@ fn expand_shorthand(path: ConfigPath, tree: &Value) -> ConfigPath {
         && !TOP_LEVEL.contains(&first.as_str())
         && tree.get("steps").and_then(|s| s.get(first)).is_some()
     {
-        let mut segs = vec![PathSeg::Key("steps".into()), PathSeg::Key(first.clone()), PathSeg::Key("config".into())];
+        let mut segs = vec![
+            PathSeg::Key("steps".into()),
+            PathSeg::Key(first.clone()),
+            PathSeg::Key("config".into()),
+        ];
         segs.extend(path.0[1..].iter().cloned());
         return ConfigPath(segs);
     }
@@ -50,7 +58,10 @@ fn expand_shorthand(path: ConfigPath, tree: &Value) -> ConfigPath {
 
 /// The values of one override or sweep entry written as text.
 pub fn parse_values(text: &str) -> Result<Vec<Value>, String> {
-    if let Some(args) = text.strip_prefix("range(").and_then(|t| t.strip_suffix(')')) {
+    if let Some(args) = text
+        .strip_prefix("range(")
+        .and_then(|t| t.strip_suffix(')'))
+    {
         return parse_range(args);
     }
     let parts = split_top_level(text);
@@ -60,7 +71,9 @@ pub fn parse_values(text: &str) -> Result<Vec<Value>, String> {
 /// The values of one entry of the file's `sweep:` block: a list, or a string as in [`parse_values`].
 pub fn sweep_values(value: &Value) -> Result<Vec<Value>, String> {
     match value {
-        Value::Array(items) if items.is_empty() => Err("a sweep axis needs at least one value".into()),
+        Value::Array(items) if items.is_empty() => {
+            Err("a sweep axis needs at least one value".into())
+        }
         Value::Array(items) => Ok(items.clone()),
         Value::String(text) => parse_values(text),
         other => Ok(vec![other.clone()]),
@@ -72,14 +85,17 @@ fn parse_scalar(text: &str) -> Result<Value, String> {
     if text.is_empty() {
         return Ok(Value::String(String::new()));
     }
-    let yaml: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| format!("value `{text}`: {e}"))?;
+    let yaml: serde_yaml::Value =
+        serde_yaml::from_str(text).map_err(|e| format!("value `{text}`: {e}"))?;
     serde_json::to_value(yaml).map_err(|e| format!("value `{text}`: {e}"))
 }
 
 fn parse_range(args: &str) -> Result<Vec<Value>, String> {
     let nums: Vec<&str> = args.split(',').map(str::trim).collect();
     if !(2..=3).contains(&nums.len()) {
-        return Err(format!("range({args}): expected range(start, stop) or range(start, stop, step)"));
+        return Err(format!(
+            "range({args}): expected range(start, stop) or range(start, stop, step)"
+        ));
     }
     let all_int = nums.iter().all(|n| n.parse::<i64>().is_ok());
     if all_int {
@@ -98,7 +114,10 @@ fn parse_range(args: &str) -> Result<Vec<Value>, String> {
     }
     let v: Vec<f64> = nums
         .iter()
-        .map(|n| n.parse::<f64>().map_err(|_| format!("range({args}): `{n}` is not a number")))
+        .map(|n| {
+            n.parse::<f64>()
+                .map_err(|_| format!("range({args}): `{n}` is not a number"))
+        })
         .collect::<Result<_, _>>()?;
     let step = v.get(2).copied().unwrap_or(1.0);
     if step == 0.0 || !step.is_finite() {
@@ -106,7 +125,12 @@ fn parse_range(args: &str) -> Result<Vec<Value>, String> {
     }
     // Count by index so that floating-point steps do not drift past the stop value.
     let count = ((v[1] - v[0]) / step - 1e-9).ceil().max(0.0) as usize;
-    nonempty((0..count).map(|i| Value::from(v[0] + i as f64 * step)).collect(), args)
+    nonempty(
+        (0..count)
+            .map(|i| Value::from(v[0] + i as f64 * step))
+            .collect(),
+        args,
+    )
 }
 
 fn nonempty(values: Vec<Value>, args: &str) -> Result<Vec<Value>, String> {
@@ -155,7 +179,9 @@ pub fn set_path(tree: &mut Value, path: &ConfigPath, value: Value) -> Result<(),
                     *node = Value::Object(serde_json::Map::new());
                 }
                 let Value::Object(map) = node else {
-                    return Err(format!("`{here}` is not a mapping, cannot set `{key}` in it"));
+                    return Err(format!(
+                        "`{here}` is not a mapping, cannot set `{key}` in it"
+                    ));
                 };
                 if last {
                     map.insert(key.clone(), value);
@@ -165,10 +191,15 @@ pub fn set_path(tree: &mut Value, path: &ConfigPath, value: Value) -> Result<(),
             }
             PathSeg::Index(index) => {
                 let Value::Array(items) = node else {
-                    return Err(format!("`{here}` is not a list, cannot index it with {index}"));
+                    return Err(format!(
+                        "`{here}` is not a list, cannot index it with {index}"
+                    ));
                 };
                 if *index > items.len() {
-                    return Err(format!("`{here}` has {} items, cannot set item {index}", items.len()));
+                    return Err(format!(
+                        "`{here}` has {} items, cannot set item {index}",
+                        items.len()
+                    ));
                 }
                 if *index == items.len() {
                     items.push(Value::Null);
@@ -209,10 +240,27 @@ mod tests {
     #[test]
     fn set_path_creates_mappings_and_indexes_lists() {
         let mut tree = json!({"steps": {"g": {"config": {"amplitude": [0, 0, 1]}}}});
-        set_path(&mut tree, &ConfigPath::parse("steps.g.config.amplitude.2"), json!(5)).unwrap();
-        set_path(&mut tree, &ConfigPath::parse("steps.g.config.new.deep"), json!(true)).unwrap();
+        set_path(
+            &mut tree,
+            &ConfigPath::parse("steps.g.config.amplitude.2"),
+            json!(5),
+        )
+        .unwrap();
+        set_path(
+            &mut tree,
+            &ConfigPath::parse("steps.g.config.new.deep"),
+            json!(true),
+        )
+        .unwrap();
         assert_eq!(tree["steps"]["g"]["config"]["amplitude"][2], json!(5));
         assert_eq!(tree["steps"]["g"]["config"]["new"]["deep"], json!(true));
-        assert!(set_path(&mut tree, &ConfigPath::parse("steps.g.config.amplitude.9"), json!(1)).is_err());
+        assert!(
+            set_path(
+                &mut tree,
+                &ConfigPath::parse("steps.g.config.amplitude.9"),
+                json!(1)
+            )
+            .is_err()
+        );
     }
 }

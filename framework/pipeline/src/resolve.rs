@@ -87,10 +87,10 @@ pub fn load(path: &Path, registry: &Registry, options: &LoadOptions) -> Result<V
     }
     for o in &parsed {
         origins.push((o.path.clone(), o.text.clone()));
-        if o.values.len() == 1 {
-            if let Err(message) = set_path(&mut base, &o.path, o.values[0].clone()) {
-                diagnostics.push(override_diag(o, message));
-            }
+        if o.values.len() == 1
+            && let Err(message) = set_path(&mut base, &o.path, o.values[0].clone())
+        {
+            diagnostics.push(override_diag(o, message));
         }
     }
     // The sweep block is read after single-valued overrides, so that it can be overridden too.
@@ -114,7 +114,10 @@ pub fn load(path: &Path, registry: &Registry, options: &LoadOptions) -> Result<V
     }
     let total: usize = axes.iter().map(|(_, v, _)| v.len()).product();
     if total > 1 && !options.multirun {
-        let names: Vec<String> = axes.iter().map(|(p, v, _)| format!("{p} ({} values)", v.len())).collect();
+        let names: Vec<String> = axes
+            .iter()
+            .map(|(p, v, _)| format!("{p} ({} values)", v.len()))
+            .collect();
         diagnostics.push(Diagnostic {
             origin: Origin::Whole(path.to_path_buf()),
             path: String::new(),
@@ -150,7 +153,11 @@ pub fn load(path: &Path, registry: &Registry, options: &LoadOptions) -> Result<V
             }
             assignments.push((axis_path.to_string(), value));
         }
-        let context = Context { source: &source, origins: &origins, registry };
+        let context = Context {
+            source: &source,
+            origins: &origins,
+            registry,
+        };
         match context.resolve(&tree) {
             Ok(mut run) => {
                 run.index = index;
@@ -176,7 +183,11 @@ pub fn load(path: &Path, registry: &Registry, options: &LoadOptions) -> Result<V
 }
 
 fn override_diag(o: &Override, message: String) -> Diagnostic {
-    Diagnostic { origin: Origin::Override(o.text.clone()), path: o.path.to_string(), message }
+    Diagnostic {
+        origin: Origin::Override(o.text.clone()),
+        path: o.path.to_string(),
+        message,
+    }
 }
 
 struct Context<'a> {
@@ -189,11 +200,20 @@ impl Context<'_> {
     /// Where a value at `path` came from: an override that set it (or a parent of it), else the file.
     fn origin(&self, path: &ConfigPath, prefer_key: bool) -> Origin {
         let starts_with = |long: &ConfigPath, short: &ConfigPath| long.0.starts_with(&short.0);
-        if let Some((_, text)) = self.origins.iter().rev().find(|(p, _)| starts_with(path, p)) {
+        if let Some((_, text)) = self
+            .origins
+            .iter()
+            .rev()
+            .find(|(p, _)| starts_with(path, p))
+        {
             return Origin::Override(text.clone());
         }
         if !self.source.has(path)
-            && let Some((_, text)) = self.origins.iter().rev().find(|(p, _)| starts_with(p, path))
+            && let Some((_, text)) = self
+                .origins
+                .iter()
+                .rev()
+                .find(|(p, _)| starts_with(p, path))
         {
             return Origin::Override(text.clone());
         }
@@ -201,7 +221,11 @@ impl Context<'_> {
     }
 
     fn diag(&self, path: &ConfigPath, message: impl Into<String>, prefer_key: bool) -> Diagnostic {
-        Diagnostic { origin: self.origin(path, prefer_key), path: path.to_string(), message: message.into() }
+        Diagnostic {
+            origin: self.origin(path, prefer_key),
+            path: path.to_string(),
+            message: message.into(),
+        }
     }
 
     fn resolve(&self, tree: &Value) -> std::result::Result<ResolvedRun, Vec<Diagnostic>> {
@@ -211,16 +235,29 @@ impl Context<'_> {
             vec![self.diag(&path, message, true)]
         })?;
         let mut diagnostics = Vec::new();
-        let name = spec
-            .name
-            .clone()
-            .unwrap_or_else(|| self.source.path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
+        let name = spec.name.clone().unwrap_or_else(|| {
+            self.source
+                .path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        });
         let name: String = name
             .chars()
-            .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '-' })
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                    c
+                } else {
+                    '-'
+                }
+            })
             .collect();
         if spec.steps.is_empty() {
-            diagnostics.push(self.diag(&ConfigPath::parse("steps"), "a pipeline needs at least one step", true));
+            diagnostics.push(self.diag(
+                &ConfigPath::parse("steps"),
+                "a pipeline needs at least one step",
+                true,
+            ));
         }
 
         let steps_path = ConfigPath::root().key("steps");
@@ -228,10 +265,19 @@ impl Context<'_> {
         let mut configs: HashMap<&str, Value> = HashMap::new();
         for (id, step) in &spec.steps {
             let step_path = steps_path.key(id.clone());
-            if id.is_empty() || !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
-                diagnostics.push(self.diag(&step_path, "step ids may use letters, digits, `-` and `_` only", true));
+            if id.is_empty()
+                || !id
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            {
+                diagnostics.push(self.diag(
+                    &step_path,
+                    "step ids may use letters, digits, `-` and `_` only",
+                    true,
+                ));
             }
-            let Some(plugin) = self.lookup(&step.uses, &step_path.key("uses"), &mut diagnostics) else {
+            let Some(plugin) = self.lookup(&step.uses, &step_path.key("uses"), &mut diagnostics)
+            else {
                 continue;
             };
             plugins.insert(id, plugin);
@@ -246,7 +292,9 @@ impl Context<'_> {
                     if unknown_field && let Some(field) = unknown_field_name(&issue.message) {
                         // serde reports unknown fields at the enclosing map; point at the key itself.
                         let key_path = path.key(field.to_string());
-                        if self.source.has(&key_path) || self.origins.iter().any(|(p, _)| p == &key_path) {
+                        if self.source.has(&key_path)
+                            || self.origins.iter().any(|(p, _)| p == &key_path)
+                        {
                             d.origin = self.origin(&key_path, true);
                         }
                     }
@@ -258,7 +306,9 @@ impl Context<'_> {
         // Inputs: declared slots, existing steps and outputs, matching types, required ones connected.
         let mut wiring: HashMap<&str, BTreeMap<String, (String, String)>> = HashMap::new();
         for (id, step) in &spec.steps {
-            let Some(plugin) = plugins.get(id.as_str()) else { continue };
+            let Some(plugin) = plugins.get(id.as_str()) else {
+                continue;
+            };
             let inputs_path = steps_path.key(id.clone()).key("inputs");
             let declared = plugin.inputs();
             let mut wired = BTreeMap::new();
@@ -268,7 +318,11 @@ impl Context<'_> {
                     let names: Vec<&str> = declared.iter().map(|s| s.name).collect();
                     diagnostics.push(self.diag(
                         &here,
-                        format!("{} has no input `{slot}` (inputs: {})", plugin.id(), list_or_none(&names)),
+                        format!(
+                            "{} has no input `{slot}` (inputs: {})",
+                            plugin.id(),
+                            list_or_none(&names)
+                        ),
                         true,
                     ));
                     continue;
@@ -278,7 +332,11 @@ impl Context<'_> {
                     None => (reference.clone(), None),
                 };
                 if target == *id {
-                    diagnostics.push(self.diag(&here, format!("step `{id}` cannot consume its own output"), false));
+                    diagnostics.push(self.diag(
+                        &here,
+                        format!("step `{id}` cannot consume its own output"),
+                        false,
+                    ));
                     continue;
                 }
                 let Some(producer) = plugins.get(target.as_str()) else {
@@ -286,7 +344,10 @@ impl Context<'_> {
                         let ids: Vec<&str> = spec.steps.keys().map(String::as_str).collect();
                         diagnostics.push(self.diag(
                             &here,
-                            format!("reference `{reference}`: no step `{target}`{}", suggest(&target, &ids)),
+                            format!(
+                                "reference `{reference}`: no step `{target}`{}",
+                                suggest(&target, &ids)
+                            ),
                             false,
                         ));
                     }
@@ -296,13 +357,16 @@ impl Context<'_> {
                 let output = match output {
                     Some(o) => o,
                     None => {
-                        let matching: Vec<_> = outputs.iter().filter(|s| s.ty == slot_spec.ty).collect();
+                        let matching: Vec<_> =
+                            outputs.iter().filter(|s| s.ty == slot_spec.ty).collect();
                         if matching.len() == 1 {
                             matching[0].name.to_string()
                         } else {
                             diagnostics.push(self.diag(
                                 &here,
-                                format!("reference `{reference}`: say which output, `{target}.<output>`"),
+                                format!(
+                                    "reference `{reference}`: say which output, `{target}.<output>`"
+                                ),
                                 false,
                             ));
                             continue;
@@ -313,7 +377,11 @@ impl Context<'_> {
                     let names: Vec<&str> = outputs.iter().map(|s| s.name).collect();
                     diagnostics.push(self.diag(
                         &here,
-                        format!("step `{target}` ({}) has no output `{output}` (outputs: {})", producer.id(), list_or_none(&names)),
+                        format!(
+                            "step `{target}` ({}) has no output `{output}` (outputs: {})",
+                            producer.id(),
+                            list_or_none(&names)
+                        ),
                         false,
                     ));
                     continue;
@@ -321,7 +389,10 @@ impl Context<'_> {
                 if out_spec.ty != slot_spec.ty {
                     diagnostics.push(self.diag(
                         &here,
-                        format!("input `{slot}` takes a {}, but `{target}.{output}` is a {}", slot_spec.ty, out_spec.ty),
+                        format!(
+                            "input `{slot}` takes a {}, but `{target}.{output}` is a {}",
+                            slot_spec.ty, out_spec.ty
+                        ),
                         false,
                     ));
                     continue;
@@ -345,7 +416,10 @@ impl Context<'_> {
             Err(cycle) => {
                 diagnostics.push(self.diag(
                     &steps_path,
-                    format!("steps form a cycle through their inputs: {}", cycle.join(" -> ")),
+                    format!(
+                        "steps form a cycle through their inputs: {}",
+                        cycle.join(" -> ")
+                    ),
                     true,
                 ));
                 Vec::new()
@@ -386,7 +460,12 @@ impl Context<'_> {
         })
     }
 
-    fn lookup(&self, uses: &str, path: &ConfigPath, diagnostics: &mut Vec<Diagnostic>) -> Option<&'static dyn DynPlugin> {
+    fn lookup(
+        &self,
+        uses: &str,
+        path: &ConfigPath,
+        diagnostics: &mut Vec<Diagnostic>,
+    ) -> Option<&'static dyn DynPlugin> {
         if let Some(plugin) = self.registry.get(uses) {
             return Some(plugin);
         }
@@ -396,7 +475,11 @@ impl Context<'_> {
             None => format!("`{uses}` is not `kind/name`{}", suggest(uses, &ids)),
             Some((kind, _)) if PluginKind::parse(kind).is_none() => {
                 let kinds: Vec<&str> = PluginKind::ALL.iter().map(|k| k.as_str()).collect();
-                format!("unknown plugin kind `{kind}` (kinds: {}){}", kinds.join(", "), suggest(uses, &ids))
+                format!(
+                    "unknown plugin kind `{kind}` (kinds: {}){}",
+                    kinds.join(", "),
+                    suggest(uses, &ids)
+                )
             }
             Some(_) => format!("unknown plugin `{uses}`{}", suggest(uses, &ids)),
         };
@@ -413,7 +496,10 @@ fn topological_order<'a>(
 ) -> std::result::Result<Vec<&'a str>, Vec<String>> {
     let ids: Vec<&str> = spec.steps.keys().map(String::as_str).collect();
     let deps = |id: &str| -> Vec<String> {
-        wiring.get(id).map(|w| w.values().map(|(t, _)| t.clone()).collect()).unwrap_or_default()
+        wiring
+            .get(id)
+            .map(|w| w.values().map(|(t, _)| t.clone()).collect())
+            .unwrap_or_default()
     };
     let mut done: Vec<&str> = Vec::new();
     while done.len() < ids.len() {
@@ -423,12 +509,18 @@ fn topological_order<'a>(
         match next {
             Some(id) => done.push(id),
             None => {
-                let stuck: Vec<String> = ids.iter().filter(|id| !done.contains(id)).map(|s| s.to_string()).collect();
+                let stuck: Vec<String> = ids
+                    .iter()
+                    .filter(|id| !done.contains(id))
+                    .map(|s| s.to_string())
+                    .collect();
                 let mut cycle = vec![stuck[0].clone()];
                 // Walk dependencies among the stuck steps until one repeats.
                 loop {
                     let last = cycle.last().unwrap().clone();
-                    let Some(next) = deps(&last).into_iter().find(|d| stuck.contains(d)) else { break };
+                    let Some(next) = deps(&last).into_iter().find(|d| stuck.contains(d)) else {
+                        break;
+                    };
                     let seen = cycle.contains(&next);
                     cycle.push(next);
                     if seen {
@@ -454,7 +546,11 @@ fn unknown_field_name(message: &str) -> Option<&str> {
 }
 
 fn list_or_none(names: &[&str]) -> String {
-    if names.is_empty() { "none".into() } else { names.join(", ") }
+    if names.is_empty() {
+        "none".into()
+    } else {
+        names.join(", ")
+    }
 }
 
 /// ", did you mean `x`?" for the nearest candidates, or nothing.
@@ -465,7 +561,14 @@ fn suggest(wrong: &str, candidates: &[&str]) -> String {
         .filter(|(d, c)| *d <= (c.len().max(wrong.len()) / 3).max(2))
         .collect();
     scored.sort();
-    let best: Vec<String> = scored.iter().take(3).map(|(_, c)| format!("`{c}`")).collect();
-    if best.is_empty() { String::new() } else { format!("; did you mean {}?", best.join(" or ")) }
+    let best: Vec<String> = scored
+        .iter()
+        .take(3)
+        .map(|(_, c)| format!("`{c}`"))
+        .collect();
+    if best.is_empty() {
+        String::new()
+    } else {
+        format!("; did you mean {}?", best.join(" or "))
+    }
 }
-

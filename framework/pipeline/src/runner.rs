@@ -134,7 +134,12 @@ pub struct RunOutcome {
 }
 
 /// Runs one resolved run.
-pub fn run(resolved: &ResolvedRun, lake: &Lake, registry: &Registry, options: &RunOptions) -> Result<RunOutcome> {
+pub fn run(
+    resolved: &ResolvedRun,
+    lake: &Lake,
+    registry: &Registry,
+    options: &RunOptions,
+) -> Result<RunOutcome> {
     let mut run_id = resolved.run_id.clone();
     let mut existing: Option<RunRecord> = Lake::read_json(&run_file(lake, &run_id))?;
     if let Some(record) = &existing
@@ -150,34 +155,76 @@ pub fn run(resolved: &ResolvedRun, lake: &Lake, registry: &Registry, options: &R
         run_id = format!("{run_id}-{n}");
         existing = None;
     }
-    let recovered = if existing.is_some() { wriggler_lake::recover_partial_rollouts(lake, &run_id)?.len() } else { 0 };
+    if let Some(record) = existing.as_mut()
+        && record
+            .attempts
+            .last()
+            .is_some_and(|a| a.status == "running")
+    {
+        // The previous process died without closing its attempt (killed): record it as interrupted.
+        let attempt = record.attempts.len();
+        record.attempts[attempt - 1].status = "interrupted".into();
+        write_attempt_tables(
+            lake,
+            record,
+            attempt,
+            options.shard.index,
+            "interrupted",
+            &[],
+        )?;
+    }
+    let recovered = if existing.is_some() {
+        wriggler_lake::recover_partial_rollouts(lake, &run_id)?.len()
+    } else {
+        0
+    };
     let mut record = existing.unwrap_or_else(|| new_record(resolved, &run_id));
     record.status = "running".into();
-    record.attempts.push(Attempt { started_at: Utc::now(), finished_at: None, status: "running".into() });
+    record.attempts.push(Attempt {
+        started_at: Utc::now(),
+        finished_at: None,
+        status: "running".into(),
+    });
     let attempt = record.attempts.len();
     Lake::write_json_atomic(&run_file(lake, &run_id), &record)?;
-    say(options, &format!("run {run_id} ({}/{}) attempt {attempt}", resolved.index + 1, resolved.total));
+    say(
+        options,
+        &format!(
+            "run {run_id} ({}/{}) attempt {attempt}",
+            resolved.index + 1,
+            resolved.total
+        ),
+    );
     if recovered > 0 {
-        say(options, &format!("  recovered {recovered} partial rollout(s) of the killed attempt as `interrupted`"));
+        say(
+            options,
+            &format!(
+                "  recovered {recovered} partial rollout(s) of the killed attempt as `interrupted`"
+            ),
+        );
     }
 
     let mut outputs: BTreeMap<String, Outputs> = BTreeMap::new();
     let mut outcomes = Vec::new();
     let mut step_records = Vec::new();
     for step in &resolved.steps {
-        let plugin = registry.get(&step.plugin).expect("resolved plugins are registered");
+        let plugin = registry
+            .get(&step.plugin)
+            .expect("resolved plugins are registered");
         let mut inputs = Inputs::new();
         for (slot, (producer, output)) in &step.inputs {
-            let artifact = outputs.get(producer).and_then(|o| o.get(output)).cloned().ok_or_else(|| {
-                PipelineError::StepFailed {
+            let artifact = outputs
+                .get(producer)
+                .and_then(|o| o.get(output))
+                .cloned()
+                .ok_or_else(|| PipelineError::StepFailed {
                     run_id: run_id.clone(),
                     step: step.id.clone(),
-                    source: StepError::Input {
+                    source: Box::new(StepError::Input {
                         slot: slot.clone(),
                         message: format!("step `{producer}` did not produce output `{output}`"),
-                    },
-                }
-            })?;
+                    }),
+                })?;
             inputs.insert(slot.clone(), artifact);
         }
         let step_hash = content_hash(&json!({
@@ -197,9 +244,20 @@ pub fn run(resolved: &ResolvedRun, lake: &Lake, registry: &Registry, options: &R
                 ..cached.clone()
             };
             Lake::write_json_atomic(&step_file(lake, &run_id, &step.id), &rec)?;
-            say(options, &format!("  {:<12} {:<24} cached (from {})", step.id, step.plugin, cached.source_run));
+            say(
+                options,
+                &format!(
+                    "  {:<12} {:<24} cached (from {})",
+                    step.id, step.plugin, cached.source_run
+                ),
+            );
             outputs.insert(step.id.clone(), cached.outputs.clone());
-            outcomes.push((step.id.clone(), StepOutcome::Cached { from_run: cached.source_run.clone() }));
+            outcomes.push((
+                step.id.clone(),
+                StepOutcome::Cached {
+                    from_run: cached.source_run.clone(),
+                },
+            ));
             step_records.push((rec, true));
             continue;
         }
@@ -218,19 +276,30 @@ pub fn run(resolved: &ResolvedRun, lake: &Lake, registry: &Registry, options: &R
                 progress: &options.progress,
             };
             plugin.run(&step.config, &inputs, &mut ctx).and_then(|out| {
-                let missing: Vec<&str> =
-                    plugin.outputs().iter().map(|s| s.name).filter(|n| !out.contains_key(*n)).collect();
+                let missing: Vec<&str> = plugin
+                    .outputs()
+                    .iter()
+                    .map(|s| s.name)
+                    .filter(|n| !out.contains_key(*n))
+                    .collect();
                 if missing.is_empty() {
                     Ok(out)
                 } else {
-                    Err(StepError::Other(format!("plugin {} did not produce outputs {missing:?}", step.plugin)))
+                    Err(StepError::Other(format!(
+                        "plugin {} did not produce outputs {missing:?}",
+                        step.plugin
+                    )))
                 }
             })
         };
         let wall_seconds = clock.elapsed().as_secs_f64();
         let (status, error, out) = match &result {
             Ok(out) => ("complete", None, out.clone()),
-            Err(StepError::Interrupted) => ("interrupted", Some("interrupted".to_string()), Outputs::new()),
+            Err(StepError::Interrupted) => (
+                "interrupted",
+                Some("interrupted".to_string()),
+                Outputs::new(),
+            ),
             Err(err) => ("failed", Some(err.to_string()), Outputs::new()),
         };
         let rec = StepRecord {
@@ -252,19 +321,52 @@ pub fn run(resolved: &ResolvedRun, lake: &Lake, registry: &Registry, options: &R
         match result {
             Ok(_) => {
                 Lake::write_json_atomic(&cache_path, &rec)?;
-                say(options, &format!("  {:<12} {:<24} done in {wall_seconds:.2} s", step.id, step.plugin));
+                say(
+                    options,
+                    &format!(
+                        "  {:<12} {:<24} done in {wall_seconds:.2} s",
+                        step.id, step.plugin
+                    ),
+                );
                 outputs.insert(step.id.clone(), out);
                 outcomes.push((step.id.clone(), StepOutcome::Ran));
             }
             Err(source) => {
-                say(options, &format!("  {:<12} {:<24} {status}: {source}", step.id, step.plugin));
-                finish(lake, &mut record, status, attempt, &step_records)?;
-                return Err(PipelineError::StepFailed { run_id, step: step.id.clone(), source });
+                say(
+                    options,
+                    &format!("  {:<12} {:<24} {status}: {source}", step.id, step.plugin),
+                );
+                finish(
+                    lake,
+                    &mut record,
+                    status,
+                    attempt,
+                    options.shard.index,
+                    &step_records,
+                )?;
+                return Err(PipelineError::StepFailed {
+                    run_id,
+                    step: step.id.clone(),
+                    source: Box::new(source),
+                });
             }
         }
     }
-    finish(lake, &mut record, "complete", attempt, &step_records)?;
-    Ok(RunOutcome { run_id, served_from_cache: false, steps: outcomes, recovered, outputs })
+    finish(
+        lake,
+        &mut record,
+        "complete",
+        attempt,
+        options.shard.index,
+        &step_records,
+    )?;
+    Ok(RunOutcome {
+        run_id,
+        served_from_cache: false,
+        steps: outcomes,
+        recovered,
+        outputs,
+    })
 }
 
 fn say(options: &RunOptions, line: &str) {
@@ -278,7 +380,9 @@ fn run_file(lake: &Lake, run_id: &str) -> std::path::PathBuf {
 }
 
 fn step_file(lake: &Lake, run_id: &str, step_id: &str) -> std::path::PathBuf {
-    lake.run_dir(run_id).join("steps").join(format!("{step_id}.json"))
+    lake.run_dir(run_id)
+        .join("steps")
+        .join(format!("{step_id}.json"))
 }
 
 fn new_record(resolved: &ResolvedRun, run_id: &str) -> RunRecord {
@@ -287,7 +391,11 @@ fn new_record(resolved: &ResolvedRun, run_id: &str) -> RunRecord {
     for step in &resolved.steps {
         seeds.insert(step.id.clone(), step.seed);
     }
-    let dir = resolved.file.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = resolved
+        .file
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     RunRecord {
         run_id: run_id.to_string(),
         name: resolved.name.clone(),
@@ -309,13 +417,25 @@ fn served_from_cache(lake: &Lake, record: &RunRecord) -> Result<RunOutcome> {
     if let Some(resolved) = record.resolved.as_array() {
         for step in resolved {
             let id = step["id"].as_str().unwrap_or_default().to_string();
-            if let Some(rec) = Lake::read_json::<StepRecord>(&step_file(lake, &record.run_id, &id))? {
+            if let Some(rec) = Lake::read_json::<StepRecord>(&step_file(lake, &record.run_id, &id))?
+            {
                 outputs.insert(id.clone(), rec.outputs);
-                steps.push((id, StepOutcome::Cached { from_run: rec.source_run }));
+                steps.push((
+                    id,
+                    StepOutcome::Cached {
+                        from_run: rec.source_run,
+                    },
+                ));
             }
         }
     }
-    Ok(RunOutcome { run_id: record.run_id.clone(), served_from_cache: true, steps, recovered: 0, outputs })
+    Ok(RunOutcome {
+        run_id: record.run_id.clone(),
+        served_from_cache: true,
+        steps,
+        recovered: 0,
+        outputs,
+    })
 }
 
 /// Closes an attempt: run record, then one `runs` row and the attempt's `steps` rows.
@@ -324,16 +444,32 @@ fn finish(
     record: &mut RunRecord,
     status: &str,
     attempt: usize,
+    shard: u32,
     steps: &[(StepRecord, bool)],
 ) -> Result<()> {
     record.status = status.to_string();
     let last = record.attempts.last_mut().expect("an attempt is open");
     last.status = status.to_string();
     last.finished_at = Some(Utc::now());
-    let last = last.clone();
     Lake::write_json_atomic(&run_file(lake, &record.run_id), record)?;
+    write_attempt_tables(lake, record, attempt, shard, status, steps)
+}
 
-    let meta = vec![("wriggler.config_hash".to_string(), record.config_hash.clone())];
+/// One `runs` row for attempt `attempt` (1-based) and its `steps` rows, in the shard's partition.
+fn write_attempt_tables(
+    lake: &Lake,
+    record: &RunRecord,
+    attempt: usize,
+    shard: u32,
+    status: &str,
+    steps: &[(StepRecord, bool)],
+) -> Result<()> {
+    let last = record.attempts[attempt - 1].clone();
+
+    let meta = vec![(
+        "wriggler.config_hash".to_string(),
+        record.config_hash.clone(),
+    )];
     let stem = format!("attempt-{attempt}");
     let s = |v: &str| Arc::new(StringArray::from(vec![v.to_string()])) as ArrayRef;
     let runs = batch(
@@ -354,7 +490,9 @@ fn finish(
             s(&record.pipeline),
             s(&record.config_hash),
             s(&record.git_revision),
-            Arc::new(UInt64Array::from(vec![record.seeds.get("pipeline").copied().unwrap_or(0)])),
+            Arc::new(UInt64Array::from(vec![
+                record.seeds.get("pipeline").copied().unwrap_or(0),
+            ])),
             s(status),
             Arc::new(UInt64Array::from(vec![attempt as u64])),
             s(&last.started_at.to_rfc3339()),
@@ -362,10 +500,12 @@ fn finish(
             s(&record.overrides.join(" ")),
         ],
     );
-    lake.write_table("runs", &record.run_id, 0, &stem, &runs, &meta)?;
+    lake.write_table("runs", &record.run_id, shard, &stem, &runs, &meta)?;
     if !steps.is_empty() {
         let col = |f: &dyn Fn(&StepRecord) -> String| {
-            Arc::new(StringArray::from(steps.iter().map(|(r, _)| f(r)).collect::<Vec<_>>())) as ArrayRef
+            Arc::new(StringArray::from(
+                steps.iter().map(|(r, _)| f(r)).collect::<Vec<_>>(),
+            )) as ArrayRef
         };
         let step_batch = batch(
             &[
@@ -386,18 +526,32 @@ fn finish(
                 col(&|r| r.step_id.clone()),
                 col(&|r| r.plugin.clone()),
                 col(&|r| r.step_hash.clone()),
-                Arc::new(UInt64Array::from(steps.iter().map(|(r, _)| r.seed).collect::<Vec<_>>())),
+                Arc::new(UInt64Array::from(
+                    steps.iter().map(|(r, _)| r.seed).collect::<Vec<_>>(),
+                )),
                 col(&|r| r.status.clone()),
-                Arc::new(BooleanArray::from(steps.iter().map(|(_, c)| *c).collect::<Vec<_>>())),
+                Arc::new(BooleanArray::from(
+                    steps.iter().map(|(_, c)| *c).collect::<Vec<_>>(),
+                )),
                 col(&|r| r.source_run.clone()),
-                Arc::new(StringArray::from(steps.iter().map(|(r, _)| r.error.clone()).collect::<Vec<_>>())),
+                Arc::new(StringArray::from(
+                    steps
+                        .iter()
+                        .map(|(r, _)| r.error.clone())
+                        .collect::<Vec<_>>(),
+                )),
                 col(&|r| r.started_at.to_rfc3339()),
                 col(&|r| r.finished_at.to_rfc3339()),
-                Arc::new(Float64Array::from(steps.iter().map(|(r, _)| r.wall_seconds).collect::<Vec<_>>())),
+                Arc::new(Float64Array::from(
+                    steps
+                        .iter()
+                        .map(|(r, _)| r.wall_seconds)
+                        .collect::<Vec<_>>(),
+                )),
                 Arc::new(UInt64Array::from(vec![attempt as u64; steps.len()])),
             ],
         );
-        lake.write_table("steps", &record.run_id, 0, &stem, &step_batch, &meta)?;
+        lake.write_table("steps", &record.run_id, shard, &stem, &step_batch, &meta)?;
     }
     Ok(())
 }
@@ -405,7 +559,10 @@ fn finish(
 fn batch(fields: &[(&str, DataType)], columns: Vec<ArrayRef>) -> RecordBatch {
     let nullable = |name: &str| matches!(name, "error");
     let schema = Schema::new(
-        fields.iter().map(|(n, t)| Field::new(*n, t.clone(), nullable(n))).collect::<Vec<_>>(),
+        fields
+            .iter()
+            .map(|(n, t)| Field::new(*n, t.clone(), nullable(n)))
+            .collect::<Vec<_>>(),
     );
     RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
 }
@@ -424,10 +581,10 @@ pub fn git_revision(dir: &Path) -> String {
     };
     match git(&["rev-parse", "HEAD"]) {
         Some(rev) => {
-            let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
             if dirty { format!("{rev}-dirty") } else { rev }
         }
         None => "unknown".to_string(),
     }
 }
-

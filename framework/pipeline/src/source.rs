@@ -37,8 +37,10 @@ pub struct Source {
 impl Source {
     /// Reads and parses a pipeline file.
     pub fn load(path: &Path) -> Result<Self, PipelineError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| PipelineError::Read { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| PipelineError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::parse(path, &text)
     }
 
@@ -46,19 +48,35 @@ impl Source {
     pub fn parse(path: &Path, text: &str) -> Result<Self, PipelineError> {
         let syntax_error = |message: String, line: usize, column: usize| {
             PipelineError::Invalid(vec![Diagnostic {
-                origin: Origin::File { path: path.to_path_buf(), line, column },
+                origin: Origin::File {
+                    path: path.to_path_buf(),
+                    line,
+                    column,
+                },
                 path: String::new(),
                 message,
             }])
         };
         let yaml: serde_yaml::Value = serde_yaml::from_str(text).map_err(|err| {
-            let (line, column) = err.location().map(|l| (l.line(), l.column())).unwrap_or((1, 1));
+            let (line, column) = err
+                .location()
+                .map(|l| (l.line(), l.column()))
+                .unwrap_or((1, 1));
             syntax_error(format!("malformed YAML: {err}"), line, column)
         })?;
-        let tree = serde_json::to_value(&yaml)
-            .map_err(|err| syntax_error(format!("unsupported YAML (keys must be strings): {err}"), 1, 1))?;
+        let tree = serde_json::to_value(&yaml).map_err(|err| {
+            syntax_error(
+                format!("unsupported YAML (keys must be strings): {err}"),
+                1,
+                1,
+            )
+        })?;
         let places = index_places(text);
-        Ok(Self { path: path.to_path_buf(), tree, places })
+        Ok(Self {
+            path: path.to_path_buf(),
+            tree,
+            places,
+        })
     }
 
     /// Where the value at `path` is written; falls back to the closest enclosing value, then to the file.
@@ -66,8 +84,16 @@ impl Source {
         let mut prefix = path.0.clone();
         loop {
             if let Some(place) = self.places.get(&ConfigPath(prefix.clone())) {
-                let pos = if prefer_key { place.key.unwrap_or(place.value) } else { place.value };
-                return Origin::File { path: self.path.clone(), line: pos.line, column: pos.column };
+                let pos = if prefer_key {
+                    place.key.unwrap_or(place.value)
+                } else {
+                    place.value
+                };
+                return Origin::File {
+                    path: self.path.clone(),
+                    line: pos.line,
+                    column: pos.column,
+                };
             }
             if prefix.pop().is_none() {
                 return Origin::Whole(self.path.clone());
@@ -82,8 +108,14 @@ impl Source {
 }
 
 enum Container {
-    Map { path: ConfigPath, key: Option<String> },
-    Seq { path: ConfigPath, next: usize },
+    Map {
+        path: ConfigPath,
+        key: Option<String>,
+    },
+    Seq {
+        path: ConfigPath,
+        next: usize,
+    },
 }
 
 /// Walks the YAML events and records the position of every key and value by its path. Parse errors are left
@@ -93,10 +125,16 @@ fn index_places(text: &str) -> HashMap<ConfigPath, NodePlace> {
     let mut stack: Vec<Container> = Vec::new();
     let mut parser = Parser::new_from_str(text);
     while let Some(Ok((event, span))) = parser.next_event() {
-        let pos = Position { line: span.start.line(), column: span.start.col() + 1 };
+        let pos = Position {
+            line: span.start.line(),
+            column: span.start.col() + 1,
+        };
         let is_node = matches!(
             event,
-            Event::Scalar(..) | Event::SequenceStart(..) | Event::MappingStart(..) | Event::Alias(..)
+            Event::Scalar(..)
+                | Event::SequenceStart(..)
+                | Event::MappingStart(..)
+                | Event::Alias(..)
         );
         if is_node {
             // A scalar in key position of a mapping is a key, not a value.
@@ -106,28 +144,40 @@ fn index_places(text: &str) -> HashMap<ConfigPath, NodePlace> {
                 if let Event::Scalar(text, ..) = &event {
                     let k = text.to_string();
                     let child = path.key(k.clone());
-                    places.insert(child, NodePlace { key: Some(pos), value: pos });
+                    places.insert(
+                        child,
+                        NodePlace {
+                            key: Some(pos),
+                            value: pos,
+                        },
+                    );
                     *key = Some(k);
                 }
                 continue;
             }
             let node_path = match stack.last_mut() {
                 None => ConfigPath::root(),
-                Some(Container::Map { path, key }) => {
-                    let child = path.key(key.take().unwrap_or_default());
-                    child
-                }
+                Some(Container::Map { path, key }) => path.key(key.take().unwrap_or_default()),
                 Some(Container::Seq { path, next }) => {
                     let child = path.index(*next);
                     *next += 1;
                     child
                 }
             };
-            let entry = places.entry(node_path.clone()).or_insert(NodePlace { key: None, value: pos });
+            let entry = places.entry(node_path.clone()).or_insert(NodePlace {
+                key: None,
+                value: pos,
+            });
             entry.value = pos;
             match event {
-                Event::MappingStart(..) => stack.push(Container::Map { path: node_path, key: None }),
-                Event::SequenceStart(..) => stack.push(Container::Seq { path: node_path, next: 0 }),
+                Event::MappingStart(..) => stack.push(Container::Map {
+                    path: node_path,
+                    key: None,
+                }),
+                Event::SequenceStart(..) => stack.push(Container::Seq {
+                    path: node_path,
+                    next: 0,
+                }),
                 _ => {}
             }
         } else if matches!(event, Event::MappingEnd | Event::SequenceEnd) {

@@ -113,12 +113,22 @@ pub struct SlotSpec {
 impl SlotSpec {
     /// A required slot.
     pub const fn required(name: &'static str, ty: ArtifactType, description: &'static str) -> Self {
-        Self { name, ty, required: true, description }
+        Self {
+            name,
+            ty,
+            required: true,
+            description,
+        }
     }
 
     /// An optional slot.
     pub const fn optional(name: &'static str, ty: ArtifactType, description: &'static str) -> Self {
-        Self { name, ty, required: false, description }
+        Self {
+            name,
+            ty,
+            required: false,
+            description,
+        }
     }
 }
 

@@ -49,8 +49,14 @@ impl Shard {
         let (i, n) = text
             .split_once('/')
             .ok_or_else(|| format!("shard `{text}`: expected INDEX/COUNT, e.g. 0/4"))?;
-        let index: u32 = i.trim().parse().map_err(|_| format!("shard `{text}`: index `{i}` is not a number"))?;
-        let count: u32 = n.trim().parse().map_err(|_| format!("shard `{text}`: count `{n}` is not a number"))?;
+        let index: u32 = i
+            .trim()
+            .parse()
+            .map_err(|_| format!("shard `{text}`: index `{i}` is not a number"))?;
+        let count: u32 = n
+            .trim()
+            .parse()
+            .map_err(|_| format!("shard `{text}`: count `{n}` is not a number"))?;
         if count == 0 || index >= count {
             return Err(format!("shard `{text}`: need 0 <= index < count"));
         }

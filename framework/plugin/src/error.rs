@@ -17,7 +17,10 @@ pub struct ConfigIssue {
 impl ConfigIssue {
     /// An issue at `path` (dotted, as in [`ConfigPath::parse`]).
     pub fn at(path: &str, message: impl Into<String>) -> Self {
-        Self { path: ConfigPath::parse(path), message: message.into() }
+        Self {
+            path: ConfigPath::parse(path),
+            message: message.into(),
+        }
     }
 }
 
@@ -35,7 +38,10 @@ impl std::error::Error for ConfigIssue {}
 
 impl From<SwimmerError> for ConfigIssue {
     fn from(err: SwimmerError) -> Self {
-        Self { path: ConfigPath::root(), message: err.to_string() }
+        Self {
+            path: ConfigPath::root(),
+            message: err.to_string(),
+        }
     }
 }
 

@@ -42,7 +42,10 @@ mod tests {
         let a = json!({"b": 1, "a": {"y": [1, 2], "x": true}});
         let b = json!({"a": {"x": true, "y": [1, 2]}, "b": 1});
         assert_eq!(content_hash(&a), content_hash(&b));
-        assert_ne!(content_hash(&a), content_hash(&json!({"b": 2, "a": {"x": true, "y": [1, 2]}})));
+        assert_ne!(
+            content_hash(&a),
+            content_hash(&json!({"b": 2, "a": {"x": true, "y": [1, 2]}}))
+        );
         assert_eq!(content_hash(&a).len(), 64);
     }
 }

@@ -44,7 +44,11 @@ pub trait Plugin: Send + Sync + 'static {
     }
 
     /// Runs the step.
-    fn run(config: &Self::Config, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError>;
+    fn run(
+        config: &Self::Config,
+        inputs: &Inputs,
+        ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError>;
 }
 
 /// A solver plugin: builds a [`Solver`] from its configuration. Registered with [`register_solver!`], it is both
@@ -93,7 +97,12 @@ pub trait DynPlugin: Sync {
     /// and stored), or the first problem with its path inside the config.
     fn check_config(&self, config: &Value) -> Result<Value, ConfigIssue>;
     /// Runs the step with a configuration previously accepted by [`DynPlugin::check_config`].
-    fn run(&self, config: &Value, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError>;
+    fn run(
+        &self,
+        config: &Value,
+        inputs: &Inputs,
+        ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError>;
     /// For solvers: the factory that builds solver instances.
     fn solver_factory(&self) -> Option<&dyn SolverFactory> {
         None
@@ -109,7 +118,10 @@ pub trait DynPlugin: Sync {
 fn typed_config<C: DeserializeOwned>(value: &Value) -> Result<C, ConfigIssue> {
     serde_path_to_error::deserialize(value).map_err(|err| {
         let path = ConfigPath::from_serde(err.path());
-        ConfigIssue { path, message: err.into_inner().to_string() }
+        ConfigIssue {
+            path,
+            message: err.into_inner().to_string(),
+        }
     })
 }
 
@@ -153,7 +165,12 @@ impl<P: Plugin> DynPlugin for PluginAdapter<P> {
         P::check(&typed)?;
         Ok(normalised(&typed))
     }
-    fn run(&self, config: &Value, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError> {
+    fn run(
+        &self,
+        config: &Value,
+        inputs: &Inputs,
+        ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError> {
         let typed: P::Config = typed_config(config).map_err(StepError::Config)?;
         P::run(&typed, inputs, ctx)
     }
@@ -188,7 +205,11 @@ impl<S: SolverPlugin> DynPlugin for SolverAdapter<S> {
         )]
     }
     fn outputs(&self) -> Vec<SlotSpec> {
-        vec![SlotSpec::required("rollouts", ArtifactType::Rollouts, "the rollout, in the lake")]
+        vec![SlotSpec::required(
+            "rollouts",
+            ArtifactType::Rollouts,
+            "the rollout, in the lake",
+        )]
     }
     fn check_config(&self, config: &Value) -> Result<Value, ConfigIssue> {
         let typed: SolverStepConfig<S::Config> = typed_config(config)?;
@@ -199,7 +220,12 @@ impl<S: SolverPlugin> DynPlugin for SolverAdapter<S> {
         })?;
         Ok(normalised(&typed))
     }
-    fn run(&self, config: &Value, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError> {
+    fn run(
+        &self,
+        config: &Value,
+        inputs: &Inputs,
+        ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError> {
         let typed: SolverStepConfig<S::Config> = typed_config(config).map_err(StepError::Config)?;
         run_solver_step::<S>(&typed, inputs, ctx)
     }
@@ -291,7 +317,8 @@ impl Registry {
     pub fn from_registrations(
         registrations: impl IntoIterator<Item = &'static Registration>,
     ) -> Result<Self, RegistryError> {
-        let mut by_id: BTreeMap<(PluginKind, &'static str), &'static Registration> = BTreeMap::new();
+        let mut by_id: BTreeMap<(PluginKind, &'static str), &'static Registration> =
+            BTreeMap::new();
         for reg in registrations {
             let key = (reg.plugin.kind(), reg.plugin.name());
             if let Some(first) = by_id.insert(key, reg) {
@@ -302,7 +329,9 @@ impl Registry {
                 });
             }
         }
-        Ok(Self { entries: by_id.into_values().collect() })
+        Ok(Self {
+            entries: by_id.into_values().collect(),
+        })
     }
 
     /// The plugin `kind/name`, if registered.
@@ -332,7 +361,10 @@ impl Registry {
 
     /// The crate that registered `kind/name`.
     pub fn crate_of(&self, id: &str) -> Option<&'static str> {
-        self.entries.iter().find(|r| r.plugin.id() == id).map(|r| r.crate_name)
+        self.entries
+            .iter()
+            .find(|r| r.plugin.id() == id)
+            .map(|r| r.crate_name)
     }
 
     /// A machine-readable description of every plugin: kind, name, description, slots and config fields
@@ -375,7 +407,11 @@ fn config_fields(root: &Value, schema: &Value, prefix: &str) -> Vec<Value> {
         return rows;
     };
     for (name, prop) in props {
-        let full = if prefix.is_empty() { name.clone() } else { format!("{prefix}.{name}") };
+        let full = if prefix.is_empty() {
+            name.clone()
+        } else {
+            format!("{prefix}.{name}")
+        };
         let target = deref(root, prop);
         let description = prop
             .get("description")
@@ -403,7 +439,11 @@ fn deref<'a>(root: &'a Value, schema: &'a Value) -> &'a Value {
             return target;
         }
     }
-    if let Some(first) = schema.get("allOf").and_then(Value::as_array).and_then(|a| a.first()) {
+    if let Some(first) = schema
+        .get("allOf")
+        .and_then(Value::as_array)
+        .and_then(|a| a.first())
+    {
         return deref(root, first);
     }
     schema
@@ -417,7 +457,11 @@ fn type_name(root: &Value, schema: &Value) -> String {
     if !std::ptr::eq(target, schema) {
         return type_name(root, target);
     }
-    if let Some(variants) = schema.get("oneOf").or_else(|| schema.get("anyOf")).and_then(Value::as_array) {
+    if let Some(variants) = schema
+        .get("oneOf")
+        .or_else(|| schema.get("anyOf"))
+        .and_then(Value::as_array)
+    {
         let names: Vec<String> = variants.iter().map(|v| type_name(root, v)).collect();
         return names.join(" | ");
     }
@@ -427,14 +471,21 @@ fn type_name(root: &Value, schema: &Value) -> String {
     }
     match schema.get("type") {
         Some(Value::String(t)) if t == "array" => {
-            let item = schema.get("items").map(|i| type_name(root, i)).unwrap_or_else(|| "any".into());
+            let item = schema
+                .get("items")
+                .map(|i| type_name(root, i))
+                .unwrap_or_else(|| "any".into());
             match (schema.get("minItems"), schema.get("maxItems")) {
                 (Some(min), Some(max)) if min == max => format!("[{item}; {min}]"),
                 _ => format!("[{item}]"),
             }
         }
         Some(Value::String(t)) => t.clone(),
-        Some(Value::Array(ts)) => ts.iter().filter_map(Value::as_str).collect::<Vec<_>>().join(" | "),
+        Some(Value::Array(ts)) => ts
+            .iter()
+            .filter_map(Value::as_str)
+            .collect::<Vec<_>>()
+            .join(" | "),
         _ => "any".to_string(),
     }
 }

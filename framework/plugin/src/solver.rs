@@ -2,7 +2,10 @@
 //! pipeline step that runs one rollout of a gait into the lake.
 
 use crate::hash::content_hash;
-use crate::{Artifact, ConfigIssue, Inputs, Outputs, RolloutRef, SolverError, SolverPlugin, StepContext, StepError};
+use crate::{
+    Artifact, ConfigIssue, Inputs, Outputs, RolloutRef, SolverError, SolverPlugin, StepContext,
+    StepError,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -25,7 +28,11 @@ pub struct StartPose {
 
 impl Default for StartPose {
     fn default() -> Self {
-        Self { x: 0.0, y: 0.0, heading: 0.0 }
+        Self {
+            x: 0.0,
+            y: 0.0,
+            heading: 0.0,
+        }
     }
 }
 
@@ -33,7 +40,10 @@ impl Default for StartPose {
 /// own settings under `solver:`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
-#[serde(bound(serialize = "C: Serialize", deserialize = "C: Deserialize<'de> + Default"))]
+#[serde(bound(
+    serialize = "C: Serialize",
+    deserialize = "C: Deserialize<'de> + Default"
+))]
 #[schemars(bound = "C: JsonSchema + Default + Serialize")]
 pub struct SolverStepConfig<C> {
     /// Duration of the rollout in swimming cycles (periods of the gait). Default 2.
@@ -46,7 +56,11 @@ pub struct SolverStepConfig<C> {
 
 impl<C: Default> Default for SolverStepConfig<C> {
     fn default() -> Self {
-        Self { cycles: 2.0, start: StartPose::default(), solver: C::default() }
+        Self {
+            cycles: 2.0,
+            start: StartPose::default(),
+            solver: C::default(),
+        }
     }
 }
 
@@ -54,9 +68,16 @@ impl<C> SolverStepConfig<C> {
     /// Range checks of the rollout settings.
     pub fn check(&self) -> Result<(), ConfigIssue> {
         if !(self.cycles.is_finite() && self.cycles > 0.0 && self.cycles <= 10_000.0) {
-            return Err(ConfigIssue::at("cycles", format!("must be in (0, 10000], got {}", self.cycles)));
+            return Err(ConfigIssue::at(
+                "cycles",
+                format!("must be in (0, 10000], got {}", self.cycles),
+            ));
         }
-        for (name, v) in [("start.x", self.start.x), ("start.y", self.start.y), ("start.heading", self.start.heading)] {
+        for (name, v) in [
+            ("start.x", self.start.x),
+            ("start.y", self.start.y),
+            ("start.heading", self.start.heading),
+        ] {
             if !v.is_finite() {
                 return Err(ConfigIssue::at(name, "must be finite"));
             }
@@ -66,7 +87,10 @@ impl<C> SolverStepConfig<C> {
 
     /// The rollout plan these settings describe.
     pub fn plan(&self) -> RolloutPlan {
-        RolloutPlan { cycles: self.cycles, start: self.start.clone() }
+        RolloutPlan {
+            cycles: self.cycles,
+            start: self.start.clone(),
+        }
     }
 }
 
@@ -93,7 +117,12 @@ pub trait Solver: Send {
     fn reset(&mut self, gait: &dyn Gait, start: &StartPose) -> Result<(), SolverError>;
     /// Advances the simulation by `duration` seconds (rounded to whole solver time steps) with joint angles
     /// from `gait`, recording frames into `sink` at the solver's recording interval.
-    fn advance(&mut self, gait: &dyn Gait, duration: f64, sink: &mut dyn FrameSink) -> Result<(), SolverError>;
+    fn advance(
+        &mut self,
+        gait: &dyn Gait,
+        duration: f64,
+        sink: &mut dyn FrameSink,
+    ) -> Result<(), SolverError>;
     /// Simulated time (s).
     fn time(&self) -> f64;
     /// The rigid-body state of the swimmer now.
@@ -175,7 +204,10 @@ pub(crate) fn run_solver_step<S: SolverPlugin>(
             });
         }
     };
-    gait.validate().map_err(|e| StepError::Input { slot: "gait".into(), message: e.to_string() })?;
+    gait.validate().map_err(|e| StepError::Input {
+        slot: "gait".into(),
+        message: e.to_string(),
+    })?;
     let solver_id = format!("solver/{}", S::NAME);
     let identity = json!({
         "solver": solver_id,
@@ -208,26 +240,49 @@ pub(crate) fn run_solver_step<S: SolverPlugin>(
     let mut writer = RolloutWriter::create(ctx.lake, meta)?;
     let bar = ctx.progress.add(ProgressBar::new(1));
     bar.set_style(
-        ProgressStyle::with_template("{prefix:>12} [{bar:30}] {percent:>3}% {elapsed_precise} eta {eta}")
-            .expect("valid progress template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{prefix:>12} [{bar:30}] {percent:>3}% {elapsed_precise} eta {eta}",
+        )
+        .expect("valid progress template")
+        .progress_chars("=> "),
     );
     bar.set_prefix(format!("{} {}", ctx.step_id, S::NAME));
     let started = Instant::now();
-    let end = run_rollout(solver.as_mut(), &gait, &config.plan(), &mut writer, ctx.interrupt, &bar);
+    let end = run_rollout(
+        solver.as_mut(),
+        &gait,
+        &config.plan(),
+        &mut writer,
+        ctx.interrupt,
+        &bar,
+    );
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     let (status, failure) = match end {
         RolloutEnd::Complete => (RolloutStatus::Complete, None),
-        RolloutEnd::Failed(err) => (RolloutStatus::Failed(err.to_string()), Some(StepError::RolloutFailed { rollout_id, source: err })),
-        RolloutEnd::Interrupted => (RolloutStatus::Interrupted("interrupted by the user".into()), Some(StepError::Interrupted)),
+        RolloutEnd::Failed(err) => (
+            RolloutStatus::Failed(err.to_string()),
+            Some(StepError::RolloutFailed {
+                rollout_id,
+                source: err,
+            }),
+        ),
+        RolloutEnd::Interrupted => (
+            RolloutStatus::Interrupted("interrupted by the user".into()),
+            Some(StepError::Interrupted),
+        ),
     };
     let summary = writer.finish(status, wall)?;
     if let Some(err) = failure {
         return Err(err);
     }
     let rollout = rollout_ref(&summary);
-    wriggler_lake::Lake::write_json_atomic(&cache_path, &CachedRollout { rollout: rollout.clone() })?;
+    wriggler_lake::Lake::write_json_atomic(
+        &cache_path,
+        &CachedRollout {
+            rollout: rollout.clone(),
+        },
+    )?;
     Ok(rollouts_output(rollout))
 }
 
@@ -239,8 +294,18 @@ fn unique_rollout_id(lake: &wriggler_lake::Lake, base: &str) -> String {
         .into_iter()
         .flatten()
         .filter_map(Result::ok)
-        .flat_map(|run| std::fs::read_dir(run.path()).into_iter().flatten().filter_map(Result::ok))
-        .filter_map(|f| f.file_name().to_str().and_then(|n| n.split('.').next()).map(str::to_string))
+        .flat_map(|run| {
+            std::fs::read_dir(run.path())
+                .into_iter()
+                .flatten()
+                .filter_map(Result::ok)
+        })
+        .filter_map(|f| {
+            f.file_name()
+                .to_str()
+                .and_then(|n| n.split('.').next())
+                .map(str::to_string)
+        })
         .filter(|stem| stem.starts_with(base))
         .collect();
     let mut id = base.to_string();
@@ -263,6 +328,11 @@ fn rollout_ref(summary: &RolloutSummary) -> RolloutRef {
 
 fn rollouts_output(rollout: RolloutRef) -> Outputs {
     let mut out = Outputs::new();
-    out.insert("rollouts".into(), Artifact::Rollouts { rollouts: vec![rollout] });
+    out.insert(
+        "rollouts".into(),
+        Artifact::Rollouts {
+            rollouts: vec![rollout],
+        },
+    );
     out
 }

@@ -29,7 +29,9 @@ fn main() -> ExitCode {
 fn run() -> Result<ExitCode, String> {
     let args: Vec<String> = env::args().skip(1).collect();
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let repo = repo.canonicalize().map_err(|e| format!("cannot find the repository at {}: {e}", repo.display()))?;
+    let repo = repo
+        .canonicalize()
+        .map_err(|e| format!("cannot find the repository at {}: {e}", repo.display()))?;
     let torch = ensure_libtorch()?;
     link_libtorch(&repo, &torch)?;
 
@@ -49,23 +51,49 @@ fn run() -> Result<ExitCode, String> {
         cmd
     };
     let status = |mut cmd: Command| -> Result<bool, String> {
-        cmd.status().map(|s| s.success()).map_err(|e| format!("cannot run cargo: {e}"))
+        cmd.status()
+            .map(|s| s.success())
+            .map_err(|e| format!("cannot run cargo: {e}"))
     };
     let ok = match args.first().map(String::as_str) {
         Some("test") => status(cargo_cmd(&["test", "--workspace"], &args[1..]))?,
         Some("lint") => {
             status(cargo_cmd(&["fmt", "--all", "--check"], &[]))?
-                && status(cargo_cmd(&["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"], &[]))?
+                && status(cargo_cmd(
+                    &[
+                        "clippy",
+                        "--workspace",
+                        "--all-targets",
+                        "--",
+                        "-D",
+                        "warnings",
+                    ],
+                    &[],
+                ))?
         }
         _ => {
             // The user's paths are relative to where they typed the command, not the repository.
-            let mut cmd = cargo_cmd(&["run", "--quiet", "--release", "--package", "wriggler-cli", "--manifest-path"], &[]);
+            let mut cmd = cargo_cmd(
+                &[
+                    "run",
+                    "--quiet",
+                    "--release",
+                    "--package",
+                    "wriggler-cli",
+                    "--manifest-path",
+                ],
+                &[],
+            );
             cmd.arg(repo.join("Cargo.toml")).arg("--").args(&args);
             cmd.current_dir(env::current_dir().map_err(|e| format!("no current directory: {e}"))?);
             status(cmd)?
         }
     };
-    Ok(if ok { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    Ok(if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
 }
 
 fn cache_root() -> Result<PathBuf, String> {
@@ -75,7 +103,8 @@ fn cache_root() -> Result<PathBuf, String> {
     if let Ok(dir) = env::var("XDG_CACHE_HOME") {
         return Ok(PathBuf::from(dir).join("wriggler"));
     }
-    let home = env::var("HOME").map_err(|_| "HOME is not set; set WRIGGLER_CACHE to a cache folder".to_string())?;
+    let home = env::var("HOME")
+        .map_err(|_| "HOME is not set; set WRIGGLER_CACHE to a cache folder".to_string())?;
     Ok(PathBuf::from(home).join(".cache/wriggler"))
 }
 
@@ -90,23 +119,40 @@ fn ensure_libtorch() -> Result<PathBuf, String> {
         );
         let python = ["python3", "python"]
             .into_iter()
-            .find(|p| Command::new(p).arg("--version").output().is_ok_and(|o| o.status.success()))
+            .find(|p| {
+                Command::new(p)
+                    .arg("--version")
+                    .output()
+                    .is_ok_and(|o| o.status.success())
+            })
             .ok_or("python3 is needed to install libtorch from PyPI, and none was found")?;
         if !venv.join("bin/pip").exists() {
-            run_checked(Command::new(python).args(["-m", "venv"]).arg(&venv), "create the virtual environment")?;
+            run_checked(
+                Command::new(python).args(["-m", "venv"]).arg(&venv),
+                "create the virtual environment",
+            )?;
         }
         run_checked(
             Command::new(venv.join("bin/pip"))
-                .args(["install", "--disable-pip-version-check", "--progress-bar", "off"])
+                .args([
+                    "install",
+                    "--disable-pip-version-check",
+                    "--progress-bar",
+                    "off",
+                ])
                 .arg(format!("torch=={TORCH_VERSION}")),
             "install torch from PyPI",
         )?;
     }
     let torch = find_torch(&venv).ok_or_else(|| {
-        format!("torch {TORCH_VERSION} is not in {}: delete that folder and run again", venv.display())
+        format!(
+            "torch {TORCH_VERSION} is not in {}: delete that folder and run again",
+            venv.display()
+        )
     })?;
     if !marker.exists() {
-        std::fs::write(&marker, TORCH_VERSION).map_err(|e| format!("cannot write {}: {e}", marker.display()))?;
+        std::fs::write(&marker, TORCH_VERSION)
+            .map_err(|e| format!("cannot write {}: {e}", marker.display()))?;
     }
     Ok(torch)
 }
@@ -120,7 +166,11 @@ fn find_torch(venv: &Path) -> Option<PathBuf> {
 
 fn run_checked(cmd: &mut Command, what: &str) -> Result<(), String> {
     let status = cmd.status().map_err(|e| format!("cannot {what}: {e}"))?;
-    if status.success() { Ok(()) } else { Err(format!("could not {what} ({status})")) }
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!("could not {what} ({status})"))
+    }
 }
 
 /// Points `<repo>/.wriggler/libtorch` at the installed torch package.
@@ -132,5 +182,6 @@ fn link_libtorch(repo: &Path, torch: &Path) -> Result<(), String> {
     }
     std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let _ = std::fs::remove_file(&link);
-    std::os::unix::fs::symlink(torch, &link).map_err(|e| format!("cannot link {}: {e}", link.display()))
+    std::os::unix::fs::symlink(torch, &link)
+        .map_err(|e| format!("cannot link {}: {e}", link.display()))
 }

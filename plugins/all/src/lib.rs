@@ -7,7 +7,11 @@ pub use wriggler_gait as gait;
 pub use wriggler_solver_kinematic as kinematic;
 
 /// Every crate that registers plugins.
-pub const PLUGIN_CRATES: &[&str] = &["wriggler-gait", "wriggler-solver-kinematic", "wriggler-analysis"];
+pub const PLUGIN_CRATES: &[&str] = &[
+    "wriggler-gait",
+    "wriggler-solver-kinematic",
+    "wriggler-analysis",
+];
 
 /// Forces the linker to keep every plugin crate: call it once before reading the registry.
 pub fn link_all() {

@@ -8,7 +8,8 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use wriggler_lake::query::{OutputFormat, format_frame, sql};
 use wriggler_plugin::{
-    Artifact, ArtifactType, Inputs, Outputs, Plugin, PluginKind, SlotSpec, StepContext, StepError, register_plugin,
+    Artifact, ArtifactType, Inputs, Outputs, Plugin, PluginKind, SlotSpec, StepContext, StepError,
+    register_plugin,
 };
 
 /// `analysis/summary`.
@@ -26,21 +27,40 @@ impl Plugin for Summary {
     type Config = SummaryConfig;
     const KIND: PluginKind = PluginKind::Analysis;
     const NAME: &'static str = "summary";
-    const DESCRIPTION: &'static str = "Markdown summary of rollouts (displacement, speed, heading) from the lake";
+    const DESCRIPTION: &'static str =
+        "Markdown summary of rollouts (displacement, speed, heading) from the lake";
 
     fn inputs() -> Vec<SlotSpec> {
-        vec![SlotSpec::required("rollouts", ArtifactType::Rollouts, "the rollouts to summarise")]
+        vec![SlotSpec::required(
+            "rollouts",
+            ArtifactType::Rollouts,
+            "the rollouts to summarise",
+        )]
     }
 
     fn outputs() -> Vec<SlotSpec> {
-        vec![SlotSpec::required("report", ArtifactType::Report, "the Markdown summary")]
+        vec![SlotSpec::required(
+            "report",
+            ArtifactType::Report,
+            "the Markdown summary",
+        )]
     }
 
-    fn run(config: &Self::Config, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError> {
+    fn run(
+        config: &Self::Config,
+        inputs: &Inputs,
+        ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError> {
         let Some(Artifact::Rollouts { rollouts }) = inputs.get("rollouts") else {
-            return Err(StepError::Input { slot: "rollouts".into(), message: "expected rollouts".into() });
+            return Err(StepError::Input {
+                slot: "rollouts".into(),
+                message: "expected rollouts".into(),
+            });
         };
-        let ids: Vec<String> = rollouts.iter().map(|r| format!("'{}'", r.rollout_id.replace('\'', "''"))).collect();
+        let ids: Vec<String> = rollouts
+            .iter()
+            .map(|r| format!("'{}'", r.rollout_id.replace('\'', "''")))
+            .collect();
         let query = format!(
             "SELECT rollout_id, solver, status, cycles, displacement, displacement / cycles AS displacement_per_cycle, \
              mean_speed, heading_change, frames FROM rollouts WHERE rollout_id IN ({}) ORDER BY rollout_id",
@@ -64,10 +84,15 @@ impl Plugin for Summary {
             let _ = writeln!(md, "|{}|", vec!["---"; cols.len()].join("|"));
         }
         for line in lines {
-            let _ = writeln!(md, "| {} |", line.split(',').collect::<Vec<_>>().join(" | "));
+            let _ = writeln!(
+                md,
+                "| {} |",
+                line.split(',').collect::<Vec<_>>().join(" | ")
+            );
         }
         let dir = ctx.lake.run_dir(ctx.run_id).join("reports");
-        std::fs::create_dir_all(&dir).map_err(|e| StepError::Other(format!("cannot create {}: {e}", dir.display())))?;
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| StepError::Other(format!("cannot create {}: {e}", dir.display())))?;
         let path = dir.join(format!("{}.md", ctx.step_id));
         let tmp = path.with_extension("md.partial");
         std::fs::write(&tmp, &md)
@@ -77,7 +102,12 @@ impl Plugin for Summary {
             ctx.progress.suspend(|| eprintln!("{md}"));
         }
         let mut out = Outputs::new();
-        out.insert("report".into(), Artifact::Report { path: path.display().to_string() });
+        out.insert(
+            "report".into(),
+            Artifact::Report {
+                path: path.display().to_string(),
+            },
+        );
         Ok(out)
     }
 }

@@ -6,8 +6,8 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use wriggler_plugin::{
-    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, SlotSpec, StepContext, StepError,
-    register_plugin,
+    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, SlotSpec,
+    StepContext, StepError, register_plugin,
 };
 use wriggler_swimmer::GaitParams;
 
@@ -32,14 +32,23 @@ pub struct ParametricConfig {
 impl Default for ParametricConfig {
     fn default() -> Self {
         let larva = GaitParams::larva_default();
-        Self { label: "larva-default".into(), amplitude: larva.amplitude, phase: larva.phase, omega: larva.omega }
+        Self {
+            label: "larva-default".into(),
+            amplitude: larva.amplitude,
+            phase: larva.phase,
+            omega: larva.omega,
+        }
     }
 }
 
 impl ParametricConfig {
     /// The gait parameters.
     pub fn params(&self) -> GaitParams {
-        GaitParams { amplitude: self.amplitude, phase: self.phase, omega: self.omega }
+        GaitParams {
+            amplitude: self.amplitude,
+            phase: self.phase,
+            omega: self.omega,
+        }
     }
 }
 
@@ -55,11 +64,17 @@ impl Plugin for Parametric {
 
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
         if config.omega == 0.0 || !config.omega.is_finite() {
-            return Err(ConfigIssue::at("omega", format!("must be finite and non-zero, got {}", config.omega)));
+            return Err(ConfigIssue::at(
+                "omega",
+                format!("must be finite and non-zero, got {}", config.omega),
+            ));
         }
         for (i, a) in config.amplitude.iter().enumerate() {
             if !a.is_finite() {
-                return Err(ConfigIssue::at(&format!("amplitude[{i}]"), "must be finite"));
+                return Err(ConfigIssue::at(
+                    &format!("amplitude[{i}]"),
+                    "must be finite",
+                ));
             }
         }
         for (i, b) in config.phase.iter().enumerate() {
@@ -70,9 +85,19 @@ impl Plugin for Parametric {
         config.params().validate().map_err(ConfigIssue::from)
     }
 
-    fn run(config: &Self::Config, _inputs: &Inputs, _ctx: &mut StepContext<'_>) -> Result<Outputs, StepError> {
+    fn run(
+        config: &Self::Config,
+        _inputs: &Inputs,
+        _ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError> {
         let mut out = Outputs::new();
-        out.insert("gait".into(), Artifact::Gait { params: config.params(), label: config.label.clone() });
+        out.insert(
+            "gait".into(),
+            Artifact::Gait {
+                params: config.params(),
+                label: config.label.clone(),
+            },
+        );
         Ok(out)
     }
 }

@@ -28,28 +28,43 @@ pub struct KinematicConfig {
 
 impl Default for KinematicConfig {
     fn default() -> Self {
-        Self { body: BodyConfig::default(), steps_per_cycle: 200, record_every: 4 }
+        Self {
+            body: BodyConfig::default(),
+            steps_per_cycle: 200,
+            record_every: 4,
+        }
     }
 }
 
 impl SolverPlugin for KinematicPlugin {
     type Config = KinematicConfig;
     const NAME: &'static str = "kinematic";
-    const DESCRIPTION: &'static str = "prescribed zero-momentum deformation in vacuum (no fluid; quickstart and test double)";
+    const DESCRIPTION: &'static str =
+        "prescribed zero-momentum deformation in vacuum (no fluid; quickstart and test double)";
 
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
         if config.steps_per_cycle < 8 {
-            return Err(ConfigIssue::at("steps_per_cycle", format!("must be at least 8, got {}", config.steps_per_cycle)));
+            return Err(ConfigIssue::at(
+                "steps_per_cycle",
+                format!("must be at least 8, got {}", config.steps_per_cycle),
+            ));
         }
         if config.record_every == 0 {
             return Err(ConfigIssue::at("record_every", "must be at least 1"));
         }
-        config.body.validate().map_err(|e| ConfigIssue::at("body", e.to_string()))
+        config
+            .body
+            .validate()
+            .map_err(|e| ConfigIssue::at("body", e.to_string()))
     }
 
     fn build(config: &Self::Config) -> Result<Box<dyn Solver>, SolverError> {
         let kinematics = Kinematics::new(&config.body)?;
-        Ok(Box::new(KinematicSolver::new(kinematics, config.steps_per_cycle, config.record_every)))
+        Ok(Box::new(KinematicSolver::new(
+            kinematics,
+            config.steps_per_cycle,
+            config.record_every,
+        )))
     }
 }
 
@@ -92,8 +107,14 @@ impl KinematicSolver {
     }
 
     fn update_shape(&mut self, gait: &dyn Gait) {
-        gait.joint_angles(self.time, self.kinematics.joint_positions(), &mut self.angles, &mut self.rates);
-        self.kinematics.shape_into(&self.angles, &self.rates, &mut self.shape);
+        gait.joint_angles(
+            self.time,
+            self.kinematics.joint_positions(),
+            &mut self.angles,
+            &mut self.rates,
+        );
+        self.kinematics
+            .shape_into(&self.angles, &self.rates, &mut self.shape);
     }
 }
 
@@ -109,7 +130,9 @@ impl Solver for KinematicSolver {
     fn reset(&mut self, gait: &dyn Gait, start: &StartPose) -> Result<(), SolverError> {
         let period = gait.period();
         if !(period.is_finite() && period > 0.0) {
-            return Err(SolverError::Invalid(format!("gait period must be positive, got {period}")));
+            return Err(SolverError::Invalid(format!(
+                "gait period must be positive, got {period}"
+            )));
         }
         self.dt = Some(period / f64::from(self.steps_per_cycle));
         self.time = 0.0;
@@ -121,19 +144,34 @@ impl Solver for KinematicSolver {
         Ok(())
     }
 
-    fn advance(&mut self, gait: &dyn Gait, duration: f64, sink: &mut dyn FrameSink) -> Result<(), SolverError> {
-        let dt = self.dt.ok_or_else(|| SolverError::Invalid("advance called before reset".into()))?;
+    fn advance(
+        &mut self,
+        gait: &dyn Gait,
+        duration: f64,
+        sink: &mut dyn FrameSink,
+    ) -> Result<(), SolverError> {
+        let dt = self
+            .dt
+            .ok_or_else(|| SolverError::Invalid("advance called before reset".into()))?;
         let steps = (duration / dt).round().max(0.0) as u64;
         for _ in 0..steps {
             self.time += dt;
             self.steps += 1;
             self.update_shape(gait);
             if let Some(bad) = self.angles.iter().position(|a| !a.is_finite()) {
-                return Err(SolverError::NonFinite { time: self.time, what: format!("joint angle {bad}") });
+                return Err(SolverError::NonFinite {
+                    time: self.time,
+                    what: format!("joint angle {bad}"),
+                });
             }
             self.state.advance(Vector2::zeros(), 0.0, dt, &self.shape);
-            if !(self.state.heading.is_finite() && self.state.position.iter().all(|x| x.is_finite())) {
-                return Err(SolverError::NonFinite { time: self.time, what: "body state".into() });
+            if !(self.state.heading.is_finite()
+                && self.state.position.iter().all(|x| x.is_finite()))
+            {
+                return Err(SolverError::NonFinite {
+                    time: self.time,
+                    what: "body state".into(),
+                });
             }
             if self.steps.is_multiple_of(u64::from(self.record_every)) {
                 sink.record(&self.frame())?;
@@ -188,16 +226,27 @@ mod tests {
         let config = KinematicConfig::default();
         let mut solver = KinematicPlugin::build(&config).unwrap();
         let gait = GaitParams::larva_default();
-        let start = StartPose { x: 0.01, y: -0.02, heading: 0.3 };
+        let start = StartPose {
+            x: 0.01,
+            y: -0.02,
+            heading: 0.3,
+        };
         solver.reset(&gait, &start).unwrap();
         let mut sink = Collect(Vec::new());
-        solver.advance(&gait, 2.0 * gait.period(), &mut sink).unwrap();
+        solver
+            .advance(&gait, 2.0 * gait.period(), &mut sink)
+            .unwrap();
         assert_eq!(sink.0.len(), 100);
         let last = sink.0.last().unwrap();
         assert!((last.time - 2.0 * gait.period()).abs() < 1e-12);
         // No external force: the COM never moves.
         for f in &sink.0 {
-            assert!((f.x - 0.01).abs() < 1e-15 && (f.y + 0.02).abs() < 1e-15, "COM moved to {} {}", f.x, f.y);
+            assert!(
+                (f.x - 0.01).abs() < 1e-15 && (f.y + 0.02).abs() < 1e-15,
+                "COM moved to {} {}",
+                f.x,
+                f.y
+            );
             assert_eq!(f.outline.len(), wriggler_swimmer::OUTLINE_POINTS);
         }
         // No external torque: the body's angular momentum stays exactly zero.
@@ -218,8 +267,14 @@ mod tests {
             solver.state().heading
         };
         let (a, b) = (turn(&gait), turn(&mirrored));
-        assert!(a.abs() > 1e-6, "the larva gait reorients the body in vacuum");
-        assert!((a + b).abs() < 1e-9 * a.abs().max(1.0), "heading {a} vs mirrored {b}");
+        assert!(
+            a.abs() > 1e-6,
+            "the larva gait reorients the body in vacuum"
+        );
+        assert!(
+            (a + b).abs() < 1e-9 * a.abs().max(1.0),
+            "heading {a} vs mirrored {b}"
+        );
     }
 
     #[test]
