@@ -47,13 +47,22 @@ pub const TABLES: &[(&str, &str)] = &[
         "frames",
         "one row per recorded frame of a rollout: time, centre-of-mass position and velocity, heading, speed, net force, torque",
     ),
-    ("runs", "one row per run: its configuration and outcome"),
-    ("steps", "one row per pipeline step of a run"),
+    (
+        "runs",
+        "one row per attempt at a run: pipeline, config hash, git revision, seed, status, timestamps",
+    ),
+    (
+        "steps",
+        "one row per step of an attempt: plugin, step hash, status, cached or not, wall time",
+    ),
     (
         "training",
-        "one row per training update (optimiser iteration) of a run",
+        "one row per epoch of model training (train and validation loss)",
     ),
-    ("episodes", "one row per training episode of a run"),
+    (
+        "episodes",
+        "one row per RL episode of an optimiser (return, displacement)",
+    ),
 ];
 
 const UNDOCUMENTED: &str = "(undocumented)";
