@@ -155,6 +155,14 @@ pub enum LakeError {
         /// What is inconsistent.
         message: String,
     },
+    /// A field snapshot handed to a recorder is inconsistent.
+    #[error("invalid field snapshot for {path}: {message}")]
+    InvalidField {
+        /// The recording the snapshot was meant for.
+        path: PathBuf,
+        /// What is inconsistent.
+        message: String,
+    },
     /// A SQL query named a table that has no files.
     #[error("unknown table {table:?} in lake {root}; tables with data: {available}")]
     UnknownTable {

@@ -1,4 +1,5 @@
-//! The unit of recording: one instant of a rollout, and the trait solvers hand it to.
+//! The unit of recording: one instant of a rollout, periodic snapshots of 2D fields, and
+//! the trait solvers hand both to.
 
 use crate::error::Result;
 
@@ -39,10 +40,38 @@ impl Frame {
     }
 }
 
+/// A snapshot of a 2D scalar field on a uniform grid, e.g. the fluid's vorticity.
+#[derive(Clone, Debug, Default)]
+pub struct FieldSnapshot {
+    /// Simulation time (s).
+    pub time: f64,
+    /// What the field is, e.g. `"vorticity"`.
+    pub name: String,
+    /// Unit of the values, e.g. `"1/s"`.
+    pub unit: String,
+    /// World position (m) of sample (0, 0).
+    pub origin: [f64; 2],
+    /// Distance between neighbouring samples (m), the same in x and y.
+    pub spacing: f64,
+    /// Samples per row (along x).
+    pub width: usize,
+    /// Number of rows (along y).
+    pub height: usize,
+    /// Values, row-major with row 0 at the lowest y: sample (i, j) at world position
+    /// `origin + spacing * (i, j)` is `data[j * width + i]`. Length `width * height`.
+    pub data: Vec<f32>,
+}
+
 /// Receives the frames of a rollout as the solver produces them.
 pub trait FrameSink {
     /// Records one frame; frames arrive in time order.
     fn record(&mut self, frame: &Frame) -> Result<()>;
+
+    /// Records a field snapshot; sinks that keep no fields ignore it.
+    fn record_field(&mut self, field: &FieldSnapshot) -> Result<()> {
+        let _ = field;
+        Ok(())
+    }
 }
 
 /// Collects frames in memory; for tests and for callers that post-process a rollout.

@@ -2,7 +2,7 @@
 //! analysis) plus hive-partitioned Parquet tables, and polars SQL over those tables.
 //!
 //! - [`layout`]: where files go, and atomic JSON / Parquet writes.
-//! - [`frame`]: what a solver records each instant.
+//! - [`frame`]: what a solver records each instant, and field snapshots.
 //! - [`mcap_rec`]: the MCAP channels, writer and streaming reader.
 //! - [`table`]: the frames and rollouts table columns.
 //! - [`rollout`]: recording a rollout end to end, and recovering killed ones.
@@ -21,7 +21,7 @@ mod error;
 mod tests;
 
 pub use error::{LakeError, Result};
-pub use frame::{Frame, FrameSink};
+pub use frame::{FieldSnapshot, Frame, FrameSink};
 pub use layout::Lake;
 pub use query::{OutputFormat, TABLES, TableInfo, format_frame, list_tables, scan_table, sql};
 pub use rollout::{

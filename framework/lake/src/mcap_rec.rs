@@ -1,7 +1,8 @@
 //! MCAP recordings of rollouts: the channels written per frame, and a streaming reader
 //! that also reads recordings cut short by a killed process.
 //!
-//! Channels (message `log_time` = frame time in ns, `sequence` = frame index):
+//! Channels (message `log_time` = frame time in ns, `sequence` = frame index unless said
+//! otherwise):
 //! - [`TOPIC_STATE`]: JSON ([`StateMessage`]) with a JSON Schema.
 //! - [`TOPIC_JOINTS`]: JSON ([`JointsMessage`]) with a JSON Schema.
 //! - [`TOPIC_SURFACE`]: JSON ([`SurfaceMessage`]) with a JSON Schema: the exact outline and
@@ -10,6 +11,12 @@
 //!   [`SCENE_ENTITY_ID`] in frame [`SCENE_FRAME_ID`] with the outline as a line loop and the
 //!   surface forces as a line list of arrows, whose length scale is in the entity metadata
 //!   under [`FORCE_SCALE_KEY`].
+//! - [`TOPIC_VORTICITY`] (and generally [`field_topic`] of a snapshot's name): protobuf
+//!   `foxglove.Grid`, one message per [`FieldSnapshot`] (`sequence` = snapshot index on the
+//!   channel): a single `FLOAT32` field named after the snapshot, in frame
+//!   [`SCENE_FRAME_ID`], posed at the snapshot's origin; the unit is in the channel
+//!   metadata under [`FIELD_UNIT_KEY`]. The channel is added with the first snapshot of its
+//!   name, so rollouts without snapshots have none.
 //!
 //! JSON has no NaN or infinity: non-finite numbers are written as `null` and read back as NaN.
 
@@ -21,8 +28,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use foxglove::messages::{
-    Color, KeyValuePair, LinePrimitive, Point3, Pose, Quaternion, SceneEntity, SceneUpdate,
-    Timestamp, Vector3, line_primitive,
+    Color, Grid, KeyValuePair, LinePrimitive, PackedElementField, Point3, Pose, Quaternion,
+    SceneEntity, SceneUpdate, Timestamp, Vector2, Vector3, line_primitive, packed_element_field,
 };
 use foxglove::{Decode, Encode};
 use mcap::records::{MessageHeader, Metadata, Record};
@@ -31,7 +38,7 @@ use mcap::{WriteOptions, Writer};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{LakeError, Result};
-use crate::frame::Frame;
+use crate::frame::{FieldSnapshot, Frame};
 
 /// Centre-of-mass state channel.
 pub const TOPIC_STATE: &str = "/swimmer/state";
@@ -41,6 +48,12 @@ pub const TOPIC_JOINTS: &str = "/swimmer/joints";
 pub const TOPIC_SURFACE: &str = "/swimmer/surface";
 /// Foxglove 3D scene channel.
 pub const TOPIC_SCENE: &str = "/swimmer/scene";
+/// Prefix of field snapshot channels: a snapshot named `n` goes to `/fluid/n`.
+pub const FIELD_TOPIC_PREFIX: &str = "/fluid/";
+/// Vorticity snapshot channel: [`field_topic`] of `"vorticity"`.
+pub const TOPIC_VORTICITY: &str = "/fluid/vorticity";
+/// Field snapshot channel metadata key holding the unit of the values.
+pub const FIELD_UNIT_KEY: &str = "unit";
 /// Name of the metadata record holding the rollout's identity.
 pub const METADATA_NAME: &str = "wriggler.rollout";
 /// Scene entity metadata key: metres of arrow per newton (per unit depth) of force.
@@ -229,6 +242,20 @@ pub fn time_ns(time: f64) -> u64 {
     }
 }
 
+/// Frame time (s) as a Foxglove timestamp, via [`time_ns`].
+fn timestamp(time: f64) -> Timestamp {
+    let ns = time_ns(time);
+    Timestamp::new(
+        u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX),
+        (ns % 1_000_000_000) as u32,
+    )
+}
+
+/// The channel a field snapshot named `name` is recorded on, e.g. [`TOPIC_VORTICITY`].
+pub fn field_topic(name: &str) -> String {
+    format!("{FIELD_TOPIC_PREFIX}{name}")
+}
+
 /// The arrow scale (m per N) that makes the largest force of `frame` a quarter of the
 /// body's extent long; `None` while the frame has no nonzero finite force.
 pub fn auto_force_scale(frame: &Frame) -> Option<f64> {
@@ -263,11 +290,7 @@ pub fn auto_force_scale(frame: &Frame) -> Option<f64> {
 
 /// The Foxglove scene of one frame: outline loop plus force arrows `p -> p + scale * f`.
 pub fn scene_update(frame: &Frame, force_scale: f64) -> SceneUpdate {
-    let ns = time_ns(frame.time);
-    let timestamp = Timestamp::new(
-        u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX),
-        (ns % 1_000_000_000) as u32,
-    );
+    let timestamp = timestamp(frame.time);
     let identity = Pose {
         position: Some(Vector3 {
             x: 0.0,
@@ -345,6 +368,111 @@ pub fn decode_scene(data: &[u8]) -> std::result::Result<SceneUpdate, String> {
     SceneUpdate::decode(data).map_err(|e| e.to_string())
 }
 
+/// Why a field snapshot cannot be recorded, if it cannot: the checks of
+/// [`McapRecorder::write_field`].
+pub fn check_field(field: &FieldSnapshot) -> std::result::Result<(), String> {
+    let what = format!("field {:?} at t={}", field.name, field.time);
+    if field.name.is_empty()
+        || !field
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(format!(
+            "{what}: the name must be non-empty ASCII letters, digits, '_' or '-' (it names the channel)"
+        ));
+    }
+    if field.width == 0 || field.height == 0 {
+        return Err(format!(
+            "{what}: the grid is {}x{}; width and height must be positive",
+            field.width, field.height
+        ));
+    }
+    if u32::try_from(field.width)
+        .ok()
+        .and_then(|w| w.checked_mul(4))
+        .is_none()
+    {
+        return Err(format!("{what}: width {} is too large", field.width));
+    }
+    match field.width.checked_mul(field.height) {
+        Some(n) if n == field.data.len() => {}
+        Some(n) => {
+            return Err(format!(
+                "{what}: {} values for a {}x{} grid ({n} expected)",
+                field.data.len(),
+                field.width,
+                field.height
+            ));
+        }
+        None => {
+            return Err(format!(
+                "{what}: a {}x{} grid is too large",
+                field.width, field.height
+            ));
+        }
+    }
+    if !(field.spacing.is_finite() && field.spacing > 0.0) {
+        return Err(format!(
+            "{what}: spacing {} must be finite and positive",
+            field.spacing
+        ));
+    }
+    if !(field.origin[0].is_finite() && field.origin[1].is_finite()) {
+        return Err(format!("{what}: origin {:?} must be finite", field.origin));
+    }
+    Ok(())
+}
+
+/// The Foxglove grid of a field snapshot: one `FLOAT32` field named after it, little-endian,
+/// row-major from the lowest y, posed at its origin. Assumes [`check_field`] passed.
+pub fn field_grid(field: &FieldSnapshot) -> Grid {
+    let width = u32::try_from(field.width).unwrap_or(u32::MAX);
+    let data: Vec<u8> = field.data.iter().flat_map(|v| v.to_le_bytes()).collect();
+    Grid {
+        timestamp: Some(timestamp(field.time)),
+        frame_id: SCENE_FRAME_ID.to_string(),
+        pose: Some(Pose {
+            position: Some(Vector3 {
+                x: field.origin[0],
+                y: field.origin[1],
+                z: 0.0,
+            }),
+            orientation: Some(Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                w: 1.0,
+            }),
+        }),
+        column_count: width,
+        cell_size: Some(Vector2 {
+            x: field.spacing,
+            y: field.spacing,
+        }),
+        row_stride: width.saturating_mul(4),
+        cell_stride: 4,
+        fields: vec![PackedElementField {
+            name: field.name.clone(),
+            offset: 0,
+            r#type: packed_element_field::NumericType::Float32 as i32,
+        }],
+        data: data.into(),
+    }
+}
+
+/// Decodes a field snapshot message (e.g. on [`TOPIC_VORTICITY`]).
+pub fn decode_grid(data: &[u8]) -> std::result::Result<Grid, String> {
+    Grid::decode(data).map_err(|e| e.to_string())
+}
+
+/// A field snapshot channel of a recorder, added with its first snapshot.
+struct FieldChannel {
+    id: u16,
+    unit: String,
+    sequence: u32,
+}
+
 /// Writes one rollout's MCAP file as frames arrive.
 ///
 /// Chunks are assembled in memory and written whole, so a process killed at any moment
@@ -358,6 +486,8 @@ pub struct McapRecorder {
     surface: u16,
     scene: u16,
     sequence: u32,
+    fields: HashMap<String, FieldChannel>,
+    field_count: u64,
     force_scale: Option<f64>,
     last_flush: Instant,
 }
@@ -438,6 +568,8 @@ impl McapRecorder {
             surface,
             scene,
             sequence: 0,
+            fields: HashMap::new(),
+            field_count: 0,
             force_scale: None,
             last_flush: Instant::now(),
         })
@@ -462,6 +594,11 @@ impl McapRecorder {
     /// Frames written so far.
     pub fn frames(&self) -> u32 {
         self.sequence
+    }
+
+    /// Field snapshots written so far, all channels together.
+    pub fn field_snapshots(&self) -> u64 {
+        self.field_count
     }
 
     fn writer(&mut self) -> &mut Writer<File> {
@@ -528,6 +665,76 @@ impl McapRecorder {
             result.map_err(self.wrap())?;
         }
         self.sequence += 1;
+        if self.last_flush.elapsed() >= MAX_UNFLUSHED {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Writes one field snapshot as a `foxglove.Grid` on [`field_topic`] of its name (see
+    /// [`field_grid`]), adding that channel with the first snapshot of the name.
+    ///
+    /// Fails with [`LakeError::InvalidField`] if [`check_field`] rejects the snapshot
+    /// (data length not `width * height`, an empty grid, spacing not finite and positive,
+    /// ...) or its unit differs from earlier snapshots of the same name.
+    pub fn write_field(&mut self, field: &FieldSnapshot) -> Result<()> {
+        let invalid = |message: String| LakeError::InvalidField {
+            path: self.path.clone(),
+            message,
+        };
+        check_field(field).map_err(invalid)?;
+        if let Some(channel) = self.fields.get(&field.name)
+            && channel.unit != field.unit
+        {
+            return Err(invalid(format!(
+                "field {:?} at t={} has unit {:?}, earlier snapshots have {:?}",
+                field.name, field.time, field.unit, channel.unit
+            )));
+        }
+        let grid = field_grid(field);
+        let mut data = Vec::with_capacity(grid.encoded_len().unwrap_or(0));
+        grid.encode(&mut data).map_err(|e| {
+            invalid(format!(
+                "cannot encode field {:?} at t={}: {e}",
+                field.name, field.time
+            ))
+        })?;
+
+        if !self.fields.contains_key(&field.name) {
+            let schema = Grid::get_schema().expect("foxglove well-known types carry their schema");
+            let metadata = BTreeMap::from([(FIELD_UNIT_KEY.to_string(), field.unit.clone())]);
+            let topic = field_topic(&field.name);
+            let writer = self.writer();
+            let id = writer
+                .add_schema(&schema.name, &schema.encoding, &schema.data)
+                .and_then(|schema_id| {
+                    writer.add_channel(schema_id, &topic, &Grid::get_message_encoding(), &metadata)
+                });
+            let id = id.map_err(self.wrap())?;
+            self.fields.insert(
+                field.name.clone(),
+                FieldChannel {
+                    id,
+                    unit: field.unit.clone(),
+                    sequence: 0,
+                },
+            );
+        }
+        let channel = self
+            .fields
+            .get_mut(&field.name)
+            .expect("the channel was added above");
+        let log_time = time_ns(field.time);
+        let header = MessageHeader {
+            channel_id: channel.id,
+            sequence: channel.sequence,
+            log_time,
+            publish_time: log_time,
+        };
+        channel.sequence += 1;
+        let result = self.writer().write_to_known_channel(&header, &data);
+        result.map_err(self.wrap())?;
+        self.field_count += 1;
         if self.last_flush.elapsed() >= MAX_UNFLUSHED {
             self.flush()?;
         }

@@ -20,10 +20,11 @@ use mcap::records::Metadata;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{LakeError, Result};
-use crate::frame::{Frame, FrameSink};
+use crate::frame::{FieldSnapshot, Frame, FrameSink};
 use crate::layout::{self, Lake, META_CONFIG_HASH};
 use crate::mcap_rec::{
-    self, METADATA_NAME, McapRecorder, RecordingEnd, RecordingItem, StateMessage, TOPIC_STATE,
+    self, FIELD_TOPIC_PREFIX, METADATA_NAME, McapRecorder, RecordingEnd, RecordingItem,
+    StateMessage, TOPIC_STATE,
 };
 use crate::table::{self, FRAMES, FrameRow, ROLLOUTS};
 
@@ -164,6 +165,9 @@ pub struct RolloutSummary {
     pub reason: Option<String>,
     /// Frames recorded.
     pub frames: u64,
+    /// Field snapshots recorded (all fields together); not a rollouts table column.
+    #[serde(default)]
+    pub field_snapshots: u64,
     /// Simulated time from the first to the last frame (s).
     pub duration: f64,
     /// Net centre-of-mass displacement, first to last frame (m).
@@ -187,6 +191,7 @@ pub struct RolloutSummary {
 #[derive(Clone, Debug, Default)]
 struct Track {
     frames: u64,
+    field_snapshots: u64,
     first: Option<[f64; 3]>,
     last: [f64; 3],
     last_heading: f64,
@@ -223,6 +228,7 @@ impl Track {
             status: status.as_str().to_string(),
             reason: status.reason().map(str::to_string),
             frames: self.frames,
+            field_snapshots: self.field_snapshots,
             duration,
             displacement,
             dx,
@@ -301,6 +307,11 @@ impl RolloutWriter {
         self.track.frames
     }
 
+    /// Field snapshots recorded so far.
+    pub fn field_snapshots(&self) -> u64 {
+        self.track.field_snapshots
+    }
+
     /// The `.partial` recording being written.
     pub fn partial_path(&self) -> &Path {
         self.recorder.path()
@@ -347,6 +358,14 @@ impl FrameSink for RolloutWriter {
         self.rows
             .push(FrameRow::from_frame(self.track.frames, frame));
         self.track.push(frame.time, frame.x, frame.y, frame.heading);
+        Ok(())
+    }
+
+    /// Writes the snapshot into the recording (see [`McapRecorder::write_field`]); a
+    /// rejected snapshot is an error and leaves the rollout as it was.
+    fn record_field(&mut self, field: &FieldSnapshot) -> Result<()> {
+        self.recorder.write_field(field)?;
+        self.track.field_snapshots += 1;
         Ok(())
     }
 }
@@ -419,6 +438,9 @@ impl Recovered {
                             .get_or_insert_with(|| format!("state message {}: {e}", m.sequence));
                     }
                 }
+            }
+            RecordingItem::Message(m) if m.channel.topic.starts_with(FIELD_TOPIC_PREFIX) => {
+                self.track.field_snapshots += 1;
             }
             _ => {}
         }

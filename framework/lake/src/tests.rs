@@ -8,14 +8,16 @@ use arrow::array::Float64Array;
 use arrow::datatypes::{DataType as ArrowType, Field, Schema as ArrowSchema};
 use arrow::record_batch::RecordBatch;
 use chrono::{TimeZone, Utc};
-use foxglove::messages::{SceneUpdate, line_primitive};
+use foxglove::messages::{Grid, SceneUpdate, line_primitive, packed_element_field};
 use foxglove::{Decode, Encode};
 use parquet::file::reader::{FileReader, SerializedFileReader};
 use polars::prelude::*;
 
 use crate::mcap_rec::{
-    FORCE_SCALE_KEY, JointsMessage, METADATA_NAME, SCENE_ENTITY_ID, SCENE_FRAME_ID, StateMessage,
-    SurfaceMessage, TOPIC_JOINTS, TOPIC_SCENE, TOPIC_STATE, TOPIC_SURFACE, time_ns,
+    FIELD_UNIT_KEY, FORCE_SCALE_KEY, JointsMessage, METADATA_NAME, RecordedMessage, RecordingEnd,
+    RecordingItem, SCENE_ENTITY_ID, SCENE_FRAME_ID, StateMessage, SurfaceMessage, TOPIC_JOINTS,
+    TOPIC_SCENE, TOPIC_STATE, TOPIC_SURFACE, TOPIC_VORTICITY, decode_grid, field_topic,
+    read_recording, time_ns,
 };
 use crate::table::FrameRow;
 use crate::*;
@@ -817,4 +819,245 @@ fn strings_in_results_are_escaped_for_csv() {
     let table = format_frame(&df, OutputFormat::Table).unwrap();
     assert!(table.contains("with,comma"));
     assert!(table.contains("null"));
+}
+
+/// A vorticity snapshot with distinct, non-round values, so transposes and mix-ups show.
+fn vorticity(k: usize, width: usize, height: usize) -> FieldSnapshot {
+    FieldSnapshot {
+        time: 0.05 * k as f64 + 1e-9,
+        name: "vorticity".to_string(),
+        unit: "1/s".to_string(),
+        origin: [-0.004 + 1e-5 * k as f64, -0.0025],
+        spacing: 1.0e-4 / 3.0,
+        width,
+        height,
+        data: (0..width * height)
+            .map(|n| (n as f32 * 0.37 + k as f32).sin() * 12.5 - 0.1)
+            .collect(),
+    }
+}
+
+/// Every message of a recording, read with the lake's own streaming reader.
+fn read_messages(path: &Path) -> (Vec<RecordedMessage>, RecordingEnd) {
+    let mut messages = Vec::new();
+    let end = read_recording(path, |item| {
+        if let RecordingItem::Message(m) = item {
+            messages.push(m);
+        }
+        Ok(())
+    })
+    .unwrap();
+    (messages, end)
+}
+
+#[test]
+fn field_snapshots_are_recorded_as_foxglove_grids() {
+    assert_eq!(field_topic("vorticity"), TOPIC_VORTICITY);
+    let dir = tempfile::tempdir().unwrap();
+    let lake = Lake::open(dir.path()).unwrap();
+    let frames: Vec<Frame> = (0..10).map(|i| frame(i, 16)).collect();
+    let fields = [vorticity(0, 7, 5), vorticity(1, 7, 5)];
+    let mut w = RolloutWriter::create(&lake, meta("run-v", 0, "v0")).unwrap();
+    for (i, f) in frames.iter().enumerate() {
+        w.record(f).unwrap();
+        if i % 5 == 0 {
+            w.record_field(&fields[i / 5]).unwrap();
+        }
+    }
+    assert_eq!(w.field_snapshots(), 2);
+    let summary = w.finish(RolloutStatus::Complete, 0.5).unwrap();
+    assert_eq!(summary.frames, 10);
+    assert_eq!(summary.field_snapshots, 2);
+
+    let path = lake.mcap_path("run-v", "v0");
+    let bytes = fs::read(&path).unwrap();
+    let stats = mcap::Summary::read(&bytes).unwrap().unwrap().stats.unwrap();
+    assert_eq!(stats.message_count, 4 * 10 + 2);
+
+    let (messages, end) = read_messages(&path);
+    assert_eq!(end, RecordingEnd::Complete);
+    let grids: Vec<&RecordedMessage> = messages
+        .iter()
+        .filter(|m| m.channel.topic == TOPIC_VORTICITY)
+        .collect();
+    assert_eq!(grids.len(), 2);
+    for (k, (message, field)) in grids.iter().zip(&fields).enumerate() {
+        let channel = &message.channel;
+        let schema = channel
+            .schema
+            .as_ref()
+            .expect("the grid channel has a schema");
+        let expected = Grid::get_schema().unwrap();
+        assert_eq!(schema.name, "foxglove.Grid");
+        assert_eq!(schema.encoding, "protobuf");
+        assert_eq!(&schema.data[..], &expected.data[..]);
+        assert_eq!(channel.message_encoding, "protobuf");
+        assert_eq!(channel.metadata[FIELD_UNIT_KEY], "1/s");
+        assert_eq!(message.sequence as usize, k);
+        assert_eq!(message.log_time, time_ns(field.time));
+
+        let grid = decode_grid(&message.data).unwrap();
+        assert_eq!(grid.timestamp.unwrap().total_nanos(), time_ns(field.time));
+        assert_eq!(grid.frame_id, SCENE_FRAME_ID);
+        let pose = grid.pose.unwrap();
+        let p = pose.position.unwrap();
+        assert_eq!([p.x, p.y, p.z], [field.origin[0], field.origin[1], 0.0]);
+        let q = pose.orientation.unwrap();
+        assert_eq!([q.x, q.y, q.z, q.w], [0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(grid.column_count, 7);
+        let cell = grid.cell_size.unwrap();
+        assert_eq!([cell.x, cell.y], [field.spacing, field.spacing]);
+        assert_eq!(grid.cell_stride, 4);
+        assert_eq!(grid.row_stride, 4 * 7);
+        assert_eq!(grid.fields.len(), 1);
+        assert_eq!(grid.fields[0].name, "vorticity");
+        assert_eq!(grid.fields[0].offset, 0);
+        assert_eq!(
+            grid.fields[0].r#type,
+            packed_element_field::NumericType::Float32 as i32
+        );
+        assert_eq!(grid.data.len(), 4 * 7 * 5);
+        let values: Vec<f32> = grid
+            .data
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+            .collect();
+        assert_eq!(values, field.data);
+        // Row-major from the lowest y: cell (i=3, j=2) is at byte 2 * row_stride + 3 * 4.
+        let at = 2 * grid.row_stride as usize + 3 * grid.cell_stride as usize;
+        let v = f32::from_le_bytes(grid.data[at..at + 4].try_into().unwrap());
+        assert_eq!(v, field.data[2 * 7 + 3]);
+    }
+    // The frames are untouched by the snapshots.
+    assert_eq!(
+        messages
+            .iter()
+            .filter(|m| m.channel.topic == TOPIC_STATE)
+            .count(),
+        10
+    );
+    assert_eq!(sql(&lake, "SELECT * FROM frames").unwrap().height(), 10);
+
+    // A rollout without snapshots has no field channel and reads back as before.
+    write_rollout(&lake, meta("run-v", 0, "v1"), 3, 4, RolloutStatus::Complete);
+    let (messages, end) = read_messages(&lake.mcap_path("run-v", "v1"));
+    assert_eq!(end, RecordingEnd::Complete);
+    assert_eq!(messages.len(), 4 * 3);
+    assert!(
+        messages
+            .iter()
+            .all(|m| !m.channel.topic.starts_with("/fluid/"))
+    );
+
+    // Sinks that keep no fields ignore them.
+    let mut kept: Vec<Frame> = Vec::new();
+    kept.record_field(&fields[0]).unwrap();
+    assert!(kept.is_empty());
+}
+
+#[test]
+fn recovery_keeps_flushed_field_snapshots() {
+    let dir = tempfile::tempdir().unwrap();
+    let lake = Lake::open(dir.path()).unwrap();
+    let mut w = RolloutWriter::create(&lake, meta("run-vk", 0, "k0")).unwrap();
+    for i in 0..4 {
+        w.record(&frame(i, 8)).unwrap();
+        w.record_field(&vorticity(i, 3, 2)).unwrap();
+    }
+    w.flush().unwrap();
+    drop(w); // killed
+    let recovered = recover_partial_rollouts(&lake, "run-vk").unwrap();
+    assert_eq!(recovered[0].frames, 4);
+    assert_eq!(recovered[0].field_snapshots, 4);
+    let (messages, _) = read_messages(&lake.mcap_path("run-vk", "k0"));
+    let grids: Vec<Grid> = messages
+        .iter()
+        .filter(|m| m.channel.topic == TOPIC_VORTICITY)
+        .map(|m| decode_grid(&m.data).unwrap())
+        .collect();
+    assert_eq!(grids.len(), 4);
+    assert_eq!(grids[3].column_count, 3);
+}
+
+#[test]
+fn bad_field_snapshots_are_clear_errors_and_leave_the_rollout_usable() {
+    let dir = tempfile::tempdir().unwrap();
+    let lake = Lake::open(dir.path()).unwrap();
+    let mut w = RolloutWriter::create(&lake, meta("run-b", 0, "b0")).unwrap();
+    w.record(&frame(0, 8)).unwrap();
+
+    let mut short = vorticity(0, 4, 3);
+    short.data.pop();
+    let err = w.record_field(&short).unwrap_err();
+    assert!(matches!(err, LakeError::InvalidField { .. }), "{err}");
+    let text = err.to_string();
+    assert!(
+        text.contains("11 values for a 4x3 grid (12 expected)"),
+        "{text}"
+    );
+    assert!(text.contains("b0.mcap.partial"), "{text}");
+    assert!(text.contains("vorticity"), "{text}");
+
+    let check = |f: FieldSnapshot, needle: &str| {
+        let mut w2 =
+            RolloutWriter::create(&lake, meta("run-b", 0, &format!("c{needle:.3}"))).unwrap();
+        let err = w2.record_field(&f).unwrap_err();
+        assert!(matches!(err, LakeError::InvalidField { .. }), "{err}");
+        assert!(err.to_string().contains(needle), "{err}");
+    };
+    check(
+        FieldSnapshot {
+            width: 0,
+            height: 3,
+            data: Vec::new(),
+            ..vorticity(0, 4, 3)
+        },
+        "width and height must be positive",
+    );
+    check(
+        FieldSnapshot {
+            spacing: 0.0,
+            ..vorticity(0, 4, 3)
+        },
+        "must be finite and positive",
+    );
+    check(
+        FieldSnapshot {
+            spacing: f64::NAN,
+            ..vorticity(0, 4, 3)
+        },
+        "spacing NaN",
+    );
+    check(
+        FieldSnapshot {
+            name: "vort/icity".to_string(),
+            ..vorticity(0, 4, 3)
+        },
+        "names the channel",
+    );
+
+    // Rejected snapshots leave nothing behind; the rollout goes on.
+    w.record_field(&vorticity(1, 4, 3)).unwrap();
+    let err = w
+        .record_field(&FieldSnapshot {
+            unit: "rad/s".to_string(),
+            ..vorticity(2, 4, 3)
+        })
+        .unwrap_err();
+    assert!(
+        err.to_string().contains("earlier snapshots have \"1/s\""),
+        "{err}"
+    );
+    w.record(&frame(1, 8)).unwrap();
+    let summary = w.finish(RolloutStatus::Complete, 0.1).unwrap();
+    assert_eq!(summary.field_snapshots, 1);
+    let (messages, end) = read_messages(&lake.mcap_path("run-b", "b0"));
+    assert_eq!(end, RecordingEnd::Complete);
+    assert_eq!(
+        messages
+            .iter()
+            .filter(|m| m.channel.topic == TOPIC_VORTICITY)
+            .count(),
+        1
+    );
 }

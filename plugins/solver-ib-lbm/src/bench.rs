@@ -1,0 +1,137 @@
+//! The lattice benchmark: MLUPS of the fused stream-collide on a periodic domain against the memory
+//! bandwidth measured in the same run by a STREAM-style copy, for a list of thread counts.
+//!
+//! The bound is bandwidth / 144 bytes per cell update (nine f64 loads and nine stores); the ratio of the
+//! measured MLUPS to it says how close the kernel comes to the machine's limit.
+
+use crate::lattice::{BYTES_PER_CELL_UPDATE, Edges, Lattice, Rates};
+use serde::Serialize;
+use std::time::Instant;
+
+/// One measured row of the benchmark.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchRow {
+    /// Worker threads.
+    pub threads: usize,
+    /// Million lattice-cell updates per second (best of the repetitions).
+    pub mlups: f64,
+    /// Copy bandwidth (GB/s, 1e9 bytes, counting one read and one write per element as STREAM does).
+    pub bandwidth_gb_s: f64,
+    /// bandwidth / 144 bytes (MLUPS).
+    pub bound_mlups: f64,
+    /// mlups / bound_mlups.
+    pub ratio: f64,
+}
+
+/// The benchmark's settings and results.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    /// Nodes along x.
+    pub nx: usize,
+    /// Nodes along y.
+    pub ny: usize,
+    /// Time steps per repetition.
+    pub steps: usize,
+    /// Repetitions (the best counts).
+    pub repeats: usize,
+    /// Bytes per cell update used for the bound.
+    pub bytes_per_cell_update: f64,
+    /// One row per thread count.
+    pub rows: Vec<BenchRow>,
+}
+
+/// Best-of-`repeats` copy bandwidth between two arrays of `len` f64 each, split over the current rayon pool.
+pub fn copy_bandwidth(len: usize, repeats: usize) -> f64 {
+    use rayon::prelude::*;
+    let src: Vec<f64> = (0..len).into_par_iter().map(|i| i as f64).collect();
+    let mut dst = vec![0.0f64; len];
+    // First touch outside the timing.
+    dst.par_iter_mut().for_each(|v| *v = 1.0);
+    let chunk = len.div_ceil(rayon::current_num_threads() * 4).max(1 << 12);
+    let mut best = f64::INFINITY;
+    for _ in 0..repeats.max(1) {
+        let start = Instant::now();
+        dst.par_chunks_mut(chunk)
+            .zip(src.par_chunks(chunk))
+            .for_each(|(d, s)| d.copy_from_slice(s));
+        best = best.min(start.elapsed().as_secs_f64());
+        std::hint::black_box(&dst);
+    }
+    (2 * len * 8) as f64 / best / 1e9
+}
+
+/// Best-of-`repeats` MLUPS of `steps` TRT steps on a periodic `nx` x `ny` lattice in the current rayon pool.
+pub fn lattice_mlups(nx: usize, ny: usize, steps: usize, repeats: usize) -> f64 {
+    let mut lattice = Lattice::new(nx, ny, Edges::periodic(), Rates::trt(0.6, 0.25))
+        .expect("benchmark lattice is at least 3 x 3");
+    lattice.fill_equilibrium(|x, y| {
+        let (kx, ky) = (
+            std::f64::consts::TAU / nx as f64,
+            std::f64::consts::TAU / ny as f64,
+        );
+        (
+            1.0,
+            0.02 * (kx * x as f64).sin() * (ky * y as f64).cos(),
+            -0.02 * (kx * x as f64).cos() * (ky * y as f64).sin(),
+        )
+    });
+    lattice.step();
+    let mut best = f64::INFINITY;
+    for _ in 0..repeats.max(1) {
+        let start = Instant::now();
+        for _ in 0..steps {
+            lattice.step();
+        }
+        best = best.min(start.elapsed().as_secs_f64());
+    }
+    std::hint::black_box(lattice.moments(0, 0));
+    (nx * ny * steps) as f64 / best / 1e6
+}
+
+/// Runs the benchmark for every thread count: the copy moves as many bytes as one lattice step (two arrays of
+/// 9 nx ny f64), so both numbers see the same memory level.
+pub fn run(nx: usize, ny: usize, steps: usize, repeats: usize, threads: &[usize]) -> BenchReport {
+    let rows = threads
+        .iter()
+        .map(|&t| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build()
+                .expect("a rayon pool");
+            pool.install(|| {
+                let bandwidth = copy_bandwidth(9 * nx * ny, repeats * 2);
+                let mlups = lattice_mlups(nx, ny, steps, repeats);
+                let bound = bandwidth * 1e9 / BYTES_PER_CELL_UPDATE / 1e6;
+                BenchRow {
+                    threads: t,
+                    mlups,
+                    bandwidth_gb_s: bandwidth,
+                    bound_mlups: bound,
+                    ratio: mlups / bound,
+                }
+            })
+        })
+        .collect();
+    BenchReport {
+        nx,
+        ny,
+        steps,
+        repeats,
+        bytes_per_cell_update: BYTES_PER_CELL_UPDATE,
+        rows,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn small_benchmark_reports_consistent_numbers() {
+        let report = super::run(64, 32, 3, 1, &[1]);
+        let row = &report.rows[0];
+        assert!(row.mlups > 0.0 && row.bandwidth_gb_s > 0.0);
+        assert!(
+            (row.bound_mlups - row.bandwidth_gb_s * 1e3 / 144.0).abs() < 1e-9 * row.bound_mlups
+        );
+        assert!((row.ratio - row.mlups / row.bound_mlups).abs() < 1e-12);
+    }
+}

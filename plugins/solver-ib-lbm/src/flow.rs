@@ -1,0 +1,691 @@
+//! The coupled fluid-body simulation: a lattice, the immersed bodies in it (rigid cylinders, the swimmer),
+//! and one time step of the two-way coupling.
+//!
+//! Per step: (1) each body moves to the new time with the force of the previous step (the swimmer also
+//! deforms to the new joint angles); (2) multi-direct forcing makes the fluid follow the body surfaces;
+//! (3) the lattice streams and collides; (4) each body's hydrodynamic force is minus the sum of its marker
+//! forces plus the rate of change of the momentum of the fluid it encloses (the internal-mass correction of
+//! Suzuki & Inamuro 2011, evaluated from the lattice). With that term the update stays stable at density ratio
+//! 1, and the fluid momentum plus the body momentum is conserved exactly in a periodic domain.
+//!
+//! The rigid-body equations are the swimmer crate's [`RigidState`], shared with every other solver.
+
+use crate::ib::{Enclosed, IbConfig, ImmersedBoundary, Markers, OutsideDomain, enclosed_fluid};
+use crate::lattice::Lattice;
+use crate::units::Units;
+use wriggler_swimmer::{Gait, Kinematics, RigidState, Shape, Vector2};
+
+/// How a cylinder moves.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Motion {
+    /// Held in place.
+    Fixed,
+    /// Moved at a constant velocity (m/s), whatever the fluid does.
+    Towed {
+        /// Velocity (m/s).
+        velocity: [f64; 2],
+    },
+    /// Free under the fluid force and its buoyancy-corrected weight.
+    Free {
+        /// Density of the solid (kg/m^3).
+        density: f64,
+    },
+}
+
+/// Why a step could not be taken.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FlowError {
+    /// A value became NaN or infinite.
+    #[error("non-finite {what} at t = {time:.6} s (step {step})")]
+    NonFinite {
+        /// Simulated time (s).
+        time: f64,
+        /// Time step.
+        step: u64,
+        /// Which quantity.
+        what: String,
+    },
+    /// The flow speed near a body left the low-Mach range.
+    #[error(
+        "runaway flow at t = {time:.6} s (step {step}): lattice speed {speed:.3} near body {body} (limit {limit})"
+    )]
+    Runaway {
+        /// Simulated time (s).
+        time: f64,
+        /// Time step.
+        step: u64,
+        /// Body index.
+        body: usize,
+        /// Largest lattice speed found.
+        speed: f64,
+        /// The limit.
+        limit: f64,
+    },
+    /// A body's markers left the domain.
+    #[error("at t = {time:.6} s: {source}")]
+    Outside {
+        /// Simulated time (s).
+        time: f64,
+        /// Which marker.
+        source: OutsideDomain,
+    },
+    /// A swimmer in the flow but no gait given.
+    #[error("the flow holds a swimmer: a gait is needed to advance it")]
+    NoGait,
+}
+
+/// Lattice speed above which a step is declared a runaway.
+pub const RUNAWAY_SPEED: f64 = 0.35;
+
+/// What moves a body: its rigid state, its shape in the body frame, and the forces of the last step.
+#[derive(Clone, Debug)]
+pub struct BodyState {
+    /// Rigid-body state in the world (SI).
+    pub state: RigidState,
+    /// Shape in the body frame.
+    pub shape: Shape,
+    /// Force on the body at each outline point from the immersed boundary (N per unit depth, world frame).
+    pub surface_force: Vec<[f64; 2]>,
+    /// Total hydrodynamic force: surface force plus the enclosed-fluid inertia term (N per unit depth).
+    pub force: [f64; 2],
+    /// Total hydrodynamic torque about the COM (N m per unit depth).
+    pub torque: f64,
+    /// Net surface force (x, y) and torque of the last step (SI).
+    pub surface_total: [f64; 3],
+    /// Fluid enclosed at the end of the last step (SI): momentum and angular momentum about the COM.
+    enclosed: ([f64; 2], f64),
+    /// Rate of change of the enclosed fluid's momentum and angular momentum over the last step (SI), the
+    /// internal-mass term of the next implicit solve.
+    pending_inner: [f64; 3],
+    /// Buoyancy-corrected weight (N per unit depth).
+    weight: Vector2<f64>,
+}
+
+impl BodyState {
+    fn new(state: RigidState, shape: Shape) -> Self {
+        let n = shape.outline.len();
+        Self {
+            state,
+            shape,
+            surface_force: vec![[0.0, 0.0]; n],
+            force: [0.0, 0.0],
+            torque: 0.0,
+            surface_total: [0.0; 3],
+            enclosed: ([0.0, 0.0], 0.0),
+            pending_inner: [0.0; 3],
+            weight: Vector2::zeros(),
+        }
+    }
+
+    /// World outline (m).
+    pub fn world_outline(&self) -> Vec<Vector2<f64>> {
+        let mut out = Vec::new();
+        self.state.world_outline(&self.shape, &mut out);
+        out
+    }
+}
+
+/// A rigid cylinder.
+#[derive(Clone, Debug)]
+pub struct Cylinder {
+    /// Radius (m).
+    pub radius: f64,
+    /// How it moves.
+    pub motion: Motion,
+    /// Its state and forces.
+    pub body: BodyState,
+}
+
+/// The deforming swimmer.
+#[derive(Clone, Debug)]
+pub struct Swimmer {
+    /// Its body.
+    pub kinematics: Kinematics,
+    /// Current joint angles (rad).
+    pub angles: Vec<f64>,
+    /// Current joint rates (rad/s).
+    pub rates: Vec<f64>,
+    /// Its state and forces.
+    pub body: BodyState,
+}
+
+/// A body immersed in the flow.
+#[derive(Clone, Debug)]
+pub enum Body {
+    /// A rigid cylinder.
+    Cylinder(Cylinder),
+    /// The larva.
+    Swimmer(Box<Swimmer>),
+}
+
+impl Body {
+    /// The body's state and forces.
+    pub fn state(&self) -> &BodyState {
+        match self {
+            Body::Cylinder(c) => &c.body,
+            Body::Swimmer(s) => &s.body,
+        }
+    }
+
+    fn state_mut(&mut self) -> &mut BodyState {
+        match self {
+            Body::Cylinder(c) => &mut c.body,
+            Body::Swimmer(s) => &mut s.body,
+        }
+    }
+}
+
+/// A cylinder of radius `radius` (m) at `centre` (m) with markers about one lattice spacing apart.
+pub fn cylinder(
+    centre: [f64; 2],
+    radius: f64,
+    motion: Motion,
+    dx: f64,
+    fluid_density: f64,
+) -> Cylinder {
+    let markers = ((std::f64::consts::TAU * radius / dx).ceil() as usize).max(8);
+    let outline: Vec<Vector2<f64>> = (0..markers)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / markers as f64;
+            Vector2::new(radius * a.cos(), radius * a.sin())
+        })
+        .collect();
+    let density = match motion {
+        Motion::Free { density } => density,
+        _ => fluid_density,
+    };
+    let mass = density * std::f64::consts::PI * radius * radius;
+    let shape = Shape {
+        midline: vec![Vector2::zeros()],
+        outline_velocity: vec![Vector2::zeros(); markers],
+        outline,
+        mass,
+        inertia: 0.5 * mass * radius * radius,
+        frame_spin: 0.0,
+    };
+    let mut state = RigidState::at_rest(Vector2::new(centre[0], centre[1]), 0.0);
+    if let Motion::Towed { velocity } = motion {
+        state.velocity = Vector2::new(velocity[0], velocity[1]);
+    }
+    Cylinder {
+        radius,
+        motion,
+        body: BodyState::new(state, shape),
+    }
+}
+
+impl Swimmer {
+    /// The swimmer at rest at `position` (m) heading `heading` (rad) in the shape of `gait` at t = 0.
+    pub fn new(kinematics: Kinematics, gait: &dyn Gait, position: [f64; 2], heading: f64) -> Self {
+        let n = kinematics.num_joints();
+        let (mut angles, mut rates) = (vec![0.0; n], vec![0.0; n]);
+        gait.joint_angles(0.0, kinematics.joint_positions(), &mut angles, &mut rates);
+        let shape = kinematics.shape(&angles, &rates);
+        let state = RigidState::at_rest(Vector2::new(position[0], position[1]), heading);
+        let state = state.with_shape(&shape);
+        Self {
+            kinematics,
+            angles,
+            rates,
+            body: BodyState::new(state, shape),
+        }
+    }
+}
+
+/// The lattice, its bodies and the clock.
+#[derive(Clone, Debug)]
+pub struct Flow {
+    /// The fluid.
+    pub lattice: Lattice,
+    /// Physical units of the lattice.
+    pub units: Units,
+    /// World position of lattice node (0, 0) (m); moves when the domain follows a body.
+    pub origin: Vector2<f64>,
+    /// The immersed bodies.
+    pub bodies: Vec<Body>,
+    /// Simulated time (s).
+    pub time: f64,
+    /// Steps taken.
+    pub steps: u64,
+    /// Keep this body within one cell of the domain centre by shifting the flow field.
+    pub follow: Option<usize>,
+    /// Gravity (m/s^2), acting on the bodies' excess weight.
+    pub gravity: [f64; 2],
+    /// Settings of the forcing.
+    pub ib_config: IbConfig,
+    /// Speed the forcing tolerance is relative to (lattice units).
+    pub reference_speed: f64,
+    /// Iterations and residual slip of the last forcing.
+    pub last_forcing: (u32, f64),
+    ib: ImmersedBoundary,
+}
+
+impl Flow {
+    /// A flow with no bodies yet.
+    pub fn new(lattice: Lattice, units: Units, origin: [f64; 2], ib_config: IbConfig) -> Self {
+        Self {
+            lattice,
+            units,
+            origin: Vector2::new(origin[0], origin[1]),
+            bodies: Vec::new(),
+            time: 0.0,
+            steps: 0,
+            follow: None,
+            gravity: [0.0, 0.0],
+            ib_config,
+            reference_speed: 0.05,
+            last_forcing: (0, 0.0),
+            ib: ImmersedBoundary::default(),
+        }
+    }
+
+    /// Adds a body; its weight minus buoyancy is fixed now from its shape's mass and area.
+    pub fn add(&mut self, mut body: Body) -> usize {
+        let fluid = self.units.density;
+        let g = Vector2::new(self.gravity[0], self.gravity[1]);
+        let b = body.state_mut();
+        let area = polygon_area(&b.shape.outline).abs();
+        b.weight = (b.shape.mass - fluid * area) * g;
+        self.bodies.push(body);
+        self.bodies.len() - 1
+    }
+
+    /// Lattice coordinates of a world point.
+    pub fn to_lattice(&self, p: &Vector2<f64>) -> [f64; 2] {
+        let q = (p - self.origin) / self.units.dx;
+        [q.x, q.y]
+    }
+
+    /// World position of lattice coordinates.
+    pub fn to_world(&self, q: [f64; 2]) -> Vector2<f64> {
+        self.origin + Vector2::new(q[0], q[1]) * self.units.dx
+    }
+
+    fn markers(&self, body: &BodyState) -> Markers {
+        let mut world = Vec::new();
+        body.state.world_outline(&body.shape, &mut world);
+        let mut velocity = Vec::new();
+        body.state.surface_velocity(&body.shape, &mut velocity);
+        let to_lu = self.units.dt / self.units.dx;
+        Markers::closed_polygon(
+            world.iter().map(|p| self.to_lattice(p)).collect(),
+            velocity
+                .iter()
+                .map(|v| [v.x * to_lu, v.y * to_lu])
+                .collect(),
+        )
+    }
+
+    /// Whether body `index` moves under the fluid force (the swimmer, free cylinders).
+    fn is_free(&self, index: usize) -> bool {
+        match &self.bodies[index] {
+            Body::Cylinder(c) => matches!(c.motion, Motion::Free { .. }),
+            Body::Swimmer(_) => true,
+        }
+    }
+
+    /// One time step of the coupled system.
+    ///
+    /// The rigid velocity of every free body is implicit: the forcing is linear in the marker targets, so
+    /// its net force and torque on a body are S(X) = S(X*) + J (X - X*) for the rigid velocity X = (U, Omega)
+    /// around a prediction X*; J comes from three extra forcing solves with unit rigid modes, and
+    /// (M + J) X = M X_old - S(X*) + J X* + G is solved for X (G: the enclosed-fluid term and the weight).
+    /// An explicit update is unstable for a slender body whose added mass exceeds its own.
+    pub fn step(&mut self, gait: Option<&dyn Gait>) -> Result<(), FlowError> {
+        let dt = self.units.dt;
+        self.time += dt;
+        self.steps += 1;
+        let time = self.time;
+        let step = self.steps;
+        let non_finite = |what: String| FlowError::NonFinite { time, step, what };
+
+        // (1) New shapes; predicted states with last step's forces.
+        let old_states: Vec<RigidState> = self.bodies.iter().map(|b| b.state().state).collect();
+        for body in &mut self.bodies {
+            match body {
+                Body::Cylinder(c) => match c.motion {
+                    Motion::Fixed => {}
+                    Motion::Towed { .. } => {
+                        let b = &mut c.body;
+                        b.state.position += b.state.velocity * dt;
+                    }
+                    Motion::Free { .. } => {
+                        let b = &mut c.body;
+                        let f = Vector2::new(b.force[0], b.force[1]) + b.weight;
+                        b.state.advance(f, b.torque, dt, &b.shape);
+                    }
+                },
+                Body::Swimmer(s) => {
+                    let gait = gait.ok_or(FlowError::NoGait)?;
+                    gait.joint_angles(
+                        time,
+                        s.kinematics.joint_positions(),
+                        &mut s.angles,
+                        &mut s.rates,
+                    );
+                    if let Some(bad) = s.angles.iter().position(|a| !a.is_finite()) {
+                        return Err(non_finite(format!("joint angle {bad}")));
+                    }
+                    let b = &mut s.body;
+                    s.kinematics.shape_into(&s.angles, &s.rates, &mut b.shape);
+                    let f = Vector2::new(b.force[0], b.force[1]) + b.weight;
+                    b.state.advance(f, b.torque, dt, &b.shape);
+                }
+            }
+        }
+
+        // (2) Stencils at the predicted positions, forcing of the predicted targets.
+        let mut markers: Vec<Markers> = self
+            .bodies
+            .iter()
+            .map(|b| self.markers(b.state()))
+            .collect();
+        let positions: Vec<&[[f64; 2]]> = markers.iter().map(|m| &m.position[..]).collect();
+        self.ib
+            .prepare(&self.lattice, &positions, self.ib_config.kernel)
+            .map_err(|source| FlowError::Outside { time, source })?;
+        let predicted = self
+            .ib
+            .solve(&markers, &self.ib_config, self.reference_speed, true);
+
+        // (3) Implicit rigid velocities of the free bodies.
+        let (dx, rho) = (self.units.dx, self.units.density);
+        let (force_unit, torque_unit) = (
+            self.units.force_to_physical(),
+            self.units.torque_to_physical(),
+        );
+        for index in 0..self.bodies.len() {
+            if !self.is_free(index) {
+                continue;
+            }
+            let com = self.to_lattice(&self.bodies[index].state().state.position);
+            let net = |forces: &[[f64; 2]], markers: &Markers| {
+                let mut s = [0.0; 3];
+                for (p, f) in markers.position.iter().zip(forces) {
+                    s[0] += f[0];
+                    s[1] += f[1];
+                    s[2] += (p[0] - com[0]) * f[1] - (p[1] - com[1]) * f[0];
+                }
+                s
+            };
+            let s_pred = net(&predicted.marker_force[index], &markers[index]);
+            let mut jacobian = [[0.0; 3]; 3];
+            let mut probe: Vec<Markers> = markers
+                .iter()
+                .map(|m| Markers {
+                    position: m.position.clone(),
+                    velocity: vec![[0.0, 0.0]; m.position.len()],
+                    weight: m.weight.clone(),
+                })
+                .collect();
+            for mode in 0..3 {
+                for (v, p) in probe[index]
+                    .velocity
+                    .iter_mut()
+                    .zip(&markers[index].position)
+                {
+                    *v = match mode {
+                        0 => [1.0, 0.0],
+                        1 => [0.0, 1.0],
+                        _ => [-(p[1] - com[1]), p[0] - com[0]],
+                    };
+                }
+                let response = self
+                    .ib
+                    .solve(&probe, &self.ib_config, self.reference_speed, false);
+                let column = net(&response.marker_force[index], &markers[index]);
+                for row in 0..3 {
+                    jacobian[row][mode] = column[row];
+                }
+            }
+            let b = self.bodies[index].state();
+            let old = old_states[index];
+            // Lattice units: mass rho dx^2, inertia rho dx^4, velocity dx/dt, angular velocity 1/dt.
+            let mass = b.shape.mass / (rho * dx * dx);
+            let inertia = b.shape.inertia / (rho * dx.powi(4));
+            let to_lu = dt / dx;
+            let x_old = [
+                old.velocity.x * to_lu,
+                old.velocity.y * to_lu,
+                old.angular_momentum / b.shape.inertia * dt,
+            ];
+            let x_pred = [
+                b.state.velocity.x * to_lu,
+                b.state.velocity.y * to_lu,
+                b.state.angular_velocity * dt,
+            ];
+            // G: enclosed-fluid term (already in the last force) and the weight, in lattice units.
+            let g = [
+                (b.pending_inner[0] + b.weight.x) / force_unit,
+                (b.pending_inner[1] + b.weight.y) / force_unit,
+                b.pending_inner[2] / torque_unit,
+            ];
+            let m_diag = [mass, mass, inertia];
+            let mut a = jacobian;
+            let mut rhs = [0.0; 3];
+            for row in 0..3 {
+                a[row][row] += m_diag[row];
+                rhs[row] = m_diag[row] * x_old[row] - s_pred[row] + g[row];
+                for col in 0..3 {
+                    rhs[row] += jacobian[row][col] * x_pred[col];
+                }
+            }
+            let x =
+                solve3(a, rhs).ok_or_else(|| non_finite("rigid-body coupling matrix".into()))?;
+            // The force that moves the body from x_old to x, back in SI.
+            let force = Vector2::new(
+                m_diag[0] * (x[0] - x_old[0]) * force_unit,
+                m_diag[1] * (x[1] - x_old[1]) * force_unit,
+            );
+            let torque = m_diag[2] * (x[2] - x_old[2]) * torque_unit;
+            let body = self.bodies[index].state_mut();
+            let mut state = old;
+            state.advance(force, torque, dt, &body.shape);
+            body.state = state;
+            body.force = [force.x - body.weight.x, force.y - body.weight.y];
+            body.torque = torque;
+            markers[index] = self.markers(self.bodies[index].state());
+            // Keep the stencils of the prediction: the positions moved by (U - U*) dt / 2, far below a cell.
+            markers[index].position.clone_from(&probe[index].position);
+        }
+
+        // (4) Final forcing with the corrected targets, then the fluid.
+        let forcing = self
+            .ib
+            .solve(&markers, &self.ib_config, self.reference_speed, true);
+        self.last_forcing = (forcing.iterations, forcing.residual);
+        if !forcing.residual.is_finite() {
+            return Err(non_finite("immersed-boundary forcing".into()));
+        }
+        self.ib.commit(&mut self.lattice);
+        self.lattice.step();
+
+        // (5) Surface forces and the enclosed fluid for the next step.
+        let (momentum_unit, angular_unit) = (
+            self.units.momentum_to_physical(),
+            self.units.angular_momentum_to_physical(),
+        );
+        let free: Vec<bool> = (0..self.bodies.len()).map(|i| self.is_free(i)).collect();
+        for (index, (body, marks)) in self.bodies.iter_mut().zip(&markers).enumerate() {
+            let com = (body.state().state.position - self.origin) / dx;
+            let com = [com.x, com.y];
+            let enclosed: Enclosed = enclosed_fluid(&self.lattice, &marks.position, com);
+            let b = body.state_mut();
+            let (mut fx, mut fy, mut torque) = (0.0, 0.0, 0.0);
+            for (k, (p, f)) in marks
+                .position
+                .iter()
+                .zip(&forcing.marker_force[index])
+                .enumerate()
+            {
+                // The body feels minus the force the markers put on the fluid.
+                let (gx, gy) = (-f[0] * force_unit, -f[1] * force_unit);
+                b.surface_force[k] = [gx, gy];
+                fx += gx;
+                fy += gy;
+                torque += ((p[0] - com[0]) * gy - (p[1] - com[1]) * gx) * dx;
+            }
+            let momentum = [
+                enclosed.momentum[0] * momentum_unit,
+                enclosed.momentum[1] * momentum_unit,
+            ];
+            let angular = enclosed.angular_momentum * angular_unit;
+            let (prev_momentum, prev_angular) = b.enclosed;
+            let inner = [
+                (momentum[0] - prev_momentum[0]) / dt,
+                (momentum[1] - prev_momentum[1]) / dt,
+                (angular - prev_angular) / dt,
+            ];
+            b.enclosed = (momentum, angular);
+            b.surface_total = [fx, fy, torque];
+            if !free[index] {
+                // Prescribed motion: the hydrodynamic load is the surface force plus the enclosed-fluid term.
+                b.force = [fx + inner[0], fy + inner[1]];
+                b.torque = torque + inner[2];
+            } else {
+                // Free bodies: what moved them this step, with the enclosed-fluid term of this step queued
+                // for the next solve.
+                b.pending_inner = inner;
+            }
+            if !(b.force.iter().all(|v| v.is_finite()) && b.torque.is_finite() && fx.is_finite()) {
+                return Err(non_finite(format!("hydrodynamic force on body {index}")));
+            }
+            let speed = marks
+                .position
+                .iter()
+                .step_by(8)
+                .map(|p| {
+                    let (x, y) = (
+                        p[0].round().rem_euclid(self.lattice.nx() as f64) as usize,
+                        p[1].round().rem_euclid(self.lattice.ny() as f64) as usize,
+                    );
+                    let (_, ux, uy) = self.lattice.moments(x, y);
+                    ux.hypot(uy)
+                })
+                .fold(0.0, f64::max);
+            if !(speed <= RUNAWAY_SPEED) {
+                return Err(FlowError::Runaway {
+                    time,
+                    step,
+                    body: index,
+                    speed,
+                    limit: RUNAWAY_SPEED,
+                });
+            }
+        }
+        if step.is_multiple_of(200) && !self.lattice.all_finite() {
+            return Err(non_finite("lattice populations".into()));
+        }
+
+        // (6) Follow.
+        if let Some(i) = self.follow {
+            let com = self.to_lattice(&self.bodies[i].state().state.position);
+            let centre = [
+                0.5 * (self.lattice.nx() - 1) as f64,
+                0.5 * (self.lattice.ny() - 1) as f64,
+            ];
+            let (sx, sy) = ((com[0] - centre[0]).round(), (com[1] - centre[1]).round());
+            if sx != 0.0 || sy != 0.0 {
+                self.lattice.shift(sx as i64, sy as i64);
+                self.origin += Vector2::new(sx, sy) * dx;
+            }
+        }
+        Ok(())
+    }
+
+    /// Total momentum of fluid and bodies (SI, per unit depth): the lattice momentum minus the fluid enclosed
+    /// by each body plus the body's own momentum. Conserved in a periodic domain without external force.
+    pub fn total_momentum(&self) -> [f64; 2] {
+        let (_, px, py) = self.lattice.totals();
+        let unit = self.units.momentum_to_physical();
+        let mut total = [px * unit, py * unit];
+        for body in &self.bodies {
+            let b = body.state();
+            total[0] += b.shape.mass * b.state.velocity.x - b.enclosed.0[0];
+            total[1] += b.shape.mass * b.state.velocity.y - b.enclosed.0[1];
+        }
+        total
+    }
+
+    /// Vorticity (1/s) on every `stride`-th node in x and y, row-major from node (0, 0), with the world
+    /// position of the first sample and the sample spacing (m).
+    pub fn vorticity(&self, stride: usize) -> VorticityField {
+        let (nx, ny) = (self.lattice.nx(), self.lattice.ny());
+        let stride = stride.max(1);
+        let velocity = |x: usize, y: usize| {
+            let (_, u, v) = self.lattice.moments(x, y);
+            (u, v)
+        };
+        let (width, height) = (nx.div_ceil(stride), ny.div_ceil(stride));
+        let mut data = Vec::with_capacity(width * height);
+        for j in 0..height {
+            let y = j * stride;
+            let (ym, yp) = (y.saturating_sub(1), (y + 1).min(ny - 1));
+            for i in 0..width {
+                let x = i * stride;
+                let (xm, xp) = (x.saturating_sub(1), (x + 1).min(nx - 1));
+                let dv_dx = (velocity(xp, y).1 - velocity(xm, y).1) / (xp - xm) as f64;
+                let du_dy = (velocity(x, yp).0 - velocity(x, ym).0) / (yp - ym) as f64;
+                data.push(((dv_dx - du_dy) / self.units.dt) as f32);
+            }
+        }
+        VorticityField {
+            origin: [self.origin.x, self.origin.y],
+            spacing: self.units.dx * stride as f64,
+            width,
+            height,
+            data,
+        }
+    }
+}
+
+/// A sampled vorticity field.
+#[derive(Clone, Debug)]
+pub struct VorticityField {
+    /// World position of sample (0, 0) (m).
+    pub origin: [f64; 2],
+    /// Distance between samples (m).
+    pub spacing: f64,
+    /// Samples along x.
+    pub width: usize,
+    /// Samples along y.
+    pub height: usize,
+    /// Row-major samples (1/s).
+    pub data: Vec<f32>,
+}
+
+/// Signed area of a closed polygon (positive counter-clockwise).
+pub fn polygon_area(points: &[Vector2<f64>]) -> f64 {
+    let n = points.len();
+    0.5 * (0..n)
+        .map(|i| {
+            let (a, b) = (points[i], points[(i + 1) % n]);
+            a.x * b.y - a.y * b.x
+        })
+        .sum::<f64>()
+}
+
+/// Solves the 3 x 3 system a x = b by Gaussian elimination with partial pivoting; None if singular.
+fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
+    for col in 0..3 {
+        let pivot = (col..3).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if !(a[pivot][col].abs() > 0.0) || !a[pivot][col].is_finite() {
+            return None;
+        }
+        a.swap(col, pivot);
+        b.swap(col, pivot);
+        for row in col + 1..3 {
+            let factor = a[row][col] / a[col][col];
+            for k in col..3 {
+                a[row][k] -= factor * a[col][k];
+            }
+            b[row] -= factor * b[col];
+        }
+    }
+    let mut x = [0.0; 3];
+    for row in (0..3).rev() {
+        let tail: f64 = (row + 1..3).map(|k| a[row][k] * x[k]).sum();
+        x[row] = (b[row] - tail) / a[row][row];
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}

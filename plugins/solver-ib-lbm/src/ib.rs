@@ -1,0 +1,510 @@
+//! The immersed boundary: regularised delta kernels, multi-direct forcing of Lagrangian markers onto the
+//! lattice, and the fluid momentum enclosed by a body's outline (the internal-mass term of the body force).
+//!
+//! Multi-direct forcing (Wang, Fan & Luo, J. Comput. Phys. 227, 2008): interpolate the unforced velocity to
+//! the markers, add the force density 2 rho (U_target - U_marker) that would correct it, spread that force
+//! back and update the nodal velocity by F / (2 rho) (the half-force velocity of Guo's scheme), and repeat.
+//! Marker weights are the arc length each marker stands for, so the forcing does not depend on the marker
+//! spacing.
+
+use crate::lattice::{Edge, Lattice};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// Regularised delta functions (one-dimensional factors of the tensor-product kernel).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum Kernel {
+    /// Peskin's 4-point function (support 4 x 4 nodes).
+    #[default]
+    Peskin4,
+    /// Roma's 3-point function (support 3 x 3 nodes).
+    Roma3,
+}
+
+impl Kernel {
+    /// Half-width of the support (lattice units).
+    pub fn radius(self) -> f64 {
+        match self {
+            Kernel::Peskin4 => 2.0,
+            Kernel::Roma3 => 1.5,
+        }
+    }
+
+    /// phi(r).
+    pub fn weight(self, r: f64) -> f64 {
+        let r = r.abs();
+        match self {
+            Kernel::Peskin4 => {
+                if r <= 1.0 {
+                    (3.0 - 2.0 * r + (1.0 + 4.0 * r - 4.0 * r * r).sqrt()) / 8.0
+                } else if r < 2.0 {
+                    (5.0 - 2.0 * r - (-7.0 + 12.0 * r - 4.0 * r * r).max(0.0).sqrt()) / 8.0
+                } else {
+                    0.0
+                }
+            }
+            Kernel::Roma3 => {
+                if r <= 0.5 {
+                    (1.0 + (1.0 - 3.0 * r * r).sqrt()) / 3.0
+                } else if r < 1.5 {
+                    let s = 1.0 - r;
+                    (5.0 - 3.0 * r - (1.0 - 3.0 * s * s).max(0.0).sqrt()) / 6.0
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+/// Settings of the immersed-boundary forcing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct IbConfig {
+    /// Delta kernel. Default `peskin4`.
+    pub kernel: Kernel,
+    /// Most forcing iterations per time step. Default 5.
+    pub iterations: u32,
+    /// Stop iterating when the largest marker slip is below this fraction of the reference speed. Default 1e-3.
+    pub tolerance: f64,
+}
+
+impl Default for IbConfig {
+    fn default() -> Self {
+        Self {
+            kernel: Kernel::Peskin4,
+            iterations: 5,
+            tolerance: 1e-3,
+        }
+    }
+}
+
+/// The Lagrangian markers of one body, in lattice units.
+#[derive(Clone, Debug, Default)]
+pub struct Markers {
+    /// Positions (lattice coordinates: node (i, j) sits at (i, j)).
+    pub position: Vec<[f64; 2]>,
+    /// Velocity the fluid must have at each marker.
+    pub velocity: Vec<[f64; 2]>,
+    /// Arc length each marker stands for.
+    pub weight: Vec<f64>,
+}
+
+impl Markers {
+    /// Markers on a closed polygon: weight = half the distance to each neighbour.
+    pub fn closed_polygon(position: Vec<[f64; 2]>, velocity: Vec<[f64; 2]>) -> Self {
+        let n = position.len();
+        let weight = (0..n)
+            .map(|i| {
+                let (a, b, c) = (
+                    position[(i + n - 1) % n],
+                    position[i],
+                    position[(i + 1) % n],
+                );
+                0.5 * ((b[0] - a[0]).hypot(b[1] - a[1]) + (c[0] - b[0]).hypot(c[1] - b[1]))
+            })
+            .collect();
+        Self {
+            position,
+            velocity,
+            weight,
+        }
+    }
+}
+
+/// What the forcing did in one step.
+#[derive(Clone, Debug, Default)]
+pub struct Forcing {
+    /// Force on the fluid at each marker of each body (force density times weight, lattice units).
+    pub marker_force: Vec<Vec<[f64; 2]>>,
+    /// Iterations used.
+    pub iterations: u32,
+    /// Largest marker slip |U_target - U| left after the last iteration (lattice units).
+    pub residual: f64,
+}
+
+/// Scratch space of the forcing, reused across steps.
+#[derive(Clone, Debug, Default)]
+pub struct ImmersedBoundary {
+    /// Node index -> local slot + 1 (0: not in any support).
+    slot_of: Vec<u32>,
+    nodes: Vec<usize>,
+    rho: Vec<f64>,
+    base_ux: Vec<f64>,
+    base_uy: Vec<f64>,
+    ux: Vec<f64>,
+    uy: Vec<f64>,
+    fx: Vec<f64>,
+    fy: Vec<f64>,
+    /// Per marker (all bodies, flattened): start of its stencil in `stencil`.
+    stencil_start: Vec<usize>,
+    stencil: Vec<(u32, f64)>,
+}
+
+/// A body whose support leaves a non-periodic domain.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "marker {marker} of body {body} at ({x:.2}, {y:.2}) lattice units is closer than the kernel's reach to a non-periodic edge of the {nx} x {ny} domain"
+)]
+pub struct OutsideDomain {
+    /// Body index.
+    pub body: usize,
+    /// Marker index.
+    pub marker: usize,
+    /// Position x.
+    pub x: f64,
+    /// Position y.
+    pub y: f64,
+    /// Domain nodes x.
+    pub nx: usize,
+    /// Domain nodes y.
+    pub ny: usize,
+}
+
+/// Whether node coordinates wrap along x and y.
+fn periodic_axes(lattice: &Lattice) -> (bool, bool) {
+    let e = lattice.edges();
+    (e.west == Edge::Periodic, e.south == Edge::Periodic)
+}
+
+impl ImmersedBoundary {
+    /// Computes the forcing of `bodies` for the coming step, writes it into `lattice.force` (cleared first)
+    /// and returns the force on the fluid at every marker: [`Self::prepare`], [`Self::solve`] with the fluid's
+    /// velocity, [`Self::commit`].
+    pub fn apply(
+        &mut self,
+        lattice: &mut Lattice,
+        bodies: &[Markers],
+        config: &IbConfig,
+        reference_speed: f64,
+    ) -> Result<Forcing, OutsideDomain> {
+        let positions: Vec<&[[f64; 2]]> = bodies.iter().map(|b| &b.position[..]).collect();
+        self.prepare(lattice, &positions, config.kernel)?;
+        let forcing = self.solve(bodies, config, reference_speed, true);
+        self.commit(lattice);
+        Ok(forcing)
+    }
+
+    /// Builds every marker's stencil (support nodes and kernel weights) and reads the unforced velocity of the
+    /// fluid at the support nodes.
+    pub fn prepare(
+        &mut self,
+        lattice: &Lattice,
+        positions: &[&[[f64; 2]]],
+        kernel: Kernel,
+    ) -> Result<(), OutsideDomain> {
+        let (nx, ny) = (lattice.nx(), lattice.ny());
+        let (wrap_x, wrap_y) = periodic_axes(lattice);
+        let reach = kernel.radius();
+        if self.slot_of.len() != nx * ny {
+            self.slot_of = vec![0; nx * ny];
+        }
+        for &n in &self.nodes {
+            self.slot_of[n] = 0;
+        }
+        self.nodes.clear();
+        self.stencil.clear();
+        self.stencil_start.clear();
+        for (b, body) in positions.iter().enumerate() {
+            for (m, p) in body.iter().enumerate() {
+                self.stencil_start.push(self.stencil.len());
+                let inside = |v: f64, n: usize, wraps: bool| {
+                    wraps || (v - reach >= -0.5 && v + reach <= n as f64 - 0.5)
+                };
+                if !(p[0].is_finite()
+                    && p[1].is_finite()
+                    && inside(p[0], nx, wrap_x)
+                    && inside(p[1], ny, wrap_y))
+                {
+                    return Err(OutsideDomain {
+                        body: b,
+                        marker: m,
+                        x: p[0],
+                        y: p[1],
+                        nx,
+                        ny,
+                    });
+                }
+                let (x0, y0) = (
+                    (p[0] - reach).floor() as i64 + 1,
+                    (p[1] - reach).floor() as i64 + 1,
+                );
+                let width = (2.0 * reach).ceil() as i64;
+                for j in y0..y0 + width {
+                    let wy = kernel.weight(p[1] - j as f64);
+                    let yy = j.rem_euclid(ny as i64) as usize;
+                    for i in x0..x0 + width {
+                        let w = wy * kernel.weight(p[0] - i as f64);
+                        if w == 0.0 {
+                            continue;
+                        }
+                        let xx = i.rem_euclid(nx as i64) as usize;
+                        let node = yy * nx + xx;
+                        if self.slot_of[node] == 0 {
+                            self.nodes.push(node);
+                            self.slot_of[node] = self.nodes.len() as u32;
+                        }
+                        self.stencil.push((self.slot_of[node] - 1, w));
+                    }
+                }
+            }
+        }
+        self.stencil_start.push(self.stencil.len());
+        let count = self.nodes.len();
+        self.rho.resize(count, 0.0);
+        self.base_ux.resize(count, 0.0);
+        self.base_uy.resize(count, 0.0);
+        for (s, &node) in self.nodes.iter().enumerate() {
+            let (rho, ux, uy) = lattice.unforced_velocity(node % nx, node / nx);
+            self.rho[s] = rho;
+            self.base_ux[s] = ux;
+            self.base_uy[s] = uy;
+        }
+        Ok(())
+    }
+
+    /// Runs the forcing iterations for marker targets `bodies[b].velocity` (and weights) on the stencils of
+    /// the last [`Self::prepare`]. With `with_fluid` the iterations start from the fluid's velocity; without
+    /// it from rest, which gives the linear response of the forcing to the targets alone (used for the
+    /// implicit body coupling; the iteration count is then fixed so that the map is exactly linear).
+    pub fn solve(
+        &mut self,
+        bodies: &[Markers],
+        config: &IbConfig,
+        reference_speed: f64,
+        with_fluid: bool,
+    ) -> Forcing {
+        let count = self.nodes.len();
+        self.ux.clear();
+        self.uy.clear();
+        if with_fluid {
+            self.ux.extend_from_slice(&self.base_ux);
+            self.uy.extend_from_slice(&self.base_uy);
+        } else {
+            self.ux.resize(count, 0.0);
+            self.uy.resize(count, 0.0);
+        }
+        self.fx.clear();
+        self.fx.resize(count, 0.0);
+        self.fy.clear();
+        self.fy.resize(count, 0.0);
+        let mut marker_force: Vec<Vec<[f64; 2]>> = bodies
+            .iter()
+            .map(|b| vec![[0.0, 0.0]; b.position.len()])
+            .collect();
+        let scale = reference_speed.max(1e-12);
+        let mut residual = f64::INFINITY;
+        let mut iterations = 0;
+        while iterations < config.iterations.max(1) {
+            iterations += 1;
+            residual = 0.0;
+            let mut flat = 0;
+            for (b, body) in bodies.iter().enumerate() {
+                for m in 0..body.velocity.len() {
+                    let stencil =
+                        &self.stencil[self.stencil_start[flat]..self.stencil_start[flat + 1]];
+                    flat += 1;
+                    let (mut u, mut v, mut rho) = (0.0, 0.0, 0.0);
+                    for &(s, w) in stencil {
+                        let s = s as usize;
+                        u += w * self.ux[s];
+                        v += w * self.uy[s];
+                        rho += w * self.rho[s];
+                    }
+                    let target = body.velocity[m];
+                    let (du, dv) = (target[0] - u, target[1] - v);
+                    residual = f64::max(residual, du.hypot(dv));
+                    // Force density correcting the slip, times the arc length it acts on.
+                    let (gx, gy) = (
+                        2.0 * rho * du * body.weight[m],
+                        2.0 * rho * dv * body.weight[m],
+                    );
+                    marker_force[b][m][0] += gx;
+                    marker_force[b][m][1] += gy;
+                    for &(s, w) in stencil {
+                        let s = s as usize;
+                        self.fx[s] += w * gx;
+                        self.fy[s] += w * gy;
+                        let half = 0.5 * w / self.rho[s];
+                        self.ux[s] += half * gx;
+                        self.uy[s] += half * gy;
+                    }
+                }
+            }
+            if with_fluid && residual < config.tolerance * scale {
+                break;
+            }
+        }
+        Forcing {
+            marker_force,
+            iterations,
+            residual,
+        }
+    }
+
+    /// Writes the nodal force of the last [`Self::solve`] into `lattice.force` (cleared first).
+    pub fn commit(&self, lattice: &mut Lattice) {
+        let nx = lattice.nx();
+        lattice.force.clear();
+        for (s, &node) in self.nodes.iter().enumerate() {
+            lattice
+                .force
+                .add(node % nx, node / nx, self.fx[s], self.fy[s]);
+        }
+    }
+}
+
+/// Mass, momentum and angular momentum about `about` of the fluid at the nodes inside a closed polygon
+/// (lattice units; mass = sum of rho, one node per unit area).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Enclosed {
+    /// Sum of rho over the enclosed nodes.
+    pub mass: f64,
+    /// Sum of rho u.
+    pub momentum: [f64; 2],
+    /// Sum of (x - about) x rho u.
+    pub angular_momentum: f64,
+    /// Nodes inside.
+    pub nodes: usize,
+}
+
+/// The fluid enclosed by `polygon` (lattice coordinates, either orientation), by scanlines through node
+/// rows: the crossings of each row with the polygon's edges, sorted, bound the runs of inside nodes.
+pub fn enclosed_fluid(lattice: &Lattice, polygon: &[[f64; 2]], about: [f64; 2]) -> Enclosed {
+    let (nx, ny) = (lattice.nx() as i64, lattice.ny() as i64);
+    let (y_min, y_max) = polygon
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p[1]), hi.max(p[1]))
+        });
+    let mut out = Enclosed::default();
+    let mut crossings = Vec::new();
+    let n = polygon.len();
+    for j in y_min.ceil() as i64..=y_max.floor() as i64 {
+        let y = j as f64;
+        crossings.clear();
+        for k in 0..n {
+            let (a, b) = (polygon[k], polygon[(k + 1) % n]);
+            // Half-open rule: an edge counts if the row lies in [min y, max y).
+            if (a[1] <= y && y < b[1]) || (b[1] <= y && y < a[1]) {
+                let t = (y - a[1]) / (b[1] - a[1]);
+                crossings.push(a[0] + t * (b[0] - a[0]));
+            }
+        }
+        crossings.sort_by(f64::total_cmp);
+        let yy = j.rem_euclid(ny) as usize;
+        for pair in crossings.chunks_exact(2) {
+            for i in pair[0].ceil() as i64..=pair[1].floor() as i64 {
+                let xx = i.rem_euclid(nx) as usize;
+                let (rho, ux, uy) = lattice.moments(xx, yy);
+                let (px, py) = (rho * ux, rho * uy);
+                out.mass += rho;
+                out.momentum[0] += px;
+                out.momentum[1] += py;
+                out.angular_momentum += (i as f64 - about[0]) * py - (y - about[1]) * px;
+                out.nodes += 1;
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lattice::{Edges, Rates};
+
+    #[test]
+    fn kernels_are_normalised_and_have_zero_first_moment() {
+        for kernel in [Kernel::Peskin4, Kernel::Roma3] {
+            for offset in [0.0, 0.13, 0.5, 0.77] {
+                let (mut sum, mut first) = (0.0, 0.0);
+                for i in -3..=3 {
+                    let r = i as f64 - offset;
+                    let w = kernel.weight(r);
+                    sum += w;
+                    first += w * r;
+                }
+                assert!((sum - 1.0).abs() < 1e-14, "{kernel:?} {offset}: {sum}");
+                assert!(first.abs() < 1e-14, "{kernel:?} {offset}: {first}");
+            }
+        }
+    }
+
+    #[test]
+    fn forcing_moves_the_fluid_at_the_markers_to_the_target() {
+        let mut lattice = Lattice::new(32, 32, Edges::periodic(), Rates::trt(0.8, 0.25)).unwrap();
+        let mut ib = ImmersedBoundary::default();
+        let n = 40;
+        let (cx, cy, r) = (15.3, 16.1, 6.0);
+        let position: Vec<[f64; 2]> = (0..n)
+            .map(|k| {
+                let a = std::f64::consts::TAU * k as f64 / n as f64;
+                [cx + r * a.cos(), cy + r * a.sin()]
+            })
+            .collect();
+        let markers = Markers::closed_polygon(position, vec![[0.01, -0.005]; n]);
+        let config = IbConfig {
+            iterations: 50,
+            tolerance: 1e-6,
+            ..IbConfig::default()
+        };
+        let forcing = ib
+            .apply(&mut lattice, std::slice::from_ref(&markers), &config, 0.01)
+            .unwrap();
+        assert!(forcing.residual < 1e-8, "slip {}", forcing.residual);
+        // The force spread to the nodes equals the sum of the marker forces.
+        let spread: (f64, f64) = (0..32 * 32).fold((0.0, 0.0), |acc, i| {
+            (acc.0 + lattice.force.fx[i], acc.1 + lattice.force.fy[i])
+        });
+        let total = forcing.marker_force[0]
+            .iter()
+            .fold((0.0, 0.0), |acc, f| (acc.0 + f[0], acc.1 + f[1]));
+        assert!((spread.0 - total.0).abs() < 1e-15 && (spread.1 - total.1).abs() < 1e-15);
+        assert!(total.0 > 0.0 && total.1 < 0.0);
+    }
+
+    #[test]
+    fn enclosed_fluid_counts_the_nodes_of_a_disc() {
+        let mut lattice = Lattice::new(64, 64, Edges::periodic(), Rates::bgk(0.8)).unwrap();
+        lattice.fill_equilibrium(|_, _| (1.0, 0.02, 0.0));
+        let r = 20.0;
+        let polygon: Vec<[f64; 2]> = (0..400)
+            .map(|k| {
+                let a = std::f64::consts::TAU * k as f64 / 400.0;
+                [31.7 + r * a.cos(), 30.2 + r * a.sin()]
+            })
+            .collect();
+        let e = enclosed_fluid(&lattice, &polygon, [31.7, 30.2]);
+        let area = std::f64::consts::PI * r * r;
+        assert!(
+            (e.nodes as f64 - area).abs() < 0.01 * area,
+            "{} nodes vs area {area}",
+            e.nodes
+        );
+        assert!((e.momentum[0] - 0.02 * e.mass).abs() < 1e-12 * e.mass);
+        // Uniform flow carries (almost) no angular momentum about the centre.
+        assert!(e.angular_momentum.abs() < 0.02 * 0.02 * e.mass * r);
+    }
+
+    #[test]
+    fn markers_near_a_wall_are_rejected() {
+        let wall = Edge::Wall {
+            velocity: [0.0, 0.0],
+        };
+        let edges = Edges {
+            west: Edge::Periodic,
+            east: Edge::Periodic,
+            south: wall.clone(),
+            north: wall,
+        };
+        let mut lattice = Lattice::new(16, 16, edges, Rates::bgk(0.8)).unwrap();
+        let markers =
+            Markers::closed_polygon(vec![[5.0, 0.5], [6.0, 3.0], [4.0, 3.0]], vec![[0.0; 2]; 3]);
+        let err = ImmersedBoundary::default()
+            .apply(&mut lattice, &[markers], &IbConfig::default(), 0.01)
+            .unwrap_err();
+        assert_eq!(err.marker, 0);
+    }
+}

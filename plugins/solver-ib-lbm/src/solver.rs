@@ -1,0 +1,604 @@
+//! `solver/ib-lbm`: the free-swimming larva in the IB-LBM, as a [`Solver`].
+//!
+//! Users give physical or nondimensional inputs (body, fluid viscosity or Reynolds number, cells per body
+//! length, domain size in body lengths, the largest lattice speed); [`derive_lattice`] turns them into a
+//! lattice, time step and relaxation time for the gait about to run, and refuses set-ups outside the stable
+//! range before a time step runs.
+
+use crate::flow::{Body, Flow, FlowError, Swimmer};
+use crate::ib::IbConfig;
+use crate::lattice::{Edge, Edges, Lattice, Rates};
+use crate::units::{LatticeReport, SOUND_SPEED, Units};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use wriggler_lake::{FieldSnapshot, Frame, FrameSink};
+use wriggler_plugin::{ConfigIssue, Solver, SolverError, SolverPlugin, StartPose, register_solver};
+use wriggler_swimmer::{BodyConfig, Gait, Kinematics, RigidState, Vector2};
+
+/// `solver/ib-lbm`.
+pub struct IbLbmPlugin;
+
+/// The fluid.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct FluidConfig {
+    /// Kinematic viscosity (m^2/s). Default 1e-6 (water at 20 C). Leave unset when giving `reynolds`.
+    pub viscosity: Option<f64>,
+    /// Frequency Reynolds number Re_f = L^2 f / nu of the gait (L body length, f gait frequency): sets the
+    /// viscosity from the body and gait instead of `viscosity`.
+    pub reynolds: Option<f64>,
+    /// Density (kg/m^3). Default 1000.
+    pub density: f64,
+    /// Gravity (m/s^2) acting on the body's weight minus buoyancy. Default [0, 0].
+    pub gravity: [f64; 2],
+}
+
+impl Default for FluidConfig {
+    fn default() -> Self {
+        Self {
+            viscosity: None,
+            reynolds: None,
+            density: 1000.0,
+            gravity: [0.0, 0.0],
+        }
+    }
+}
+
+/// Water at 20 C (m^2/s).
+pub const WATER_VISCOSITY: f64 = 1e-6;
+
+/// What surrounds the swimmer's domain.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum Boundary {
+    /// Open water: pressure outlets on all four sides.
+    #[default]
+    Outflow,
+    /// Periodic in both directions (conserves momentum exactly).
+    Periodic,
+    /// A closed box of no-slip walls.
+    Wall,
+}
+
+/// The lattice around the swimmer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct GridConfig {
+    /// Lattice cells per body length. Default 64.
+    pub cells_per_length: u32,
+    /// Domain size [along x, along y] in body lengths. Default [5, 4].
+    pub domain: [f64; 2],
+    /// Domain edges. Default `outflow`.
+    pub boundary: Boundary,
+    /// Shift the flow field by whole cells to keep the swimmer in the middle. Default true.
+    pub follow: bool,
+}
+
+impl Default for GridConfig {
+    fn default() -> Self {
+        Self {
+            cells_per_length: 64,
+            domain: [5.0, 4.0],
+            boundary: Boundary::Outflow,
+            follow: true,
+        }
+    }
+}
+
+/// The time step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimeConfig {
+    /// The time step makes the gait's peak surface speed (plus one body length per cycle of swimming) this
+    /// many lattice units per step (Mach = value x sqrt 3). Default 0.05.
+    pub max_lattice_speed: f64,
+    /// Fix the time steps per cycle instead (the lattice speed then follows and is checked).
+    pub steps_per_cycle: Option<u32>,
+}
+
+impl Default for TimeConfig {
+    fn default() -> Self {
+        Self {
+            max_lattice_speed: 0.05,
+            steps_per_cycle: None,
+        }
+    }
+}
+
+/// The collision operator.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum CollisionModel {
+    /// Two relaxation times.
+    #[default]
+    Trt,
+    /// Single relaxation time.
+    Bgk,
+}
+
+/// Collision settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct CollisionConfig {
+    /// `trt` (default) or `bgk`.
+    pub model: CollisionModel,
+    /// TRT magic parameter Lambda. Default 3/16 (exact halfway walls for Poiseuille flow; 1/4 is the most
+    /// stable).
+    pub magic: f64,
+}
+
+impl Default for CollisionConfig {
+    fn default() -> Self {
+        Self {
+            model: CollisionModel::Trt,
+            magic: 3.0 / 16.0,
+        }
+    }
+}
+
+impl CollisionConfig {
+    /// The relaxation rates for relaxation time `tau`.
+    pub fn rates(&self, tau: f64) -> Rates {
+        match self.model {
+            CollisionModel::Trt => Rates::trt(tau, self.magic),
+            CollisionModel::Bgk => Rates::bgk(tau),
+        }
+    }
+
+    /// Range check.
+    pub fn check(&self) -> Result<(), ConfigIssue> {
+        if !(self.magic.is_finite() && self.magic > 0.0 && self.magic <= 1.0) {
+            return Err(ConfigIssue::at(
+                "magic",
+                format!("must be in (0, 1], got {}", self.magic),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What goes to the lake.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordConfig {
+    /// Frames (outline, forces, state) per gait cycle. Default 50.
+    pub frames_per_cycle: u32,
+    /// Vorticity snapshots per gait cycle, 0 for none. Default 10.
+    pub vorticity_per_cycle: u32,
+    /// Keep every n-th lattice node of the vorticity field in x and y. Default 2.
+    pub vorticity_stride: u32,
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        Self {
+            frames_per_cycle: 50,
+            vorticity_per_cycle: 10,
+            vorticity_stride: 2,
+        }
+    }
+}
+
+/// Settings of `solver/ib-lbm`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct IbLbmConfig {
+    /// The swimmer's body.
+    pub body: BodyConfig,
+    /// The fluid.
+    pub fluid: FluidConfig,
+    /// The lattice.
+    pub grid: GridConfig,
+    /// The time step.
+    pub time: TimeConfig,
+    /// The collision operator.
+    pub collision: CollisionConfig,
+    /// The immersed-boundary forcing.
+    pub ib: IbConfig,
+    /// Output.
+    pub record: RecordConfig,
+}
+
+fn positive(path: &str, v: f64) -> Result<(), ConfigIssue> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigIssue::at(path, format!("must be positive, got {v}")))
+    }
+}
+
+impl IbLbmConfig {
+    /// Every check that needs no gait.
+    pub fn check(&self) -> Result<(), ConfigIssue> {
+        self.body
+            .validate()
+            .map_err(|e| ConfigIssue::at("body", e.to_string()))?;
+        match (self.fluid.viscosity, self.fluid.reynolds) {
+            (Some(_), Some(_)) => {
+                return Err(ConfigIssue::at(
+                    "fluid",
+                    "give either `viscosity` or `reynolds`, not both",
+                ));
+            }
+            (Some(nu), None) => positive("fluid.viscosity", nu)?,
+            (None, Some(re)) => positive("fluid.reynolds", re)?,
+            (None, None) => {}
+        }
+        positive("fluid.density", self.fluid.density)?;
+        if !self.fluid.gravity.iter().all(|g| g.is_finite()) {
+            return Err(ConfigIssue::at("fluid.gravity", "must be finite"));
+        }
+        if !(8..=1024).contains(&self.grid.cells_per_length) {
+            return Err(ConfigIssue::at(
+                "grid.cells_per_length",
+                format!("must be in 8..=1024, got {}", self.grid.cells_per_length),
+            ));
+        }
+        for (i, d) in self.grid.domain.iter().enumerate() {
+            if !(d.is_finite() && *d >= 1.5 && *d <= 100.0) {
+                return Err(ConfigIssue::at(
+                    &format!("grid.domain[{i}]"),
+                    format!(
+                        "must be between 1.5 and 100 body lengths (the swimmer must fit with room around it), got {d}"
+                    ),
+                ));
+            }
+        }
+        let speed = self.time.max_lattice_speed;
+        if !(speed.is_finite() && speed > 0.0 && speed <= crate::units::MAX_LATTICE_SPEED) {
+            return Err(ConfigIssue::at(
+                "time.max_lattice_speed",
+                format!(
+                    "must be in (0, {}], got {speed}",
+                    crate::units::MAX_LATTICE_SPEED
+                ),
+            ));
+        }
+        if let Some(n) = self.time.steps_per_cycle
+            && n < 16
+        {
+            return Err(ConfigIssue::at(
+                "time.steps_per_cycle",
+                format!("must be at least 16, got {n}"),
+            ));
+        }
+        self.collision
+            .check()
+            .map_err(|e| prefixed("collision", e))?;
+        if self.ib.iterations == 0 || self.ib.iterations > 100 {
+            return Err(ConfigIssue::at(
+                "ib.iterations",
+                format!("must be in 1..=100, got {}", self.ib.iterations),
+            ));
+        }
+        positive("ib.tolerance", self.ib.tolerance)?;
+        if self.record.frames_per_cycle == 0 {
+            return Err(ConfigIssue::at(
+                "record.frames_per_cycle",
+                "must be at least 1",
+            ));
+        }
+        if self.record.vorticity_stride == 0 {
+            return Err(ConfigIssue::at(
+                "record.vorticity_stride",
+                "must be at least 1",
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn prefixed(prefix: &str, issue: ConfigIssue) -> ConfigIssue {
+    ConfigIssue {
+        path: wriggler_plugin::ConfigPath::parse(prefix).join(&issue.path),
+        message: issue.message,
+    }
+}
+
+/// Peak speed of any outline point over one period (m/s) in a non-rotating frame moving with the COM, for a
+/// body deforming with zero net momentum: max |R u_def + heading_rate z x r| with heading_rate = -frame_spin.
+pub fn peak_surface_speed(kinematics: &Kinematics, gait: &dyn Gait, samples: usize) -> f64 {
+    let n = kinematics.num_joints();
+    let (mut a, mut r) = (vec![0.0; n], vec![0.0; n]);
+    let period = gait.period();
+    let mut peak: f64 = 0.0;
+    for k in 0..samples {
+        gait.joint_angles(
+            period * k as f64 / samples as f64,
+            kinematics.joint_positions(),
+            &mut a,
+            &mut r,
+        );
+        let shape = kinematics.shape(&a, &r);
+        for (p, u) in shape.outline.iter().zip(&shape.outline_velocity) {
+            let v = u - shape.frame_spin * Vector2::new(-p.y, p.x);
+            peak = peak.max(v.norm());
+        }
+    }
+    peak
+}
+
+/// The lattice of a swimmer set-up for one gait.
+#[derive(Clone, Debug)]
+pub struct Derived {
+    /// The numbers, for the record.
+    pub report: LatticeReport,
+    /// Kinematic viscosity used (m^2/s).
+    pub viscosity: f64,
+    /// Steps per gait cycle.
+    pub steps_per_cycle: u64,
+}
+
+/// Derives dx, dt, tau for `config` and `gait` and checks them against the stable range.
+pub fn derive_lattice(
+    config: &IbLbmConfig,
+    kinematics: &Kinematics,
+    gait: &dyn Gait,
+) -> Result<Derived, SolverError> {
+    let length = config.body.length;
+    let period = gait.period();
+    if !(period.is_finite() && period > 0.0) {
+        return Err(SolverError::Invalid(format!(
+            "gait period must be positive, got {period}"
+        )));
+    }
+    let viscosity = match (config.fluid.viscosity, config.fluid.reynolds) {
+        (_, Some(re)) => length * length / period / re,
+        (Some(nu), None) => nu,
+        (None, None) => WATER_VISCOSITY,
+    };
+    let dx = length / f64::from(config.grid.cells_per_length);
+    // Swimming adds to the deformation speed: allow one body length per cycle.
+    let peak = peak_surface_speed(kinematics, gait, 64) + length / period;
+    let (dt, steps_per_cycle) = match config.time.steps_per_cycle {
+        Some(n) => (period / f64::from(n), u64::from(n)),
+        None => {
+            let dt = config.time.max_lattice_speed * dx / peak;
+            let steps = (period / dt).ceil() as u64;
+            (period / steps as f64, steps)
+        }
+    };
+    let units = Units {
+        dx,
+        dt,
+        density: config.fluid.density,
+    };
+    let nodes = [
+        (config.grid.domain[0] * f64::from(config.grid.cells_per_length)).round() as usize,
+        (config.grid.domain[1] * f64::from(config.grid.cells_per_length)).round() as usize,
+    ];
+    let peak_speed = units.speed_to_lattice(peak);
+    let report = LatticeReport {
+        nodes,
+        units,
+        tau: units.tau(viscosity),
+        viscosity: units.viscosity_to_lattice(viscosity),
+        peak_speed,
+        mach: peak_speed / SOUND_SPEED,
+        steps_per_unit_time: steps_per_cycle as f64,
+    };
+    report
+        .check(
+            "raise solver.grid.cells_per_length or solver.time.max_lattice_speed (tau), lower them or set \
+             solver.time.steps_per_cycle higher (Mach), or change the fluid viscosity",
+        )
+        .map_err(|e| SolverError::Invalid(format!("solver/ib-lbm: {e}")))?;
+    Ok(Derived {
+        report,
+        viscosity,
+        steps_per_cycle,
+    })
+}
+
+impl SolverPlugin for IbLbmPlugin {
+    type Config = IbLbmConfig;
+    const NAME: &'static str = "ib-lbm";
+    const DESCRIPTION: &'static str = "immersed-boundary lattice Boltzmann CFD (D2Q9 TRT, multi-direct forcing) of the free-swimming larva";
+
+    fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
+        config.check()
+    }
+
+    fn build(config: &Self::Config) -> Result<Box<dyn Solver>, SolverError> {
+        Ok(Box::new(IbLbmSolver::new(config.clone())?))
+    }
+}
+
+register_solver!(IbLbmPlugin);
+
+/// The CFD solver's state.
+pub struct IbLbmSolver {
+    config: IbLbmConfig,
+    kinematics: Kinematics,
+    flow: Option<Flow>,
+    derived: Option<Derived>,
+    record_every: u64,
+    vorticity_every: u64,
+    fallback_state: RigidState,
+}
+
+impl IbLbmSolver {
+    /// A solver for `config` (checked again here).
+    pub fn new(config: IbLbmConfig) -> Result<Self, SolverError> {
+        config
+            .check()
+            .map_err(|e| SolverError::Invalid(format!("solver/ib-lbm: {e}")))?;
+        let kinematics = Kinematics::new(&config.body)?;
+        Ok(Self {
+            config,
+            kinematics,
+            flow: None,
+            derived: None,
+            record_every: 1,
+            vorticity_every: 0,
+            fallback_state: RigidState::at_rest(Vector2::zeros(), 0.0),
+        })
+    }
+
+    /// The lattice derived at the last reset.
+    pub fn derived(&self) -> Option<&Derived> {
+        self.derived.as_ref()
+    }
+
+    /// The coupled flow, after a reset.
+    pub fn flow(&self) -> Option<&Flow> {
+        self.flow.as_ref()
+    }
+
+    fn swimmer(&self) -> Option<&Swimmer> {
+        match self.flow.as_ref()?.bodies.first()? {
+            Body::Swimmer(s) => Some(s),
+            Body::Cylinder(_) => None,
+        }
+    }
+}
+
+fn flow_error(err: FlowError) -> SolverError {
+    match err {
+        FlowError::NonFinite { time, step, what } => SolverError::NonFinite {
+            time,
+            what: format!("{what} (step {step})"),
+        },
+        other => SolverError::Invalid(format!("diverged: {other}")),
+    }
+}
+
+impl Solver for IbLbmSolver {
+    fn name(&self) -> &str {
+        "solver/ib-lbm"
+    }
+
+    fn kinematics(&self) -> &Kinematics {
+        &self.kinematics
+    }
+
+    fn reset(&mut self, gait: &dyn Gait, start: &StartPose) -> Result<(), SolverError> {
+        let derived = derive_lattice(&self.config, &self.kinematics, gait)?;
+        let [nx, ny] = derived.report.nodes;
+        let edge = match self.config.grid.boundary {
+            Boundary::Outflow => Edge::Outflow,
+            Boundary::Periodic => Edge::Periodic,
+            Boundary::Wall => Edge::Wall {
+                velocity: [0.0, 0.0],
+            },
+        };
+        let edges = Edges {
+            west: edge.clone(),
+            east: edge.clone(),
+            south: edge.clone(),
+            north: edge,
+        };
+        let rates = self.config.collision.rates(derived.report.tau);
+        let lattice = Lattice::new(nx, ny, edges, rates)
+            .map_err(|e| SolverError::Invalid(format!("solver/ib-lbm: {e}")))?;
+        let units = derived.report.units;
+        // The swimmer's COM sits at the middle of the domain.
+        let centre = [0.5 * (nx - 1) as f64, 0.5 * (ny - 1) as f64];
+        let origin = [
+            start.x - centre[0] * units.dx,
+            start.y - centre[1] * units.dx,
+        ];
+        let mut flow = Flow::new(lattice, units, origin, self.config.ib.clone());
+        flow.gravity = self.config.fluid.gravity;
+        flow.reference_speed = derived.report.peak_speed;
+        flow.follow = self.config.grid.follow.then_some(0);
+        let swimmer = Swimmer::new(
+            self.kinematics.clone(),
+            gait,
+            [start.x, start.y],
+            start.heading,
+        );
+        // The body must fit inside the domain with the kernel's reach to spare.
+        let reach = self.config.ib.kernel.radius() + 1.0;
+        for p in swimmer.body.world_outline() {
+            let q = flow.to_lattice(&p);
+            if q[0] < reach
+                || q[1] < reach
+                || q[0] > nx as f64 - 1.0 - reach
+                || q[1] > ny as f64 - 1.0 - reach
+            {
+                return Err(SolverError::Invalid(format!(
+                    "solver/ib-lbm: the swimmer does not fit in the {} x {} body-length domain (grid.domain)",
+                    self.config.grid.domain[0], self.config.grid.domain[1]
+                )));
+            }
+        }
+        flow.add(Body::Swimmer(Box::new(swimmer)));
+        let cycle = derived.steps_per_cycle;
+        self.record_every = (cycle / u64::from(self.config.record.frames_per_cycle)).max(1);
+        self.vorticity_every = match self.config.record.vorticity_per_cycle {
+            0 => 0,
+            n => (cycle / u64::from(n)).max(1),
+        };
+        self.derived = Some(derived);
+        self.flow = Some(flow);
+        Ok(())
+    }
+
+    fn advance(
+        &mut self,
+        gait: &dyn Gait,
+        duration: f64,
+        sink: &mut dyn FrameSink,
+    ) -> Result<(), SolverError> {
+        let dt = self
+            .flow
+            .as_ref()
+            .map(|f| f.units.dt)
+            .ok_or_else(|| SolverError::Invalid("advance called before reset".into()))?;
+        let steps = (duration / dt).round().max(0.0) as u64;
+        let stride = self.config.record.vorticity_stride as usize;
+        for _ in 0..steps {
+            let flow = self.flow.as_mut().expect("reset checked above");
+            flow.step(Some(gait)).map_err(flow_error)?;
+            let n = flow.steps;
+            if self.vorticity_every > 0 && n.is_multiple_of(self.vorticity_every) {
+                let field = flow.vorticity(stride);
+                sink.record_field(&FieldSnapshot {
+                    time: flow.time,
+                    name: "vorticity".into(),
+                    unit: "1/s".into(),
+                    origin: field.origin,
+                    spacing: field.spacing,
+                    width: field.width,
+                    height: field.height,
+                    data: field.data,
+                })?;
+            }
+            if n.is_multiple_of(self.record_every) {
+                sink.record(&self.frame())?;
+            }
+        }
+        Ok(())
+    }
+
+    fn time(&self) -> f64 {
+        self.flow.as_ref().map_or(0.0, |f| f.time)
+    }
+
+    fn state(&self) -> &RigidState {
+        self.swimmer()
+            .map_or(&self.fallback_state, |s| &s.body.state)
+    }
+
+    fn frame(&self) -> Frame {
+        let Some(s) = self.swimmer() else {
+            return Frame::default();
+        };
+        let b = &s.body;
+        Frame {
+            time: self.time(),
+            x: b.state.position.x,
+            y: b.state.position.y,
+            vx: b.state.velocity.x,
+            vy: b.state.velocity.y,
+            heading: b.state.heading,
+            heading_rate: b.state.heading_rate,
+            joint_angles: s.angles.clone(),
+            outline: b.world_outline().iter().map(|p| [p.x, p.y]).collect(),
+            forces: b.surface_force.clone(),
+            net_force: b.force,
+            torque: b.torque,
+        }
+    }
+}
