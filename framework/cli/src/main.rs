@@ -78,6 +78,43 @@ enum Command {
     Tables,
     /// Report the linked libtorch and whether CUDA is usable.
     Doctor,
+    /// Measure performance (no files are written).
+    Bench {
+        /// What to measure.
+        #[command(subcommand)]
+        target: BenchTarget,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchTarget {
+    /// Lattice MLUPS against the measured memory bandwidth, and the swimmer rollout throughput.
+    Lbm {
+        /// Nodes along x of the periodic benchmark domain.
+        #[arg(long, default_value_t = 1024)]
+        nx: usize,
+        /// Nodes along y.
+        #[arg(long, default_value_t = 1024)]
+        ny: usize,
+        /// Time steps per repetition.
+        #[arg(long, default_value_t = 40)]
+        steps: usize,
+        /// Repetitions; the best counts.
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+        /// Thread counts to measure, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        threads: Vec<usize>,
+        /// Cells per body length of the swimmer measurement (0 skips it).
+        #[arg(long, default_value_t = 64)]
+        swimmer_cells: u32,
+        /// Gait cycles the swimmer measurement runs.
+        #[arg(long, default_value_t = 0.25)]
+        swimmer_cycles: f64,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -296,6 +333,44 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                 tch::Cuda::device_count()
             );
             println!("device:       {:?}", tch::Device::cuda_if_available());
+            Ok(())
+        }
+        Command::Bench {
+            target:
+                BenchTarget::Lbm {
+                    nx,
+                    ny,
+                    steps,
+                    repeats,
+                    threads,
+                    swimmer_cells,
+                    swimmer_cycles,
+                    json,
+                },
+        } => {
+            use wriggler_plugins::ib_lbm::bench;
+            if nx < 3 || ny < 3 || steps == 0 || threads.contains(&0) {
+                return Err(Failure {
+                    code: 2,
+                    error: anyhow::anyhow!(
+                        "--nx and --ny must be at least 3, --steps and every --threads value at least 1"
+                    ),
+                });
+            }
+            let lattice = bench::run(nx, ny, steps, repeats, &threads);
+            let swimmer = (swimmer_cells > 0)
+                .then(|| bench::swimmer_throughput(swimmer_cells, swimmer_cycles))
+                .transpose()
+                .map_err(|e| anyhow::anyhow!("swimmer benchmark: {e}"))?;
+            if json {
+                let value = serde_json::json!({ "lattice": lattice, "swimmer": swimmer });
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&value).context("serialising")?
+                );
+            } else {
+                print!("{}", bench::format_report(&lattice, swimmer.as_ref()));
+            }
             Ok(())
         }
     }

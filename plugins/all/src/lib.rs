@@ -4,12 +4,14 @@
 
 pub use wriggler_analysis as analysis;
 pub use wriggler_gait as gait;
+pub use wriggler_solver_ib_lbm as ib_lbm;
 pub use wriggler_solver_kinematic as kinematic;
 
 /// Every crate that registers plugins.
 pub const PLUGIN_CRATES: &[&str] = &[
     "wriggler-gait",
     "wriggler-solver-kinematic",
+    "wriggler-solver-ib-lbm",
     "wriggler-analysis",
 ];
 
@@ -18,6 +20,7 @@ pub fn link_all() {
     std::hint::black_box((
         std::any::type_name::<gait::Parametric>(),
         std::any::type_name::<kinematic::KinematicPlugin>(),
+        std::any::type_name::<ib_lbm::IbLbmPlugin>(),
         std::any::type_name::<analysis::Summary>(),
     ));
 }

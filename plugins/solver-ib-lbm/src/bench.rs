@@ -122,6 +122,98 @@ pub fn run(nx: usize, ny: usize, steps: usize, repeats: usize, threads: &[usize]
     }
 }
 
+/// Throughput of a whole swimmer rollout (default larva gait and solver settings at `cells_per_length`).
+#[derive(Clone, Debug, Serialize)]
+pub struct SwimmerThroughput {
+    /// Cells per body length.
+    pub cells_per_length: u32,
+    /// Lattice nodes.
+    pub nodes: [usize; 2],
+    /// Time steps per gait cycle.
+    pub steps_per_cycle: u64,
+    /// Steps measured.
+    pub steps: u64,
+    /// Time steps per second of wall time.
+    pub steps_per_second: f64,
+    /// Wall seconds per simulated gait cycle.
+    pub seconds_per_cycle: f64,
+    /// Lattice MLUPS inside the rollout.
+    pub mlups: f64,
+    /// Fraction of the wall time spent outside the lattice update (immersed boundary, coupling, guards).
+    pub body_fraction: f64,
+}
+
+/// Runs the default larva for `cycles` gait cycles at `cells_per_length` and times it.
+pub fn swimmer_throughput(
+    cells_per_length: u32,
+    cycles: f64,
+) -> Result<SwimmerThroughput, wriggler_plugin::SolverError> {
+    use wriggler_plugin::{Solver, StartPose};
+    use wriggler_swimmer::GaitParams;
+    let mut config = crate::IbLbmConfig::default();
+    config.grid.cells_per_length = cells_per_length;
+    config.record.vorticity_per_cycle = 0;
+    let gait = GaitParams::larva_default();
+    let mut solver = crate::IbLbmSolver::new(config)?;
+    solver.reset(&gait, &StartPose::default())?;
+    let mut frames: Vec<wriggler_lake::Frame> = Vec::new();
+    let start = Instant::now();
+    solver.advance(&gait, cycles * gait.period(), &mut frames)?;
+    let wall = start.elapsed().as_secs_f64();
+    let flow = solver.flow().expect("reset");
+    let derived = solver.derived().expect("reset");
+    let steps = flow.steps;
+    let [nx, ny] = derived.report.nodes;
+    Ok(SwimmerThroughput {
+        cells_per_length,
+        nodes: [nx, ny],
+        steps_per_cycle: derived.steps_per_cycle,
+        steps,
+        steps_per_second: steps as f64 / wall,
+        seconds_per_cycle: wall / (steps as f64 / derived.steps_per_cycle as f64),
+        mlups: (nx * ny) as f64 * steps as f64 / flow.timing.lattice / 1e6,
+        body_fraction: flow.timing.bodies / (flow.timing.bodies + flow.timing.lattice),
+    })
+}
+
+/// The benchmark as a plain-text table.
+pub fn format_report(report: &BenchReport, swimmer: Option<&SwimmerThroughput>) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "D2Q9 TRT f64, periodic {} x {}, {} steps x {} repeats (best), {} bytes per cell update",
+        report.nx, report.ny, report.steps, report.repeats, report.bytes_per_cell_update
+    );
+    let _ = writeln!(
+        out,
+        "{:>7} {:>10} {:>16} {:>12} {:>8}",
+        "threads", "MLUPS", "copy GB/s", "bound MLUPS", "ratio"
+    );
+    for r in &report.rows {
+        let _ = writeln!(
+            out,
+            "{:>7} {:>10.1} {:>16.2} {:>12.1} {:>8.3}",
+            r.threads, r.mlups, r.bandwidth_gb_s, r.bound_mlups, r.ratio
+        );
+    }
+    if let Some(s) = swimmer {
+        let _ = writeln!(
+            out,
+            "swimmer at {} cells/L ({} x {} nodes, {} steps/cycle): {:.0} steps/s, {:.1} s per cycle, lattice {:.1} MLUPS, {:.0}% of the time outside the lattice update",
+            s.cells_per_length,
+            s.nodes[0],
+            s.nodes[1],
+            s.steps_per_cycle,
+            s.steps_per_second,
+            s.seconds_per_cycle,
+            s.mlups,
+            100.0 * s.body_fraction
+        );
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

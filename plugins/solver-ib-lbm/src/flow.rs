@@ -97,6 +97,8 @@ pub struct BodyState {
     /// Rate of change of the enclosed fluid's momentum and angular momentum over the last step (SI), the
     /// internal-mass term of the next implicit solve.
     pending_inner: [f64; 3],
+    /// Rigid-mode response of the forcing (lattice units) and the step it was computed at.
+    jacobian: Option<([[f64; 3]; 3], u64)>,
     /// Buoyancy-corrected weight (N per unit depth).
     weight: Vector2<f64>,
 }
@@ -113,6 +115,7 @@ impl BodyState {
             surface_total: [0.0; 3],
             enclosed: ([0.0, 0.0], 0.0),
             pending_inner: [0.0; 3],
+            jacobian: None,
             weight: Vector2::zeros(),
         }
     }
@@ -257,7 +260,19 @@ pub struct Flow {
     pub reference_speed: f64,
     /// Iterations and residual slip of the last forcing.
     pub last_forcing: (u32, f64),
+    /// Wall time spent so far in the lattice update and in everything else of the step (s).
+    pub timing: StepTiming,
+    last_lattice_seconds: f64,
     ib: ImmersedBoundary,
+}
+
+/// Where the wall time of the steps went.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct StepTiming {
+    /// Stream-collide of the lattice (s).
+    pub lattice: f64,
+    /// Immersed boundary, body coupling, enclosed fluid, guards and following (s).
+    pub bodies: f64,
 }
 
 impl Flow {
@@ -275,6 +290,8 @@ impl Flow {
             ib_config,
             reference_speed: 0.05,
             last_forcing: (0, 0.0),
+            timing: StepTiming::default(),
+            last_lattice_seconds: 0.0,
             ib: ImmersedBoundary::default(),
         }
     }
@@ -316,6 +333,46 @@ impl Flow {
         )
     }
 
+    /// The net force and torque (lattice units) the forcing puts on the fluid at body `index` per unit rigid
+    /// velocity (U_x, U_y, Omega) of that body: three forcing solves from rest, one per rigid mode.
+    fn rigid_response(
+        &mut self,
+        markers: &[Markers],
+        index: usize,
+        com: [f64; 2],
+    ) -> [[f64; 3]; 3] {
+        let mut probe: Vec<Markers> = markers
+            .iter()
+            .map(|m| Markers {
+                position: m.position.clone(),
+                velocity: vec![[0.0, 0.0]; m.position.len()],
+                weight: m.weight.clone(),
+            })
+            .collect();
+        let mut jacobian = [[0.0; 3]; 3];
+        for mode in 0..3 {
+            for (v, p) in probe[index]
+                .velocity
+                .iter_mut()
+                .zip(&markers[index].position)
+            {
+                *v = match mode {
+                    0 => [1.0, 0.0],
+                    1 => [0.0, 1.0],
+                    _ => [-(p[1] - com[1]), p[0] - com[0]],
+                };
+            }
+            let response = self
+                .ib
+                .solve(&probe, &self.ib_config, self.reference_speed, false);
+            let column = net_load(&response.marker_force[index], &markers[index], com);
+            for (row, value) in column.iter().enumerate() {
+                jacobian[row][mode] = *value;
+            }
+        }
+        jacobian
+    }
+
     /// Whether body `index` moves under the fluid force (the swimmer, free cylinders).
     fn is_free(&self, index: usize) -> bool {
         match &self.bodies[index] {
@@ -332,11 +389,20 @@ impl Flow {
     /// (M + J) X = M X_old - S(X*) + J X* + G is solved for X (G: the enclosed-fluid term and the weight).
     /// An explicit update is unstable for a slender body whose added mass exceeds its own.
     pub fn step(&mut self, gait: Option<&dyn Gait>) -> Result<(), FlowError> {
+        let started = std::time::Instant::now();
+        let result = self.coupled_step(gait);
+        let total = started.elapsed().as_secs_f64();
+        self.timing.bodies += total - self.last_lattice_seconds;
+        result
+    }
+
+    fn coupled_step(&mut self, gait: Option<&dyn Gait>) -> Result<(), FlowError> {
         let dt = self.units.dt;
         self.time += dt;
         self.steps += 1;
         let time = self.time;
         let step = self.steps;
+        self.last_lattice_seconds = 0.0;
         let non_finite = |what: String| FlowError::NonFinite { time, step, what };
 
         // (1) New shapes; predicted states with last step's forces.
@@ -389,6 +455,8 @@ impl Flow {
             .solve(&markers, &self.ib_config, self.reference_speed, true);
 
         // (3) Implicit rigid velocities of the free bodies.
+        let mut implicit: Vec<Option<(RigidState, [f64; 3], [f64; 2])>> =
+            vec![None; self.bodies.len()];
         let (dx, rho) = (self.units.dx, self.units.density);
         let (force_unit, torque_unit) = (
             self.units.force_to_physical(),
@@ -399,45 +467,18 @@ impl Flow {
                 continue;
             }
             let com = self.to_lattice(&self.bodies[index].state().state.position);
-            let net = |forces: &[[f64; 2]], markers: &Markers| {
-                let mut s = [0.0; 3];
-                for (p, f) in markers.position.iter().zip(forces) {
-                    s[0] += f[0];
-                    s[1] += f[1];
-                    s[2] += (p[0] - com[0]) * f[1] - (p[1] - com[1]) * f[0];
-                }
-                s
-            };
+            let net = |forces: &[[f64; 2]], markers: &Markers| net_load(forces, markers, com);
             let s_pred = net(&predicted.marker_force[index], &markers[index]);
-            let mut jacobian = [[0.0; 3]; 3];
-            let mut probe: Vec<Markers> = markers
-                .iter()
-                .map(|m| Markers {
-                    position: m.position.clone(),
-                    velocity: vec![[0.0, 0.0]; m.position.len()],
-                    weight: m.weight.clone(),
-                })
-                .collect();
-            for mode in 0..3 {
-                for (v, p) in probe[index]
-                    .velocity
-                    .iter_mut()
-                    .zip(&markers[index].position)
-                {
-                    *v = match mode {
-                        0 => [1.0, 0.0],
-                        1 => [0.0, 1.0],
-                        _ => [-(p[1] - com[1]), p[0] - com[0]],
-                    };
+            let probe_positions = markers[index].position.clone();
+            let cached = self.bodies[index].state().jacobian;
+            let jacobian = match cached {
+                Some((j, at)) if step - at < JACOBIAN_REFRESH => j,
+                _ => {
+                    let j = self.rigid_response(&markers, index, com);
+                    self.bodies[index].state_mut().jacobian = Some((j, step));
+                    j
                 }
-                let response = self
-                    .ib
-                    .solve(&probe, &self.ib_config, self.reference_speed, false);
-                let column = net(&response.marker_force[index], &markers[index]);
-                for row in 0..3 {
-                    jacobian[row][mode] = column[row];
-                }
-            }
+            };
             let b = self.bodies[index].state();
             let old = old_states[index];
             // Lattice units: mass rho dx^2, inertia rho dx^4, velocity dx/dt, angular velocity 1/dt.
@@ -486,7 +527,8 @@ impl Flow {
             body.torque = torque;
             markers[index] = self.markers(self.bodies[index].state());
             // Keep the stencils of the prediction: the positions moved by (U - U*) dt / 2, far below a cell.
-            markers[index].position.clone_from(&probe[index].position);
+            markers[index].position = probe_positions;
+            implicit[index] = Some((old, g, com));
         }
 
         // (4) Final forcing with the corrected targets, then the fluid.
@@ -497,8 +539,25 @@ impl Flow {
         if !forcing.residual.is_finite() {
             return Err(non_finite("immersed-boundary forcing".into()));
         }
+        // The body takes exactly minus the force the fluid receives (plus G), so that fluid and body momentum
+        // balance to rounding even though the response J is refreshed only every few steps.
+        for (index, entry) in implicit.iter().enumerate() {
+            let Some((old, g, com)) = entry else { continue };
+            let load = net_load(&forcing.marker_force[index], &markers[index], *com);
+            let body = self.bodies[index].state_mut();
+            let force = Vector2::new((g[0] - load[0]) * force_unit, (g[1] - load[1]) * force_unit);
+            let torque = (g[2] - load[2]) * torque_unit;
+            let mut state = *old;
+            state.advance(force, torque, dt, &body.shape);
+            body.state = state;
+            body.force = [force.x - body.weight.x, force.y - body.weight.y];
+            body.torque = torque;
+        }
         self.ib.commit(&mut self.lattice);
+        let lattice_started = std::time::Instant::now();
         self.lattice.step();
+        self.last_lattice_seconds = lattice_started.elapsed().as_secs_f64();
+        self.timing.lattice += self.last_lattice_seconds;
 
         // (5) Surface forces and the enclosed fluid for the next step.
         let (momentum_unit, angular_unit) = (
@@ -593,16 +652,21 @@ impl Flow {
         Ok(())
     }
 
-    /// Total momentum of fluid and bodies (SI, per unit depth): the lattice momentum minus the fluid enclosed
-    /// by each body plus the body's own momentum. Conserved in a periodic domain without external force.
+    /// Total momentum of fluid and bodies (SI, per unit depth): the lattice momentum (sum of f c, which every
+    /// step changes by exactly the force it applied) plus each body's momentum minus the enclosed fluid its
+    /// updates have accounted for. Conserved to rounding in a periodic domain without external force.
     pub fn total_momentum(&self) -> [f64; 2] {
-        let (_, px, py) = self.lattice.totals();
+        let [px, py] = self.lattice.raw_momentum();
         let unit = self.units.momentum_to_physical();
+        let dt = self.units.dt;
         let mut total = [px * unit, py * unit];
         for body in &self.bodies {
             let b = body.state();
-            total[0] += b.shape.mass * b.state.velocity.x - b.enclosed.0[0];
-            total[1] += b.shape.mass * b.state.velocity.y - b.enclosed.0[1];
+            // The enclosed fluid as the last body update accounted for it (one step behind the lattice).
+            for axis in 0..2 {
+                let accounted = b.enclosed.0[axis] - b.pending_inner[axis] * dt;
+                total[axis] += b.shape.mass * b.state.velocity[axis] - accounted;
+            }
         }
         total
     }
@@ -663,6 +727,21 @@ pub fn polygon_area(points: &[Vector2<f64>]) -> f64 {
             a.x * b.y - a.y * b.x
         })
         .sum::<f64>()
+}
+
+/// Steps between recomputations of a free body's rigid-mode response: it changes with the body's shape and
+/// orientation only, which move little over a few steps, and it only needs to be close for stability.
+const JACOBIAN_REFRESH: u64 = 16;
+
+/// Net force and torque about `com` of marker forces (lattice units).
+fn net_load(forces: &[[f64; 2]], markers: &Markers, com: [f64; 2]) -> [f64; 3] {
+    let mut s = [0.0; 3];
+    for (p, f) in markers.position.iter().zip(forces) {
+        s[0] += f[0];
+        s[1] += f[1];
+        s[2] += (p[0] - com[0]) * f[1] - (p[1] - com[1]) * f[0];
+    }
+    s
 }
 
 /// Solves the 3 x 3 system a x = b by Gaussian elimination with partial pivoting; None if singular.

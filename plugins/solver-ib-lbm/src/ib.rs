@@ -296,11 +296,15 @@ impl ImmersedBoundary {
         let scale = reference_speed.max(1e-12);
         let mut residual = f64::INFINITY;
         let mut iterations = 0;
+        // Jacobi sweeps: interpolate at every marker, then spread every correction. The result does not
+        // depend on the order of the markers, so mirrored or rotated bodies get mirrored or rotated forces.
+        let mut correction: Vec<[f64; 2]> = Vec::with_capacity(self.stencil_start.len());
         while iterations < config.iterations.max(1) {
             iterations += 1;
             residual = 0.0;
+            correction.clear();
             let mut flat = 0;
-            for (b, body) in bodies.iter().enumerate() {
+            for body in bodies {
                 for m in 0..body.velocity.len() {
                     let stencil =
                         &self.stencil[self.stencil_start[flat]..self.stencil_start[flat + 1]];
@@ -316,10 +320,19 @@ impl ImmersedBoundary {
                     let (du, dv) = (target[0] - u, target[1] - v);
                     residual = f64::max(residual, du.hypot(dv));
                     // Force density correcting the slip, times the arc length it acts on.
-                    let (gx, gy) = (
+                    correction.push([
                         2.0 * rho * du * body.weight[m],
                         2.0 * rho * dv * body.weight[m],
-                    );
+                    ]);
+                }
+            }
+            let mut flat = 0;
+            for (b, body) in bodies.iter().enumerate() {
+                for m in 0..body.velocity.len() {
+                    let [gx, gy] = correction[flat];
+                    let stencil =
+                        &self.stencil[self.stencil_start[flat]..self.stencil_start[flat + 1]];
+                    flat += 1;
                     marker_force[b][m][0] += gx;
                     marker_force[b][m][1] += gy;
                     for &(s, w) in stencil {

@@ -180,10 +180,6 @@ impl Edges {
         }
     }
 
-    fn x_periodic(&self) -> bool {
-        self.west == Edge::Periodic
-    }
-
     fn y_periodic(&self) -> bool {
         self.south == Edge::Periodic
     }
@@ -421,6 +417,20 @@ impl Lattice {
         sums
     }
 
+    /// Sum over nodes of the stored populations' momentum, sum f c: each step changes it by exactly the total
+    /// force it applied (Guo forcing), so it is the balance to check momentum conservation against.
+    pub fn raw_momentum(&self) -> [f64; 2] {
+        let mut sums = [0.0, 0.0];
+        for y in 0..self.ny {
+            for x in 0..self.nx {
+                let (_, jx, jy) = raw_moments(&self.populations(x, y));
+                sums[0] += jx;
+                sums[1] += jy;
+            }
+        }
+        sums
+    }
+
     /// The populations that stream into node (x, y) in the next step (the pre-collision state of the next
     /// time level), with the edge rules applied. This is the general path; the step uses a branch-free copy
     /// of it for interior nodes.
@@ -450,6 +460,7 @@ impl Lattice {
         let body_force = self.body_force;
         let forced_rows = force.rows();
         let y_periodic = edges.y_periodic();
+        let isa = simd::Isa::detect();
         self.spare
             .par_chunks_mut(Q * nx)
             .enumerate()
@@ -479,7 +490,8 @@ impl Lattice {
                     };
                     if forced_rows.contains(&y) {
                         let span = y * nx..(y + 1) * nx;
-                        interior_row::<true>(
+                        simd::interior_row::<true>(
+                            isa,
                             &sources,
                             out,
                             nx,
@@ -489,7 +501,16 @@ impl Lattice {
                             &force.fy[span],
                         );
                     } else {
-                        interior_row::<false>(&sources, out, nx, rates, body_force, &[], &[]);
+                        simd::interior_row::<false>(
+                            isa,
+                            &sources,
+                            out,
+                            nx,
+                            rates,
+                            body_force,
+                            &[],
+                            &[],
+                        );
                     }
                     for x in [0, nx - 1] {
                         let f = gather(src, nx, ny, edges, x, y);
@@ -540,6 +561,103 @@ fn force_at(force: &ForceField, body: [f64; 2], x: usize, y: usize) -> (f64, f64
 fn store(out: &mut [f64], nx: usize, x: usize, f: [f64; Q]) {
     for (q, v) in f.iter().enumerate() {
         out[q * nx + x] = *v;
+    }
+}
+
+/// Instruction-set dispatch of the interior loop. The loop is plain Rust; compiling a copy of it with AVX2+FMA
+/// or AVX-512 enabled lets LLVM vectorise it 4 or 8 doubles wide instead of the 2 of the x86-64 baseline,
+/// which makes the kernel memory-bound instead of compute-bound. Results are bit-identical across the
+/// copies: Rust never contracts a * b + c into an FMA on its own.
+mod simd {
+    use super::{Rates, RowSources};
+
+    /// The widest vector extension this CPU has.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    pub(super) enum Isa {
+        Baseline,
+        #[cfg(target_arch = "x86_64")]
+        Avx2,
+        #[cfg(target_arch = "x86_64")]
+        Avx512,
+    }
+
+    impl Isa {
+        pub(super) fn detect() -> Self {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    return Isa::Avx512;
+                }
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    return Isa::Avx2;
+                }
+            }
+            Isa::Baseline
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    fn row_avx2<const FORCED: bool>(
+        src: &RowSources<'_>,
+        out: &mut [f64],
+        nx: usize,
+        rates: Rates,
+        body_force: [f64; 2],
+        force_x: &[f64],
+        force_y: &[f64],
+    ) {
+        super::interior_row::<FORCED>(src, out, nx, rates, body_force, force_x, force_y);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    fn row_avx512<const FORCED: bool>(
+        src: &RowSources<'_>,
+        out: &mut [f64],
+        nx: usize,
+        rates: Rates,
+        body_force: [f64; 2],
+        force_x: &[f64],
+        force_y: &[f64],
+    ) {
+        super::interior_row::<FORCED>(src, out, nx, rates, body_force, force_x, force_y);
+    }
+
+    /// The interior loop compiled for `isa`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub(super) fn interior_row<const FORCED: bool>(
+        isa: Isa,
+        src: &RowSources<'_>,
+        out: &mut [f64],
+        nx: usize,
+        rates: Rates,
+        body_force: [f64; 2],
+        force_x: &[f64],
+        force_y: &[f64],
+    ) {
+        match isa {
+            Isa::Baseline => {
+                super::interior_row::<FORCED>(src, out, nx, rates, body_force, force_x, force_y)
+            }
+            // SAFETY: `Isa::detect` returned these variants only after the CPU reported the features the
+            // functions are compiled for.
+            #[cfg(target_arch = "x86_64")]
+            #[allow(unsafe_code)]
+            Isa::Avx2 => unsafe {
+                row_avx2::<FORCED>(src, out, nx, rates, body_force, force_x, force_y)
+            },
+            #[cfg(target_arch = "x86_64")]
+            #[allow(unsafe_code)]
+            Isa::Avx512 => unsafe {
+                row_avx512::<FORCED>(src, out, nx, rates, body_force, force_x, force_y)
+            },
+        }
     }
 }
 

@@ -1,0 +1,177 @@
+//! The free-swimming larva in the CFD at coarse resolution: conservation, symmetries and the guards.
+//!
+//! The coarse cases use a frequency Reynolds number of 50 (24 cells per body length), where the lattice is
+//! comfortably stable; the resolution study at the larva's Re lives in `pipelines/validation/`.
+
+use wriggler_lake::Frame;
+use wriggler_plugin::{Solver, SolverError, StartPose};
+use wriggler_solver_ib_lbm::solver::Boundary;
+use wriggler_solver_ib_lbm::{IbLbmConfig, IbLbmSolver};
+use wriggler_swimmer::GaitParams;
+
+fn coarse(boundary: Boundary, domain: [f64; 2]) -> IbLbmConfig {
+    let mut config = IbLbmConfig::default();
+    config.grid.cells_per_length = 24;
+    config.grid.domain = domain;
+    config.grid.boundary = boundary;
+    config.fluid.reynolds = Some(50.0);
+    config.record.vorticity_per_cycle = 0;
+    config.record.frames_per_cycle = 20;
+    config
+}
+
+/// Runs `cycles` of `gait` and returns the frames and the solver.
+fn swim(
+    config: IbLbmConfig,
+    gait: &GaitParams,
+    start: StartPose,
+    cycles: f64,
+) -> (Vec<Frame>, IbLbmSolver) {
+    let mut solver = IbLbmSolver::new(config).unwrap();
+    solver.reset(gait, &start).unwrap();
+    let mut frames = Vec::new();
+    solver
+        .advance(gait, cycles * gait.period(), &mut frames)
+        .unwrap();
+    (frames, solver)
+}
+
+#[test]
+fn fluid_plus_body_momentum_is_conserved_in_a_periodic_domain() {
+    let mut config = coarse(Boundary::Periodic, [4.0, 3.0]);
+    config.grid.follow = false;
+    let gait = GaitParams::larva_default();
+    let mut solver = IbLbmSolver::new(config).unwrap();
+    solver.reset(&gait, &StartPose::default()).unwrap();
+    let mut frames = Vec::new();
+    let mut scale: f64 = 0.0;
+    for _ in 0..6 {
+        solver
+            .advance(&gait, 0.05 * gait.period(), &mut frames)
+            .unwrap();
+        let flow = solver.flow().unwrap();
+        let body = flow.bodies[0].state();
+        scale = scale.max(body.shape.mass * body.state.velocity.norm());
+        let [px, py] = flow.total_momentum();
+        assert!(
+            px.hypot(py) < 1e-10 * scale,
+            "total momentum ({px:e}, {py:e}) against body momentum {scale:e}"
+        );
+    }
+    assert!(scale > 0.0, "the body moved");
+}
+
+#[test]
+fn mirrored_gait_swims_the_mirrored_path() {
+    let config = coarse(Boundary::Outflow, [3.0, 3.0]);
+    let gait = GaitParams::larva_default();
+    let mut mirrored = gait.clone();
+    mirrored.amplitude.iter_mut().for_each(|a| *a = -*a);
+    let (a, _) = swim(config.clone(), &gait, StartPose::default(), 0.5);
+    let (b, _) = swim(config, &mirrored, StartPose::default(), 0.5);
+    let length = 7e-3;
+    let lateral = a.iter().map(|f| f.y.abs()).fold(0.0, f64::max);
+    assert!(lateral > 1e-3 * length, "the gait moves the body sideways");
+    for (fa, fb) in a.iter().zip(&b) {
+        assert!((fa.x - fb.x).abs() < 1e-9 * length, "t = {}", fa.time);
+        assert!((fa.y + fb.y).abs() < 1e-9 * length, "t = {}", fa.time);
+        assert!((fa.heading + fb.heading).abs() < 1e-9, "t = {}", fa.time);
+    }
+}
+
+#[test]
+fn rotated_start_gives_the_rotated_path() {
+    let config = coarse(Boundary::Outflow, [3.0, 3.0]);
+    let gait = GaitParams::larva_default();
+    let length = 7e-3;
+    let (reference, _) = swim(config.clone(), &gait, StartPose::default(), 0.5);
+    let path_length: f64 = reference
+        .windows(2)
+        .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
+        .sum();
+    // A quarter turn is a symmetry of the lattice: the paths agree to rounding.
+    let quarter = StartPose {
+        heading: std::f64::consts::FRAC_PI_2,
+        ..StartPose::default()
+    };
+    let (turned, _) = swim(config.clone(), &gait, quarter, 0.5);
+    for (r, t) in reference.iter().zip(&turned) {
+        assert!(
+            (t.x + r.y).abs() < 1e-9 * length && (t.y - r.x).abs() < 1e-9 * length,
+            "t = {}: ({}, {}) vs rotated ({}, {})",
+            r.time,
+            t.x,
+            t.y,
+            -r.y,
+            r.x
+        );
+    }
+    // Any other angle: equal up to the lattice's anisotropy, measured against the distance travelled.
+    let angle: f64 = 0.5;
+    let (sin, cos) = angle.sin_cos();
+    let oblique = StartPose {
+        heading: angle,
+        ..StartPose::default()
+    };
+    let (turned, _) = swim(config, &gait, oblique, 0.5);
+    let worst = reference
+        .iter()
+        .zip(&turned)
+        .map(|(r, t)| (t.x - (cos * r.x - sin * r.y)).hypot(t.y - (sin * r.x + cos * r.y)))
+        .fold(0.0, f64::max);
+    eprintln!("oblique start: worst deviation {worst:e} m over a path of {path_length:e} m");
+    assert!(
+        worst < 0.05 * path_length,
+        "rotated path off by {worst:e} m over a path of {path_length:e} m"
+    );
+}
+
+#[test]
+fn unstable_set_ups_are_refused_before_a_step_runs() {
+    let gait = GaitParams::larva_default();
+    let mut config = coarse(Boundary::Outflow, [3.0, 3.0]);
+    config.time.steps_per_cycle = Some(100);
+    let mut solver = IbLbmSolver::new(config).unwrap();
+    let err = solver.reset(&gait, &StartPose::default()).unwrap_err();
+    assert!(err.to_string().contains("peak lattice speed"), "{err}");
+
+    let mut config = coarse(Boundary::Outflow, [3.0, 3.0]);
+    config.fluid.reynolds = Some(5000.0);
+    let mut solver = IbLbmSolver::new(config).unwrap();
+    let err = solver.reset(&gait, &StartPose::default()).unwrap_err();
+    assert!(err.to_string().contains("tau"), "{err}");
+
+    let mut config = coarse(Boundary::Outflow, [3.0, 3.0]);
+    config.grid.domain[1] = 0.5;
+    let issue = config.check().unwrap_err();
+    assert_eq!(issue.path.to_string(), "grid.domain[1]");
+
+    let mut config = IbLbmConfig::default();
+    config.fluid.viscosity = Some(1e-6);
+    config.fluid.reynolds = Some(100.0);
+    let issue = config.check().unwrap_err();
+    assert_eq!(issue.path.to_string(), "fluid");
+}
+
+#[test]
+fn a_diverging_rollout_stops_with_the_time_and_reason() {
+    // 32 cells per body length at the larva's Re (tau = 0.5034) passes the checks but is under-resolved:
+    // the tail is under two cells wide and the flow runs away within the first tenth of a cycle.
+    let mut config = IbLbmConfig::default();
+    config.grid.cells_per_length = 32;
+    config.record.vorticity_per_cycle = 0;
+    let gait = GaitParams::larva_default();
+    let mut solver = IbLbmSolver::new(config).unwrap();
+    solver.reset(&gait, &StartPose::default()).unwrap();
+    let mut frames = Vec::new();
+    let err = solver
+        .advance(&gait, gait.period(), &mut frames)
+        .unwrap_err();
+    assert!(matches!(
+        err,
+        SolverError::Invalid(_) | SolverError::NonFinite { .. }
+    ));
+    let text = err.to_string();
+    assert!(text.contains("t = "), "{text}");
+    assert!(!frames.is_empty(), "the frames before the failure are kept");
+}
