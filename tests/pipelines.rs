@@ -136,27 +136,25 @@ fn unknown_top_level_key_is_reported() {
 
 #[test]
 fn bad_override_names_the_override() {
-    let quickstart = root().join("pipelines/quickstart.yaml");
+    let vacuum = root().join("pipelines/examples/vacuum.yaml");
     let options = LoadOptions {
         overrides: vec!["sim.cyclez=3".into()],
         multirun: false,
     };
-    let msg = load(&quickstart, registry(), &options)
-        .unwrap_err()
-        .to_string();
+    let msg = load(&vacuum, registry(), &options).unwrap_err().to_string();
     assert!(msg.contains("override `-s sim.cyclez=3`"), "{msg}");
     assert!(msg.contains("unknown field `cyclez`"), "{msg}");
 }
 
 #[test]
 fn a_sweep_needs_multirun_and_expands_to_the_product() {
-    let quickstart = root().join("pipelines/quickstart.yaml");
+    let vacuum = root().join("pipelines/examples/vacuum.yaml");
     let sweep = vec![
         "sim.cycles=1,2,3".to_string(),
         "gait.omega=range(20,40,10)".to_string(),
     ];
     let err = load(
-        &quickstart,
+        &vacuum,
         registry(),
         &LoadOptions {
             overrides: sweep.clone(),
@@ -166,7 +164,7 @@ fn a_sweep_needs_multirun_and_expands_to_the_product() {
     .unwrap_err();
     assert!(err.to_string().contains("expands to 6 runs"), "{err}");
     let runs = load(
-        &quickstart,
+        &vacuum,
         registry(),
         &LoadOptions {
             overrides: sweep,
@@ -183,11 +181,11 @@ fn a_sweep_needs_multirun_and_expands_to_the_product() {
 
 #[test]
 fn identical_configs_hash_identically_and_defaults_count() {
-    let quickstart = root().join("pipelines/quickstart.yaml");
-    let a = load(&quickstart, registry(), &LoadOptions::default()).unwrap();
+    let vacuum = root().join("pipelines/examples/vacuum.yaml");
+    let a = load(&vacuum, registry(), &LoadOptions::default()).unwrap();
     // Setting a value to its default changes nothing: the hash is over the defaulted config.
     let b = load(
-        &quickstart,
+        &vacuum,
         registry(),
         &LoadOptions {
             overrides: vec!["sim.solver.body.segments=12".into()],
@@ -196,7 +194,7 @@ fn identical_configs_hash_identically_and_defaults_count() {
     )
     .unwrap();
     let c = load(
-        &quickstart,
+        &vacuum,
         registry(),
         &LoadOptions {
             overrides: vec!["sim.solver.body.segments=10".into()],

@@ -17,8 +17,8 @@ fn registry() -> &'static Registry {
     Registry::global().unwrap()
 }
 
-fn quickstart(overrides: &[&str]) -> ResolvedRun {
-    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/quickstart.yaml");
+fn vacuum(overrides: &[&str]) -> ResolvedRun {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/examples/vacuum.yaml");
     let options = LoadOptions {
         overrides: overrides.iter().map(|s| s.to_string()).collect(),
         multirun: false,
@@ -54,10 +54,10 @@ fn mcap_files(dir: &Path) -> Vec<PathBuf> {
 }
 
 #[test]
-fn quickstart_writes_mcap_and_parquet_that_independent_readers_decode() {
+fn vacuum_pipeline_writes_mcap_and_parquet_that_independent_readers_decode() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = Lake::open(tmp.path().join("lake")).unwrap();
-    let resolved = quickstart(&[]);
+    let resolved = vacuum(&[]);
     let outcome = run(&resolved, &lake, registry(), &quiet()).unwrap();
     assert_eq!(outcome.steps.len(), 3);
     let rollout = rollout_of(&outcome);
@@ -203,7 +203,7 @@ fn quickstart_writes_mcap_and_parquet_that_independent_readers_decode() {
 fn identical_rerun_is_served_from_cache_and_force_starts_a_new_run() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = Lake::open(tmp.path()).unwrap();
-    let resolved = quickstart(&["sim.cycles=1"]);
+    let resolved = vacuum(&["sim.cycles=1"]);
     let first = run(&resolved, &lake, registry(), &quiet()).unwrap();
     assert!(first.steps.iter().all(|(_, o)| *o == StepOutcome::Ran));
     let again = run(&resolved, &lake, registry(), &quiet()).unwrap();
@@ -212,7 +212,7 @@ fn identical_rerun_is_served_from_cache_and_force_starts_a_new_run() {
     assert_eq!(rollout_of(&again), rollout_of(&first));
 
     // A different pipeline (another seed) with the same gait and sim steps reuses them step by step.
-    let other = quickstart(&["sim.cycles=1", "seed=5", "steps.summary.config.print=false"]);
+    let other = vacuum(&["sim.cycles=1", "seed=5", "steps.summary.config.print=false"]);
     assert_ne!(other.run_id, first.run_id);
 
     let forced = run(
@@ -236,7 +236,7 @@ fn identical_rerun_is_served_from_cache_and_force_starts_a_new_run() {
 fn an_interrupted_run_resumes_where_it_stopped() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = Lake::open(tmp.path()).unwrap();
-    let resolved = quickstart(&["sim.cycles=1"]);
+    let resolved = vacuum(&["sim.cycles=1"]);
     let interrupted = RunOptions {
         quiet: true,
         ..RunOptions::default()
@@ -274,7 +274,7 @@ fn a_failing_rollout_is_recorded_as_failed_with_its_reason() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = Lake::open(tmp.path()).unwrap();
     // Ten times the larva's amplitude curls the body through itself.
-    let resolved = quickstart(&["gait.amplitude=[0, 0, 22.5, -15, 0, 0]", "sim.cycles=1"]);
+    let resolved = vacuum(&["gait.amplitude=[0, 0, 22.5, -15, 0, 0]", "sim.cycles=1"]);
     let err = run(&resolved, &lake, registry(), &quiet()).unwrap_err();
     assert!(err.to_string().contains("step `sim` failed"), "{err}");
     let rows = sql(&lake, "SELECT status, reason FROM rollouts").unwrap();
@@ -298,4 +298,71 @@ fn a_failing_rollout_is_recorded_as_failed_with_its_reason() {
     )
     .unwrap();
     assert_eq!(steps.height(), 1);
+}
+
+#[test]
+fn quickstart_cfd_writes_outline_forces_and_vorticity_to_the_lake() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path().join("lake")).unwrap();
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/quickstart.yaml");
+    // A fifth of a cycle of the quickstart as written: two vorticity snapshots, eleven frames.
+    let options = LoadOptions {
+        overrides: vec!["sim.cycles=0.2".into()],
+        multirun: false,
+    };
+    let resolved = load(&file, registry(), &options).unwrap().remove(0);
+    let outcome = run(&resolved, &lake, registry(), &quiet()).unwrap();
+    let rollout = rollout_of(&outcome);
+    let files = mcap_files(&lake.root().join("mcap"));
+    assert_eq!(files.len(), 1);
+    let bytes = std::fs::read(&files[0]).unwrap();
+    let (mut grids, mut surfaces) = (0, 0);
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        match message.channel.topic.as_str() {
+            "/fluid/vorticity" => {
+                let grid = foxglove::messages::Grid::decode(&message.data[..]).unwrap();
+                assert_eq!(
+                    message.channel.schema.as_ref().unwrap().name,
+                    "foxglove.Grid"
+                );
+                // 5 x 4 body lengths at 48 cells, every second node.
+                assert_eq!(grid.column_count, 120);
+                assert_eq!(grid.data.len(), 120 * 96 * 4);
+                let values: Vec<f32> = grid
+                    .data
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect();
+                assert!(values.iter().all(|v| v.is_finite()));
+                assert!(
+                    values.iter().any(|v| v.abs() > 1.0),
+                    "the swimmer sheds vorticity"
+                );
+                grids += 1;
+            }
+            "/swimmer/surface" => {
+                let value: serde_json::Value = serde_json::from_slice(&message.data).unwrap();
+                let forces = value["forces"].as_array().unwrap();
+                assert_eq!(forces.len(), 400);
+                surfaces += 1;
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(grids, 2);
+    assert_eq!(surfaces, 11);
+    let rows = sql(
+        &lake,
+        &format!("SELECT status, frames, solver FROM rollouts WHERE rollout_id = '{rollout}'"),
+    )
+    .unwrap();
+    assert_eq!(
+        rows.column("solver").unwrap().str().unwrap().get(0),
+        Some("solver/ib-lbm")
+    );
+    assert_eq!(
+        rows.column("status").unwrap().str().unwrap().get(0),
+        Some("complete")
+    );
 }

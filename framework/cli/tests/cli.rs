@@ -33,23 +33,31 @@ fn plugins_json_lists_every_plugin_with_config_fields() {
         .iter()
         .map(|p| p["id"].as_str().unwrap())
         .collect();
-    assert_eq!(
-        ids,
-        vec!["gait/parametric", "solver/kinematic", "analysis/summary"]
-    );
+    for id in [
+        "gait/parametric",
+        "solver/kinematic",
+        "solver/ib-lbm",
+        "analysis/summary",
+    ] {
+        assert_eq!(
+            ids.iter().filter(|i| **i == id).count(),
+            1,
+            "{id} in {ids:?}"
+        );
+    }
     let table = wriggler(tmp.path(), &["plugins"]);
     assert!(text(&table.stdout).contains("solver/kinematic"));
 }
 
 #[test]
-fn quickstart_runs_is_cached_and_answers_queries() {
+fn vacuum_pipeline_runs_is_cached_and_answers_queries() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = tmp.path().join("lake");
     let out = wriggler(
         &lake,
         &[
             "run",
-            "pipelines/quickstart.yaml",
+            "pipelines/examples/vacuum.yaml",
             "-s",
             "sim.cycles=1",
             "--quiet",
@@ -65,7 +73,7 @@ fn quickstart_runs_is_cached_and_answers_queries() {
         &lake,
         &[
             "run",
-            "pipelines/quickstart.yaml",
+            "pipelines/examples/vacuum.yaml",
             "-s",
             "sim.cycles=1",
             "--quiet",
@@ -110,7 +118,7 @@ fn a_sweep_runs_once_per_combination() {
         tmp.path(),
         &[
             "run",
-            "pipelines/quickstart.yaml",
+            "pipelines/examples/vacuum.yaml",
             "-s",
             "sim.cycles=0.5,1",
             "--quiet",
@@ -130,7 +138,7 @@ fn a_sweep_runs_once_per_combination() {
         tmp.path(),
         &[
             "run",
-            "pipelines/quickstart.yaml",
+            "pipelines/examples/vacuum.yaml",
             "-s",
             "sim.cycles=0.5,1",
             "--multirun",
@@ -173,7 +181,7 @@ fn an_unwritable_lake_is_a_clear_error() {
     let file = tmp.path().join("not-a-folder");
     std::fs::write(&file, "x").unwrap();
     let lake = file.join("lake");
-    let out = wriggler(&lake, &["run", "pipelines/quickstart.yaml", "--quiet"]);
+    let out = wriggler(&lake, &["run", "pipelines/examples/vacuum.yaml", "--quiet"]);
     assert_eq!(out.status.code(), Some(1));
     let err = text(&out.stderr);
     assert!(
@@ -196,7 +204,7 @@ fn querying_a_missing_lake_or_a_corrupt_file_names_it() {
             &lake,
             &[
                 "run",
-                "pipelines/quickstart.yaml",
+                "pipelines/examples/vacuum.yaml",
                 "-s",
                 "sim.cycles=0.5",
                 "--quiet"
@@ -239,7 +247,7 @@ fn a_killed_run_resumes_and_keeps_the_partial_rollout_as_interrupted() {
     let lake = tmp.path().join("lake");
     let args = [
         "run",
-        "pipelines/quickstart.yaml",
+        "pipelines/examples/vacuum.yaml",
         "-s",
         "sim.cycles=300",
         "-s",
@@ -313,7 +321,7 @@ fn shards_split_a_multirun_and_the_lake_reads_them_as_one() {
             tmp.path(),
             &[
                 "run",
-                "pipelines/quickstart.yaml",
+                "pipelines/examples/vacuum.yaml",
                 "-s",
                 "sim.cycles=0.5,1",
                 "--multirun",
