@@ -205,3 +205,28 @@ fn identical_configs_hash_identically_and_defaults_count() {
     assert_eq!(a[0].config_hash, b[0].config_hash);
     assert_ne!(a[0].config_hash, c[0].config_hash);
 }
+
+#[test]
+fn an_override_pins_or_replaces_a_sweep_axis_of_the_file() {
+    let study = root().join("pipelines/validation/swimmer-convergence.yaml");
+    let pinned = load(
+        &study,
+        registry(),
+        &LoadOptions {
+            overrides: vec!["steps.sim.config.solver.grid.cells_per_length=128".into()],
+            multirun: false,
+        },
+    )
+    .unwrap();
+    assert_eq!(pinned.len(), 1);
+    let resweep = load(
+        &study,
+        registry(),
+        &LoadOptions {
+            overrides: vec!["sim.solver.grid.cells_per_length=64,128".into()],
+            multirun: true,
+        },
+    )
+    .unwrap();
+    assert_eq!(resweep.len(), 2);
+}

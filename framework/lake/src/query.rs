@@ -63,6 +63,10 @@ pub const TABLES: &[(&str, &str)] = &[
         "episodes",
         "one row per RL episode of an optimiser (return, displacement)",
     ),
+    (
+        "validation",
+        "one row per quantity of a CFD validation case (analysis/lbm-validation): case, quantity, resolution, value, reference, relative error, acceptance interval lower/upper, within (quote \"case\" in SQL)",
+    ),
 ];
 
 const UNDOCUMENTED: &str = "(undocumented)";

@@ -108,9 +108,12 @@ pub fn load(path: &Path, registry: &Registry, options: &LoadOptions) -> Result<V
             }
         }
     }
-    for o in parsed.iter().filter(|o| o.values.len() > 1) {
+    // An override of a swept path replaces that axis: with one value it pins it, with several it re-sweeps it.
+    for o in &parsed {
         axes.retain(|(p, _, _)| p != &o.path);
-        axes.push((o.path.clone(), o.values.clone(), o.text.clone()));
+        if o.values.len() > 1 {
+            axes.push((o.path.clone(), o.values.clone(), o.text.clone()));
+        }
     }
     let total: usize = axes.iter().map(|(_, v, _)| v.len()).product();
     if total > 1 && !options.multirun {

@@ -1,16 +1,17 @@
 //! The coupled fluid-body simulation: a lattice, the immersed bodies in it (rigid cylinders, the swimmer),
 //! and one time step of the two-way coupling.
 //!
-//! Per step: (1) each body moves to the new time with the force of the previous step (the swimmer also
-//! deforms to the new joint angles); (2) multi-direct forcing makes the fluid follow the body surfaces;
-//! (3) the lattice streams and collides; (4) each body's hydrodynamic force is minus the sum of its marker
-//! forces plus the rate of change of the momentum of the fluid it encloses (the internal-mass correction of
-//! Suzuki & Inamuro 2011, evaluated from the lattice). With that term the update stays stable at density ratio
-//! 1, and the fluid momentum plus the body momentum is conserved exactly in a periodic domain.
+//! Per step: (1) each body deforms to the new joint angles and a prediction moves it with the previous
+//! step's force; (2) multi-direct forcing at the predicted markers; (3) the rigid velocity of every free body
+//! solved implicitly (see [`Flow::step`]); (4) the final forcing and the lattice's stream-collide; (5) the
+//! surface forces for the lake. The fluid inside a body's outline is treated as moving with the body (its
+//! inertia is the body's times the density ratio), so a neutrally buoyant body swims force-free: the net
+//! force it puts on the fluid vanishes, and fluid plus body momentum is conserved to rounding in a periodic
+//! domain.
 //!
 //! The rigid-body equations are the swimmer crate's [`RigidState`], shared with every other solver.
 
-use crate::ib::{Enclosed, IbConfig, ImmersedBoundary, Markers, OutsideDomain, enclosed_fluid};
+use crate::ib::{IbConfig, ImmersedBoundary, Markers, OutsideDomain};
 use crate::lattice::Lattice;
 use crate::units::Units;
 use wriggler_swimmer::{Gait, Kinematics, RigidState, Shape, Vector2};
@@ -86,17 +87,19 @@ pub struct BodyState {
     pub shape: Shape,
     /// Force on the body at each outline point from the immersed boundary (N per unit depth, world frame).
     pub surface_force: Vec<[f64; 2]>,
-    /// Total hydrodynamic force: surface force plus the enclosed-fluid inertia term (N per unit depth).
+    /// Total hydrodynamic force: surface force plus the inertia of the fluid inside the outline (N per unit
+    /// depth).
     pub force: [f64; 2],
     /// Total hydrodynamic torque about the COM (N m per unit depth).
     pub torque: f64,
     /// Net surface force (x, y) and torque of the last step (SI).
     pub surface_total: [f64; 3],
-    /// Fluid enclosed at the end of the last step (SI): momentum and angular momentum about the COM.
-    enclosed: ([f64; 2], f64),
-    /// Rate of change of the enclosed fluid's momentum and angular momentum over the last step (SI), the
-    /// internal-mass term of the next implicit solve.
-    pending_inner: [f64; 3],
+    /// Fluid density over body density: the fluid inside the outline has this fraction of the body's mass
+    /// and moment of inertia.
+    pub fluid_per_body: f64,
+    /// Momentum and angular momentum of the fluid inside the outline as the last update accounted for it
+    /// (SI).
+    interior_momentum: [f64; 3],
     /// Rigid-mode response of the forcing (lattice units) and the step it was computed at.
     jacobian: Option<([[f64; 3]; 3], u64)>,
     /// Buoyancy-corrected weight (N per unit depth).
@@ -113,8 +116,8 @@ impl BodyState {
             force: [0.0, 0.0],
             torque: 0.0,
             surface_total: [0.0; 3],
-            enclosed: ([0.0, 0.0], 0.0),
-            pending_inner: [0.0; 3],
+            fluid_per_body: 1.0,
+            interior_momentum: [0.0; 3],
             jacobian: None,
             weight: Vector2::zeros(),
         }
@@ -178,19 +181,22 @@ impl Body {
     }
 }
 
-/// A cylinder of radius `radius` (m) at `centre` (m) with markers about one lattice spacing apart.
+/// A cylinder of radius `radius` (m) at `centre` (m) with markers about one lattice spacing apart, placed
+/// `retraction` lattice spacings inside the surface (see [`IbConfig::retraction`]).
 pub fn cylinder(
     centre: [f64; 2],
     radius: f64,
     motion: Motion,
     dx: f64,
     fluid_density: f64,
+    retraction: f64,
 ) -> Cylinder {
-    let markers = ((std::f64::consts::TAU * radius / dx).ceil() as usize).max(8);
+    let marker_radius = radius - retraction * dx;
+    let markers = ((std::f64::consts::TAU * marker_radius / dx).ceil() as usize).max(8);
     let outline: Vec<Vector2<f64>> = (0..markers)
         .map(|k| {
             let a = std::f64::consts::TAU * k as f64 / markers as f64;
-            Vector2::new(radius * a.cos(), radius * a.sin())
+            Vector2::new(marker_radius * a.cos(), marker_radius * a.sin())
         })
         .collect();
     let density = match motion {
@@ -271,7 +277,7 @@ pub struct Flow {
 pub struct StepTiming {
     /// Stream-collide of the lattice (s).
     pub lattice: f64,
-    /// Immersed boundary, body coupling, enclosed fluid, guards and following (s).
+    /// Immersed boundary, body coupling, guards and following (s).
     pub bodies: f64,
 }
 
@@ -296,13 +302,20 @@ impl Flow {
         }
     }
 
-    /// Adds a body; its weight minus buoyancy is fixed now from its shape's mass and area.
+    /// Adds a body; its weight minus buoyancy is fixed now from its density (a free cylinder's, the swimmer's
+    /// body density; held and towed cylinders count as neutrally buoyant).
     pub fn add(&mut self, mut body: Body) -> usize {
-        let fluid = self.units.density;
+        let density = match &body {
+            Body::Cylinder(c) => match c.motion {
+                Motion::Free { density } => density,
+                _ => self.units.density,
+            },
+            Body::Swimmer(s) => s.kinematics.body().density,
+        };
         let g = Vector2::new(self.gravity[0], self.gravity[1]);
         let b = body.state_mut();
-        let area = polygon_area(&b.shape.outline).abs();
-        b.weight = (b.shape.mass - fluid * area) * g;
+        b.fluid_per_body = self.units.density / density;
+        b.weight = (1.0 - b.fluid_per_body) * b.shape.mass * g;
         self.bodies.push(body);
         self.bodies.len() - 1
     }
@@ -385,9 +398,11 @@ impl Flow {
     ///
     /// The rigid velocity of every free body is implicit: the forcing is linear in the marker targets, so
     /// its net force and torque on a body are S(X) = S(X*) + J (X - X*) for the rigid velocity X = (U, Omega)
-    /// around a prediction X*; J comes from three extra forcing solves with unit rigid modes, and
-    /// (M + J) X = M X_old - S(X*) + J X* + G is solved for X (G: the enclosed-fluid term and the weight).
-    /// An explicit update is unstable for a slender body whose added mass exceeds its own.
+    /// around a prediction X*; J comes from three extra forcing solves with unit rigid modes (refreshed every
+    /// [`JACOBIAN_REFRESH`] steps), and (M_own + J) X = M_own X_old - S(X*) + J X* + W is solved for X, with
+    /// M_own = (1 - rho_f / rho_b) M the inertia in excess of the fluid inside the outline (zero for a
+    /// neutrally buoyant body, which then swims force-free) and W its weight minus buoyancy. An explicit update
+    /// is unstable for a slender body whose added mass exceeds its own.
     pub fn step(&mut self, gait: Option<&dyn Gait>) -> Result<(), FlowError> {
         let started = std::time::Instant::now();
         let result = self.coupled_step(gait);
@@ -455,21 +470,18 @@ impl Flow {
             .solve(&markers, &self.ib_config, self.reference_speed, true);
 
         // (3) Implicit rigid velocities of the free bodies.
-        let mut implicit: Vec<Option<(RigidState, [f64; 3], [f64; 2])>> =
-            vec![None; self.bodies.len()];
         let (dx, rho) = (self.units.dx, self.units.density);
         let (force_unit, torque_unit) = (
             self.units.force_to_physical(),
             self.units.torque_to_physical(),
         );
+        let mut implicit: Vec<Option<Implicit>> = vec![None; self.bodies.len()];
         for index in 0..self.bodies.len() {
             if !self.is_free(index) {
                 continue;
             }
             let com = self.to_lattice(&self.bodies[index].state().state.position);
-            let net = |forces: &[[f64; 2]], markers: &Markers| net_load(forces, markers, com);
-            let s_pred = net(&predicted.marker_force[index], &markers[index]);
-            let probe_positions = markers[index].position.clone();
+            let s_pred = net_load(&predicted.marker_force[index], &markers[index], com);
             let cached = self.bodies[index].state().jacobian;
             let jacobian = match cached {
                 Some((j, at)) if step - at < JACOBIAN_REFRESH => j,
@@ -485,50 +497,58 @@ impl Flow {
             let mass = b.shape.mass / (rho * dx * dx);
             let inertia = b.shape.inertia / (rho * dx.powi(4));
             let to_lu = dt / dx;
-            let x_old = [
-                old.velocity.x * to_lu,
-                old.velocity.y * to_lu,
-                old.angular_momentum / b.shape.inertia * dt,
+            let momentum_unit = self.units.momentum_to_physical();
+            let angular_unit = self.units.angular_momentum_to_physical();
+            // Body momentum before the step and that of the fluid inside it as the last step left it.
+            let before = [
+                mass * old.velocity.x * to_lu,
+                mass * old.velocity.y * to_lu,
+                old.angular_momentum / angular_unit,
+            ];
+            let interior_before = [
+                b.interior_momentum[0] / momentum_unit,
+                b.interior_momentum[1] / momentum_unit,
+                b.interior_momentum[2] / angular_unit,
             ];
             let x_pred = [
                 b.state.velocity.x * to_lu,
                 b.state.velocity.y * to_lu,
                 b.state.angular_velocity * dt,
             ];
-            // G: enclosed-fluid term (already in the last force) and the weight, in lattice units.
-            let g = [
-                (b.pending_inner[0] + b.weight.x) / force_unit,
-                (b.pending_inner[1] + b.weight.y) / force_unit,
-                b.pending_inner[2] / torque_unit,
-            ];
-            let m_diag = [mass, mass, inertia];
+            // The fluid inside the outline moves with the body: its inertia is the body's scaled by the
+            // density ratio, and only the excess (zero when neutrally buoyant) is the body's own.
+            let r = b.fluid_per_body;
+            let interior = [r * mass, r * mass, r * inertia];
+            let own = [(1.0 - r) * mass, (1.0 - r) * mass, (1.0 - r) * inertia];
+            let weight = [b.weight.x / force_unit, b.weight.y / force_unit, 0.0];
             let mut a = jacobian;
             let mut rhs = [0.0; 3];
             for row in 0..3 {
-                a[row][row] += m_diag[row];
-                rhs[row] = m_diag[row] * x_old[row] - s_pred[row] + g[row];
+                a[row][row] += own[row];
+                rhs[row] = before[row] - interior_before[row] - s_pred[row] + weight[row];
                 for col in 0..3 {
                     rhs[row] += jacobian[row][col] * x_pred[col];
                 }
             }
             let x =
                 solve3(a, rhs).ok_or_else(|| non_finite("rigid-body coupling matrix".into()))?;
-            // The force that moves the body from x_old to x, back in SI.
-            let force = Vector2::new(
-                m_diag[0] * (x[0] - x_old[0]) * force_unit,
-                m_diag[1] * (x[1] - x_old[1]) * force_unit,
-            );
-            let torque = m_diag[2] * (x[2] - x_old[2]) * torque_unit;
+            let interior_after: [f64; 3] = std::array::from_fn(|k| interior[k] * x[k]);
+            let full = [mass, mass, inertia];
+            let force =
+                Vector2::new(full[0] * x[0] - before[0], full[1] * x[1] - before[1]) * force_unit;
+            let torque = (full[2] * x[2] - before[2]) * torque_unit;
             let body = self.bodies[index].state_mut();
             let mut state = old;
             state.advance(force, torque, dt, &body.shape);
             body.state = state;
-            body.force = [force.x - body.weight.x, force.y - body.weight.y];
-            body.torque = torque;
-            markers[index] = self.markers(self.bodies[index].state());
-            // Keep the stencils of the prediction: the positions moved by (U - U*) dt / 2, far below a cell.
-            markers[index].position = probe_positions;
-            implicit[index] = Some((old, g, com));
+            markers[index].velocity = self.markers(self.bodies[index].state()).velocity;
+            implicit[index] = Some(Implicit {
+                old,
+                com,
+                interior_before,
+                interior_after,
+                weight,
+            });
         }
 
         // (4) Final forcing with the corrected targets, then the fluid.
@@ -539,19 +559,32 @@ impl Flow {
         if !forcing.residual.is_finite() {
             return Err(non_finite("immersed-boundary forcing".into()));
         }
-        // The body takes exactly minus the force the fluid receives (plus G), so that fluid and body momentum
-        // balance to rounding even though the response J is refreshed only every few steps.
+        // The body takes exactly minus the force the fluid receives, plus the interior's inertia and the
+        // weight, so that fluid and body momentum balance to rounding although J is refreshed only every few
+        // steps.
         for (index, entry) in implicit.iter().enumerate() {
-            let Some((old, g, com)) = entry else { continue };
-            let load = net_load(&forcing.marker_force[index], &markers[index], *com);
+            let Some(im) = entry else { continue };
+            let load = net_load(&forcing.marker_force[index], &markers[index], im.com);
+            let total: [f64; 3] = std::array::from_fn(|k| {
+                im.interior_after[k] - im.interior_before[k] - load[k] + im.weight[k]
+            });
+            let (momentum_unit, angular_unit) = (
+                self.units.momentum_to_physical(),
+                self.units.angular_momentum_to_physical(),
+            );
             let body = self.bodies[index].state_mut();
-            let force = Vector2::new((g[0] - load[0]) * force_unit, (g[1] - load[1]) * force_unit);
-            let torque = (g[2] - load[2]) * torque_unit;
-            let mut state = *old;
+            let force = Vector2::new(total[0] * force_unit, total[1] * force_unit);
+            let torque = total[2] * torque_unit;
+            let mut state = im.old;
             state.advance(force, torque, dt, &body.shape);
             body.state = state;
             body.force = [force.x - body.weight.x, force.y - body.weight.y];
             body.torque = torque;
+            body.interior_momentum = [
+                im.interior_after[0] * momentum_unit,
+                im.interior_after[1] * momentum_unit,
+                im.interior_after[2] * angular_unit,
+            ];
         }
         self.ib.commit(&mut self.lattice);
         let lattice_started = std::time::Instant::now();
@@ -559,16 +592,11 @@ impl Flow {
         self.last_lattice_seconds = lattice_started.elapsed().as_secs_f64();
         self.timing.lattice += self.last_lattice_seconds;
 
-        // (5) Surface forces and the enclosed fluid for the next step.
-        let (momentum_unit, angular_unit) = (
-            self.units.momentum_to_physical(),
-            self.units.angular_momentum_to_physical(),
-        );
+        // (5) Surface forces.
         let free: Vec<bool> = (0..self.bodies.len()).map(|i| self.is_free(i)).collect();
         for (index, (body, marks)) in self.bodies.iter_mut().zip(&markers).enumerate() {
             let com = (body.state().state.position - self.origin) / dx;
             let com = [com.x, com.y];
-            let enclosed: Enclosed = enclosed_fluid(&self.lattice, &marks.position, com);
             let b = body.state_mut();
             let (mut fx, mut fy, mut torque) = (0.0, 0.0, 0.0);
             for (k, (p, f)) in marks
@@ -584,27 +612,12 @@ impl Flow {
                 fy += gy;
                 torque += ((p[0] - com[0]) * gy - (p[1] - com[1]) * gx) * dx;
             }
-            let momentum = [
-                enclosed.momentum[0] * momentum_unit,
-                enclosed.momentum[1] * momentum_unit,
-            ];
-            let angular = enclosed.angular_momentum * angular_unit;
-            let (prev_momentum, prev_angular) = b.enclosed;
-            let inner = [
-                (momentum[0] - prev_momentum[0]) / dt,
-                (momentum[1] - prev_momentum[1]) / dt,
-                (angular - prev_angular) / dt,
-            ];
-            b.enclosed = (momentum, angular);
             b.surface_total = [fx, fy, torque];
             if !free[index] {
-                // Prescribed motion: the hydrodynamic load is the surface force plus the enclosed-fluid term.
-                b.force = [fx + inner[0], fy + inner[1]];
-                b.torque = torque + inner[2];
-            } else {
-                // Free bodies: what moved them this step, with the enclosed-fluid term of this step queued
-                // for the next solve.
-                b.pending_inner = inner;
+                // Prescribed motion at constant velocity: the interior fluid does not accelerate, so the load
+                // is the surface force.
+                b.force = [fx, fy];
+                b.torque = torque;
             }
             if !(b.force.iter().all(|v| v.is_finite()) && b.torque.is_finite() && fx.is_finite()) {
                 return Err(non_finite(format!("hydrodynamic force on body {index}")));
@@ -653,19 +666,17 @@ impl Flow {
     }
 
     /// Total momentum of fluid and bodies (SI, per unit depth): the lattice momentum (sum of f c, which every
-    /// step changes by exactly the force it applied) plus each body's momentum minus the enclosed fluid its
-    /// updates have accounted for. Conserved to rounding in a periodic domain without external force.
+    /// step changes by exactly the force it applied, interior fluid included) plus each free body's momentum
+    /// minus that of the fluid inside it, which the lattice already counts. Conserved to rounding in a
+    /// periodic domain without external force.
     pub fn total_momentum(&self) -> [f64; 2] {
         let [px, py] = self.lattice.raw_momentum();
         let unit = self.units.momentum_to_physical();
-        let dt = self.units.dt;
         let mut total = [px * unit, py * unit];
         for body in &self.bodies {
             let b = body.state();
-            // The enclosed fluid as the last body update accounted for it (one step behind the lattice).
             for axis in 0..2 {
-                let accounted = b.enclosed.0[axis] - b.pending_inner[axis] * dt;
-                total[axis] += b.shape.mass * b.state.velocity[axis] - accounted;
+                total[axis] += b.shape.mass * b.state.velocity[axis] - b.interior_momentum[axis];
             }
         }
         total
@@ -718,20 +729,22 @@ pub struct VorticityField {
     pub data: Vec<f32>,
 }
 
-/// Signed area of a closed polygon (positive counter-clockwise).
-pub fn polygon_area(points: &[Vector2<f64>]) -> f64 {
-    let n = points.len();
-    0.5 * (0..n)
-        .map(|i| {
-            let (a, b) = (points[i], points[(i + 1) % n]);
-            a.x * b.y - a.y * b.x
-        })
-        .sum::<f64>()
+/// The implicit solve of one free body, kept for its momentum-exact update after the final forcing.
+#[derive(Clone, Copy, Debug)]
+struct Implicit {
+    old: RigidState,
+    com: [f64; 2],
+    /// Momentum and angular momentum of the fluid inside the outline before and after the step (lattice
+    /// units).
+    interior_before: [f64; 3],
+    interior_after: [f64; 3],
+    /// Weight minus buoyancy (lattice units).
+    weight: [f64; 3],
 }
 
 /// Steps between recomputations of a free body's rigid-mode response: it changes with the body's shape and
 /// orientation only, which move little over a few steps, and it only needs to be close for stability.
-const JACOBIAN_REFRESH: u64 = 16;
+pub const JACOBIAN_REFRESH: u64 = 16;
 
 /// Net force and torque about `com` of marker forces (lattice units).
 fn net_load(forces: &[[f64; 2]], markers: &Markers, com: [f64; 2]) -> [f64; 3] {

@@ -1,5 +1,5 @@
-//! The immersed boundary: regularised delta kernels, multi-direct forcing of Lagrangian markers onto the
-//! lattice, and the fluid momentum enclosed by a body's outline (the internal-mass term of the body force).
+//! The immersed boundary: regularised delta kernels and multi-direct forcing of Lagrangian markers onto the
+//! lattice.
 //!
 //! Multi-direct forcing (Wang, Fan & Luo, J. Comput. Phys. 227, 2008): interpolate the unforced velocity to
 //! the markers, add the force density 2 rho (U_target - U_marker) that would correct it, spread that force
@@ -68,6 +68,10 @@ pub struct IbConfig {
     pub iterations: u32,
     /// Stop iterating when the largest marker slip is below this fraction of the reference speed. Default 1e-3.
     pub tolerance: f64,
+    /// Place the markers of rigid cylinders this many lattice spacings inside the true surface, to offset
+    /// the outward smearing of the kernel that makes the effective body larger (Breugem, J. Comput. Phys.
+    /// 231, 2012, uses 0.3 with multi-direct forcing). Default 0.
+    pub retraction: f64,
 }
 
 impl Default for IbConfig {
@@ -76,6 +80,7 @@ impl Default for IbConfig {
             kernel: Kernel::Peskin4,
             iterations: 5,
             tolerance: 1e-3,
+            retraction: 0.0,
         }
     }
 }
@@ -368,61 +373,6 @@ impl ImmersedBoundary {
     }
 }
 
-/// Mass, momentum and angular momentum about `about` of the fluid at the nodes inside a closed polygon
-/// (lattice units; mass = sum of rho, one node per unit area).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Enclosed {
-    /// Sum of rho over the enclosed nodes.
-    pub mass: f64,
-    /// Sum of rho u.
-    pub momentum: [f64; 2],
-    /// Sum of (x - about) x rho u.
-    pub angular_momentum: f64,
-    /// Nodes inside.
-    pub nodes: usize,
-}
-
-/// The fluid enclosed by `polygon` (lattice coordinates, either orientation), by scanlines through node
-/// rows: the crossings of each row with the polygon's edges, sorted, bound the runs of inside nodes.
-pub fn enclosed_fluid(lattice: &Lattice, polygon: &[[f64; 2]], about: [f64; 2]) -> Enclosed {
-    let (nx, ny) = (lattice.nx() as i64, lattice.ny() as i64);
-    let (y_min, y_max) = polygon
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-            (lo.min(p[1]), hi.max(p[1]))
-        });
-    let mut out = Enclosed::default();
-    let mut crossings = Vec::new();
-    let n = polygon.len();
-    for j in y_min.ceil() as i64..=y_max.floor() as i64 {
-        let y = j as f64;
-        crossings.clear();
-        for k in 0..n {
-            let (a, b) = (polygon[k], polygon[(k + 1) % n]);
-            // Half-open rule: an edge counts if the row lies in [min y, max y).
-            if (a[1] <= y && y < b[1]) || (b[1] <= y && y < a[1]) {
-                let t = (y - a[1]) / (b[1] - a[1]);
-                crossings.push(a[0] + t * (b[0] - a[0]));
-            }
-        }
-        crossings.sort_by(f64::total_cmp);
-        let yy = j.rem_euclid(ny) as usize;
-        for pair in crossings.chunks_exact(2) {
-            for i in pair[0].ceil() as i64..=pair[1].floor() as i64 {
-                let xx = i.rem_euclid(nx) as usize;
-                let (rho, ux, uy) = lattice.moments(xx, yy);
-                let (px, py) = (rho * ux, rho * uy);
-                out.mass += rho;
-                out.momentum[0] += px;
-                out.momentum[1] += py;
-                out.angular_momentum += (i as f64 - about[0]) * py - (y - about[1]) * px;
-                out.nodes += 1;
-            }
-        }
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -476,29 +426,6 @@ mod tests {
             .fold((0.0, 0.0), |acc, f| (acc.0 + f[0], acc.1 + f[1]));
         assert!((spread.0 - total.0).abs() < 1e-15 && (spread.1 - total.1).abs() < 1e-15);
         assert!(total.0 > 0.0 && total.1 < 0.0);
-    }
-
-    #[test]
-    fn enclosed_fluid_counts_the_nodes_of_a_disc() {
-        let mut lattice = Lattice::new(64, 64, Edges::periodic(), Rates::bgk(0.8)).unwrap();
-        lattice.fill_equilibrium(|_, _| (1.0, 0.02, 0.0));
-        let r = 20.0;
-        let polygon: Vec<[f64; 2]> = (0..400)
-            .map(|k| {
-                let a = std::f64::consts::TAU * k as f64 / 400.0;
-                [31.7 + r * a.cos(), 30.2 + r * a.sin()]
-            })
-            .collect();
-        let e = enclosed_fluid(&lattice, &polygon, [31.7, 30.2]);
-        let area = std::f64::consts::PI * r * r;
-        assert!(
-            (e.nodes as f64 - area).abs() < 0.01 * area,
-            "{} nodes vs area {area}",
-            e.nodes
-        );
-        assert!((e.momentum[0] - 0.02 * e.mass).abs() < 1e-12 * e.mass);
-        // Uniform flow carries (almost) no angular momentum about the centre.
-        assert!(e.angular_momentum.abs() < 0.02 * 0.02 * e.mass * r);
     }
 
     #[test]

@@ -9,6 +9,7 @@
 //! - [`bench`]: MLUPS against the measured memory bandwidth.
 
 pub mod bench;
+pub mod cases;
 pub mod flow;
 pub mod ib;
 pub mod lattice;
