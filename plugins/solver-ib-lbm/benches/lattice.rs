@@ -2,7 +2,7 @@
 //! lattice cells so that criterion prints cell updates per second. `wriggler bench lbm` gives the same kernel
 //! against the measured memory bandwidth.
 
-use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_main};
 use wriggler_solver_ib_lbm::lattice::{Edges, Lattice, Rates};
 
 fn stream_collide(c: &mut Criterion) {
@@ -27,5 +27,10 @@ fn stream_collide(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, stream_collide);
+// The macro generates an undocumented `benches` function.
+#[allow(missing_docs)]
+mod group {
+    criterion::criterion_group!(benches, super::stream_collide);
+}
+use group::benches;
 criterion_main!(benches);

@@ -161,7 +161,7 @@ pub enum Body {
     /// A rigid cylinder.
     Cylinder(Cylinder),
     /// The larva.
-    Swimmer(Box<Swimmer>),
+    Swimmer(Swimmer),
 }
 
 impl Body {
@@ -348,6 +348,7 @@ impl Flow {
 
     /// The net force and torque (lattice units) the forcing puts on the fluid at body `index` per unit rigid
     /// velocity (U_x, U_y, Omega) of that body: three forcing solves from rest, one per rigid mode.
+    #[allow(clippy::needless_range_loop)] // the mode index is both the column of J and the rigid mode
     fn rigid_response(
         &mut self,
         markers: &[Markers],
@@ -635,7 +636,7 @@ impl Flow {
                     ux.hypot(uy)
                 })
                 .fold(0.0, f64::max);
-            if !(speed <= RUNAWAY_SPEED) {
+            if speed.is_nan() || speed > RUNAWAY_SPEED {
                 return Err(FlowError::Runaway {
                     time,
                     step,
@@ -675,8 +676,8 @@ impl Flow {
         let mut total = [px * unit, py * unit];
         for body in &self.bodies {
             let b = body.state();
-            for axis in 0..2 {
-                total[axis] += b.shape.mass * b.state.velocity[axis] - b.interior_momentum[axis];
+            for (axis, value) in total.iter_mut().enumerate() {
+                *value += b.shape.mass * b.state.velocity[axis] - b.interior_momentum[axis];
             }
         }
         total
@@ -758,10 +759,11 @@ fn net_load(forces: &[[f64; 2]], markers: &Markers, com: [f64; 2]) -> [f64; 3] {
 }
 
 /// Solves the 3 x 3 system a x = b by Gaussian elimination with partial pivoting; None if singular.
+#[allow(clippy::needless_range_loop)] // row and column indices are the algorithm
 fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
     for col in 0..3 {
         let pivot = (col..3).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        if !(a[pivot][col].abs() > 0.0) || !a[pivot][col].is_finite() {
+        if a[pivot][col] == 0.0 || !a[pivot][col].is_finite() {
             return None;
         }
         a.swap(col, pivot);

@@ -332,14 +332,14 @@ impl ImmersedBoundary {
                 }
             }
             let mut flat = 0;
-            for (b, body) in bodies.iter().enumerate() {
-                for m in 0..body.velocity.len() {
+            for forces in marker_force.iter_mut() {
+                for force in forces.iter_mut() {
                     let [gx, gy] = correction[flat];
                     let stencil =
                         &self.stencil[self.stencil_start[flat]..self.stencil_start[flat + 1]];
                     flat += 1;
-                    marker_force[b][m][0] += gx;
-                    marker_force[b][m][1] += gy;
+                    force[0] += gx;
+                    force[1] += gy;
                     for &(s, w) in stencil {
                         let s = s as usize;
                         self.fx[s] += w * gx;

@@ -870,9 +870,9 @@ mod tests {
             for x in 0..nx {
                 seed += 1;
                 let f = random_populations(seed);
-                for q in 0..Q {
+                for (q, value) in f.iter().enumerate() {
                     let i = lattice.index(x, y, q);
-                    lattice.f[i] = f[q];
+                    lattice.f[i] = *value;
                 }
             }
         }

@@ -523,7 +523,7 @@ impl Solver for IbLbmSolver {
                 )));
             }
         }
-        flow.add(Body::Swimmer(Box::new(swimmer)));
+        flow.add(Body::Swimmer(swimmer));
         let cycle = derived.steps_per_cycle;
         self.record_every = (cycle / u64::from(self.config.record.frames_per_cycle)).max(1);
         self.vorticity_every = match self.config.record.vorticity_per_cycle {

@@ -113,13 +113,13 @@ pub enum StabilityError {
 impl LatticeReport {
     /// Checks tau and the peak lattice speed; `hint` says which settings to change.
     pub fn check(&self, hint: &str) -> Result<(), StabilityError> {
-        if !(self.tau >= MIN_TAU) {
+        if self.tau.is_nan() || self.tau < MIN_TAU {
             return Err(StabilityError::TauTooSmall {
                 tau: self.tau,
                 hint: hint.to_string(),
             });
         }
-        if !(self.peak_speed <= MAX_LATTICE_SPEED) {
+        if self.peak_speed.is_nan() || self.peak_speed > MAX_LATTICE_SPEED {
             return Err(StabilityError::TooFast {
                 speed: self.peak_speed,
                 mach: self.mach,
