@@ -331,19 +331,25 @@ impl Flow {
         self.origin + Vector2::new(q[0], q[1]) * self.units.dx
     }
 
-    fn markers(&self, body: &BodyState) -> Markers {
+    /// The markers of body `index`: its outline, and for a free body the inside too.
+    fn markers(&self, index: usize) -> Markers {
+        let body = self.bodies[index].state();
         let mut world = Vec::new();
         body.state.world_outline(&body.shape, &mut world);
         let mut velocity = Vec::new();
         body.state.surface_velocity(&body.shape, &mut velocity);
         let to_lu = self.units.dt / self.units.dx;
-        Markers::closed_polygon(
+        let mut markers = Markers::closed_polygon(
             world.iter().map(|p| self.to_lattice(p)).collect(),
             velocity
                 .iter()
                 .map(|v| [v.x * to_lu, v.y * to_lu])
                 .collect(),
-        )
+        );
+        if self.is_free(index) {
+            markers.fill_interior(INTERIOR_SPACING);
+        }
+        markers
     }
 
     /// The net force and torque (lattice units) the forcing puts on the fluid at body `index` per unit rigid
@@ -361,6 +367,7 @@ impl Flow {
                 position: m.position.clone(),
                 velocity: vec![[0.0, 0.0]; m.position.len()],
                 weight: m.weight.clone(),
+                surface: m.surface,
             })
             .collect();
         let mut jacobian = [[0.0; 3]; 3];
@@ -457,11 +464,7 @@ impl Flow {
         }
 
         // (2) Stencils at the predicted positions, forcing of the predicted targets.
-        let mut markers: Vec<Markers> = self
-            .bodies
-            .iter()
-            .map(|b| self.markers(b.state()))
-            .collect();
+        let mut markers: Vec<Markers> = (0..self.bodies.len()).map(|i| self.markers(i)).collect();
         let positions: Vec<&[[f64; 2]]> = markers.iter().map(|m| &m.position[..]).collect();
         self.ib
             .prepare(&self.lattice, &positions, self.ib_config.kernel)
@@ -542,7 +545,7 @@ impl Flow {
             let mut state = old;
             state.advance(force, torque, dt, &body.shape);
             body.state = state;
-            markers[index].velocity = self.markers(self.bodies[index].state()).velocity;
+            markers[index].velocity = self.markers(index).velocity;
             implicit[index] = Some(Implicit {
                 old,
                 com,
@@ -604,6 +607,7 @@ impl Flow {
                 .position
                 .iter()
                 .zip(&forcing.marker_force[index])
+                .take(marks.surface)
                 .enumerate()
             {
                 // The body feels minus the force the markers put on the fluid.
@@ -729,6 +733,11 @@ pub struct VorticityField {
     /// Row-major samples (1/s).
     pub data: Vec<f32>,
 }
+
+/// Spacing of the markers that fill a free body (lattice units): dense enough for the 4-point kernel to
+/// give a smooth force inside, sparse enough to cost a fraction of the outline's forcing at 64 cells per body
+/// length.
+pub const INTERIOR_SPACING: f64 = 2.0;
 
 /// The implicit solve of one free body, kept for its momentum-exact update after the final forcing.
 #[derive(Clone, Copy, Debug)]

@@ -92,8 +92,10 @@ pub struct Markers {
     pub position: Vec<[f64; 2]>,
     /// Velocity the fluid must have at each marker.
     pub velocity: Vec<[f64; 2]>,
-    /// Arc length each marker stands for.
+    /// Arc length (surface markers) or area (interior markers) each marker stands for.
     pub weight: Vec<f64>,
+    /// The first `surface` markers lie on the outline; the rest fill the inside.
+    pub surface: usize,
 }
 
 impl Markers {
@@ -114,6 +116,54 @@ impl Markers {
             position,
             velocity,
             weight,
+            surface: n,
+        }
+    }
+
+    /// Adds markers inside the outline, about `spacing` lattice units apart, so that the enclosed fluid moves
+    /// with the body instead of lagging behind it by viscous diffusion (a free body's inertia is that fluid).
+    ///
+    /// The outline is read as chords between markers k and n - k (for the swimmer: the two sides at the same
+    /// arc length, for a cylinder: chords parallel to the y axis); markers go along every chord about
+    /// `spacing` apart, with velocities interpolated linearly between its ends, which is exact for rigid
+    /// motion and for the slices of the swimmer's deformation. Each stands for its share of the area.
+    pub fn fill_interior(&mut self, spacing: f64) {
+        let n = self.surface;
+        if n < 8 {
+            return;
+        }
+        let perimeter: f64 = self.weight[..n].iter().sum();
+        let stride = ((spacing / (perimeter / n as f64)).round() as usize).max(1);
+        let chords: Vec<(usize, [f64; 2])> = (stride..n / 2)
+            .step_by(stride)
+            .map(|k| {
+                let (a, b) = (self.position[k], self.position[n - k]);
+                (k, [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])])
+            })
+            .collect();
+        let gap = |i: usize, j: usize| {
+            let (a, b) = (chords[i].1, chords[j].1);
+            (a[0] - b[0]).hypot(a[1] - b[1])
+        };
+        for (c, &(k, _)) in chords.iter().enumerate() {
+            let along = match (c, chords.len()) {
+                (_, 1) => spacing,
+                (0, _) => gap(0, 1),
+                (c, len) if c == len - 1 => gap(c - 1, c),
+                (c, _) => 0.5 * (gap(c - 1, c) + gap(c, c + 1)),
+            };
+            let (a, b) = (self.position[k], self.position[n - k]);
+            let (va, vb) = (self.velocity[k], self.velocity[n - k]);
+            let length = (b[0] - a[0]).hypot(b[1] - a[1]);
+            let count = (length / spacing).floor() as usize;
+            for i in 1..=count {
+                let t = i as f64 / (count + 1) as f64;
+                self.position
+                    .push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+                self.velocity
+                    .push([va[0] + t * (vb[0] - va[0]), va[1] + t * (vb[1] - va[1])]);
+                self.weight.push(along * length / (count + 1) as f64);
+            }
         }
     }
 }
@@ -426,6 +476,29 @@ mod tests {
             .fold((0.0, 0.0), |acc, f| (acc.0 + f[0], acc.1 + f[1]));
         assert!((spread.0 - total.0).abs() < 1e-15 && (spread.1 - total.1).abs() < 1e-15);
         assert!(total.0 > 0.0 && total.1 < 0.0);
+    }
+
+    #[test]
+    fn interior_markers_cover_the_area_of_a_disc() {
+        let r = 12.0;
+        let n = 80;
+        let position: Vec<[f64; 2]> = (0..n)
+            .map(|k| {
+                let a = std::f64::consts::TAU * k as f64 / n as f64;
+                [r * a.cos(), r * a.sin()]
+            })
+            .collect();
+        let velocity: Vec<[f64; 2]> = position.iter().map(|p| [-0.01 * p[1], 0.01 * p[0]]).collect();
+        let mut markers = Markers::closed_polygon(position, velocity);
+        markers.fill_interior(2.0);
+        let area: f64 = markers.weight[n..].iter().sum();
+        let disc = std::f64::consts::PI * r * r;
+        assert!((area - disc).abs() < 0.05 * disc, "{area} vs {disc}");
+        // Rigid rotation: interpolated interior velocities are exact.
+        for (p, v) in markers.position[n..].iter().zip(&markers.velocity[n..]) {
+            assert!((v[0] + 0.01 * p[1]).abs() < 1e-12 && (v[1] - 0.01 * p[0]).abs() < 1e-12);
+            assert!(p[0].hypot(p[1]) < r);
+        }
     }
 
     #[test]

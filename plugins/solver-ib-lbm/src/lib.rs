@@ -6,6 +6,7 @@
 //! - [`units`]: physical <-> lattice units and the stability limits.
 //! - [`flow`]: the lattice with its bodies (cylinders, the swimmer) and the coupled time step.
 //! - [`solver`]: the `solver/ib-lbm` plugin: configuration, lattice derivation, the [`wriggler_plugin::Solver`].
+//! - [`cases`]: the validation cases and the `analysis/lbm-validation` plugin that runs them.
 //! - [`bench`]: MLUPS against the measured memory bandwidth.
 
 pub mod bench;
