@@ -100,7 +100,7 @@ enum BenchTarget {
         #[arg(long, default_value_t = 40)]
         steps: usize,
         /// Repetitions; the best counts.
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 8)]
         repeats: usize,
         /// Thread counts to measure, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "1,2")]

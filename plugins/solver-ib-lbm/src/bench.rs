@@ -40,28 +40,40 @@ pub struct BenchReport {
     pub rows: Vec<BenchRow>,
 }
 
-/// Best-of-`repeats` copy bandwidth between two arrays of `len` f64 each, split over the current rayon pool.
-pub fn copy_bandwidth(len: usize, repeats: usize) -> f64 {
-    use rayon::prelude::*;
-    let src: Vec<f64> = (0..len).into_par_iter().map(|i| i as f64).collect();
-    let mut dst = vec![0.0f64; len];
-    // First touch outside the timing.
-    dst.par_iter_mut().for_each(|v| *v = 1.0);
-    let chunk = len.div_ceil(rayon::current_num_threads() * 4).max(1 << 12);
-    let mut best = f64::INFINITY;
-    for _ in 0..repeats.max(1) {
-        let start = Instant::now();
-        dst.par_chunks_mut(chunk)
-            .zip(src.par_chunks(chunk))
-            .for_each(|(d, s)| d.copy_from_slice(s));
-        best = best.min(start.elapsed().as_secs_f64());
-        std::hint::black_box(&dst);
-    }
-    (2 * len * 8) as f64 / best / 1e9
+/// A STREAM-style copy between two arrays of `len` f64, split over the current rayon pool.
+struct CopyProbe {
+    src: Vec<f64>,
+    dst: Vec<f64>,
 }
 
-/// Best-of-`repeats` MLUPS of `steps` TRT steps on a periodic `nx` x `ny` lattice in the current rayon pool.
-pub fn lattice_mlups(nx: usize, ny: usize, steps: usize, repeats: usize) -> f64 {
+impl CopyProbe {
+    fn new(len: usize) -> Self {
+        use rayon::prelude::*;
+        let src: Vec<f64> = (0..len).into_par_iter().map(|i| i as f64).collect();
+        let mut dst = vec![0.0f64; len];
+        // First touch outside the timing.
+        dst.par_iter_mut().for_each(|v| *v = 1.0);
+        Self { src, dst }
+    }
+
+    /// Bandwidth of one copy (GB/s, one read and one write per element as STREAM counts).
+    fn measure(&mut self) -> f64 {
+        use rayon::prelude::*;
+        let len = self.src.len();
+        let chunk = len.div_ceil(rayon::current_num_threads() * 4).max(1 << 12);
+        let start = Instant::now();
+        self.dst
+            .par_chunks_mut(chunk)
+            .zip(self.src.par_chunks(chunk))
+            .for_each(|(d, s)| d.copy_from_slice(s));
+        let seconds = start.elapsed().as_secs_f64();
+        std::hint::black_box(&self.dst);
+        (2 * len * 8) as f64 / seconds / 1e9
+    }
+}
+
+/// A periodic lattice with a smooth flow, for timing.
+fn benchmark_lattice(nx: usize, ny: usize) -> Lattice {
     let mut lattice = Lattice::new(nx, ny, Edges::periodic(), Rates::trt(0.6, 0.25))
         .expect("benchmark lattice is at least 3 x 3");
     lattice.fill_equilibrium(|x, y| {
@@ -76,20 +88,24 @@ pub fn lattice_mlups(nx: usize, ny: usize, steps: usize, repeats: usize) -> f64 
         )
     });
     lattice.step();
-    let mut best = f64::INFINITY;
-    for _ in 0..repeats.max(1) {
-        let start = Instant::now();
-        for _ in 0..steps {
-            lattice.step();
-        }
-        best = best.min(start.elapsed().as_secs_f64());
-    }
-    std::hint::black_box(lattice.moments(0, 0));
-    (nx * ny * steps) as f64 / best / 1e6
+    lattice
 }
 
-/// Runs the benchmark for every thread count: the copy moves as many bytes as one lattice step (two arrays of
-/// 9 nx ny f64), so both numbers see the same memory level.
+/// MLUPS of `steps` steps.
+fn measure_lattice(lattice: &mut Lattice, steps: usize) -> f64 {
+    let start = Instant::now();
+    for _ in 0..steps {
+        lattice.step();
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    std::hint::black_box(lattice.moments(0, 0));
+    (lattice.nx() * lattice.ny() * steps) as f64 / seconds / 1e6
+}
+
+/// Runs the benchmark for every thread count. The copy moves as many bytes as one lattice step (two arrays
+/// of 9 nx ny f64), so both numbers see the same memory level; copy and lattice alternate `repeats` times and
+/// the best of each counts, so that both are measured under the same conditions (these machines are shared
+/// and their bandwidth varies by tens of percent from second to second).
 pub fn run(nx: usize, ny: usize, steps: usize, repeats: usize, threads: &[usize]) -> BenchReport {
     let rows = threads
         .iter()
@@ -99,8 +115,13 @@ pub fn run(nx: usize, ny: usize, steps: usize, repeats: usize, threads: &[usize]
                 .build()
                 .expect("a rayon pool");
             pool.install(|| {
-                let bandwidth = copy_bandwidth(9 * nx * ny, repeats * 2);
-                let mlups = lattice_mlups(nx, ny, steps, repeats);
+                let mut copy = CopyProbe::new(9 * nx * ny);
+                let mut lattice = benchmark_lattice(nx, ny);
+                let (mut bandwidth, mut mlups) = (0.0f64, 0.0f64);
+                for _ in 0..repeats.max(1) {
+                    bandwidth = bandwidth.max(copy.measure()).max(copy.measure());
+                    mlups = mlups.max(measure_lattice(&mut lattice, steps));
+                }
                 let bound = bandwidth * 1e9 / BYTES_PER_CELL_UPDATE / 1e6;
                 BenchRow {
                     threads: t,

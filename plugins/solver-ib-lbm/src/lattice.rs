@@ -54,6 +54,13 @@ pub fn equilibrium(rho: f64, ux: f64, uy: f64) -> [f64; Q] {
     feq
 }
 
+/// The equilibrium population of direction `q` alone.
+#[inline(always)]
+pub fn equilibrium_q(q: usize, rho: f64, ux: f64, uy: f64) -> f64 {
+    let cu = f64::from(C[q][0]) * ux + f64::from(C[q][1]) * uy;
+    W[q] * rho * (1.0 + 3.0 * cu + 4.5 * cu * cu - 1.5 * (ux * ux + uy * uy))
+}
+
 /// Density and momentum (sum f, sum f c) of a set of populations.
 #[inline(always)]
 pub fn raw_moments(f: &[f64; Q]) -> (f64, f64, f64) {
@@ -465,61 +472,52 @@ impl Lattice {
             .par_chunks_mut(Q * nx)
             .enumerate()
             .with_min_len(4)
-            .for_each_init(
-                || vec![0.0; Q * nx],
-                |scratch, (y, dest)| {
-                    // Compute the row in a cache-resident buffer, then copy it out in one block: a large memcpy
-                    // streams to memory without first reading the destination lines (no write-allocate traffic),
-                    // which a scattered store loop cannot avoid.
-                    let out = &mut scratch[..];
-                    let edge_row = !y_periodic && (y == 0 || y == ny - 1);
-                    if edge_row {
-                        for x in 0..nx {
-                            let f = gather(src, nx, ny, edges, x, y);
-                            let (fx, fy) = force_at(force, body_force, x, y);
-                            store(out, nx, x, collide(f, fx, fy, rates));
-                        }
-                        dest.copy_from_slice(out);
-                        return;
-                    }
-                    let row = |r: usize| &src[r * Q * nx..(r + 1) * Q * nx];
-                    let sources = RowSources {
-                        below: row((y + ny - 1) % ny),
-                        here: row(y),
-                        above: row((y + 1) % ny),
-                    };
-                    if forced_rows.contains(&y) {
-                        let span = y * nx..(y + 1) * nx;
-                        simd::interior_row::<true>(
-                            isa,
-                            &sources,
-                            out,
-                            nx,
-                            rates,
-                            body_force,
-                            &force.fx[span.clone()],
-                            &force.fy[span],
-                        );
-                    } else {
-                        simd::interior_row::<false>(
-                            isa,
-                            &sources,
-                            out,
-                            nx,
-                            rates,
-                            body_force,
-                            &[],
-                            &[],
-                        );
-                    }
-                    for x in [0, nx - 1] {
+            .for_each(|(y, out)| {
+                let edge_row = !y_periodic && (y == 0 || y == ny - 1);
+                if edge_row {
+                    for x in 0..nx {
                         let f = gather(src, nx, ny, edges, x, y);
                         let (fx, fy) = force_at(force, body_force, x, y);
                         store(out, nx, x, collide(f, fx, fy, rates));
                     }
-                    dest.copy_from_slice(out);
-                },
-            );
+                    return;
+                }
+                let row = |r: usize| &src[r * Q * nx..(r + 1) * Q * nx];
+                let sources = RowSources {
+                    below: row((y + ny - 1) % ny),
+                    here: row(y),
+                    above: row((y + 1) % ny),
+                };
+                if forced_rows.contains(&y) {
+                    let span = y * nx..(y + 1) * nx;
+                    simd::interior_row::<true>(
+                        isa,
+                        &sources,
+                        out,
+                        nx,
+                        rates,
+                        body_force,
+                        &force.fx[span.clone()],
+                        &force.fy[span],
+                    );
+                } else {
+                    simd::interior_row::<false>(
+                        isa,
+                        &sources,
+                        out,
+                        nx,
+                        rates,
+                        body_force,
+                        &[],
+                        &[],
+                    );
+                }
+                for x in [0, nx - 1] {
+                    let f = gather(src, nx, ny, edges, x, y);
+                    let (fx, fy) = force_at(force, body_force, x, y);
+                    store(out, nx, x, collide(f, fx, fy, rates));
+                }
+            });
         std::mem::swap(&mut self.f, &mut self.spare);
     }
 
@@ -751,6 +749,14 @@ fn interior_row<const FORCED: bool>(
 /// south/north edge is resolved by that edge first, so corners follow the south/north rule.
 fn gather(src: &[f64], nx: usize, ny: usize, edges: &Edges, x: usize, y: usize) -> [f64; Q] {
     let at = |x: usize, y: usize, q: usize| src[(y * Q + q) * nx + x];
+    if x > 0 && y > 0 && x + 1 < nx && y + 1 < ny {
+        // Every upstream neighbour is inside the domain.
+        return std::array::from_fn(|q| {
+            let sx = (x as i64 - i64::from(C[q][0])) as usize;
+            let sy = (y as i64 - i64::from(C[q][1])) as usize;
+            at(sx, sy, q)
+        });
+    }
     std::array::from_fn(|q| {
         let sx = x as i64 - i64::from(C[q][0]);
         let sy = y as i64 - i64::from(C[q][1]);
@@ -794,9 +800,7 @@ fn gather(src: &[f64], nx: usize, ny: usize, edges: &Edges, x: usize, y: usize) 
                 let fb: [f64; Q] = std::array::from_fn(|k| at(bx, by, k));
                 let (rho, jx, jy) = raw_moments(&fb);
                 let (ux, uy) = (jx / rho, jy / rho);
-                let feq_b = equilibrium(rho, ux, uy);
-                let feq_1 = equilibrium(1.0, ux, uy);
-                feq_1[q] + fb[q] - feq_b[q]
+                equilibrium_q(q, 1.0, ux, uy) + fb[q] - equilibrium_q(q, rho, ux, uy)
             }
         }
     })
