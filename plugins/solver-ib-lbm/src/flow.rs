@@ -11,7 +11,7 @@
 //!
 //! The rigid-body equations are the swimmer crate's [`RigidState`], shared with every other solver.
 
-use crate::ib::{IbConfig, ImmersedBoundary, Markers, OutsideDomain};
+use crate::ib::{IbConfig, ImmersedBoundary, InteriorMarker, Markers, OutsideDomain};
 use crate::lattice::Lattice;
 use crate::units::Units;
 use wriggler_swimmer::{Gait, Kinematics, RigidState, Shape, Vector2};
@@ -100,6 +100,8 @@ pub struct BodyState {
     /// Momentum and angular momentum of the fluid inside the outline as the last update accounted for it
     /// (SI).
     interior_momentum: [f64; 3],
+    /// Where the markers inside the outline sit (free bodies only), fixed when the body is added.
+    pub interior: Vec<InteriorMarker>,
     /// Rigid-mode response of the forcing (lattice units) and the step it was computed at.
     jacobian: Option<([[f64; 3]; 3], u64)>,
     /// Buoyancy-corrected weight (N per unit depth).
@@ -119,6 +121,7 @@ impl BodyState {
             fluid_per_body: 1.0,
             interior_momentum: [0.0; 3],
             jacobian: None,
+            interior: Vec::new(),
             weight: Vector2::zeros(),
         }
     }
@@ -317,7 +320,12 @@ impl Flow {
         b.fluid_per_body = self.units.density / density;
         b.weight = (1.0 - b.fluid_per_body) * b.shape.mass * g;
         self.bodies.push(body);
-        self.bodies.len() - 1
+        let index = self.bodies.len() - 1;
+        if self.is_free(index) {
+            let layout = self.markers(index).interior_layout(INTERIOR_SPACING);
+            self.bodies[index].state_mut().interior = layout;
+        }
+        index
     }
 
     /// Lattice coordinates of a world point.
@@ -346,9 +354,7 @@ impl Flow {
                 .map(|v| [v.x * to_lu, v.y * to_lu])
                 .collect(),
         );
-        if self.is_free(index) {
-            markers.fill_interior(INTERIOR_SPACING);
-        }
+        markers.add_interior(&body.interior);
         markers
     }
 
@@ -791,4 +797,50 @@ fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
         x[row] = (b[row] - tail) / a[row][row];
     }
     x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lattice::{Edges, Rates};
+
+    #[test]
+    fn a_heavy_free_cylinder_sinks_and_gains_exactly_its_weight_in_momentum() {
+        let lattice = Lattice::new(48, 64, Edges::periodic(), Rates::trt(0.8, 3.0 / 16.0)).unwrap();
+        let units = Units {
+            dx: 1.0,
+            dt: 1.0,
+            density: 1.0,
+        };
+        let mut flow = Flow::new(lattice, units, [0.0, 0.0], IbConfig::default());
+        flow.gravity = [0.0, -1e-5];
+        flow.reference_speed = 0.01;
+        let index = flow.add(Body::Cylinder(cylinder(
+            [23.5, 31.5],
+            5.0,
+            Motion::Free { density: 1.5 },
+            1.0,
+            1.0,
+            0.0,
+        )));
+        let steps = 400;
+        for _ in 0..steps {
+            flow.step(None).unwrap();
+        }
+        let body = flow.bodies[index].state();
+        let weight = body.weight.y;
+        assert!(weight < 0.0);
+        // The weight is the only external force: total momentum = W t.
+        let [px, py] = flow.total_momentum();
+        let expected = weight * steps as f64;
+        assert!(px.abs() < 1e-9 * expected.abs(), "{px}");
+        assert!(
+            (py - expected).abs() < 1e-9 * expected.abs(),
+            "{py} vs {expected}"
+        );
+        // It sinks, slower than in vacuum (added mass and drag).
+        let v = body.state.velocity.y;
+        let vacuum = weight * steps as f64 / body.shape.mass;
+        assert!(v < 0.0 && v > vacuum, "{v} vs vacuum {vacuum}");
+    }
 }

@@ -120,17 +120,18 @@ impl Markers {
         }
     }
 
-    /// Adds markers inside the outline, about `spacing` lattice units apart, so that the enclosed fluid moves
-    /// with the body instead of lagging behind it by viscous diffusion (a free body's inertia is that fluid).
+    /// Where to put markers inside the outline, about `spacing` lattice units apart, so that the enclosed
+    /// fluid moves with the body instead of lagging behind it by viscous diffusion (a free body's inertia is
+    /// that fluid). Computed once per body and reused with [`Markers::add_interior`], so the marker set stays
+    /// the same as the body moves.
     ///
     /// The outline is read as chords between markers k and n - k (for the swimmer: the two sides at the same
     /// arc length, for a cylinder: chords parallel to the y axis); markers go along every chord about
-    /// `spacing` apart, with velocities interpolated linearly between its ends, which is exact for rigid
-    /// motion and for the slices of the swimmer's deformation. Each stands for its share of the area.
-    pub fn fill_interior(&mut self, spacing: f64) {
+    /// `spacing` apart. Each stands for its share of the area.
+    pub fn interior_layout(&self, spacing: f64) -> Vec<InteriorMarker> {
         let n = self.surface;
         if n < 8 {
-            return;
+            return Vec::new();
         }
         let perimeter: f64 = self.weight[..n].iter().sum();
         let stride = ((spacing / (perimeter / n as f64)).round() as usize).max(1);
@@ -145,6 +146,7 @@ impl Markers {
             let (a, b) = (chords[i].1, chords[j].1);
             (a[0] - b[0]).hypot(a[1] - b[1])
         };
+        let mut layout = Vec::new();
         for (c, &(k, _)) in chords.iter().enumerate() {
             let along = match (c, chords.len()) {
                 (_, 1) => spacing,
@@ -153,19 +155,46 @@ impl Markers {
                 (c, _) => 0.5 * (gap(c - 1, c) + gap(c, c + 1)),
             };
             let (a, b) = (self.position[k], self.position[n - k]);
-            let (va, vb) = (self.velocity[k], self.velocity[n - k]);
             let length = (b[0] - a[0]).hypot(b[1] - a[1]);
             let count = (length / spacing).floor() as usize;
             for i in 1..=count {
-                let t = i as f64 / (count + 1) as f64;
-                self.position
-                    .push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
-                self.velocity
-                    .push([va[0] + t * (vb[0] - va[0]), va[1] + t * (vb[1] - va[1])]);
-                self.weight.push(along * length / count as f64);
+                layout.push(InteriorMarker {
+                    chord: k,
+                    fraction: i as f64 / (count + 1) as f64,
+                    area: along * length / count as f64,
+                });
             }
         }
+        layout
     }
+
+    /// Appends the interior markers of `layout`, their velocities interpolated linearly between the chord's
+    /// ends, which is exact for rigid motion and for the slices of the swimmer's deformation.
+    pub fn add_interior(&mut self, layout: &[InteriorMarker]) {
+        let n = self.surface;
+        for m in layout {
+            let (a, b) = (self.position[m.chord], self.position[n - m.chord]);
+            let (va, vb) = (self.velocity[m.chord], self.velocity[n - m.chord]);
+            let t = m.fraction;
+            self.position
+                .push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+            self.velocity
+                .push([va[0] + t * (vb[0] - va[0]), va[1] + t * (vb[1] - va[1])]);
+            self.weight.push(m.area);
+        }
+    }
+}
+
+/// One marker inside a body: on the chord between outline markers `chord` and n - `chord`, at `fraction` of
+/// the way, standing for `area` (lattice units).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InteriorMarker {
+    /// Index of the chord's first outline marker.
+    pub chord: usize,
+    /// Position along the chord, in (0, 1).
+    pub fraction: f64,
+    /// Area it stands for.
+    pub area: f64,
 }
 
 /// What the forcing did in one step.
@@ -503,7 +532,8 @@ mod tests {
             .map(|p| [-0.01 * p[1], 0.01 * p[0]])
             .collect();
         let mut markers = Markers::closed_polygon(position, velocity);
-        markers.fill_interior(2.0);
+        let layout = markers.interior_layout(2.0);
+        markers.add_interior(&layout);
         let area: f64 = markers.weight[n..].iter().sum();
         let disc = std::f64::consts::PI * r * r;
         assert!((area - disc).abs() < 0.05 * disc, "{area} vs {disc}");
