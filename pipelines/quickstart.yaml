@@ -1,5 +1,5 @@
 # The quickstart: the project's larva gait swimming freely in the IB-LBM CFD on a coarse grid (48 cells per body
-# length, 2 gait cycles, about a minute on 2 cores), with outline, surface forces and vorticity written to the lake
+# length, 2 gait cycles, about 15 seconds on 2 cores), with outline, surface forces and vorticity written to the lake
 # and a summary read back from it.
 #   cargo wriggler run pipelines/quickstart.yaml
 #   cargo wriggler run pipelines/quickstart.yaml -s sim.solver.grid.cells_per_length=64
