@@ -354,7 +354,7 @@ fn quickstart_cfd_writes_outline_forces_and_vorticity_to_the_lake() {
     assert_eq!(surfaces, 11);
     let rows = sql(
         &lake,
-        &format!("SELECT status, frames, solver FROM rollouts WHERE rollout_id = '{rollout}'"),
+        &format!("SELECT status, frames, solver, solver_setup FROM rollouts WHERE rollout_id = '{rollout}'"),
     )
     .unwrap();
     assert_eq!(
@@ -365,4 +365,17 @@ fn quickstart_cfd_writes_outline_forces_and_vorticity_to_the_lake() {
         rows.column("status").unwrap().str().unwrap().get(0),
         Some("complete")
     );
+    // The lattice the solver derived is recorded with the rollout: 48 cells per body length, stable tau.
+    let setup: serde_json::Value = serde_json::from_str(
+        rows.column("solver_setup")
+            .unwrap()
+            .str()
+            .unwrap()
+            .get(0)
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(setup["lattice"]["nodes"], serde_json::json!([240, 192]));
+    let tau = setup["lattice"]["tau"].as_f64().unwrap();
+    assert!(tau > 0.503 && tau < 0.51, "{tau}");
 }

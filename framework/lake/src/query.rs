@@ -41,7 +41,7 @@ pub struct TableInfo {
 pub const TABLES: &[(&str, &str)] = &[
     (
         "rollouts",
-        "one row per rollout: identity, solver, gait p01..p12, status and reason, frames, displacement, heading change, mean speed, wall time, MCAP path",
+        "one row per rollout: identity, solver, gait p01..p12, status and reason, frames, displacement, heading change, mean speed, wall time, MCAP path, solver_setup (JSON)",
     ),
     (
         "frames",

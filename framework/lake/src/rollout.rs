@@ -185,6 +185,10 @@ pub struct RolloutSummary {
     pub wall_seconds: f64,
     /// The finished recording.
     pub mcap: PathBuf,
+    /// What the solver derived for this rollout (JSON, e.g. the CFD's lattice spacing, time step, relaxation
+    /// time and Mach number); none for solvers that report nothing and for recovered rollouts.
+    #[serde(default)]
+    pub solver_setup: Option<String>,
 }
 
 /// Running totals from which a [`RolloutSummary`] is made.
@@ -241,6 +245,7 @@ impl Track {
             },
             wall_seconds: wall,
             mcap,
+            solver_setup: None,
         }
     }
 }
@@ -273,6 +278,7 @@ pub struct RolloutWriter {
     recorder: McapRecorder,
     rows: Vec<FrameRow>,
     track: Track,
+    solver_setup: Option<String>,
 }
 
 impl RolloutWriter {
@@ -294,7 +300,13 @@ impl RolloutWriter {
             recorder,
             rows: Vec::new(),
             track: Track::default(),
+            solver_setup: None,
         })
+    }
+
+    /// Records what the solver derived for this rollout (JSON), for the rollouts table's `solver_setup`.
+    pub fn set_solver_setup(&mut self, setup: String) {
+        self.solver_setup = Some(setup);
     }
 
     /// The rollout being written.
@@ -338,6 +350,7 @@ impl RolloutWriter {
             recorder,
             rows,
             track,
+            solver_setup,
         } = self;
         let partial = recorder.finish()?;
         let path = lake.mcap_path(&meta.run_id, &meta.rollout_id);
@@ -346,7 +359,8 @@ impl RolloutWriter {
             source,
         })?;
         layout::sync_dir(&layout::parent_of(&path));
-        let summary = track.summary(&meta, &status, wall_seconds, path);
+        let mut summary = track.summary(&meta, &status, wall_seconds, path);
+        summary.solver_setup = solver_setup;
         write_rollout_tables(&lake, &meta, &rows, &summary, false)?;
         Ok(summary)
     }

@@ -162,6 +162,7 @@ pub fn rollouts_schema() -> SchemaRef {
     );
     fields.push(text("started_at"));
     fields.push(text("mcap"));
+    fields.push(Field::new("solver_setup", DataType::Utf8, true));
     Arc::new(Schema::new(fields))
 }
 
@@ -199,5 +200,6 @@ pub fn rollouts_batch(
     );
     columns.push(text(&crate::rollout::format_time(&meta.started_at)));
     columns.push(text(mcap));
+    columns.push(Arc::new(StringArray::from(vec![summary.solver_setup.as_deref()])) as ArrayRef);
     RecordBatch::try_new(rollouts_schema(), columns)
 }

@@ -129,6 +129,11 @@ pub trait Solver: Send {
     fn state(&self) -> &RigidState;
     /// The current instant as a lake frame (outline, forces, state).
     fn frame(&self) -> Frame;
+    /// What the solver derived from its settings and the gait at the last reset (grid, time step, stability
+    /// numbers), recorded with the rollout; None if there is nothing beyond the config.
+    fn setup(&self) -> Option<serde_json::Value> {
+        None
+    }
 }
 
 /// How a rollout ended.
@@ -258,6 +263,9 @@ pub(crate) fn run_solver_step<S: SolverPlugin>(
     );
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
+    if let Some(setup) = solver.setup() {
+        writer.set_solver_setup(setup.to_string());
+    }
     let (status, failure) = match end {
         RolloutEnd::Complete => (RolloutStatus::Complete, None),
         RolloutEnd::Failed(err) => (

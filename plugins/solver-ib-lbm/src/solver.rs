@@ -576,6 +576,25 @@ impl Solver for IbLbmSolver {
         self.flow.as_ref().map_or(0.0, |f| f.time)
     }
 
+    fn setup(&self) -> Option<serde_json::Value> {
+        let derived = self.derived.as_ref()?;
+        let flow = self.flow.as_ref()?;
+        let markers = flow.bodies.first().map(|b| {
+            let s = b.state();
+            (s.shape.outline.len(), s.interior.len())
+        });
+        Some(serde_json::json!({
+            "lattice": derived.report,
+            "viscosity": derived.viscosity,
+            "steps_per_cycle": derived.steps_per_cycle,
+            "markers": markers.map(|(surface, interior)| serde_json::json!({
+                "surface": surface,
+                "interior": interior,
+            })),
+            "timing": flow.timing,
+        }))
+    }
+
     fn state(&self) -> &RigidState {
         self.swimmer()
             .map_or(&self.fallback_state, |s| &s.body.state)
