@@ -5,7 +5,7 @@
 //! lattice, time step and relaxation time for the gait about to run, and refuses set-ups outside the stable
 //! range before a time step runs.
 
-use crate::flow::{Body, Flow, FlowError, Swimmer};
+use crate::flow::{Body, Flow, FlowError, Motion, Swimmer, cylinder};
 use crate::ib::IbConfig;
 use crate::lattice::{Edge, Edges, Lattice, Rates};
 use crate::units::{LatticeReport, SOUND_SPEED, Units};
@@ -179,6 +179,36 @@ impl Default for RecordConfig {
     }
 }
 
+/// How an obstacle moves.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ObstacleMotion {
+    /// Held in place.
+    Fixed,
+    /// Moved at a constant velocity (m/s).
+    Towed {
+        /// Velocity (m/s).
+        velocity: [f64; 2],
+    },
+    /// Free under the fluid force and gravity.
+    Free {
+        /// Density of the solid (kg/m^3).
+        density: f64,
+    },
+}
+
+/// A rigid cylinder in the swimmer's flow.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleConfig {
+    /// Centre, relative to the swimmer's start position (m).
+    pub centre: [f64; 2],
+    /// Diameter (m).
+    pub diameter: f64,
+    /// `fixed`, `{towed: {velocity: [u, v]}}` or `{free: {density: rho}}`.
+    pub motion: ObstacleMotion,
+}
+
 /// Settings of `solver/ib-lbm`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -197,6 +227,8 @@ pub struct IbLbmConfig {
     pub ib: IbConfig,
     /// Output.
     pub record: RecordConfig,
+    /// Rigid cylinders in the flow besides the swimmer. Default none.
+    pub obstacles: Vec<ObstacleConfig>,
 }
 
 fn positive(path: &str, v: f64) -> Result<(), ConfigIssue> {
@@ -283,6 +315,36 @@ impl IbLbmConfig {
                 "record.vorticity_stride",
                 "must be at least 1",
             ));
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let at = |field: &str| format!("obstacles[{i}].{field}");
+            positive(&at("diameter"), o.diameter)?;
+            if !o.centre.iter().all(|c| c.is_finite()) {
+                return Err(ConfigIssue::at(&at("centre"), "must be finite"));
+            }
+            match &o.motion {
+                ObstacleMotion::Fixed => {}
+                ObstacleMotion::Towed { velocity } => {
+                    if !velocity.iter().all(|v| v.is_finite()) {
+                        return Err(ConfigIssue::at(
+                            &at("motion.towed.velocity"),
+                            "must be finite",
+                        ));
+                    }
+                }
+                ObstacleMotion::Free { density } => {
+                    positive(&at("motion.free.density"), *density)?;
+                }
+            }
+            for (j, other) in self.obstacles.iter().enumerate().take(i) {
+                let gap = (o.centre[0] - other.centre[0]).hypot(o.centre[1] - other.centre[1]);
+                if gap < 0.5 * (o.diameter + other.diameter) {
+                    return Err(ConfigIssue::at(
+                        &at("centre"),
+                        format!("obstacle {i} overlaps obstacle {j}"),
+                    ));
+                }
+            }
         }
         Ok(())
     }
@@ -453,6 +515,22 @@ impl IbLbmSolver {
     }
 }
 
+/// Whether `point` lies inside the closed polygon (even-odd rule).
+fn inside_polygon(polygon: &[Vector2<f64>], point: [f64; 2]) -> bool {
+    let n = polygon.len();
+    let mut inside = false;
+    for i in 0..n {
+        let (a, b) = (polygon[i], polygon[(i + 1) % n]);
+        if (a.y > point[1]) != (b.y > point[1]) {
+            let x = a.x + (point[1] - a.y) / (b.y - a.y) * (b.x - a.x);
+            if point[0] < x {
+                inside = !inside;
+            }
+        }
+    }
+    inside
+}
+
 fn flow_error(err: FlowError) -> SolverError {
     match err {
         FlowError::NonFinite { time, step, what } => SolverError::NonFinite {
@@ -523,7 +601,42 @@ impl Solver for IbLbmSolver {
                 )));
             }
         }
+        let outline = swimmer.body.world_outline();
         flow.add(Body::Swimmer(swimmer));
+        for (i, o) in self.config.obstacles.iter().enumerate() {
+            let centre = [start.x + o.centre[0], start.y + o.centre[1]];
+            let radius = 0.5 * o.diameter;
+            let clearance = 2.0 * units.dx;
+            if inside_polygon(&outline, centre)
+                || outline
+                    .iter()
+                    .any(|p| (p.x - centre[0]).hypot(p.y - centre[1]) < radius + clearance)
+            {
+                return Err(SolverError::Invalid(format!(
+                    "solver/ib-lbm: obstacles[{i}] overlaps the swimmer (or comes within two lattice spacings of it)"
+                )));
+            }
+            let q = flow.to_lattice(&Vector2::new(centre[0], centre[1]));
+            let r = radius / units.dx + reach;
+            if q[0] < r || q[1] < r || q[0] > nx as f64 - 1.0 - r || q[1] > ny as f64 - 1.0 - r {
+                return Err(SolverError::Invalid(format!(
+                    "solver/ib-lbm: obstacles[{i}] lies outside the domain (grid.domain)"
+                )));
+            }
+            let motion = match o.motion {
+                ObstacleMotion::Fixed => Motion::Fixed,
+                ObstacleMotion::Towed { velocity } => Motion::Towed { velocity },
+                ObstacleMotion::Free { density } => Motion::Free { density },
+            };
+            flow.add(Body::Cylinder(cylinder(
+                centre,
+                radius,
+                motion,
+                units.dx,
+                self.config.fluid.density,
+                self.config.ib.retraction,
+            )));
+        }
         let cycle = derived.steps_per_cycle;
         self.record_every = (cycle / u64::from(self.config.record.frames_per_cycle)).max(1);
         self.vorticity_every = match self.config.record.vorticity_per_cycle {

@@ -175,3 +175,42 @@ fn a_diverging_rollout_stops_with_the_time_and_reason() {
     assert!(text.contains("t = "), "{text}");
     assert!(!frames.is_empty(), "the frames before the failure are kept");
 }
+
+#[test]
+fn obstacles_are_checked_and_feel_the_swimmer() {
+    use wriggler_solver_ib_lbm::solver::{ObstacleConfig, ObstacleMotion};
+    let gait = GaitParams::larva_default();
+    let mut config = coarse(Boundary::Outflow, [4.0, 3.0]);
+    config.grid.follow = false;
+    // On top of the swimmer: refused at reset, naming the obstacle.
+    config.obstacles = vec![ObstacleConfig {
+        centre: [0.0, 0.0],
+        diameter: 3e-3,
+        motion: ObstacleMotion::Fixed,
+    }];
+    let mut solver = IbLbmSolver::new(config.clone()).unwrap();
+    let err = solver.reset(&gait, &StartPose::default()).unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("obstacles[0] overlaps the swimmer"),
+        "{err}"
+    );
+    // Two overlapping obstacles: refused by the config check.
+    let mut twin = config.clone();
+    twin.obstacles.push(twin.obstacles[0].clone());
+    assert_eq!(
+        twin.check().unwrap_err().path.to_string(),
+        "obstacles[1].centre"
+    );
+    // A free neutrally buoyant cylinder beside the swimmer is pushed by its flow.
+    config.obstacles = vec![ObstacleConfig {
+        centre: [0.0, 7e-3],
+        diameter: 2e-3,
+        motion: ObstacleMotion::Free { density: 1000.0 },
+    }];
+    let (_, solver) = swim(config, &gait, StartPose::default(), 0.3);
+    let flow = solver.flow().unwrap();
+    assert_eq!(flow.bodies.len(), 2);
+    let speed = flow.bodies[1].state().state.velocity.norm();
+    assert!(speed > 0.0 && speed.is_finite(), "{speed}");
+}
