@@ -65,7 +65,7 @@ pub const TABLES: &[(&str, &str)] = &[
     ),
     (
         "validation",
-        "one row per quantity of a CFD validation case (analysis/lbm-validation): case, quantity, resolution, value, reference, relative error, acceptance interval lower/upper, within (quote \"case\" in SQL)",
+        "one row per quantity of a CFD validation case (analysis/lbm-validation): step, case, quantity, resolution, value, reference, relative error, acceptance interval lower/upper, within (quote \"case\" in SQL)",
     ),
 ];
 

@@ -1416,7 +1416,7 @@ impl CaseReport {
     }
 
     /// The rows as a record batch of the `validation` table.
-    pub fn batch(&self) -> RecordBatch {
+    pub fn batch(&self, step_id: &str) -> RecordBatch {
         let rows = &self.rows;
         let strings = |f: &dyn Fn(&ValidationRow) -> String| {
             Arc::new(StringArray::from(rows.iter().map(f).collect::<Vec<_>>())) as ArrayRef
@@ -1425,6 +1425,7 @@ impl CaseReport {
             Arc::new(Float64Array::from(rows.iter().map(f).collect::<Vec<_>>())) as ArrayRef
         };
         let schema = Schema::new(vec![
+            Field::new("step", DataType::Utf8, false),
             Field::new("case", DataType::Utf8, false),
             Field::new("quantity", DataType::Utf8, false),
             Field::new("resolution", DataType::UInt64, false),
@@ -1436,6 +1437,7 @@ impl CaseReport {
             Field::new("within", DataType::Boolean, true),
         ]);
         let columns = vec![
+            strings(&|_| step_id.to_string()),
             strings(&|r| r.case.clone()),
             strings(&|r| r.quantity.clone()),
             Arc::new(UInt64Array::from(
@@ -1489,7 +1491,7 @@ impl CaseReport {
             run_id,
             shard,
             step_id,
-            &self.batch(),
+            &self.batch(step_id),
             &meta,
         ) {
             Ok(_) | Err(LakeError::AlreadyExists { .. }) => Ok(path),
