@@ -2,8 +2,7 @@
 # per body length (water, Re_f = L^2 f / nu = 245), one run per resolution, each summarised from the lake.
 #   cargo wriggler run pipelines/validation/swimmer-convergence.yaml --multirun
 #   cargo wriggler query "SELECT solver, cycles, displacement, displacement / cycles AS per_cycle, mean_speed FROM rollouts"
-# 32 cells per body length is under-resolved at this Re (the tail is under two cells wide) and diverges; it
-# stops with a recorded failure instead of a result. Add 128 with
+# Add 128 (about 5 minutes) with
 #   -s steps.sim.config.solver.grid.cells_per_length=48,64,96,128 --multirun
 name: swimmer-convergence
 description: larva swimming speed at 48, 64 and 96 cells per body length

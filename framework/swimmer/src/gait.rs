@@ -16,12 +16,12 @@ pub trait Gait: Send + Sync {
     fn period(&self) -> f64;
 }
 
-/// Amplitude scale c of the default larva gait (rad per joint): the largest multiple of 0.05 for which the
-/// default body never intersects itself over a period (see [`GaitParams::larva_default`]).
+/// Amplitude scale c of the default larva gait (rad per joint), below the largest one for which the default
+/// body never intersects itself over a period (see [`GaitParams::larva_default`]).
 pub const LARVA_AMPLITUDE: f64 = 0.85;
 
 /// Phase gradient k of the default larva gait (rad over the body length): phi(s) = k s.
-pub const LARVA_WAVENUMBER: f64 = 2.0;
+pub const LARVA_WAVENUMBER: f64 = -4.0;
 
 /// Angular frequency of the default larva gait (rad/s): a 5 Hz beat.
 pub const LARVA_OMEGA: f64 = 10.0 * PI;
@@ -137,20 +137,19 @@ impl GaitParams {
     /// - Amplitude: theta0(s) = c s^2 (3 - 2 s), i.e. `amplitude = [0, 0, 3c, -2c, 0, 0]`: the head and thorax
     ///   stay nearly stiff and the bending grows toward the tail, where the paddle sits; the cubic has zero
     ///   slope at the tail so the last joints bend about equally.
-    /// - Phase: phi(s) = k s with k = 2 rad. Lines of constant phase satisfy omega t + k s = const, so the
-    ///   bending wave travels from the tail toward the head; the body pushes water along the wave and is
-    ///   pushed the other way, tail first, as larvae swim. k = 2 rad puts about a third of a wavelength on the
-    ///   body: the side-to-side thrashing of a larva rather than an eel's undulation.
+    /// - Phase: phi(s) = k s with k = -4 rad. Lines of constant phase satisfy omega t + k s = const, so the
+    ///   bending wave travels from the head toward the tail, about two thirds of a wavelength on the body. In
+    ///   the IB-LBM (`solver/ib-lbm`, water, Re_f = L^2 f / nu = 245) this gait swims tail first, as larvae
+    ///   do: the large tail-heavy bending drives the paddle, and the body moves against the paddle's
+    ///   sweep. The first estimate, k = +2 (a wave from tail to head), swam head first there; see the CFD's
+    ///   resolution study in `pipelines/validation/swimmer-convergence.yaml` for the speeds.
     /// - c = 0.85 rad per joint. Scanning c in steps of 0.05, [`check_gait`](crate::check_gait) (64 samples
     ///   per period) finds no self-intersection of the default [`BodyConfig`](crate::BodyConfig) up to
-    ///   c = 0.95, and c = 1.0 makes the tail paddle cut through the abdomen. At c = 0.95 the paddle comes
-    ///   within about 0.007 L of the abdomen at each half-stroke, closer than one lattice cell of any
-    ///   practical CFD grid, so the immersed-boundary kernels of the two surfaces would overlap. c = 0.85
-    ///   keeps a gap of about 0.05 L (three cells at 64 cells per body length) while still curling the body
-    ///   strongly: the total curvature (the sum of the 11 joint angles, the angle between head and tail
-    ///   segment) peaks at 4.32 rad (248 degrees), the "nearly a circle" bend of swimming larvae.
+    ///   c = 1.0; c = 1.05 makes the body cut through itself. c = 0.85 keeps a margin below that while still
+    ///   curling the body strongly: the total curvature (the sum of the 11 joint angles, the angle between
+    ///   head and tail segment) peaks at 3.40 rad (195 degrees).
     ///
-    /// No swimming speed is claimed here: that needs a fluid solver.
+    /// The swimming speed is the CFD's to measure, not claimed here.
     pub fn larva_default() -> Self {
         let c = LARVA_AMPLITUDE;
         Self {
@@ -490,20 +489,20 @@ mod tests {
         let c = LARVA_AMPLITUDE;
         for &s in &[0.0, 0.3, 0.6, 1.0] {
             assert!((g.amplitude_at(s) - c * s * s * (3.0 - 2.0 * s)).abs() < 1e-15);
-            assert!((g.phase_at(s) - 2.0 * s).abs() < 1e-15);
+            assert!((g.phase_at(s) - LARVA_WAVENUMBER * s).abs() < 1e-15);
         }
-        // Constant phase moves toward the head (s decreases as t grows): the wave runs tail to head.
+        // Constant phase moves toward the tail (s grows with t): the bending wave runs head to tail.
         let ds_dt = -g.omega / g.phase[1];
-        assert!(ds_dt < 0.0);
+        assert!(ds_dt > 0.0);
         // Peak total curvature: sum_j theta0(s_j) sin(omega t + k s_j) peaks at the modulus of the phasor
-        // sum |sum_j theta0(s_j) e^{i k s_j}|; the documented value is 4.32 rad for the 11 default joints.
+        // sum |sum_j theta0(s_j) e^{i k s_j}|; the documented value is 3.40 rad for the 11 default joints.
         let joints: Vec<f64> = (1..12).map(|j| j as f64 / 12.0).collect();
         let (re, im) = joints.iter().fold((0.0, 0.0), |(re, im), &s| {
             let (sin, cos) = (LARVA_WAVENUMBER * s).sin_cos();
             (re + g.amplitude_at(s) * cos, im + g.amplitude_at(s) * sin)
         });
         let peak = f64::hypot(re, im);
-        assert!((peak - 4.32).abs() < 0.005, "peak total curvature {peak}");
+        assert!((peak - 3.40).abs() < 0.005, "peak total curvature {peak}");
         let sampled = (0..10_000)
             .map(|k| {
                 joints

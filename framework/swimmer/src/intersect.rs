@@ -178,13 +178,13 @@ mod tests {
         let gait = GaitParams::larva_default();
         assert_eq!(check_gait(&kin, &gait, 64), Ok(()));
         assert_eq!(kin.straight_shape().outline.len(), OUTLINE_POINTS);
-        // c = 0.95 still clears (barely); c = 1.0 makes the tail paddle cut through the abdomen.
+        // c = 1.0 still clears; c = 1.05 makes the body cut through itself.
         let clears = GaitParams {
-            amplitude: [0.0, 0.0, 3.0 * 0.95, -2.0 * 0.95, 0.0, 0.0],
+            amplitude: [0.0, 0.0, 3.0, -2.0, 0.0, 0.0],
             ..gait.clone()
         };
         assert_eq!(check_gait(&kin, &clears, 64), Ok(()));
-        let c = 1.0;
+        let c = 1.05;
         assert!(c > LARVA_AMPLITUDE);
         let bigger = GaitParams {
             amplitude: [0.0, 0.0, 3.0 * c, -2.0 * c, 0.0, 0.0],

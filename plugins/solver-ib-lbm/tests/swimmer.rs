@@ -155,12 +155,16 @@ fn unstable_set_ups_are_refused_before_a_step_runs() {
 
 #[test]
 fn a_diverging_rollout_stops_with_the_time_and_reason() {
-    // 32 cells per body length at the larva's Re (tau = 0.5034) passes the checks but is under-resolved:
-    // the tail is under two cells wide and the flow runs away within the first tenth of a cycle.
+    // 32 cells per body length at the larva's Re (tau = 0.5034) passes the checks but is under-resolved
+    // (the tail is under two cells wide); with the tail-to-head wave of the first default estimate (k = +2)
+    // the flow runs away within the first tenth of a cycle.
     let mut config = IbLbmConfig::default();
     config.grid.cells_per_length = 32;
     config.record.vorticity_per_cycle = 0;
-    let gait = GaitParams::larva_default();
+    let gait = GaitParams {
+        phase: [0.0, 2.0, 0.0, 0.0, 0.0],
+        ..GaitParams::larva_default()
+    };
     let mut solver = IbLbmSolver::new(config).unwrap();
     solver.reset(&gait, &StartPose::default()).unwrap();
     let mut frames = Vec::new();
