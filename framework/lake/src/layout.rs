@@ -148,12 +148,18 @@ impl Lake {
                 source,
             })?;
         bytes.push(b'\n');
+        Self::write_bytes_atomic(path, &bytes)
+    }
+
+    /// Writes `bytes` to `path` through a temporary file and a rename, so that readers see the old
+    /// file or the new one, never a torn one.
+    pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         let dir = parent_of(path);
         create_dir(&dir)?;
         let tmp = dir.join(temp_name(&file_name_of(path)));
         let written = (|| {
             let mut f = File::create(&tmp)?;
-            f.write_all(&bytes)?;
+            f.write_all(bytes)?;
             f.sync_all()?;
             fs::rename(&tmp, path)
         })();
@@ -166,6 +172,18 @@ impl Lake {
         }
         sync_dir(&dir);
         Ok(())
+    }
+
+    /// Writes an analysis step's Markdown report to `runs/<run>/reports/<step>.md` (atomically) and returns
+    /// its path.
+    pub fn write_report(&self, run_id: &str, step_id: &str, markdown: &str) -> Result<PathBuf> {
+        let path = self
+            .run_dir(run_id)
+            .join("reports")
+            .join(format!("{step_id}.md"));
+        self.ensure_writable(&path)?;
+        Self::write_bytes_atomic(&path, markdown.as_bytes())?;
+        Ok(path)
     }
 
     /// Reads a JSON file: `None` if it does not exist, an error naming it if it is corrupt.

@@ -84,6 +84,18 @@ pub enum Artifact {
 }
 
 impl Artifact {
+    /// The outputs of a step whose one output `report` is the Markdown file at `path`.
+    pub fn report_outputs(path: &std::path::Path) -> Outputs {
+        let mut out = Outputs::new();
+        out.insert(
+            "report".into(),
+            Artifact::Report {
+                path: path.display().to_string(),
+            },
+        );
+        out
+    }
+
     /// The artifact's type.
     pub fn ty(&self) -> ArtifactType {
         match self {

@@ -90,25 +90,11 @@ impl Plugin for Summary {
                 line.split(',').collect::<Vec<_>>().join(" | ")
             );
         }
-        let dir = ctx.lake.run_dir(ctx.run_id).join("reports");
-        std::fs::create_dir_all(&dir)
-            .map_err(|e| StepError::Other(format!("cannot create {}: {e}", dir.display())))?;
-        let path = dir.join(format!("{}.md", ctx.step_id));
-        let tmp = path.with_extension("md.partial");
-        std::fs::write(&tmp, &md)
-            .and_then(|_| std::fs::rename(&tmp, &path))
-            .map_err(|e| StepError::Other(format!("cannot write {}: {e}", path.display())))?;
+        let path = ctx.lake.write_report(ctx.run_id, ctx.step_id, &md)?;
         if config.print {
             ctx.progress.suspend(|| eprintln!("{md}"));
         }
-        let mut out = Outputs::new();
-        out.insert(
-            "report".into(),
-            Artifact::Report {
-                path: path.display().to_string(),
-            },
-        );
-        Ok(out)
+        Ok(Artifact::report_outputs(&path))
     }
 }
 

@@ -1474,14 +1474,7 @@ impl CaseReport {
         step_id: &str,
         config_hash: &str,
     ) -> Result<PathBuf, StepError> {
-        let dir = lake.run_dir(run_id).join("reports");
-        std::fs::create_dir_all(&dir)
-            .map_err(|e| StepError::Other(format!("cannot create {}: {e}", dir.display())))?;
-        let path = dir.join(format!("{step_id}.md"));
-        let tmp = path.with_extension("md.partial");
-        std::fs::write(&tmp, self.markdown(run_id))
-            .and_then(|_| std::fs::rename(&tmp, &path))
-            .map_err(|e| StepError::Other(format!("cannot write {}: {e}", path.display())))?;
+        let path = lake.write_report(run_id, step_id, &self.markdown(run_id))?;
         let meta = vec![
             (META_CONFIG_HASH.to_string(), config_hash.to_string()),
             ("wriggler.step".to_string(), step_id.to_string()),
@@ -1536,14 +1529,7 @@ impl Plugin for LbmValidation {
             ctx.step_id,
             &wriggler_plugin::hash::content_hash(config),
         )?;
-        let mut out = Outputs::new();
-        out.insert(
-            "report".into(),
-            Artifact::Report {
-                path: path.display().to_string(),
-            },
-        );
-        Ok(out)
+        Ok(Artifact::report_outputs(&path))
     }
 }
 
