@@ -26,7 +26,7 @@ pub use registry::{
     DynPlugin, Plugin, PluginAdapter, Registration, Registry, RegistryError, SolverAdapter,
     SolverFactory, SolverPlugin,
 };
-pub use solver::{RolloutPlan, Solver, SolverStepConfig, StartPose, run_rollout};
+pub use solver::{RolloutPlan, Solver, SolverStepConfig, StartPose, body_frame, run_rollout};
 
 #[doc(hidden)]
 pub use inventory;

@@ -136,6 +136,35 @@ pub trait Solver: Send {
     }
 }
 
+/// The lake frame of a swimmer at `time`: its rigid state, joint angles and world outline (from `shape`),
+/// with the hydrodynamic loads a solver computed (`forces` per outline point, or empty).
+pub fn body_frame(
+    time: f64,
+    state: &RigidState,
+    shape: &wriggler_swimmer::Shape,
+    joint_angles: &[f64],
+    forces: Vec<[f64; 2]>,
+    net_force: [f64; 2],
+    torque: f64,
+) -> Frame {
+    let mut outline = Vec::new();
+    state.world_outline(shape, &mut outline);
+    Frame {
+        time,
+        x: state.position.x,
+        y: state.position.y,
+        vx: state.velocity.x,
+        vy: state.velocity.y,
+        heading: state.heading,
+        heading_rate: state.heading_rate,
+        joint_angles: joint_angles.to_vec(),
+        outline: outline.iter().map(|p| [p.x, p.y]).collect(),
+        forces,
+        net_force,
+        torque,
+    }
+}
+
 /// How a rollout ended.
 #[derive(Debug)]
 pub enum RolloutEnd {

@@ -12,7 +12,9 @@ use crate::units::{LatticeReport, SOUND_SPEED, Units};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use wriggler_lake::{FieldSnapshot, Frame, FrameSink};
-use wriggler_plugin::{ConfigIssue, Solver, SolverError, SolverPlugin, StartPose, register_solver};
+use wriggler_plugin::{
+    ConfigIssue, Solver, SolverError, SolverPlugin, StartPose, body_frame, register_solver,
+};
 use wriggler_swimmer::{BodyConfig, Gait, Kinematics, RigidState, Vector2};
 
 /// `solver/ib-lbm`.
@@ -718,19 +720,14 @@ impl Solver for IbLbmSolver {
             return Frame::default();
         };
         let b = &s.body;
-        Frame {
-            time: self.time(),
-            x: b.state.position.x,
-            y: b.state.position.y,
-            vx: b.state.velocity.x,
-            vy: b.state.velocity.y,
-            heading: b.state.heading,
-            heading_rate: b.state.heading_rate,
-            joint_angles: s.angles.clone(),
-            outline: b.world_outline().iter().map(|p| [p.x, p.y]).collect(),
-            forces: b.surface_force.clone(),
-            net_force: b.force,
-            torque: b.torque,
-        }
+        body_frame(
+            self.time(),
+            &b.state,
+            &b.shape,
+            &s.angles,
+            b.surface_force.clone(),
+            b.force,
+            b.torque,
+        )
     }
 }

@@ -8,7 +8,9 @@
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use wriggler_lake::{Frame, FrameSink};
-use wriggler_plugin::{ConfigIssue, Solver, SolverError, SolverPlugin, StartPose, register_solver};
+use wriggler_plugin::{
+    ConfigIssue, Solver, SolverError, SolverPlugin, StartPose, body_frame, register_solver,
+};
 use wriggler_swimmer::{BodyConfig, Gait, Kinematics, RigidState, Shape, Vector2};
 
 /// `solver/kinematic`.
@@ -83,7 +85,6 @@ pub struct KinematicSolver {
     shape: Shape,
     angles: Vec<f64>,
     rates: Vec<f64>,
-    outline: Vec<Vector2<f64>>,
 }
 
 impl KinematicSolver {
@@ -102,7 +103,6 @@ impl KinematicSolver {
             shape,
             angles: vec![0.0; joints],
             rates: vec![0.0; joints],
-            outline: Vec::new(),
         }
     }
 
@@ -189,22 +189,15 @@ impl Solver for KinematicSolver {
     }
 
     fn frame(&self) -> Frame {
-        let mut outline = self.outline.clone();
-        self.state.world_outline(&self.shape, &mut outline);
-        Frame {
-            time: self.time,
-            x: self.state.position.x,
-            y: self.state.position.y,
-            vx: self.state.velocity.x,
-            vy: self.state.velocity.y,
-            heading: self.state.heading,
-            heading_rate: self.state.heading_rate,
-            joint_angles: self.angles.clone(),
-            outline: outline.iter().map(|p| [p.x, p.y]).collect(),
-            forces: vec![[0.0, 0.0]; outline.len()],
-            net_force: [0.0, 0.0],
-            torque: 0.0,
-        }
+        body_frame(
+            self.time,
+            &self.state,
+            &self.shape,
+            &self.angles,
+            vec![[0.0, 0.0]; self.shape.outline.len()],
+            [0.0, 0.0],
+            0.0,
+        )
     }
 }
 
