@@ -956,6 +956,65 @@ pub fn read_recording(
     }
 }
 
+/// Reads the frames of a lake recording back: state, joint angles, outline and surface forces, joined by
+/// frame index (the message sequence), in time order. A recording cut short gives the frames up to the cut
+/// (see [`RecordingEnd`]); a frame whose channels are incomplete at the cut is left out.
+pub fn read_frames(path: &Path) -> Result<(Vec<Frame>, RecordingEnd)> {
+    let mut state: BTreeMap<u32, StateMessage> = BTreeMap::new();
+    let mut joints: HashMap<u32, JointsMessage> = HashMap::new();
+    let mut surface: HashMap<u32, SurfaceMessage> = HashMap::new();
+    let bad = |topic: &str, sequence: u32, e: serde_json::Error| LakeError::CorruptMcap {
+        path: path.to_path_buf(),
+        message: format!("message {sequence} on {topic}: {e}"),
+    };
+    let end = read_recording(path, |item| {
+        let RecordingItem::Message(m) = item else {
+            return Ok(());
+        };
+        match m.channel.topic.as_str() {
+            TOPIC_STATE => {
+                let v =
+                    serde_json::from_slice(&m.data).map_err(|e| bad(TOPIC_STATE, m.sequence, e))?;
+                state.insert(m.sequence, v);
+            }
+            TOPIC_JOINTS => {
+                let v = serde_json::from_slice(&m.data)
+                    .map_err(|e| bad(TOPIC_JOINTS, m.sequence, e))?;
+                joints.insert(m.sequence, v);
+            }
+            TOPIC_SURFACE => {
+                let v = serde_json::from_slice(&m.data)
+                    .map_err(|e| bad(TOPIC_SURFACE, m.sequence, e))?;
+                surface.insert(m.sequence, v);
+            }
+            _ => {}
+        }
+        Ok(())
+    })?;
+    let frames = state
+        .into_iter()
+        .filter_map(|(sequence, s)| {
+            let j = joints.remove(&sequence)?;
+            let f = surface.remove(&sequence)?;
+            Some(Frame {
+                time: s.time,
+                x: s.x,
+                y: s.y,
+                vx: s.vx,
+                vy: s.vy,
+                heading: s.heading,
+                heading_rate: s.heading_rate,
+                joint_angles: j.angles,
+                outline: f.points,
+                forces: f.forces,
+                net_force: s.net_force,
+                torque: s.torque,
+            })
+        })
+        .collect();
+    Ok((frames, end))
+}
+
 /// Copies everything [`read_recording`] delivers from `src` into a new, finished MCAP at
 /// `dst` (which is overwritten), showing each item to `observe` on the way and appending
 /// metadata record `extra` if given. Returns how the source ended.

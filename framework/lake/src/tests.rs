@@ -254,6 +254,32 @@ fn mcap_round_trip_every_channel_decodes_to_what_was_written() {
 }
 
 #[test]
+fn read_frames_returns_every_frame_as_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let lake = Lake::open(dir.path().join("lake")).unwrap();
+    let (frames, _) = write_rollout(
+        &lake,
+        meta("run-a", 0, "r0"),
+        12,
+        400,
+        RolloutStatus::Complete,
+    );
+    let (back, end) = crate::mcap_rec::read_frames(&lake.mcap_path("run-a", "r0")).unwrap();
+    assert_eq!(end, RecordingEnd::Complete);
+    assert_eq!(back.len(), frames.len());
+    for (a, b) in back.iter().zip(&frames) {
+        assert_eq!(
+            (a.time, a.x, a.vy, a.heading, a.torque),
+            (b.time, b.x, b.vy, b.heading, b.torque)
+        );
+        assert_eq!(a.net_force, b.net_force);
+        assert_eq!(a.joint_angles, b.joint_angles);
+        assert_eq!(a.outline, b.outline);
+        assert_eq!(a.forces, b.forces);
+    }
+}
+
+#[test]
 fn parquet_round_trip_via_polars_and_parquet_metadata() {
     let dir = tempfile::tempdir().unwrap();
     let lake = Lake::open(dir.path()).unwrap();

@@ -4,14 +4,14 @@
 
 use crate::overrides::{Override, parse_override, set_path, sweep_values};
 use crate::source::Source;
-use crate::spec::PipelineSpec;
+use crate::spec::{InputRefs, PipelineSpec};
 use crate::{Diagnostic, Origin, PipelineError, Result};
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use wriggler_plugin::hash::content_hash;
-use wriggler_plugin::{ConfigPath, DynPlugin, PluginKind, Registry};
+use wriggler_plugin::{ConfigPath, DynPlugin, PluginKind, Registry, many_key};
 
 /// How to load a pipeline.
 #[derive(Clone, Debug, Default)]
@@ -315,12 +315,12 @@ impl Context<'_> {
             let inputs_path = steps_path.key(id.clone()).key("inputs");
             let declared = plugin.inputs();
             let mut wired = BTreeMap::new();
-            for (slot, reference) in &step.inputs {
-                let here = inputs_path.key(slot.clone());
+            for (slot, refs) in &step.inputs {
+                let slot_path = inputs_path.key(slot.clone());
                 let Some(slot_spec) = declared.iter().find(|s| s.name == slot) else {
                     let names: Vec<&str> = declared.iter().map(|s| s.name).collect();
                     diagnostics.push(self.diag(
-                        &here,
+                        &slot_path,
                         format!(
                             "{} has no input `{slot}` (inputs: {})",
                             plugin.id(),
@@ -330,77 +330,110 @@ impl Context<'_> {
                     ));
                     continue;
                 };
-                let (target, output) = match reference.split_once('.') {
-                    Some((t, o)) => (t.to_string(), Some(o.to_string())),
-                    None => (reference.clone(), None),
-                };
-                if target == *id {
-                    diagnostics.push(self.diag(
-                        &here,
-                        format!("step `{id}` cannot consume its own output"),
-                        false,
-                    ));
-                    continue;
-                }
-                let Some(producer) = plugins.get(target.as_str()) else {
-                    if !spec.steps.contains_key(&target) {
-                        let ids: Vec<&str> = spec.steps.keys().map(String::as_str).collect();
+                let references: Vec<(String, ConfigPath, &String)> = match refs {
+                    InputRefs::One(r) => vec![(slot.clone(), slot_path.clone(), r)],
+                    InputRefs::Many(_) if !slot_spec.many => {
                         diagnostics.push(self.diag(
-                            &here,
+                            &slot_path,
                             format!(
-                                "reference `{reference}`: no step `{target}`{}",
-                                suggest(&target, &ids)
+                                "input `{slot}` takes one reference, `{slot}: <step>.<output>`"
                             ),
                             false,
                         ));
+                        continue;
                     }
-                    continue;
+                    InputRefs::Many(list) if list.is_empty() => {
+                        diagnostics.push(self.diag(
+                            &slot_path,
+                            format!("input `{slot}`: the list is empty"),
+                            false,
+                        ));
+                        continue;
+                    }
+                    InputRefs::Many(list) => list
+                        .iter()
+                        .enumerate()
+                        .map(|(i, r)| (many_key(slot, i), slot_path.index(i), r))
+                        .collect(),
                 };
-                let outputs = producer.outputs();
-                let output = match output {
-                    Some(o) => o,
-                    None => {
-                        let matching: Vec<_> =
-                            outputs.iter().filter(|s| s.ty == slot_spec.ty).collect();
-                        if matching.len() == 1 {
-                            matching[0].name.to_string()
-                        } else {
+                for (key, here, reference) in references {
+                    let key = if slot_spec.many && matches!(refs, InputRefs::One(_)) {
+                        many_key(slot, 0)
+                    } else {
+                        key
+                    };
+                    let (target, output) = match reference.split_once('.') {
+                        Some((t, o)) => (t.to_string(), Some(o.to_string())),
+                        None => (reference.clone(), None),
+                    };
+                    if target == *id {
+                        diagnostics.push(self.diag(
+                            &here,
+                            format!("step `{id}` cannot consume its own output"),
+                            false,
+                        ));
+                        continue;
+                    }
+                    let Some(producer) = plugins.get(target.as_str()) else {
+                        if !spec.steps.contains_key(&target) {
+                            let ids: Vec<&str> = spec.steps.keys().map(String::as_str).collect();
                             diagnostics.push(self.diag(
+                                &here,
+                                format!(
+                                    "reference `{reference}`: no step `{target}`{}",
+                                    suggest(&target, &ids)
+                                ),
+                                false,
+                            ));
+                        }
+                        continue;
+                    };
+                    let outputs = producer.outputs();
+                    let output = match output {
+                        Some(o) => o,
+                        None => {
+                            let matching: Vec<_> =
+                                outputs.iter().filter(|s| s.ty == slot_spec.ty).collect();
+                            if matching.len() == 1 {
+                                matching[0].name.to_string()
+                            } else {
+                                diagnostics.push(self.diag(
                                 &here,
                                 format!(
                                     "reference `{reference}`: say which output, `{target}.<output>`"
                                 ),
                                 false,
                             ));
-                            continue;
+                                continue;
+                            }
                         }
+                    };
+                    let Some(out_spec) = outputs.iter().find(|s| s.name == output) else {
+                        let names: Vec<&str> = outputs.iter().map(|s| s.name).collect();
+                        diagnostics.push(self.diag(
+                            &here,
+                            format!(
+                                "step `{target}` ({}) has no output `{output}` (outputs: {})",
+                                producer.id(),
+                                list_or_none(&names)
+                            ),
+                            false,
+                        ));
+                        continue;
+                    };
+                    if out_spec.ty != slot_spec.ty {
+                        diagnostics.push(self.diag(
+                            &here,
+                            format!(
+                                "input `{slot}` takes a {}, but `{target}.{output}` is a {}",
+                                slot_spec.ty, out_spec.ty
+                            ),
+                            false,
+                        ));
+                        continue;
                     }
-                };
-                let Some(out_spec) = outputs.iter().find(|s| s.name == output) else {
-                    let names: Vec<&str> = outputs.iter().map(|s| s.name).collect();
-                    diagnostics.push(self.diag(
-                        &here,
-                        format!(
-                            "step `{target}` ({}) has no output `{output}` (outputs: {})",
-                            producer.id(),
-                            list_or_none(&names)
-                        ),
-                        false,
-                    ));
-                    continue;
-                };
-                if out_spec.ty != slot_spec.ty {
-                    diagnostics.push(self.diag(
-                        &here,
-                        format!(
-                            "input `{slot}` takes a {}, but `{target}.{output}` is a {}",
-                            slot_spec.ty, out_spec.ty
-                        ),
-                        false,
-                    ));
-                    continue;
+                    wired.insert(key, (target, output));
                 }
-                wired.insert(slot.clone(), (target, output));
             }
             for slot in declared.iter().filter(|s| s.required) {
                 if !step.inputs.contains_key(slot.name) {

@@ -38,9 +38,10 @@ pub struct StepSpec {
     /// The plugin's configuration (checked against the plugin's typed config).
     #[serde(default = "empty_object")]
     pub config: Value,
-    /// Inputs by slot name: `slot: step.output` (or just `step` when that step has one output).
+    /// Inputs by slot name: `slot: step.output` (or just `step` when that step has one output); a slot that
+    /// takes several takes a list, `slot: [a.output, b.output]`.
     #[serde(default)]
-    pub inputs: BTreeMap<String, String>,
+    pub inputs: BTreeMap<String, InputRefs>,
     /// This step's seed, instead of the derived one.
     #[serde(default)]
     pub seed: Option<u64>,
@@ -48,4 +49,14 @@ pub struct StepSpec {
 
 fn empty_object() -> Value {
     Value::Object(serde_json::Map::new())
+}
+
+/// The value of one `inputs:` entry.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(untagged)]
+pub enum InputRefs {
+    /// `slot: step.output`.
+    One(String),
+    /// `slot: [a.output, b.output]`.
+    Many(Vec<String>),
 }

@@ -118,6 +118,9 @@ pub struct SlotSpec {
     pub ty: ArtifactType,
     /// Whether a step must connect this input (outputs are always produced).
     pub required: bool,
+    /// Whether the input takes a list of references (`slot: [a.out, b.out]`); the step then receives them
+    /// as `slot[0]`, `slot[1]`, ... (see [`many_inputs`]).
+    pub many: bool,
     /// What the slot is.
     pub description: &'static str,
 }
@@ -129,6 +132,7 @@ impl SlotSpec {
             name,
             ty,
             required: true,
+            many: false,
             description,
         }
     }
@@ -139,9 +143,42 @@ impl SlotSpec {
             name,
             ty,
             required: false,
+            many: false,
             description,
         }
     }
+
+    /// A required slot that takes one or more references.
+    pub const fn many(name: &'static str, ty: ArtifactType, description: &'static str) -> Self {
+        Self {
+            name,
+            ty,
+            required: true,
+            many: true,
+            description,
+        }
+    }
+}
+
+/// The input key of element `index` of a list-valued slot.
+pub fn many_key(slot: &str, index: usize) -> String {
+    format!("{slot}[{index}]")
+}
+
+/// The artifacts a list-valued slot received, in the order the pipeline listed them.
+pub fn many_inputs<'a>(inputs: &'a Inputs, slot: &str) -> Vec<&'a Artifact> {
+    let mut found: Vec<(usize, &Artifact)> = inputs
+        .iter()
+        .filter_map(|(key, artifact)| {
+            let index = key
+                .strip_prefix(slot)?
+                .strip_prefix('[')?
+                .strip_suffix(']')?;
+            Some((index.parse().ok()?, artifact))
+        })
+        .collect();
+    found.sort_by_key(|(i, _)| *i);
+    found.into_iter().map(|(_, a)| a).collect()
 }
 
 /// The artifacts a step receives, by input slot name.

@@ -16,8 +16,11 @@ mod kind;
 mod path;
 mod registry;
 pub mod solver;
+mod solver_spec;
 
-pub use artifact::{Artifact, ArtifactType, Inputs, Outputs, RolloutRef, SlotSpec};
+pub use artifact::{
+    Artifact, ArtifactType, Inputs, Outputs, RolloutRef, SlotSpec, many_inputs, many_key,
+};
 pub use context::{Interrupt, Shard, StepContext};
 pub use error::{ConfigIssue, SolverError, StepError};
 pub use kind::PluginKind;
@@ -26,7 +29,11 @@ pub use registry::{
     DynPlugin, Plugin, PluginAdapter, Registration, Registry, RegistryError, SolverAdapter,
     SolverFactory, SolverPlugin,
 };
-pub use solver::{RolloutPlan, Solver, SolverStepConfig, StartPose, body_frame, run_rollout};
+pub use solver::{
+    RecordTarget, RolloutPlan, Solver, SolverStepConfig, StartPose, body_frame, input_gait,
+    record_rollout, run_rollout,
+};
+pub use solver_spec::SolverSpec;
 
 #[doc(hidden)]
 pub use inventory;

@@ -69,6 +69,17 @@ pub trait SolverPlugin: Send + Sync + 'static {
 
     /// Builds a solver, ready for [`Solver::reset`].
     fn build(config: &Self::Config) -> Result<Box<dyn Solver>, SolverError>;
+
+    /// Inputs the solver's pipeline step takes besides `gait` (e.g. a trained model).
+    fn extra_inputs() -> Vec<SlotSpec> {
+        Vec::new()
+    }
+
+    /// Completes the settings from the step's inputs (e.g. the model path from a `model` input) before the
+    /// rollout; the completed settings are what the rollout's cache key and the lake record.
+    fn bind(_config: &mut Self::Config, _inputs: &Inputs) -> Result<(), StepError> {
+        Ok(())
+    }
 }
 
 /// Builds solvers from an untyped solver configuration (the `solver:` block).
@@ -198,11 +209,13 @@ impl<S: SolverPlugin> DynPlugin for SolverAdapter<S> {
         schema_of::<SolverStepConfig<S::Config>>()
     }
     fn inputs(&self) -> Vec<SlotSpec> {
-        vec![SlotSpec::optional(
+        let mut slots = vec![SlotSpec::optional(
             "gait",
             ArtifactType::Gait,
             "the gait to simulate (default: the larva gait)",
-        )]
+        )];
+        slots.extend(S::extra_inputs());
+        slots
     }
     fn outputs(&self) -> Vec<SlotSpec> {
         vec![SlotSpec::required(

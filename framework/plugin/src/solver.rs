@@ -221,58 +221,84 @@ struct CachedRollout {
     rollout: RolloutRef,
 }
 
-/// The pipeline step of a solver plugin: one rollout of the input gait (default: the larva gait) into the lake,
-/// reused from the lake when an identical complete rollout exists (unless `--force`).
-pub(crate) fn run_solver_step<S: SolverPlugin>(
-    config: &SolverStepConfig<S::Config>,
-    inputs: &Inputs,
-    ctx: &mut StepContext<'_>,
-) -> Result<Outputs, StepError> {
-    let gait = match inputs.get("gait") {
-        None => GaitParams::larva_default(),
-        Some(Artifact::Gait { params, .. }) => params.clone(),
-        Some(other) => {
-            return Err(StepError::Input {
-                slot: "gait".into(),
-                message: format!("expected a gait, got {}", other.ty()),
-            });
+/// Where a rollout is recorded and how the work around it behaves: the lake partition, the step that asks
+/// for it, whether to recompute a cached rollout, the interrupt flag and the progress bars. Shared by the
+/// solver step and by steps that run many rollouts (datasets, optimisers), from several threads at once.
+#[derive(Clone, Copy)]
+pub struct RecordTarget<'a> {
+    /// The lake.
+    pub lake: &'a wriggler_lake::Lake,
+    /// The run whose partition receives the rollout.
+    pub run_id: &'a str,
+    /// The step that runs it.
+    pub step_id: &'a str,
+    /// The shard index of the partition.
+    pub shard: u32,
+    /// Recompute instead of reusing an identical complete rollout.
+    pub force: bool,
+    /// Raised when the user interrupts.
+    pub interrupt: &'a crate::Interrupt,
+    /// Where the rollout's progress bar goes.
+    pub progress: &'a indicatif::MultiProgress,
+}
+
+impl<'a> RecordTarget<'a> {
+    /// The target of the running step `ctx`.
+    pub fn of(ctx: &'a StepContext<'_>) -> Self {
+        Self {
+            lake: ctx.lake,
+            run_id: ctx.run_id,
+            step_id: ctx.step_id,
+            shard: ctx.shard.index,
+            force: ctx.force,
+            interrupt: ctx.interrupt,
+            progress: ctx.progress,
         }
-    };
-    gait.validate().map_err(|e| StepError::Input {
-        slot: "gait".into(),
-        message: e.to_string(),
-    })?;
-    let solver_id = format!("solver/{}", S::NAME);
+    }
+}
+
+/// Runs one rollout of `gait` with the solver `solver_id` (settings `solver_config`, already checked and
+/// normalised) into the lake, or returns the identical complete rollout recorded before (unless
+/// `target.force`). The cache key is the solver, its settings, the gait and the plan. A failed or interrupted
+/// rollout is recorded with that status and returned as the error.
+pub fn record_rollout(
+    target: &RecordTarget<'_>,
+    solver_id: &str,
+    solver_config: &serde_json::Value,
+    build: impl FnOnce() -> Result<Box<dyn Solver>, StepError>,
+    gait: &GaitParams,
+    plan: &RolloutPlan,
+) -> Result<RolloutRef, StepError> {
     let identity = json!({
         "solver": solver_id,
-        "config": config.solver,
+        "config": solver_config,
         "gait": gait,
-        "cycles": config.cycles,
-        "start": config.start,
+        "cycles": plan.cycles,
+        "start": plan.start,
     });
     let hash = content_hash(&identity);
-    let cache_path = ctx.lake.cache_path("rollouts", &hash);
-    if !ctx.force
+    let cache_path = target.lake.cache_path("rollouts", &hash);
+    if !target.force
         && let Some(cached) = wriggler_lake::Lake::read_json::<CachedRollout>(&cache_path)?
     {
-        return Ok(rollouts_output(cached.rollout));
+        return Ok(cached.rollout);
     }
 
-    let rollout_id = unique_rollout_id(ctx.lake, &format!("r{}", &hash[..16]));
-    let mut solver = S::build(&config.solver)?;
+    let mut solver = build()?;
+    let rollout_id = unique_rollout_id(target.lake, &format!("r{}", &hash[..16]));
     let meta = RolloutMeta {
-        run_id: ctx.run_id.to_string(),
-        shard: ctx.shard.index,
+        run_id: target.run_id.to_string(),
+        shard: target.shard,
         rollout_id: rollout_id.clone(),
-        step_id: ctx.step_id.to_string(),
-        solver: solver_id,
+        step_id: target.step_id.to_string(),
+        solver: solver_id.to_string(),
         config_hash: hash.clone(),
         gait: gait.to_vector(),
-        cycles: config.cycles,
+        cycles: plan.cycles,
         started_at: chrono::Utc::now(),
     };
-    let mut writer = RolloutWriter::create(ctx.lake, meta)?;
-    let bar = ctx.progress.add(ProgressBar::new(1));
+    let mut writer = RolloutWriter::create(target.lake, meta)?;
+    let bar = target.progress.add(ProgressBar::new(1));
     bar.set_style(
         ProgressStyle::with_template(
             "{prefix:>12} [{bar:30}] {percent:>3}% {elapsed_precise} eta {eta}",
@@ -280,14 +306,15 @@ pub(crate) fn run_solver_step<S: SolverPlugin>(
         .expect("valid progress template")
         .progress_chars("=> "),
     );
-    bar.set_prefix(format!("{} {}", ctx.step_id, S::NAME));
+    let short_name = solver_id.strip_prefix("solver/").unwrap_or(solver_id);
+    bar.set_prefix(format!("{} {short_name}", target.step_id));
     let started = Instant::now();
     let end = run_rollout(
         solver.as_mut(),
-        &gait,
-        &config.plan(),
+        gait,
+        plan,
         &mut writer,
-        ctx.interrupt,
+        target.interrupt,
         &bar,
     );
     bar.finish_and_clear();
@@ -319,6 +346,51 @@ pub(crate) fn run_solver_step<S: SolverPlugin>(
         &CachedRollout {
             rollout: rollout.clone(),
         },
+    )?;
+    Ok(rollout)
+}
+
+/// The input gait of a solver-like step: the `gait` input, or the larva gait when none is connected; checked.
+pub fn input_gait(inputs: &Inputs) -> Result<GaitParams, StepError> {
+    let gait = match inputs.get("gait") {
+        None => GaitParams::larva_default(),
+        Some(Artifact::Gait { params, .. }) => params.clone(),
+        Some(other) => {
+            return Err(StepError::Input {
+                slot: "gait".into(),
+                message: format!("expected a gait, got {}", other.ty()),
+            });
+        }
+    };
+    gait.validate().map_err(|e| StepError::Input {
+        slot: "gait".into(),
+        message: e.to_string(),
+    })?;
+    Ok(gait)
+}
+
+/// The pipeline step of a solver plugin: one rollout of the input gait (default: the larva gait) into the lake,
+/// reused from the lake when an identical complete rollout exists (unless `--force`).
+pub(crate) fn run_solver_step<S: SolverPlugin>(
+    config: &SolverStepConfig<S::Config>,
+    inputs: &Inputs,
+    ctx: &mut StepContext<'_>,
+) -> Result<Outputs, StepError> {
+    let gait = input_gait(inputs)?;
+    let mut bound = config.solver.clone();
+    S::bind(&mut bound, inputs)?;
+    S::check(&bound).map_err(|issue| StepError::Config(ConfigIssue {
+        path: crate::ConfigPath::root().key("solver").join(&issue.path),
+        message: issue.message,
+    }))?;
+    let solver_config = serde_json::to_value(&bound).expect("solver configs serialise");
+    let rollout = record_rollout(
+        &RecordTarget::of(ctx),
+        &format!("solver/{}", S::NAME),
+        &solver_config,
+        || Ok(S::build(&bound)?),
+        &gait,
+        &config.plan(),
     )?;
     Ok(rollouts_output(rollout))
 }

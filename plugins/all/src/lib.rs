@@ -3,9 +3,12 @@
 //! [`PLUGIN_CRATES`] lets a test prove that each of them registered its plugins.
 
 pub use wriggler_analysis as analysis;
+pub use wriggler_clone as clone;
+pub use wriggler_dataset as dataset;
 pub use wriggler_gait as gait;
 pub use wriggler_solver_ib_lbm as ib_lbm;
 pub use wriggler_solver_kinematic as kinematic;
+pub use wriggler_solver_surrogate as surrogate;
 
 /// Every crate that registers plugins.
 pub const PLUGIN_CRATES: &[&str] = &[
@@ -13,6 +16,9 @@ pub const PLUGIN_CRATES: &[&str] = &[
     "wriggler-solver-kinematic",
     "wriggler-solver-ib-lbm",
     "wriggler-analysis",
+    "wriggler-dataset",
+    "wriggler-clone",
+    "wriggler-solver-surrogate",
 ];
 
 /// Forces the linker to keep every plugin crate: call it once before reading the registry.
@@ -22,5 +28,8 @@ pub fn link_all() {
         std::any::type_name::<kinematic::KinematicPlugin>(),
         std::any::type_name::<ib_lbm::IbLbmPlugin>(),
         std::any::type_name::<analysis::Summary>(),
+        std::any::type_name::<dataset::CfdSweep>(),
+        std::any::type_name::<clone::LstmPlugin>(),
+        std::any::type_name::<surrogate::SurrogatePlugin>(),
     ));
 }

@@ -169,6 +169,59 @@ pub struct RecordConfig {
     pub vorticity_per_cycle: u32,
     /// Keep every n-th lattice node of the vorticity field in x and y. Default 2.
     pub vorticity_stride: u32,
+    /// What a frame's forces are: `interval-mean` (default), the mean over the time steps since the previous
+    /// frame, so that the recorded loads integrate to the body's momentum at the frame rate (the force of
+    /// single steps fluctuates step to step as markers cross lattice cells, and sampling it every few hundred
+    /// steps aliases); or `instant`, the last step's.
+    pub forces: ForceRecording,
+}
+
+/// What a frame's forces are (see [`RecordConfig::forces`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum ForceRecording {
+    /// Mean over the steps since the previous frame.
+    IntervalMean,
+    /// The last step's.
+    Instant,
+}
+
+/// Sums of the swimmer's loads over the steps since the last recorded frame.
+#[derive(Clone, Debug, Default)]
+struct LoadSums {
+    steps: u64,
+    surface: Vec<[f64; 2]>,
+    force: [f64; 2],
+    torque: f64,
+}
+
+impl LoadSums {
+    fn add(&mut self, body: &crate::flow::BodyState) {
+        if self.surface.len() != body.surface_force.len() {
+            self.surface = vec![[0.0; 2]; body.surface_force.len()];
+        }
+        for (sum, f) in self.surface.iter_mut().zip(&body.surface_force) {
+            sum[0] += f[0];
+            sum[1] += f[1];
+        }
+        self.force[0] += body.force[0];
+        self.force[1] += body.force[1];
+        self.torque += body.torque;
+        self.steps += 1;
+    }
+
+    /// The means (surface forces, net force, torque), or None before the first step.
+    fn means(&self) -> Option<(Vec<[f64; 2]>, [f64; 2], f64)> {
+        if self.steps == 0 {
+            return None;
+        }
+        let n = self.steps as f64;
+        Some((
+            self.surface.iter().map(|f| [f[0] / n, f[1] / n]).collect(),
+            [self.force[0] / n, self.force[1] / n],
+            self.torque / n,
+        ))
+    }
 }
 
 impl Default for RecordConfig {
@@ -177,6 +230,7 @@ impl Default for RecordConfig {
             frames_per_cycle: 50,
             vorticity_per_cycle: 10,
             vorticity_stride: 2,
+            forces: ForceRecording::IntervalMean,
         }
     }
 }
@@ -479,6 +533,7 @@ pub struct IbLbmSolver {
     record_every: u64,
     vorticity_every: u64,
     fallback_state: RigidState,
+    loads: LoadSums,
 }
 
 impl IbLbmSolver {
@@ -496,6 +551,7 @@ impl IbLbmSolver {
             record_every: 1,
             vorticity_every: 0,
             fallback_state: RigidState::at_rest(Vector2::zeros(), 0.0),
+            loads: LoadSums::default(),
         })
     }
 
@@ -553,6 +609,7 @@ impl Solver for IbLbmSolver {
     }
 
     fn reset(&mut self, gait: &dyn Gait, start: &StartPose) -> Result<(), SolverError> {
+        self.loads = LoadSums::default();
         let derived = derive_lattice(&self.config, &self.kinematics, gait)?;
         let [nx, ny] = derived.report.nodes;
         let edge = match self.config.grid.boundary {
@@ -666,6 +723,9 @@ impl Solver for IbLbmSolver {
         for _ in 0..steps {
             let flow = self.flow.as_mut().expect("reset checked above");
             flow.step(Some(gait)).map_err(flow_error)?;
+            if let Some(Body::Swimmer(s)) = flow.bodies.first() {
+                self.loads.add(&s.body);
+            }
             let n = flow.steps;
             if self.vorticity_every > 0 && n.is_multiple_of(self.vorticity_every) {
                 let field = flow.vorticity(stride);
@@ -682,6 +742,7 @@ impl Solver for IbLbmSolver {
             }
             if n.is_multiple_of(self.record_every) {
                 sink.record(&self.frame())?;
+                self.loads = LoadSums::default();
             }
         }
         Ok(())
@@ -720,14 +781,18 @@ impl Solver for IbLbmSolver {
             return Frame::default();
         };
         let b = &s.body;
+        let (surface, force, torque) = match (self.config.record.forces, self.loads.means()) {
+            (ForceRecording::IntervalMean, Some(means)) => means,
+            _ => (b.surface_force.clone(), b.force, b.torque),
+        };
         body_frame(
             self.time(),
             &b.state,
             &b.shape,
             &s.angles,
-            b.surface_force.clone(),
-            b.force,
-            b.torque,
+            surface,
+            force,
+            torque,
         )
     }
 }

@@ -1,0 +1,74 @@
+//! A solver named inside another plugin's config (`solver: {uses: solver/ib-lbm, config: {...}}`), so that
+//! datasets, optimisers and comparisons run on any registered solver.
+
+use crate::{ConfigIssue, ConfigPath, Registry, Solver, SolverFactory, StepError};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// A registered solver and its settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SolverSpec {
+    /// The solver plugin, `solver/NAME` (see `wriggler plugins`).
+    pub uses: String,
+    /// The solver's own settings (what goes under `solver:` in its pipeline step); defaults where omitted.
+    #[serde(default = "empty_object")]
+    pub config: Value,
+}
+
+fn empty_object() -> Value {
+    Value::Object(serde_json::Map::new())
+}
+
+impl SolverSpec {
+    /// A spec for `uses` with the given settings.
+    pub fn new(uses: impl Into<String>, config: Value) -> Self {
+        Self {
+            uses: uses.into(),
+            config,
+        }
+    }
+
+    /// The solver's factory from the global registry; the issue is at `uses`.
+    pub fn factory(&self) -> Result<&'static dyn SolverFactory, ConfigIssue> {
+        let registry = Registry::global().map_err(|e| ConfigIssue::at("uses", e.to_string()))?;
+        let plugin = registry.get(&self.uses).ok_or_else(|| {
+            let solvers: Vec<String> = registry
+                .ids()
+                .into_iter()
+                .filter(|id| id.starts_with("solver/"))
+                .collect();
+            ConfigIssue::at(
+                "uses",
+                format!(
+                    "unknown solver `{}` (solvers: {})",
+                    self.uses,
+                    solvers.join(", ")
+                ),
+            )
+        })?;
+        plugin
+            .solver_factory()
+            .ok_or_else(|| ConfigIssue::at("uses", format!("`{}` is not a solver", self.uses)))
+    }
+
+    /// This spec with the settings checked and defaults filled in; issues are at `uses` or `config.<path>`.
+    pub fn checked(&self) -> Result<SolverSpec, ConfigIssue> {
+        let config = self
+            .factory()?
+            .check_solver_config(&self.config)
+            .map_err(|issue| ConfigIssue {
+                path: ConfigPath::root().key("config").join(&issue.path),
+                message: issue.message,
+            })?;
+        Ok(Self::new(self.uses.clone(), config))
+    }
+
+    /// A new solver instance.
+    pub fn build(&self) -> Result<Box<dyn Solver>, StepError> {
+        self.factory()
+            .map_err(StepError::Config)?
+            .build_solver(&self.config)
+    }
+}

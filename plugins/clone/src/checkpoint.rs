@@ -1,0 +1,233 @@
+//! Trained models on disk: a folder with `checkpoint.json` (format, version, architecture, normalisation,
+//! the dataset it was trained on, training settings, test metrics) and `weights.safetensors`; loading checks
+//! all of it against the architecture before a weight is used. [`Clone`] runs a loaded model frame by frame
+//! for the surrogate solver.
+
+use crate::model::{Architecture, ForceNet, State};
+use crate::norm::Normalisation;
+use crate::train::{Metrics, TrainConfig};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use tch::{Device, Kind, Tensor, nn};
+
+/// The format this code writes and reads.
+pub const FORMAT: &str = "wriggler-clone";
+/// The version of [`FORMAT`].
+pub const FORMAT_VERSION: u32 = 1;
+/// Checkpoint description file.
+pub const CHECKPOINT: &str = "checkpoint.json";
+/// Weights file.
+pub const WEIGHTS: &str = "weights.safetensors";
+
+/// Why a checkpoint cannot be used.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {message}")]
+pub struct CheckpointError {
+    /// The file.
+    pub path: PathBuf,
+    /// What is wrong.
+    pub message: String,
+}
+
+fn error(path: &Path, message: impl Into<String>) -> CheckpointError {
+    CheckpointError {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+/// The dataset a model was trained on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DatasetRef {
+    /// Its folder.
+    pub path: String,
+    /// Content hash of its manifest.
+    pub content_hash: String,
+    /// The solver that produced it.
+    pub solver: wriggler_plugin::SolverSpec,
+    /// Frames per gait cycle (the clone's time step).
+    pub frames_per_cycle: f64,
+    /// The gait it is centred on.
+    pub centre: wriggler_swimmer::GaitParams,
+}
+
+/// Everything about a trained model except its weights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// [`FORMAT_VERSION`] when written.
+    pub version: u32,
+    /// The network.
+    pub architecture: Architecture,
+    /// Input and output statistics of the training split.
+    pub normalisation: Normalisation,
+    /// The training data.
+    pub dataset: DatasetRef,
+    /// How it was trained.
+    pub training: TrainConfig,
+    /// The seed.
+    pub seed: u64,
+    /// Epochs run.
+    pub epochs: usize,
+    /// The epoch whose weights these are.
+    pub best_epoch: usize,
+    /// Trainable values.
+    pub parameters: i64,
+    /// Metrics on the held-out test gaits.
+    pub test: Metrics,
+    /// When it was written (RFC 3339).
+    pub created_at: String,
+}
+
+/// Writes `dir/weights.safetensors` and then `dir/checkpoint.json` (each atomically; the folder is created).
+pub fn save(dir: &Path, meta: &CheckpointMeta, vs: &nn::VarStore) -> Result<PathBuf, CheckpointError> {
+    std::fs::create_dir_all(dir).map_err(|e| error(dir, e.to_string()))?;
+    let weights = dir.join(WEIGHTS);
+    let tmp = dir.join(format!(".{WEIGHTS}.tmp.safetensors"));
+    // Copy to the CPU by name so the file does not depend on the training device.
+    let mut named: Vec<(String, Tensor)> =
+        vs.variables().into_iter().map(|(k, v)| (k, v.detach().to_device(Device::Cpu))).collect();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    Tensor::write_safetensors(&named, &tmp).map_err(|e| error(&tmp, e.to_string()))?;
+    std::fs::rename(&tmp, &weights).map_err(|e| error(&weights, e.to_string()))?;
+    let path = dir.join(CHECKPOINT);
+    wriggler_lake::Lake::write_json_atomic(&path, meta).map_err(|e| error(&path, e.to_string()))?;
+    Ok(path)
+}
+
+/// A loaded model.
+pub struct LoadedModel {
+    /// The checkpoint file.
+    pub path: PathBuf,
+    /// Its description.
+    pub meta: CheckpointMeta,
+    /// Its variables.
+    pub vs: nn::VarStore,
+    /// The network.
+    pub net: ForceNet,
+}
+
+/// `path` is a checkpoint folder or its `checkpoint.json`.
+fn checkpoint_file(path: &Path) -> PathBuf {
+    if path.is_dir() { path.join(CHECKPOINT) } else { path.to_path_buf() }
+}
+
+/// Loads a checkpoint onto `device`: checks the format and version, rebuilds the architecture, and checks
+/// that the weights file holds exactly its variables with their shapes before copying them in.
+pub fn load(path: &Path, device: Device) -> Result<LoadedModel, CheckpointError> {
+    let file = checkpoint_file(path);
+    let text = std::fs::read_to_string(&file).map_err(|e| error(&file, e.to_string()))?;
+    let raw: serde_json::Value = serde_json::from_str(&text).map_err(|e| error(&file, format!("not JSON: {e}")))?;
+    if raw.get("format").and_then(|v| v.as_str()) != Some(FORMAT) {
+        return Err(error(&file, format!("not a {FORMAT} checkpoint (field `format`)")));
+    }
+    let version = raw.get("version").and_then(|v| v.as_u64());
+    if version != Some(FORMAT_VERSION as u64) {
+        return Err(error(
+            &file,
+            format!("checkpoint format version {version:?}, this wriggler reads version {FORMAT_VERSION}: retrain the model"),
+        ));
+    }
+    let meta: CheckpointMeta = serde_json::from_value(raw).map_err(|e| error(&file, format!("{e}")))?;
+    if let Err((field, message)) = meta.architecture.check() {
+        return Err(error(&file, format!("architecture.{field}: {message}")));
+    }
+    let norm = &meta.normalisation;
+    if norm.outline_mean.len() != 2 * norm.points {
+        return Err(error(&file, "normalisation.outline_mean does not have 2 x points values"));
+    }
+    let vs_owned = nn::VarStore::new(device);
+    let net = ForceNet::new(&vs_owned.root(), &meta.architecture, norm.input_width() as i64, norm.network_outputs() as i64);
+    let weights = file.parent().unwrap_or(Path::new(".")).join(WEIGHTS);
+    let stored = Tensor::read_safetensors(&weights).map_err(|e| error(&weights, e.to_string()))?;
+    let vars = vs_owned.variables();
+    let mut seen = 0;
+    for (name, tensor) in &stored {
+        let Some(var) = vars.get(name) else {
+            return Err(error(
+                &weights,
+                format!("holds `{name}`, which a {} network does not have: the weights are of another architecture", meta.architecture),
+            ));
+        };
+        if var.size() != tensor.size() {
+            return Err(error(
+                &weights,
+                format!(
+                    "`{name}` has shape {:?}, a {} network on {} points needs {:?}",
+                    tensor.size(),
+                    meta.architecture,
+                    norm.points,
+                    var.size()
+                ),
+            ));
+        }
+        seen += 1;
+    }
+    if seen != vars.len() {
+        let missing: Vec<&String> = vars.keys().filter(|k| !stored.iter().any(|(n, _)| n == *k)).collect();
+        return Err(error(&weights, format!("misses {missing:?} of the {} network", meta.architecture)));
+    }
+    tch::no_grad(|| {
+        for (name, tensor) in &stored {
+            vars[name].shallow_clone().copy_(&tensor.to_device(device));
+        }
+    });
+    Ok(LoadedModel {
+        path: file,
+        meta,
+        vs: vs_owned,
+        net,
+    })
+}
+
+/// A loaded model run one frame at a time: outline in, per-point forces out, state carried.
+pub struct Clone {
+    model: LoadedModel,
+    state: State,
+    features: Vec<f32>,
+}
+
+impl Clone {
+    /// Wraps a loaded model, at the state before the first frame.
+    pub fn new(model: LoadedModel) -> Self {
+        let state = model.net.zero_state(1);
+        Self {
+            model,
+            state,
+            features: Vec::new(),
+        }
+    }
+
+    /// The model's description.
+    pub fn meta(&self) -> &CheckpointMeta {
+        &self.model.meta
+    }
+
+    /// Back to the state before the first frame.
+    pub fn reset(&mut self) {
+        self.state = self.model.net.zero_state(1);
+    }
+
+    /// Forces (N per unit depth, same frame as the outline) on each point of `outline` (m from the COM, in
+    /// the start frame), for a frame `interval` seconds after the previous one.
+    pub fn step(&mut self, outline: &[[f64; 2]], interval: f64) -> Vec<[f64; 2]> {
+        let norm = &self.model.meta.normalisation;
+        let flat: Vec<f32> = outline.iter().flat_map(|p| [p[0] as f32, p[1] as f32]).collect();
+        self.features.clear();
+        norm.push_features(&flat, interval, &mut self.features);
+        let device = self.model.vs.device();
+        let (pred, next) = tch::no_grad(|| {
+            let shape = |n: usize| [1, 1, n as i64];
+            let x = Tensor::from_slice(&self.features).view(shape(norm.input_width())).to_device(device);
+            let r = Tensor::from_slice(&flat).view(shape(norm.output_width())).to_device(device);
+            let (raw, next) = self.model.net.forward(&x, &self.state);
+            (crate::loss::assemble(&raw, &r, norm).0, next)
+        });
+        self.state = next;
+        let values: Vec<f32> = Vec::try_from(pred.to_kind(Kind::Float).to_device(Device::Cpu).flatten(0, -1))
+            .expect("a float tensor converts to Vec<f32>");
+        let scale = norm.force_scale as f64;
+        values.chunks(2).map(|c| [c[0] as f64 * scale, c[1] as f64 * scale]).collect()
+    }
+}

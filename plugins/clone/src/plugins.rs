@@ -1,0 +1,367 @@
+//! The `model/lstm`, `model/rnn` and `model/resnet` plugins: train a force network on a dataset, write the
+//! checkpoint under the lake's `models/` folder, one row per epoch to the `training` table (flushed at
+//! least every few seconds) and one row per model to the `models` table.
+
+use crate::checkpoint::{self, CheckpointMeta, DatasetRef};
+use crate::model::{Architecture, parameter_count};
+use crate::train::{EpochRow, TrainConfig, Trained, train};
+use arrow::array::{ArrayRef, Float64Array, Int64Array, RecordBatch, StringArray, UInt64Array};
+use arrow::datatypes::{DataType, Field, Schema};
+use indicatif::{ProgressBar, ProgressStyle};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use wriggler_dataset::Dataset;
+use wriggler_plugin::hash::content_hash;
+use wriggler_plugin::{
+    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, SlotSpec, StepContext, StepError,
+    register_plugin,
+};
+
+/// Rows of the `training` table are written at least this often while a model trains.
+const TRAINING_FLUSH: Duration = Duration::from_secs(5);
+
+/// `model/lstm`.
+pub struct LstmPlugin;
+/// `model/rnn`.
+pub struct RnnPlugin;
+/// `model/resnet`.
+pub struct ResnetPlugin;
+
+/// Settings of `model/lstm` and `model/rnn`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecurrentConfig {
+    /// A dataset folder, when the `dataset` input is not connected (e.g. `datasets/larva-small`).
+    pub dataset: Option<String>,
+    /// Layers (1-8). Default 3 (the paper's choice for the LSTM).
+    pub layers: i64,
+    /// Hidden units per layer. Default 128.
+    pub hidden: i64,
+    /// Training settings.
+    pub training: TrainConfig,
+}
+
+impl Default for RecurrentConfig {
+    fn default() -> Self {
+        Self {
+            dataset: None,
+            layers: 3,
+            hidden: 128,
+            training: TrainConfig::default(),
+        }
+    }
+}
+
+/// Settings of `model/resnet`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ResnetConfig {
+    /// A dataset folder, when the `dataset` input is not connected.
+    pub dataset: Option<String>,
+    /// Residual blocks (1-8). Default 3.
+    pub layers: i64,
+    /// Units per layer. Default 256.
+    pub width: i64,
+    /// Previous frames seen besides the current one. Default 3 (the paper's).
+    pub history: i64,
+    /// Training settings.
+    pub training: TrainConfig,
+}
+
+impl Default for ResnetConfig {
+    fn default() -> Self {
+        Self {
+            dataset: None,
+            layers: 3,
+            width: 256,
+            history: 3,
+            training: TrainConfig::default(),
+        }
+    }
+}
+
+fn slots_in() -> Vec<SlotSpec> {
+    vec![SlotSpec::optional(
+        "dataset",
+        ArtifactType::Dataset,
+        "the training data (or `dataset:` in the config)",
+    )]
+}
+
+fn slots_out() -> Vec<SlotSpec> {
+    vec![SlotSpec::required(
+        "model",
+        ArtifactType::Model,
+        "the checkpoint (checkpoint.json + weights.safetensors)",
+    )]
+}
+
+fn check_common(architecture: &Architecture, training: &TrainConfig) -> Result<(), ConfigIssue> {
+    architecture.check().map_err(|(field, message)| ConfigIssue::at(field, message))?;
+    training
+        .check()
+        .map_err(|(field, message)| ConfigIssue::at(&format!("training.{field}"), message))
+}
+
+macro_rules! model_plugin {
+    ($plugin:ty, $config:ty, $name:literal, $description:literal, $arch:expr) => {
+        impl Plugin for $plugin {
+            type Config = $config;
+            const KIND: PluginKind = PluginKind::Model;
+            const NAME: &'static str = $name;
+            const DESCRIPTION: &'static str = $description;
+
+            fn inputs() -> Vec<SlotSpec> {
+                slots_in()
+            }
+
+            fn outputs() -> Vec<SlotSpec> {
+                slots_out()
+            }
+
+            fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
+                let architecture: fn(&$config) -> Architecture = $arch;
+                check_common(&architecture(config), &config.training)
+            }
+
+            fn run(config: &Self::Config, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError> {
+                let architecture: fn(&$config) -> Architecture = $arch;
+                train_step(&architecture(config), config.dataset.as_deref(), &config.training, inputs, ctx)
+            }
+        }
+        register_plugin!($plugin);
+    };
+}
+
+model_plugin!(
+    LstmPlugin,
+    RecurrentConfig,
+    "lstm",
+    "LSTM sequence model of the surface forces from the outline sequence (the paper's best clone)",
+    |c| Architecture::Lstm { layers: c.layers, hidden: c.hidden }
+);
+model_plugin!(
+    RnnPlugin,
+    RecurrentConfig,
+    "rnn",
+    "Elman RNN sequence model of the surface forces from the outline sequence",
+    |c| Architecture::Rnn { layers: c.layers, hidden: c.hidden }
+);
+model_plugin!(
+    ResnetPlugin,
+    ResnetConfig,
+    "resnet",
+    "feed-forward residual network of the surface forces from the current and previous outlines",
+    |c| Architecture::Resnet { layers: c.layers, width: c.width, history: c.history }
+);
+
+/// The dataset folder from the input or the config.
+pub fn dataset_path(inputs: &Inputs, config: Option<&str>) -> Result<String, StepError> {
+    match (inputs.get("dataset"), config) {
+        (Some(Artifact::Dataset { path, .. }), None) => Ok(path.clone()),
+        (Some(Artifact::Dataset { .. }), Some(_)) => Err(StepError::Input {
+            slot: "dataset".into(),
+            message: "give the dataset as the `dataset` input or as `dataset:` in the config, not both".into(),
+        }),
+        (Some(other), _) => Err(StepError::Input {
+            slot: "dataset".into(),
+            message: format!("expected a dataset, got {}", other.ty()),
+        }),
+        (None, Some(path)) => Ok(path.to_string()),
+        (None, None) => Err(StepError::Input {
+            slot: "dataset".into(),
+            message: "no dataset: connect the `dataset` input or set `dataset:` in the config".into(),
+        }),
+    }
+}
+
+fn train_step(
+    architecture: &Architecture,
+    dataset: Option<&str>,
+    training: &TrainConfig,
+    inputs: &Inputs,
+    ctx: &mut StepContext<'_>,
+) -> Result<Outputs, StepError> {
+    let path = dataset_path(inputs, dataset)?;
+    let data = Dataset::open(std::path::Path::new(&path)).map_err(|e| StepError::Other(e.to_string()))?;
+    let bar = ctx.progress.add(ProgressBar::new(training.epochs as u64));
+    bar.set_style(
+        ProgressStyle::with_template("{prefix:>12} [{bar:30}] epoch {pos}/{len} {msg} {elapsed_precise}")
+            .expect("valid progress template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("{} {}", ctx.step_id, architecture.kind()));
+    let mut pending: Vec<EpochRow> = Vec::new();
+    let mut last_flush = Instant::now();
+    let mut flush_error = None;
+    let mut files = 0usize;
+    let lake = ctx.lake;
+    let (run_id, step_id, shard) = (ctx.run_id.to_string(), ctx.step_id.to_string(), ctx.shard.index);
+    let flush = |rows: &mut Vec<EpochRow>, files: &mut usize| -> Result<(), StepError> {
+        if rows.is_empty() {
+            return Ok(());
+        }
+        let batch = training_batch(&step_id, architecture, rows);
+        lake.write_table("training", &run_id, shard, &format!("{step_id}-{:05}", *files), &batch, &[])?;
+        *files += 1;
+        rows.clear();
+        Ok(())
+    };
+    let interrupt = ctx.interrupt;
+    let trained: Trained = train(
+        &data,
+        architecture,
+        training,
+        ctx.seed,
+        |row| {
+            bar.set_position(row.epoch as u64);
+            bar.set_message(format!("train {:.4} val {:.4}", row.train_loss, row.validation_loss));
+            pending.push(row.clone());
+            if last_flush.elapsed() >= TRAINING_FLUSH {
+                if let Err(e) = flush(&mut pending, &mut files) {
+                    flush_error.get_or_insert(e);
+                }
+                last_flush = Instant::now();
+            }
+        },
+        || interrupt.is_raised(),
+    )
+    .map_err(|e| StepError::Other(format!("{path}: {e}")))?;
+    bar.finish_and_clear();
+    flush(&mut pending, &mut files)?;
+    if let Some(e) = flush_error {
+        return Err(e);
+    }
+    if trained.interrupted {
+        return Err(StepError::Interrupted);
+    }
+    let seconds = trained.history.last().map_or(0.0, |r| r.seconds);
+    let meta = CheckpointMeta {
+        format: checkpoint::FORMAT.into(),
+        version: checkpoint::FORMAT_VERSION,
+        architecture: architecture.clone(),
+        normalisation: trained.norm.clone(),
+        dataset: DatasetRef {
+            path: path.clone(),
+            content_hash: data.content_hash.clone(),
+            solver: data.manifest.solver.clone(),
+            frames_per_cycle: data.manifest.frames_per_cycle,
+            centre: data.manifest.centre.clone(),
+        },
+        training: training.clone(),
+        seed: ctx.seed,
+        epochs: trained.history.len(),
+        best_epoch: trained.best_epoch,
+        parameters: parameter_count(&trained.vs),
+        test: trained.test.clone(),
+        created_at: chrono::Utc::now().to_rfc3339(),
+    };
+    let dir = ctx.lake.root().join("models").join(format!("run={}", ctx.run_id)).join(ctx.step_id);
+    let file = checkpoint::save(&dir, &meta, &trained.vs).map_err(|e| StepError::Other(e.to_string()))?;
+    let batch = models_batch(ctx.step_id, &meta, seconds, &trained.vs.device(), &file);
+    ctx.lake.write_table("models", ctx.run_id, ctx.shard.index, ctx.step_id, &batch, &[])?;
+    let mut out = Outputs::new();
+    out.insert(
+        "model".into(),
+        Artifact::Model {
+            path: file.display().to_string(),
+            content_hash: content_hash(&meta),
+        },
+    );
+    Ok(out)
+}
+
+fn text(name: &str) -> Field {
+    Field::new(name, DataType::Utf8, false)
+}
+
+fn float(name: &str) -> Field {
+    Field::new(name, DataType::Float64, false)
+}
+
+fn int(name: &str) -> Field {
+    Field::new(name, DataType::Int64, false)
+}
+
+fn training_batch(step: &str, architecture: &Architecture, rows: &[EpochRow]) -> RecordBatch {
+    let n = rows.len();
+    let schema = Schema::new(vec![
+        text("step"),
+        text("model"),
+        text("kind"),
+        int("layers"),
+        int("width"),
+        Field::new("epoch", DataType::UInt64, false),
+        float("train_loss"),
+        float("validation_loss"),
+        float("test_loss"),
+        float("seconds"),
+    ]);
+    let columns: Vec<ArrayRef> = vec![
+        Arc::new(StringArray::from(vec![step; n])),
+        Arc::new(StringArray::from(vec![architecture.to_string(); n])),
+        Arc::new(StringArray::from(vec![architecture.kind(); n])),
+        Arc::new(Int64Array::from(vec![architecture.layers(); n])),
+        Arc::new(Int64Array::from(vec![architecture.width(); n])),
+        Arc::new(UInt64Array::from(rows.iter().map(|r| r.epoch as u64).collect::<Vec<_>>())),
+        Arc::new(Float64Array::from(rows.iter().map(|r| r.train_loss).collect::<Vec<_>>())),
+        Arc::new(Float64Array::from(rows.iter().map(|r| r.validation_loss).collect::<Vec<_>>())),
+        Arc::new(Float64Array::from(rows.iter().map(|r| r.test_loss).collect::<Vec<_>>())),
+        Arc::new(Float64Array::from(rows.iter().map(|r| r.seconds).collect::<Vec<_>>())),
+    ];
+    RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
+}
+
+fn models_batch(step: &str, meta: &CheckpointMeta, seconds: f64, device: &tch::Device, file: &std::path::Path) -> RecordBatch {
+    let t = &meta.test;
+    let a = &meta.architecture;
+    let history = match a {
+        Architecture::Resnet { history, .. } => *history,
+        _ => 0,
+    };
+    let schema = Schema::new(vec![
+        text("step"),
+        text("model"),
+        text("kind"),
+        int("layers"),
+        int("width"),
+        int("history"),
+        int("parameters"),
+        Field::new("epochs", DataType::UInt64, false),
+        Field::new("best_epoch", DataType::UInt64, false),
+        float("test_loss"),
+        float("test_mse"),
+        float("test_mse_physical"),
+        float("cosine_similarity"),
+        float("net_force_relative_error"),
+        float("torque_relative_error"),
+        float("train_seconds"),
+        text("device"),
+        text("dataset_hash"),
+        text("checkpoint"),
+    ]);
+    let columns: Vec<ArrayRef> = vec![
+        Arc::new(StringArray::from(vec![step])),
+        Arc::new(StringArray::from(vec![a.to_string()])),
+        Arc::new(StringArray::from(vec![a.kind()])),
+        Arc::new(Int64Array::from(vec![a.layers()])),
+        Arc::new(Int64Array::from(vec![a.width()])),
+        Arc::new(Int64Array::from(vec![history])),
+        Arc::new(Int64Array::from(vec![meta.parameters])),
+        Arc::new(UInt64Array::from(vec![meta.epochs as u64])),
+        Arc::new(UInt64Array::from(vec![meta.best_epoch as u64])),
+        Arc::new(Float64Array::from(vec![t.loss])),
+        Arc::new(Float64Array::from(vec![t.mse])),
+        Arc::new(Float64Array::from(vec![t.mse_physical])),
+        Arc::new(Float64Array::from(vec![t.cosine_similarity])),
+        Arc::new(Float64Array::from(vec![t.net_force_relative_error])),
+        Arc::new(Float64Array::from(vec![t.torque_relative_error])),
+        Arc::new(Float64Array::from(vec![seconds])),
+        Arc::new(StringArray::from(vec![format!("{device:?}")])),
+        Arc::new(StringArray::from(vec![meta.dataset.content_hash.clone()])),
+        Arc::new(StringArray::from(vec![file.display().to_string()])),
+    ];
+    RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
+}

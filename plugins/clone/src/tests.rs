@@ -1,0 +1,208 @@
+//! Tests of the loss, training, and checkpoints on the committed dataset `datasets/larva-small`.
+
+use crate::checkpoint::{self, CheckpointMeta, DatasetRef};
+use crate::loss::{LossWeights, assemble, force_loss, net_load};
+use crate::model::{Architecture, parameter_count};
+use crate::norm::Normalisation;
+use crate::train::{Batch, DeviceChoice, TrainConfig, evaluate, train};
+use std::path::Path;
+use tch::{Device, Kind, Tensor};
+use wriggler_dataset::{Dataset, Split};
+
+fn committed() -> Dataset {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets/larva-small");
+    Dataset::open(&dir).expect("the committed dataset opens")
+}
+
+/// The first `gaits` training sequences cut to `frames` frames, the first `train` as training, the rest
+/// validation.
+fn tiny_split(gaits: usize, train: usize, frames: usize) -> Dataset {
+    let mut data = committed();
+    let width = 2 * data.manifest.points as usize;
+    let mut keep: Vec<_> = data.split(Split::Train).into_iter().take(gaits).cloned().collect();
+    for (i, s) in keep.iter_mut().enumerate() {
+        s.split = if i < train { Split::Train } else { Split::Validation };
+        s.time.truncate(frames);
+        s.state.truncate(frames);
+        s.load.truncate(frames);
+        s.outline.truncate(frames * width);
+        s.forces.truncate(frames * width);
+    }
+    data.sequences = keep;
+    data
+}
+
+fn tiny(gaits: usize, frames: usize) -> Dataset {
+    tiny_split(gaits, 1, frames)
+}
+
+fn quick(epochs: usize) -> TrainConfig {
+    TrainConfig {
+        epochs,
+        patience: epochs,
+        device: DeviceChoice::Cpu,
+        ..TrainConfig::default()
+    }
+}
+
+#[test]
+fn the_loss_is_zero_for_the_truth_and_its_net_load_is_the_sum_over_points() {
+    let data = tiny(2, 6);
+    let seqs = data.split(Split::Train);
+    let norm = Normalisation::fit(&seqs);
+    let batch = Batch::new(&seqs, &norm, Device::Cpu);
+    let weights = LossWeights::default();
+    let exact = force_loss(&batch.y, &batch.load, &batch.y, &batch.load, &batch.mask, &weights);
+    assert!(exact.mse.double_value(&[]) == 0.0);
+    assert!(exact.cosine.double_value(&[]).abs() < 1e-6);
+    assert!(exact.net_load.double_value(&[]) == 0.0);
+    // The targets add up to the recorded load (the dataset's rigid-mode completion).
+    let sums = net_load(&batch.y, &batch.outline, &norm);
+    let off = (&sums - &batch.load).abs().max().double_value(&[]);
+    assert!(off < 1e-3, "targets miss the load by {off} RMS");
+    // Assembled forces add up to the net-load head, whatever the per-point part.
+    tch::manual_seed(0);
+    let raw = Tensor::randn([1, 6, norm.network_outputs() as i64], (Kind::Float, Device::Cpu));
+    let (forces, head) = assemble(&raw, &batch.outline.narrow(0, 0, 1), &norm);
+    let off = (net_load(&forces, &batch.outline.narrow(0, 0, 1), &norm) - &head).abs().max().double_value(&[]);
+    assert!(off < 1e-3, "assembled forces miss the head by {off} RMS");
+    // Reversed forces: cosine 1 - (-1) = 2 everywhere, MSE = 4 x mean square.
+    let reversed = batch.y.neg();
+    let parts = force_loss(&reversed, &batch.load.neg(), &batch.y, &batch.load, &batch.mask, &weights);
+    assert!((parts.cosine.double_value(&[]) - 2.0).abs() < 1e-5);
+    let mean_square = batch.y.square().mean(Kind::Float).double_value(&[]);
+    assert!((parts.mse.double_value(&[]) - 4.0 * mean_square).abs() < 1e-5 * mean_square);
+    // The net load by hand for frame 3.
+    let s = seqs[0];
+    let w = 2 * norm.points;
+    let (mut fx, mut tz) = (0.0f64, 0.0f64);
+    for p in 0..norm.points {
+        let (rx, ry) = (s.outline[3 * w + 2 * p] as f64, s.outline[3 * w + 2 * p + 1] as f64);
+        let (gx, gy) = (s.forces[3 * w + 2 * p] as f64, s.forces[3 * w + 2 * p + 1] as f64);
+        fx += gx;
+        tz += rx * gy - ry * gx;
+    }
+    let net = net_load(&batch.y, &batch.outline, &norm);
+    let got_fx = net.double_value(&[0, 3, 0]) * norm.net_force_scale as f64;
+    let got_tz = net.double_value(&[0, 3, 2]) * norm.torque_scale as f64;
+    assert!((got_fx - fx).abs() < 1e-4 * norm.net_force_scale as f64, "{got_fx} vs {fx}");
+    assert!((got_tz - tz).abs() < 1e-4 * norm.torque_scale as f64, "{got_tz} vs {tz}");
+    // Padded frames do not count.
+    let short = tiny(2, 4);
+    let mut both = short.sequences.clone();
+    both[1].time.truncate(2);
+    let refs: Vec<_> = both.iter().collect();
+    let padded = Batch::new(&refs, &norm, Device::Cpu);
+    assert_eq!(padded.mask.sum(Kind::Float).double_value(&[]), 6.0);
+}
+
+#[test]
+fn every_architecture_overfits_a_tiny_dataset() {
+    // Two gaits, both for training: early stopping watches the training loss.
+    let data = tiny_split(2, 2, 12);
+    for (architecture, epochs, learning_rate) in [
+        (Architecture::Lstm { layers: 1, hidden: 64 }, 800, 3e-3),
+        (Architecture::Rnn { layers: 1, hidden: 64 }, 1500, 3e-3),
+        (Architecture::Resnet { layers: 1, width: 64, history: 3 }, 1500, 1e-3),
+    ] {
+        let config = TrainConfig {
+            learning_rate,
+            tbptt: 0,
+            batch_size: 1,
+            ..quick(epochs)
+        };
+        let trained = train(&data, &architecture, &config, 7, |_| {}, || false).unwrap();
+        let train_set = data.split(Split::Train);
+        let batch = Batch::new(&train_set, &trained.norm, Device::Cpu);
+        let (fit, _) = evaluate(&trained.net, &batch, &trained.norm, &config.loss);
+        let first = trained.history[0].train_loss;
+        assert!(
+            fit.mse < 0.05 && fit.cosine_similarity > 0.99 && fit.loss < 0.01 * first,
+            "{architecture}: mse {} cosine {} net force {} loss {} (first epoch {first})",
+            fit.mse,
+            fit.cosine_similarity,
+            fit.net_force_relative_error,
+            fit.loss
+        );
+    }
+}
+
+#[test]
+fn checkpoints_round_trip_and_refuse_other_architectures_and_versions() {
+    let data = tiny(2, 8);
+    let architecture = Architecture::Lstm { layers: 2, hidden: 16 };
+    let config = quick(3);
+    let trained = train(&data, &architecture, &config, 1, |_| {}, || false).unwrap();
+    let meta = CheckpointMeta {
+        format: checkpoint::FORMAT.into(),
+        version: checkpoint::FORMAT_VERSION,
+        architecture: architecture.clone(),
+        normalisation: trained.norm.clone(),
+        dataset: DatasetRef {
+            path: data.dir.display().to_string(),
+            content_hash: data.content_hash.clone(),
+            solver: data.manifest.solver.clone(),
+            frames_per_cycle: data.manifest.frames_per_cycle,
+            centre: data.manifest.centre.clone(),
+        },
+        training: config.clone(),
+        seed: 1,
+        epochs: 3,
+        best_epoch: trained.best_epoch,
+        parameters: parameter_count(&trained.vs),
+        test: trained.test.clone(),
+        created_at: "2026-01-01T00:00:00Z".into(),
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let file = checkpoint::save(dir.path(), &meta, &trained.vs).unwrap();
+    let loaded = checkpoint::load(dir.path(), Device::Cpu).unwrap();
+    assert_eq!(loaded.meta, meta);
+    let seqs = data.split(Split::Validation);
+    let batch = Batch::new(&seqs, &trained.norm, Device::Cpu);
+    let (_, a) = evaluate(&trained.net, &batch, &trained.norm, &config.loss);
+    let (_, b) = evaluate(&loaded.net, &batch, &loaded.meta.normalisation, &config.loss);
+    assert_eq!(f64::try_from((a - b).abs().max()).unwrap(), 0.0);
+
+    // The frame-by-frame clone gives what the whole-sequence network gives.
+    let mut clone = checkpoint::Clone::new(checkpoint::load(&file, Device::Cpu).unwrap());
+    let (_, whole) = evaluate(&loaded.net, &batch, &loaded.meta.normalisation, &config.loss);
+    let s = seqs[0];
+    let w = 2 * meta.normalisation.points;
+    let interval = crate::norm::frame_interval(s);
+    for k in 0..s.len() {
+        let outline: Vec<[f64; 2]> =
+            s.outline[k * w..(k + 1) * w].chunks(2).map(|c| [c[0] as f64, c[1] as f64]).collect();
+        let forces = clone.step(&outline, interval);
+        let expected = whole.double_value(&[0, k as i64, 5]) * meta.normalisation.force_scale as f64;
+        assert!((forces[2][1] - expected).abs() <= 1e-5 * meta.normalisation.force_scale as f64);
+    }
+
+    // Another architecture in the description than in the weights.
+    let text = std::fs::read_to_string(&file).unwrap();
+    let mut other: serde_json::Value = serde_json::from_str(&text).unwrap();
+    other["architecture"]["hidden"] = 32.into();
+    std::fs::write(&file, serde_json::to_string(&other).unwrap()).unwrap();
+    let err = checkpoint::load(&file, Device::Cpu).err().unwrap().to_string();
+    assert!(err.contains("weights.safetensors") && err.contains("shape"), "{err}");
+    other["architecture"] = serde_json::json!({"kind": "rnn", "layers": 2, "hidden": 16});
+    std::fs::write(&file, serde_json::to_string(&other).unwrap()).unwrap();
+    let err = checkpoint::load(&file, Device::Cpu).err().unwrap().to_string();
+    assert!(err.contains("another architecture"), "{err}");
+    other["version"] = 99.into();
+    std::fs::write(&file, serde_json::to_string(&other).unwrap()).unwrap();
+    let err = checkpoint::load(&file, Device::Cpu).err().unwrap().to_string();
+    assert!(err.contains("checkpoint.json") && err.contains("version"), "{err}");
+}
+
+#[test]
+fn training_is_reproducible_for_a_seed() {
+    let data = tiny(2, 8);
+    let architecture = Architecture::Resnet { layers: 1, width: 32, history: 3 };
+    let run = |seed| train(&data, &architecture, &quick(4), seed, |_| {}, || false).unwrap().history;
+    let losses = |h: Vec<crate::train::EpochRow>| -> Vec<[f64; 2]> {
+        h.iter().map(|r| [r.train_loss, r.validation_loss]).collect()
+    };
+    let (a, b, c) = (losses(run(3)), losses(run(3)), losses(run(4)));
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+}

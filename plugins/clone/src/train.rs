@@ -1,0 +1,371 @@
+//! Training of a force network on a dataset: Adam on minibatches of whole sequences, cut into windows for
+//! truncated backpropagation through time (the state carries over, the gradient does not), global gradient
+//! norm clipping, early stopping on the validation loss with the best weights kept, and the test metrics
+//! on held-out gaits. Seeded: the initial weights (libtorch's generator) and the batch order (ChaCha8).
+
+use crate::loss::{LossWeights, assemble, force_loss, net_load};
+use crate::model::{Architecture, ForceNet, State};
+use crate::norm::{Normalisation, frame_interval};
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use rand_chacha::rand_core::SeedableRng;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+use tch::{Device, Kind, Tensor, nn, nn::OptimizerConfig};
+use wriggler_dataset::{Dataset, Sequence, Split};
+
+/// Where the tensors live.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum DeviceChoice {
+    /// CUDA when available, else the CPU.
+    #[default]
+    Auto,
+    /// The CPU.
+    Cpu,
+    /// CUDA (an error when unavailable).
+    Cuda,
+}
+
+impl DeviceChoice {
+    /// The libtorch device.
+    pub fn device(self) -> Result<Device, String> {
+        match self {
+            DeviceChoice::Auto => Ok(Device::cuda_if_available()),
+            DeviceChoice::Cpu => Ok(Device::Cpu),
+            DeviceChoice::Cuda if tch::Cuda::is_available() => Ok(Device::Cuda(0)),
+            DeviceChoice::Cuda => Err("device `cuda` asked for, but libtorch sees no CUDA device".into()),
+        }
+    }
+}
+
+/// Training settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Maximum epochs. Default 300.
+    pub epochs: usize,
+    /// Sequences (gaits) per minibatch. Default 2.
+    pub batch_size: usize,
+    /// Adam learning rate. Default 1e-3.
+    pub learning_rate: f64,
+    /// Frames per window of truncated backpropagation through time; 0 = whole sequences. Default 40.
+    pub tbptt: usize,
+    /// Stop after this many epochs without a better validation loss. Default 50.
+    pub patience: usize,
+    /// Global gradient-norm clip. Default 1.
+    pub grad_clip: f64,
+    /// Loss weights.
+    pub loss: LossWeights,
+    /// CPU, CUDA, or CUDA when available (default).
+    pub device: DeviceChoice,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 300,
+            batch_size: 2,
+            learning_rate: 1e-3,
+            tbptt: 40,
+            patience: 50,
+            grad_clip: 1.0,
+            loss: LossWeights::default(),
+            device: DeviceChoice::Auto,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Range checks: `(field, message)` on failure.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        if self.epochs == 0 || self.epochs > 1_000_000 {
+            return Err(("epochs", format!("must be in 1..=1000000, got {}", self.epochs)));
+        }
+        if self.batch_size == 0 {
+            return Err(("batch_size", "must be at least 1".into()));
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(("learning_rate", format!("must be positive, got {}", self.learning_rate)));
+        }
+        if !(self.grad_clip.is_finite() && self.grad_clip > 0.0) {
+            return Err(("grad_clip", format!("must be positive, got {}", self.grad_clip)));
+        }
+        for (name, w) in [("loss.cosine", self.loss.cosine), ("loss.net_load", self.loss.net_load)] {
+            if !(w.is_finite() && w >= 0.0) {
+                return Err((name, format!("must be >= 0, got {w}")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The tensors of a set of sequences, padded to the longest.
+pub struct Batch {
+    /// Features `[batch, time, inputs]`.
+    pub x: Tensor,
+    /// Normalised forces `[batch, time, 2 points]`.
+    pub y: Tensor,
+    /// Outline relative to the COM (m) `[batch, time, 2 points]`.
+    pub outline: Tensor,
+    /// Net force and torque over their RMS `[batch, time, 3]`.
+    pub load: Tensor,
+    /// 1 where a frame exists `[batch, time]`.
+    pub mask: Tensor,
+}
+
+impl Batch {
+    /// The batch of `sequences` under `norm`, on `device`.
+    pub fn new(sequences: &[&Sequence], norm: &Normalisation, device: Device) -> Batch {
+        let t_max = sequences.iter().map(|s| s.len()).max().unwrap_or(0);
+        let (fi, fo) = (norm.input_width(), norm.output_width());
+        let b = sequences.len();
+        let mut x = vec![0.0f32; b * t_max * fi];
+        let mut y = vec![0.0f32; b * t_max * fo];
+        let mut outline = vec![0.0f32; b * t_max * fo];
+        let mut load = vec![0.0f32; b * t_max * 3];
+        let mut mask = vec![0.0f32; b * t_max];
+        let mut row = Vec::with_capacity(fi);
+        for (i, s) in sequences.iter().enumerate() {
+            let interval = frame_interval(s);
+            for k in 0..s.len() {
+                let frame = i * t_max + k;
+                let o = &s.outline[k * fo..(k + 1) * fo];
+                row.clear();
+                norm.push_features(o, interval, &mut row);
+                x[frame * fi..(frame + 1) * fi].copy_from_slice(&row);
+                let inv = 1.0 / norm.force_scale;
+                for (dst, f) in y[frame * fo..(frame + 1) * fo].iter_mut().zip(&s.forces[k * fo..(k + 1) * fo]) {
+                    *dst = f * inv;
+                }
+                outline[frame * fo..(frame + 1) * fo].copy_from_slice(o);
+                let l = s.load[k];
+                load[frame * 3] = (l[0] / norm.net_force_scale as f64) as f32;
+                load[frame * 3 + 1] = (l[1] / norm.net_force_scale as f64) as f32;
+                load[frame * 3 + 2] = (l[2] / norm.torque_scale as f64) as f32;
+                mask[frame] = 1.0;
+            }
+        }
+        let t = |v: Vec<f32>, shape: &[i64]| Tensor::from_slice(&v).view(shape).to_device(device);
+        let (b, t_max) = (b as i64, t_max as i64);
+        Batch {
+            x: t(x, &[b, t_max, fi as i64]),
+            y: t(y, &[b, t_max, fo as i64]),
+            outline: t(outline, &[b, t_max, fo as i64]),
+            load: t(load, &[b, t_max, 3]),
+            mask: t(mask, &[b, t_max]),
+        }
+    }
+
+    fn frames(&self) -> i64 {
+        self.x.size()[1]
+    }
+
+    fn window(&self, start: i64, len: i64) -> Batch {
+        Batch {
+            x: self.x.narrow(1, start, len),
+            y: self.y.narrow(1, start, len),
+            outline: self.outline.narrow(1, start, len),
+            load: self.load.narrow(1, start, len),
+            mask: self.mask.narrow(1, start, len),
+        }
+    }
+}
+
+/// One epoch's losses.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochRow {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Mean training loss over the epoch's windows.
+    pub train_loss: f64,
+    /// Validation loss after the epoch (NaN without a validation split).
+    pub validation_loss: f64,
+    /// Test loss after the epoch (NaN without a test split).
+    pub test_loss: f64,
+    /// Seconds since training started.
+    pub seconds: f64,
+}
+
+/// Accuracy on held-out gaits.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// Loss (as trained).
+    pub loss: f64,
+    /// MSE of the normalised force components.
+    pub mse: f64,
+    /// MSE of the force components (N^2 per unit depth^2).
+    pub mse_physical: f64,
+    /// Mean cosine similarity of the per-point force vectors.
+    pub cosine_similarity: f64,
+    /// RMS error of the net force over the RMS net force.
+    pub net_force_relative_error: f64,
+    /// RMS error of the torque over the RMS torque.
+    pub torque_relative_error: f64,
+    /// Frames evaluated.
+    pub frames: usize,
+}
+
+/// What training produced.
+pub struct Trained {
+    /// The variables (best validation epoch).
+    pub vs: nn::VarStore,
+    /// The network.
+    pub net: ForceNet,
+    /// The normalisation (training split).
+    pub norm: Normalisation,
+    /// Losses per epoch.
+    pub history: Vec<EpochRow>,
+    /// The epoch whose weights were kept.
+    pub best_epoch: usize,
+    /// Metrics on the test split (or the validation split when there is no test split).
+    pub test: Metrics,
+    /// Whether training stopped because the interrupt was raised.
+    pub interrupted: bool,
+}
+
+/// The network's per-point forces (normalised, adding up to the head) and net-load head for the frames of
+/// `batch` after `state`, and the state after them.
+pub fn predict(net: &ForceNet, batch: &Batch, state: &State, norm: &Normalisation) -> (Tensor, Tensor, State) {
+    let (raw, next) = net.forward(&batch.x, state);
+    let (forces, head) = assemble(&raw, &batch.outline, norm);
+    (forces, head, next)
+}
+
+/// Evaluates `net` on a whole batch (no gradient): the loss parts and the predictions.
+pub fn evaluate(net: &ForceNet, batch: &Batch, norm: &Normalisation, weights: &LossWeights) -> (Metrics, Tensor) {
+    tch::no_grad(|| {
+        let size = batch.x.size()[0];
+        let (pred, head, _) = predict(net, batch, &net.zero_state(size), norm);
+        let parts = force_loss(&pred, &head, &batch.y, &batch.load, &batch.mask, weights);
+        let frames = batch.mask.sum(Kind::Float).double_value(&[]).max(1.0);
+        let net_pred = net_load(&pred, &batch.outline, norm);
+        let masked_sq = |d: &Tensor| (d.square().sum_dim_intlist(&[-1][..], false, Kind::Float) * &batch.mask).sum(Kind::Float).double_value(&[]);
+        let force_err = masked_sq(&(net_pred.narrow(2, 0, 2) - batch.load.narrow(2, 0, 2)));
+        let force_ref = masked_sq(&batch.load.narrow(2, 0, 2));
+        let torque_err = masked_sq(&(net_pred.narrow(2, 2, 1) - batch.load.narrow(2, 2, 1)));
+        let torque_ref = masked_sq(&batch.load.narrow(2, 2, 1));
+        let mse = parts.mse.double_value(&[]);
+        let metrics = Metrics {
+            loss: parts.total.double_value(&[]),
+            mse,
+            mse_physical: mse * (norm.force_scale as f64).powi(2),
+            cosine_similarity: 1.0 - parts.cosine.double_value(&[]),
+            net_force_relative_error: (force_err / force_ref.max(f64::MIN_POSITIVE)).sqrt(),
+            torque_relative_error: (torque_err / torque_ref.max(f64::MIN_POSITIVE)).sqrt(),
+            frames: frames as usize,
+        };
+        (metrics, pred)
+    })
+}
+
+fn snapshot(vs: &nn::VarStore) -> Vec<(String, Tensor)> {
+    let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().map(|(k, v)| (k, v.detach().copy())).collect();
+    vars.sort_by(|a, b| a.0.cmp(&b.0));
+    vars
+}
+
+fn restore(vs: &nn::VarStore, saved: &[(String, Tensor)]) {
+    let vars = vs.variables();
+    tch::no_grad(|| {
+        for (name, value) in saved {
+            vars[name].shallow_clone().copy_(value);
+        }
+    });
+}
+
+/// Trains `architecture` on `dataset`. `on_epoch` sees every epoch's losses as they come; training stops
+/// early when `stop()` turns true (the interrupt), keeping the best weights so far.
+pub fn train(
+    dataset: &Dataset,
+    architecture: &Architecture,
+    config: &TrainConfig,
+    seed: u64,
+    mut on_epoch: impl FnMut(&EpochRow),
+    stop: impl Fn() -> bool,
+) -> Result<Trained, String> {
+    let device = config.device.device()?;
+    let train_set = dataset.nonempty_split(Split::Train).map_err(|e| e.to_string())?;
+    let validation = dataset.split(Split::Validation);
+    let test = dataset.split(Split::Test);
+    let norm = Normalisation::fit(&train_set);
+    tch::manual_seed(seed as i64);
+    let vs = nn::VarStore::new(device);
+    let net = ForceNet::new(&vs.root(), architecture, norm.input_width() as i64, norm.network_outputs() as i64);
+    let mut opt = nn::Adam::default()
+        .build(&vs, config.learning_rate)
+        .map_err(|e| format!("optimiser: {e}"))?;
+    let validation_batch = (!validation.is_empty()).then(|| Batch::new(&validation, &norm, device));
+    let test_batch = (!test.is_empty()).then(|| Batch::new(&test, &norm, device));
+    let batches_per_epoch = train_set.len().div_ceil(config.batch_size);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let started = Instant::now();
+    let mut history = Vec::new();
+    let (mut best, mut best_epoch, mut best_weights) = (f64::INFINITY, 0, snapshot(&vs));
+    let mut interrupted = false;
+    for epoch in 1..=config.epochs {
+        if stop() {
+            interrupted = true;
+            break;
+        }
+        let mut order: Vec<usize> = (0..train_set.len()).collect();
+        order.shuffle(&mut rng);
+        let (mut loss_sum, mut windows) = (0.0, 0usize);
+        for chunk in order.chunks(config.batch_size).take(batches_per_epoch) {
+            let seqs: Vec<&Sequence> = chunk.iter().map(|&i| train_set[i]).collect();
+            let batch = Batch::new(&seqs, &norm, device);
+            let t = batch.frames();
+            let window = if config.tbptt == 0 { t } else { config.tbptt as i64 };
+            let mut state: State = net.zero_state(seqs.len() as i64);
+            let mut start = 0;
+            while start < t {
+                let len = window.min(t - start);
+                let w = batch.window(start, len);
+                let (pred, head, next) = predict(&net, &w, &state, &norm);
+                let parts = force_loss(&pred, &head, &w.y, &w.load, &w.mask, &config.loss);
+                opt.backward_step_clip_norm(&parts.total, config.grad_clip);
+                loss_sum += parts.total.double_value(&[]);
+                windows += 1;
+                state = next.detach();
+                start += len;
+            }
+        }
+        let train_loss = loss_sum / windows.max(1) as f64;
+        if !train_loss.is_finite() {
+            return Err(format!("training loss became {train_loss} in epoch {epoch}: lower the learning rate"));
+        }
+        let loss_of = |b: &Option<Batch>| b.as_ref().map_or(f64::NAN, |b| evaluate(&net, b, &norm, &config.loss).0.loss);
+        let row = EpochRow {
+            epoch,
+            train_loss,
+            validation_loss: loss_of(&validation_batch),
+            test_loss: loss_of(&test_batch),
+            seconds: started.elapsed().as_secs_f64(),
+        };
+        on_epoch(&row);
+        // Without a validation split, early stopping watches the training loss.
+        let watched = if row.validation_loss.is_nan() { row.train_loss } else { row.validation_loss };
+        if watched < best {
+            best = watched;
+            best_epoch = epoch;
+            best_weights = snapshot(&vs);
+        }
+        history.push(row);
+        if epoch - best_epoch >= config.patience {
+            break;
+        }
+    }
+    restore(&vs, &best_weights);
+    let held_out = test_batch.as_ref().or(validation_batch.as_ref());
+    let test = held_out.map(|b| evaluate(&net, b, &norm, &config.loss).0).unwrap_or_default();
+    Ok(Trained {
+        vs,
+        net,
+        norm,
+        history,
+        best_epoch,
+        test,
+        interrupted,
+    })
+}
