@@ -57,7 +57,15 @@ pub const TABLES: &[(&str, &str)] = &[
     ),
     (
         "training",
-        "one row per epoch of model training (train and validation loss)",
+        "one row per epoch of model training: step, model, kind, layers, width, epoch, train, validation and test loss, seconds",
+    ),
+    (
+        "models",
+        "one row per trained clone (model/*): architecture, parameters, epochs, test loss, per-point MSE, cosine similarity, net force and torque errors, checkpoint path",
+    ),
+    (
+        "surrogate_accuracy",
+        "one row per compared quantity of analysis/clone-vs-cfd: gait, quantity, cycles, CFD and surrogate values, error, within tolerance, both wall times",
     ),
     (
         "episodes",

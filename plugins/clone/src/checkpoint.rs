@@ -186,6 +186,8 @@ pub struct Clone {
     model: LoadedModel,
     state: State,
     features: Vec<f32>,
+    flat: Vec<f32>,
+    forces: Vec<[f64; 2]>,
 }
 
 impl Clone {
@@ -196,6 +198,8 @@ impl Clone {
             model,
             state,
             features: Vec::new(),
+            flat: Vec::new(),
+            forces: Vec::new(),
         }
     }
 
@@ -210,24 +214,35 @@ impl Clone {
     }
 
     /// Forces (N per unit depth, same frame as the outline) on each point of `outline` (m from the COM, in
-    /// the start frame), for a frame `interval` seconds after the previous one.
+    /// the body frame), for a frame `interval` seconds after the previous one. The per-point forces add up
+    /// to the network's net-load head: the same completion as in training ([`crate::loss::assemble`]), done
+    /// here in f64 by [`wriggler_dataset::store::target_forces`] without a batch of tensor operations.
     pub fn step(&mut self, outline: &[[f64; 2]], interval: f64) -> Vec<[f64; 2]> {
         let norm = &self.model.meta.normalisation;
-        let flat: Vec<f32> = outline.iter().flat_map(|p| [p[0] as f32, p[1] as f32]).collect();
+        self.flat.clear();
+        self.flat.extend(outline.iter().flat_map(|p| [p[0] as f32, p[1] as f32]));
         self.features.clear();
-        norm.push_features(&flat, interval, &mut self.features);
+        norm.push_features(&self.flat, interval, &mut self.features);
         let device = self.model.vs.device();
-        let (pred, next) = tch::no_grad(|| {
-            let shape = |n: usize| [1, 1, n as i64];
-            let x = Tensor::from_slice(&self.features).view(shape(norm.input_width())).to_device(device);
-            let r = Tensor::from_slice(&flat).view(shape(norm.output_width())).to_device(device);
-            let (raw, next) = self.model.net.forward(&x, &self.state);
-            (crate::loss::assemble(&raw, &r, norm).0, next)
+        let (raw, next) = tch::no_grad(|| {
+            let x = Tensor::from_slice(&self.features)
+                .view([1, 1, norm.input_width() as i64])
+                .to_device(device);
+            self.model.net.forward(&x, &self.state)
         });
         self.state = next;
-        let values: Vec<f32> = Vec::try_from(pred.to_kind(Kind::Float).to_device(Device::Cpu).flatten(0, -1))
+        let values: Vec<f32> = Vec::try_from(raw.to_kind(Kind::Float).to_device(Device::Cpu).flatten(0, -1))
             .expect("a float tensor converts to Vec<f32>");
         let scale = norm.force_scale as f64;
-        values.chunks(2).map(|c| [c[0] as f64 * scale, c[1] as f64 * scale]).collect()
+        let width = norm.output_width();
+        self.forces.clear();
+        self.forces.extend(values[..width].chunks(2).map(|c| [c[0] as f64 * scale, c[1] as f64 * scale]));
+        let head = &values[width..width + 3];
+        let net = [
+            head[0] as f64 * norm.net_force_scale as f64,
+            head[1] as f64 * norm.net_force_scale as f64,
+        ];
+        let torque = head[2] as f64 * norm.torque_scale as f64;
+        wriggler_dataset::store::target_forces(outline, &self.forces, net, torque).0
     }
 }

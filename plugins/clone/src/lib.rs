@@ -7,12 +7,14 @@
 //! - [`train`]: minibatches of sequences, truncated backpropagation through time, early stopping, metrics.
 //! - [`checkpoint`]: saving, checked loading, and frame-by-frame inference ([`checkpoint::Clone`]).
 //! - [`plugins`]: `model/lstm`, `model/rnn`, `model/resnet`.
+//! - [`report`]: `analysis/clone-report`, test metrics and loss curves of trained clones.
 
 pub mod checkpoint;
 pub mod loss;
 pub mod model;
 pub mod norm;
 pub mod plugins;
+pub mod report;
 pub mod train;
 
 pub use checkpoint::{CheckpointMeta, LoadedModel, load};

@@ -92,7 +92,8 @@ pub fn assemble(raw: &Tensor, outline: &Tensor, norm: &Normalisation) -> (Tensor
     );
     let n = Tensor::full_like(&sum(&rx), rx.size()[2] as f64);
     let (sx, sy) = (sum(&rx), sum(&ry));
-    let s2 = sum(&(&rx * &rx + &ry * &ry));
+    // The tiny ridge keeps padding frames (no outline) solvable; on a real outline s2 ~ points.
+    let s2 = sum(&(&rx * &rx + &ry * &ry)) + 1e-6;
     let zero = n.zeros_like();
     let m = Tensor::stack(
         &[

@@ -2,9 +2,12 @@
 //! `frames.parquet` (one row per frame of every usable gait), and its loading with every check the models
 //! rely on (point counts, finite values, non-empty splits) done up front, naming the file.
 //!
-//! Per frame: the outline relative to the centre of mass in the start frame (the world turned by minus the
-//! start heading), and the force on each outline point, such that the forces sum to the load that moved the
-//! body (see [`target_forces`]), plus the body state.
+//! Per frame: the outline relative to the centre of mass in the body frame (the swimmer's shape frame, turned
+//! with its heading), the force on each outline point and the net force in the same frame, such that the
+//! forces sum to the load that moved the body (see [`target_forces`]), plus the body state in the start frame
+//! (the world turned by minus the start heading). In the body frame the outline is the gait's shape alone,
+//! which the surrogate knows exactly whatever its trajectory error, and the forces do not depend on which way
+//! the swimmer happens to point.
 
 use crate::split::{Split, SplitConfig};
 use arrow::array::{
@@ -24,8 +27,8 @@ use wriggler_swimmer::GaitParams;
 
 /// The format this code writes and reads.
 pub const FORMAT: &str = "wriggler-dataset";
-/// The version of [`FORMAT`].
-pub const FORMAT_VERSION: u32 = 1;
+/// The version of [`FORMAT`] (2: outline, forces and net force in the body frame).
+pub const FORMAT_VERSION: u32 = 2;
 /// Manifest file name.
 pub const MANIFEST: &str = "manifest.json";
 /// Frames file name.
@@ -141,13 +144,15 @@ pub struct Sequence {
     pub period: f64,
     /// Frame times (s).
     pub time: Vec<f64>,
-    /// Per frame: 2 x points coordinates (x0, y0, x1, ...) of the outline relative to the COM, start frame (m).
+    /// Per frame: 2 x points coordinates (x0, y0, x1, ...) of the outline relative to the COM, body frame (m).
     pub outline: Vec<f32>,
-    /// Per frame: 2 x points force components on the outline points, start frame (N per unit depth).
+    /// Per frame: 2 x points force components on the outline points, body frame (N per unit depth).
     pub forces: Vec<f32>,
-    /// Per frame: COM position, velocity, heading, heading rate (x, y, vx, vy, heading, heading_rate).
+    /// Per frame: COM position, velocity, heading, heading rate (x, y, vx, vy, heading, heading_rate), start
+    /// frame.
     pub state: Vec<[f64; 6]>,
-    /// Per frame: the net force (N per unit depth) and torque (N m per unit depth) that moved the body.
+    /// Per frame: the net force (N per unit depth, body frame) and torque (N m per unit depth) that moved the
+    /// body.
     pub load: Vec<[f64; 3]>,
 }
 
@@ -226,9 +231,9 @@ fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
     Some(x)
 }
 
-/// A sequence from a rollout's frames: outline relative to the COM and forces, both turned into the start
-/// frame (`start_heading`), forces completed by [`target_forces`]. Returns the sequence and, per frame, the
-/// size of the force correction.
+/// A sequence from a rollout's frames: outline relative to the COM, forces and net force, all turned into the
+/// body frame of each frame, forces completed by [`target_forces`]; the state turned into the start frame
+/// (`start_heading`). Returns the sequence and, per frame, the size of the force correction.
 pub fn sequence_from_frames(
     gait: u32,
     split: Split,
@@ -258,13 +263,18 @@ pub fn sequence_from_frames(
                 f.forces.len()
             ));
         }
+        let (body_sin, body_cos) = f.heading.sin_cos();
         let centred: Vec<[f64; 2]> = f
             .outline
             .iter()
-            .map(|p| unrotate([p[0] - f.x, p[1] - f.y], cos, sin))
+            .map(|p| unrotate([p[0] - f.x, p[1] - f.y], body_cos, body_sin))
             .collect();
-        let forces: Vec<[f64; 2]> = f.forces.iter().map(|v| unrotate(*v, cos, sin)).collect();
-        let net = unrotate(f.net_force, cos, sin);
+        let forces: Vec<[f64; 2]> = f
+            .forces
+            .iter()
+            .map(|v| unrotate(*v, body_cos, body_sin))
+            .collect();
+        let net = unrotate(f.net_force, body_cos, body_sin);
         let (target, correction) = target_forces(&centred, &forces, net, f.torque);
         seq.time.push(f.time);
         seq.outline

@@ -1,12 +1,14 @@
 //! `solver/surrogate`: the CFD clone as a solver. Every frame the trained model predicts the force on each
-//! outline point from the outline (relative to the centre of mass, in the start frame) and its own state
-//! (the history it has seen), and the body moves under the sum of those forces with the swimmer crate's
+//! outline point from the outline (relative to the centre of mass, in the body frame: the gait's shape) and
+//! its own state (the history it has seen), and the body moves under the sum of those forces with the swimmer crate's
 //! rigid-body equations ([`RigidState::advance`]), the same ones `solver/ib-lbm` uses. The step is the
 //! training data's frame interval: the clone was trained on forces averaged over that interval.
 //!
 //! Per step, as in the CFD: the body deforms to the new joint angles; a prediction moves it with the
-//! previous step's load, which places the outline the model sees; the model's forces give the load; the
-//! body moves from the old state under that load.
+//! previous step's load, whose heading turns the model's body-frame forces into the world; the model's
+//! forces give the load; the body moves from the old state under that load.
+
+pub mod compare;
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -83,21 +85,49 @@ fn checkpoint_path(model: &str) -> std::path::PathBuf {
     if p.is_dir() { p.join(checkpoint::CHECKPOINT) } else { p.to_path_buf() }
 }
 
+/// Where the surrogate's per-point forces come from: a trained clone, or (in tests) recorded forces.
+pub trait ForceModel: Send {
+    /// Back to the state before the first frame.
+    fn reset(&mut self);
+    /// Forces (N per unit depth, body frame) on each point of `outline` (m from the COM, body frame),
+    /// `interval` seconds after the previous frame.
+    fn forces(&mut self, outline: &[[f64; 2]], interval: f64) -> Vec<[f64; 2]>;
+    /// What to record about the model with each rollout.
+    fn describe(&self) -> serde_json::Value;
+}
+
+impl ForceModel for ForceClone {
+    fn reset(&mut self) {
+        ForceClone::reset(self);
+    }
+
+    fn forces(&mut self, outline: &[[f64; 2]], interval: f64) -> Vec<[f64; 2]> {
+        self.step(outline, interval)
+    }
+
+    fn describe(&self) -> serde_json::Value {
+        let meta = self.meta();
+        serde_json::json!({
+            "architecture": meta.architecture,
+            "dataset": meta.dataset.content_hash,
+            "trained_on": meta.dataset.solver.uses,
+        })
+    }
+}
+
 /// The surrogate solver.
 pub struct SurrogateSolver {
-    clone: ForceClone,
+    clone: Box<dyn ForceModel>,
     kinematics: Kinematics,
     frames_per_cycle: f64,
     dt: f64,
     time: f64,
-    start_heading: f64,
     state: RigidState,
     shape: Shape,
     angles: Vec<f64>,
     rates: Vec<f64>,
     forces: Vec<[f64; 2]>,
     load: ([f64; 2], f64),
-    outline: Vec<Vector2<f64>>,
     relative: Vec<[f64; 2]>,
 }
 
@@ -129,34 +159,32 @@ impl SurrogateSolver {
             )));
         }
         let frames_per_cycle = model.meta.dataset.frames_per_cycle;
+        Ok(Self::with_model(kinematics, frames_per_cycle, Box::new(ForceClone::new(model))))
+    }
+
+    /// A surrogate of `kinematics` stepping `frames_per_cycle` frames per gait cycle with forces from `model`.
+    pub fn with_model(kinematics: Kinematics, frames_per_cycle: f64, model: Box<dyn ForceModel>) -> Self {
         let joints = kinematics.num_joints();
-        Ok(Self {
-            clone: ForceClone::new(model),
+        Self {
+            clone: model,
             shape: kinematics.straight_shape(),
             kinematics,
             frames_per_cycle,
             dt: 0.0,
             time: 0.0,
-            start_heading: 0.0,
             state: RigidState::at_rest(Vector2::zeros(), 0.0),
             angles: vec![0.0; joints],
             rates: vec![0.0; joints],
             forces: Vec::new(),
             load: ([0.0; 2], 0.0),
-            outline: Vec::new(),
             relative: Vec::new(),
-        })
+        }
     }
 
-    /// The outline the model sees for `state`: relative to the COM, turned into the start frame.
-    fn model_input(&mut self, state: &RigidState) {
-        state.world_outline(&self.shape, &mut self.outline);
-        let (sin, cos) = self.start_heading.sin_cos();
+    /// The outline the model sees: the shape relative to the COM in the body frame.
+    fn model_input(&mut self) {
         self.relative.clear();
-        for p in &self.outline {
-            let (x, y) = (p.x - state.position.x, p.y - state.position.y);
-            self.relative.push([cos * x + sin * y, -sin * x + cos * y]);
-        }
+        self.relative.extend(self.shape.outline.iter().map(|p| [p.x, p.y]));
     }
 }
 
@@ -172,15 +200,13 @@ impl Solver for SurrogateSolver {
     fn reset(&mut self, gait: &dyn Gait, start: &StartPose) -> Result<(), SolverError> {
         self.dt = gait.period() / self.frames_per_cycle;
         self.time = 0.0;
-        self.start_heading = start.heading;
         gait.joint_angles(0.0, self.kinematics.joint_positions(), &mut self.angles, &mut self.rates);
         self.kinematics.shape_into(&self.angles, &self.rates, &mut self.shape);
         self.state = RigidState::at_rest(Vector2::new(start.x, start.y), start.heading).with_shape(&self.shape);
         self.clone.reset();
         // The training sequences start with the body at rest at t = 0, whose forces are zero.
-        let state = self.state;
-        self.model_input(&state);
-        let _ = self.clone.step(&self.relative, self.dt);
+        self.model_input();
+        let _ = self.clone.forces(&self.relative, self.dt);
         self.forces = vec![[0.0; 2]; self.relative.len()];
         self.load = ([0.0; 2], 0.0);
         Ok(())
@@ -191,7 +217,6 @@ impl Solver for SurrogateSolver {
             return Err(SolverError::Invalid("advance called before reset".into()));
         }
         let steps = (duration / self.dt).round().max(0.0) as u64;
-        let (sin, cos) = self.start_heading.sin_cos();
         for _ in 0..steps {
             let t = self.time + self.dt;
             gait.joint_angles(t, self.kinematics.joint_positions(), &mut self.angles, &mut self.rates);
@@ -200,22 +225,20 @@ impl Solver for SurrogateSolver {
             let mut predicted = old;
             let (f, torque) = self.load;
             predicted.advance(Vector2::new(f[0], f[1]), torque, self.dt, &self.shape);
-            self.model_input(&predicted);
-            let forces = self.clone.step(&self.relative, self.dt);
-            let (mut fx, mut fy, mut tz) = (0.0, 0.0, 0.0);
-            self.forces.clear();
-            for (r, g) in self.relative.iter().zip(&forces) {
-                // Back from the start frame to the world.
-                let world = [cos * g[0] - sin * g[1], sin * g[0] + cos * g[1]];
-                let arm = [cos * r[0] - sin * r[1], sin * r[0] + cos * r[1]];
-                fx += world[0];
-                fy += world[1];
-                tz += arm[0] * world[1] - arm[1] * world[0];
-                self.forces.push(world);
-            }
-            if !(fx.is_finite() && fy.is_finite() && tz.is_finite()) {
+            self.model_input();
+            let forces = self.clone.forces(&self.relative, self.dt);
+            // Torque in the body frame (it does not change with the frame).
+            let tz: f64 = self.relative.iter().zip(&forces).map(|(r, g)| r[0] * g[1] - r[1] * g[0]).sum();
+            let body: [f64; 2] = forces.iter().fold([0.0, 0.0], |s, g| [s[0] + g[0], s[1] + g[1]]);
+            if !(body[0].is_finite() && body[1].is_finite() && tz.is_finite()) {
                 return Err(SolverError::Invalid(format!("solver/surrogate: the model's force is not finite at t = {t} s")));
             }
+            // Into the world with the predicted heading. (Turning them once more with the corrected heading
+            // was tried: fed the CFD's own forces, the path error grew from 1.8% to 2.8%.)
+            let (sin, cos) = predicted.heading.sin_cos();
+            self.forces.clear();
+            self.forces.extend(forces.iter().map(|g| [cos * g[0] - sin * g[1], sin * g[0] + cos * g[1]]));
+            let (fx, fy) = (cos * body[0] - sin * body[1], sin * body[0] + cos * body[1]);
             let mut state = old;
             state.advance(Vector2::new(fx, fy), tz, self.dt, &self.shape);
             self.state = state;
@@ -239,13 +262,93 @@ impl Solver for SurrogateSolver {
     }
 
     fn setup(&self) -> Option<serde_json::Value> {
-        let meta = self.clone.meta();
         Some(serde_json::json!({
-            "architecture": meta.architecture,
+            "model": self.clone.describe(),
             "dt": self.dt,
             "frames_per_cycle": self.frames_per_cycle,
-            "dataset": meta.dataset.content_hash,
-            "trained_on": meta.dataset.solver.uses,
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use wriggler_dataset::{Dataset, Split};
+    use wriggler_lake::FrameSink;
+
+    /// A perfect clone: the CFD's recorded forces frame by frame, completed (as the clone's net-load head
+    /// does) so that on the outline it is given they add up to the recorded net force and torque. The torque
+    /// of 400 large per-point forces is a small difference, so without the completion a heading error of
+    /// 0.02 rad changes it by tens of percent.
+    struct Replay {
+        frames: Vec<Vec<[f64; 2]>>,
+        loads: Vec<[f64; 3]>,
+        next: usize,
+    }
+
+    impl ForceModel for Replay {
+        fn reset(&mut self) {
+            self.next = 0;
+        }
+        fn forces(&mut self, outline: &[[f64; 2]], _interval: f64) -> Vec<[f64; 2]> {
+            let k = self.next.min(self.frames.len() - 1);
+            self.next += 1;
+            let l = self.loads[k];
+            wriggler_dataset::store::target_forces(outline, &self.frames[k], [l[0], l[1]], l[2]).0
+        }
+        fn describe(&self) -> serde_json::Value {
+            serde_json::json!("replay")
+        }
+    }
+
+    #[derive(Default)]
+    struct Path(Vec<[f64; 3]>);
+
+    impl FrameSink for Path {
+        fn record(&mut self, frame: &Frame) -> wriggler_lake::Result<()> {
+            self.0.push([frame.x, frame.y, frame.heading]);
+            Ok(())
+        }
+    }
+
+    /// The surrogate's stepping (the shared rigid-body equations at the frame interval), fed the CFD's
+    /// interval-mean forces, retraces the CFD's path: what remains (1.8% of the distance over 2 cycles, 0.03
+    /// rad of heading) is the time discretisation at 40 frames per cycle, the floor under any clone's
+    /// trajectory error.
+    #[test]
+    fn fed_the_cfd_forces_the_surrogate_retraces_the_cfd_path() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets/larva-small");
+        let data = Dataset::open(&dir).unwrap();
+        let seq = data.split(Split::Test)[0];
+        let entry = data.manifest.gaits.iter().find(|g| g.index == seq.gait).unwrap();
+        let w = 2 * data.manifest.points as usize;
+        let frames: Vec<Vec<[f64; 2]>> = (0..seq.len())
+            .map(|k| seq.forces[k * w..(k + 1) * w].chunks(2).map(|c| [c[0] as f64, c[1] as f64]).collect())
+            .collect();
+        let kinematics = Kinematics::new(&BodyConfig::default()).unwrap();
+        let mut solver = SurrogateSolver::with_model(
+            kinematics,
+            data.manifest.frames_per_cycle,
+            Box::new(Replay { frames, loads: seq.load.clone(), next: 0 }),
+        );
+        let gait = entry.params.clone();
+        solver.reset(&gait, &StartPose::default()).unwrap();
+        let mut path = Path::default();
+        solver.advance(&gait, data.manifest.cycles * gait.period(), &mut path).unwrap();
+        assert_eq!(path.0.len(), seq.len() - 1);
+        let travelled = {
+            let (a, b) = (seq.state[0], seq.state[seq.len() - 1]);
+            (b[0] - a[0]).hypot(b[1] - a[1])
+        };
+        let mut worst: f64 = 0.0;
+        let mut heading: f64 = 0.0;
+        for (k, p) in path.0.iter().enumerate() {
+            let s = seq.state[k + 1];
+            worst = worst.max((p[0] - s[0]).hypot(p[1] - s[1]));
+            heading = heading.max((p[2] - s[4]).abs());
+        }
+        eprintln!("perfect clone: path off by at most {worst:.3e} m of {travelled:.3e} m, heading by {heading:.4} rad");
+        assert!(worst < 0.025 * travelled, "path off by {worst} m of {travelled} m travelled");
+        assert!(heading < 0.05, "heading off by {heading} rad");
     }
 }

@@ -1,0 +1,48 @@
+# The paper's depth study: LSTM clones of 1 to 8 layers on the same dataset (the paper found depths 1-2 worse and
+# 3 and more alike, and chose 3). One run per depth; each run's report covers every depth trained so far.
+#   cargo wriggler run pipelines/paper/clone-depth.yaml --multirun       # ~8 min on 2 cores after the dataset
+#   cargo wriggler query "SELECT layers, test_loss, net_force_relative_error FROM models WHERE run LIKE 'clone-depth-%' ORDER BY layers"
+# Full size: the dataset overrides of clone-models.yaml, and e.g. -s lstm.hidden=256 -s lstm.training.epochs=2000
+name: clone-depth
+description: LSTM clone depth 1..8, test loss on held-out gaits
+seed: 0
+sweep:
+  steps.lstm.config.layers: "range(1, 9)"
+steps:
+  gait:
+    uses: gait/parametric
+  dataset:
+    uses: dataset/cfd-sweep
+    description: 32 gaits within +-5% of the larva gait (Latin hypercube, omega fixed), 3 cycles each in the IB-LBM at 48 cells/L
+    inputs:
+      gait: gait.gait
+    config:
+      sampling:
+        method: latin_hypercube
+        samples: 32
+        relative_range: 0.05
+      split:
+        validation: 0.2
+        test: 0.2
+      cycles: 3
+      solver:
+        uses: solver/ib-lbm
+        config:
+          grid:
+            cells_per_length: 48
+          record:
+            frames_per_cycle: 40
+            vorticity_per_cycle: 0
+  lstm:
+    uses: model/lstm
+    inputs:
+      dataset: dataset.dataset
+    config:
+      hidden: 128
+  report:
+    uses: analysis/clone-report
+    inputs:
+      models: [lstm.model]
+    config:
+      pipeline: clone-depth
+      print: true

@@ -1,0 +1,63 @@
+# The paper's clone comparison (its Figure of test losses): LSTM vs Elman RNN vs residual network, each 3 layers,
+# trained on the same CFD dataset with the same seed, compared by test loss on held-out gaits. The paper found
+# LSTM < RNN < ResNet.
+#   cargo wriggler run pipelines/paper/clone-models.yaml                 # ~6 min on 2 cores (CFD dataset ~4 min, cached after)
+#   cargo wriggler query "SELECT model, test_loss, test_mse, cosine_similarity, net_force_relative_error FROM models"
+# Full size (the paper's scale: hundreds of gaits, finer grid) with overrides, e.g.
+#   -s dataset.sampling.samples=256 -s dataset.solver.config.grid.cells_per_length=96 -s lstm.training.epochs=2000
+name: clone-models
+description: LSTM vs RNN vs ResNet clones of the IB-LBM surface forces, test loss on held-out gaits
+seed: 0
+steps:
+  gait:
+    uses: gait/parametric
+  dataset:
+    uses: dataset/cfd-sweep
+    description: 32 gaits within +-5% of the larva gait (Latin hypercube, omega fixed), 3 cycles each in the IB-LBM at 48 cells/L
+    inputs:
+      gait: gait.gait
+    config:
+      sampling:
+        method: latin_hypercube
+        samples: 32
+        relative_range: 0.05
+      split:
+        validation: 0.2
+        test: 0.2
+      cycles: 3
+      solver:
+        uses: solver/ib-lbm
+        config:
+          grid:
+            cells_per_length: 48
+          record:
+            frames_per_cycle: 40
+            vorticity_per_cycle: 0
+  lstm:
+    uses: model/lstm
+    inputs:
+      dataset: dataset.dataset
+    config:
+      layers: 3
+      hidden: 128
+  rnn:
+    uses: model/rnn
+    inputs:
+      dataset: dataset.dataset
+    config:
+      layers: 3
+      hidden: 128
+  resnet:
+    uses: model/resnet
+    inputs:
+      dataset: dataset.dataset
+    config:
+      layers: 3
+      width: 256
+      history: 3
+  report:
+    uses: analysis/clone-report
+    inputs:
+      models: [lstm.model, rnn.model, resnet.model]
+    config:
+      print: true

@@ -1,0 +1,47 @@
+# The clone as a solver against the CFD on gaits it never saw: a 3-layer LSTM trained on the CFD dataset, then
+# solver/surrogate and solver/ib-lbm on the dataset's test gaits for 3 cycles from rest: displacement per cycle
+# and heading after 1 and 3 cycles, and the wall time of one rollout of each, side by side.
+#   cargo wriggler run pipelines/paper/clone-vs-cfd.yaml
+#   cargo wriggler query "SELECT gait, quantity, cycles, cfd, surrogate, error, within FROM surrogate_accuracy"
+name: clone-vs-cfd
+description: solver/surrogate (LSTM clone) vs solver/ib-lbm on held-out gaits
+seed: 0
+steps:
+  gait:
+    uses: gait/parametric
+  dataset:
+    uses: dataset/cfd-sweep
+    description: 32 gaits within +-5% of the larva gait (Latin hypercube, omega fixed), 3 cycles each in the IB-LBM at 48 cells/L
+    inputs:
+      gait: gait.gait
+    config:
+      sampling:
+        method: latin_hypercube
+        samples: 32
+        relative_range: 0.05
+      split:
+        validation: 0.2
+        test: 0.2
+      cycles: 3
+      solver:
+        uses: solver/ib-lbm
+        config:
+          grid:
+            cells_per_length: 48
+          record:
+            frames_per_cycle: 40
+            vorticity_per_cycle: 0
+  lstm:
+    uses: model/lstm
+    inputs:
+      dataset: dataset.dataset
+    config:
+      layers: 3
+      hidden: 128
+  compare:
+    uses: analysis/clone-vs-cfd
+    inputs:
+      model: lstm.model
+    config:
+      cycles: 3
+      tolerance: 0.05

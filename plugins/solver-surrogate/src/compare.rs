@@ -1,0 +1,303 @@
+//! `analysis/clone-vs-cfd`: the surrogate against the CFD on gaits the model never saw (its dataset's test
+//! split): displacement per cycle and heading after 1 and after `cycles` cycles, from the two rollouts'
+//! frames in the lake, and the wall time of one CFD rollout and one surrogate rollout of the same gait, run
+//! side by side in this step. Writes a Markdown report and the `surrogate_accuracy` table.
+
+use arrow::array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt64Array};
+use arrow::datatypes::{DataType, Field, Schema};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::sync::Arc;
+use std::time::Instant;
+use wriggler_dataset::{Dataset, Split};
+use wriggler_lake::Frame;
+use wriggler_plugin::{
+    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget, RolloutPlan, RolloutRef,
+    SlotSpec, SolverSpec, StartPose, StepContext, StepError, record_rollout, register_plugin,
+};
+use wriggler_swimmer::GaitParams;
+
+/// `analysis/clone-vs-cfd`.
+pub struct CloneVsCfd;
+
+/// Settings of `analysis/clone-vs-cfd`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct CloneVsCfdConfig {
+    /// Rollout length (cycles); displacement and heading are compared after cycle 1 and after this one.
+    /// Default 3.
+    pub cycles: u32,
+    /// The held-out split whose gaits are compared. Default `test`.
+    pub split: Split,
+    /// Acceptance: relative error of the displacement per cycle (the issue's target, 5%). Default 0.05.
+    pub tolerance: f64,
+    /// The CFD to compare against. Default: the solver and settings that made the model's dataset.
+    pub cfd: Option<SolverSpec>,
+}
+
+impl Default for CloneVsCfdConfig {
+    fn default() -> Self {
+        Self {
+            cycles: 3,
+            split: Split::Test,
+            tolerance: 0.05,
+            cfd: None,
+        }
+    }
+}
+
+/// One compared quantity of one gait.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AccuracyRow {
+    /// Gait index in the dataset.
+    pub gait: u32,
+    /// What is compared.
+    pub quantity: String,
+    /// After this many cycles.
+    pub cycles: u32,
+    /// CFD value.
+    pub cfd: f64,
+    /// Surrogate value.
+    pub surrogate: f64,
+    /// |surrogate - cfd| / |cfd| (displacements), or the absolute difference (angles, rad).
+    pub error: f64,
+    /// Whether the error is within the tolerance (displacements only).
+    pub within: Option<bool>,
+}
+
+/// The COM position and heading at the frame nearest `time`.
+fn pose_at(frames: &[Frame], time: f64) -> Option<([f64; 2], f64)> {
+    let f = frames
+        .iter()
+        .min_by(|a, b| (a.time - time).abs().total_cmp(&(b.time - time).abs()))?;
+    Some(([f.x, f.y], f.heading))
+}
+
+fn wrap(angle: f64) -> f64 {
+    (angle + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+/// Displacement-per-cycle and heading comparisons of two rollouts of one gait.
+pub fn compare(gait: u32, period: f64, cycles: u32, tolerance: f64, cfd: &[Frame], surrogate: &[Frame]) -> Vec<AccuracyRow> {
+    let mut rows = Vec::new();
+    let checkpoints: Vec<u32> = if cycles > 1 { vec![1, cycles] } else { vec![1] };
+    for &k in &checkpoints {
+        let (Some((c0, _)), Some((c1, ch)), Some((s0, _)), Some((s1, sh))) = (
+            pose_at(cfd, (k - 1) as f64 * period),
+            pose_at(cfd, k as f64 * period),
+            pose_at(surrogate, (k - 1) as f64 * period),
+            pose_at(surrogate, k as f64 * period),
+        ) else {
+            continue;
+        };
+        let dc = [c1[0] - c0[0], c1[1] - c0[1]];
+        let ds = [s1[0] - s0[0], s1[1] - s0[1]];
+        let (lc, ls) = (dc[0].hypot(dc[1]), ds[0].hypot(ds[1]));
+        let error = (ls - lc).abs() / lc.max(f64::MIN_POSITIVE);
+        rows.push(AccuracyRow {
+            gait,
+            quantity: "displacement in the cycle (m)".into(),
+            cycles: k,
+            cfd: lc,
+            surrogate: ls,
+            error,
+            within: Some(error <= tolerance),
+        });
+        let direction = |d: [f64; 2]| d[1].atan2(d[0]);
+        rows.push(AccuracyRow {
+            gait,
+            quantity: "direction of the cycle's displacement (rad)".into(),
+            cycles: k,
+            cfd: direction(dc),
+            surrogate: direction(ds),
+            error: wrap(direction(ds) - direction(dc)).abs(),
+            within: None,
+        });
+        rows.push(AccuracyRow {
+            gait,
+            quantity: "heading at the end of the cycle (rad)".into(),
+            cycles: k,
+            cfd: ch,
+            surrogate: sh,
+            error: wrap(sh - ch).abs(),
+            within: None,
+        });
+    }
+    rows
+}
+
+impl Plugin for CloneVsCfd {
+    type Config = CloneVsCfdConfig;
+    const KIND: PluginKind = PluginKind::Analysis;
+    const NAME: &'static str = "clone-vs-cfd";
+    const DESCRIPTION: &'static str =
+        "surrogate vs CFD on held-out gaits: displacement per cycle, heading, and wall-time speed-up";
+
+    fn inputs() -> Vec<SlotSpec> {
+        vec![SlotSpec::required("model", ArtifactType::Model, "the trained clone")]
+    }
+
+    fn outputs() -> Vec<SlotSpec> {
+        vec![SlotSpec::required("report", ArtifactType::Report, "the Markdown report")]
+    }
+
+    fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
+        if config.cycles == 0 || config.cycles > 100 {
+            return Err(ConfigIssue::at("cycles", format!("must be in 1..=100, got {}", config.cycles)));
+        }
+        if !(config.tolerance.is_finite() && config.tolerance > 0.0) {
+            return Err(ConfigIssue::at("tolerance", "must be positive"));
+        }
+        if let Some(cfd) = &config.cfd {
+            cfd.checked().map_err(|i| ConfigIssue {
+                path: wriggler_plugin::ConfigPath::root().key("cfd").join(&i.path),
+                message: i.message,
+            })?;
+        }
+        Ok(())
+    }
+
+    fn run(config: &Self::Config, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError> {
+        let Some(Artifact::Model { path, .. }) = inputs.get("model") else {
+            return Err(StepError::Input { slot: "model".into(), message: "expected a model".into() });
+        };
+        let model = wriggler_clone::checkpoint::load(std::path::Path::new(path), tch::Device::Cpu)
+            .map_err(|e| StepError::Other(e.to_string()))?;
+        let data = Dataset::open(std::path::Path::new(&model.meta.dataset.path))
+            .map_err(|e| StepError::Other(e.to_string()))?;
+        let gaits: Vec<(u32, GaitParams)> = data
+            .manifest
+            .gaits
+            .iter()
+            .filter(|g| g.split == Some(config.split))
+            .map(|g| (g.index, g.params.clone()))
+            .collect();
+        if gaits.is_empty() {
+            return Err(StepError::Other(format!(
+                "{}: the {} split is empty",
+                data.dir.display(),
+                config.split
+            )));
+        }
+        let cfd = match &config.cfd {
+            Some(spec) => spec.checked().map_err(StepError::Config)?,
+            None => data.manifest.solver.clone(),
+        };
+        let surrogate = SolverSpec::new("solver/surrogate", serde_json::json!({"model": path})).checked().map_err(StepError::Config)?;
+        let plan = RolloutPlan { cycles: config.cycles as f64, start: StartPose::default() };
+        let target = RecordTarget::of(ctx);
+        let frames_of = |r: &RolloutRef| -> Result<Vec<Frame>, StepError> {
+            Ok(wriggler_lake::mcap_rec::read_frames(&ctx.lake.mcap_path(&r.run_id, &r.rollout_id))?.0)
+        };
+        let run = |spec: &SolverSpec, gait: &GaitParams, force: bool| -> Result<(RolloutRef, f64), StepError> {
+            let started = Instant::now();
+            let target = RecordTarget { force, ..target };
+            let r = record_rollout(&target, &spec.uses, &spec.config, || spec.build(), gait, &plan)?;
+            Ok((r, started.elapsed().as_secs_f64()))
+        };
+
+        // Speed: one gait through both, fresh, one after the other.
+        let (_, cfd_wall) = run(&cfd, &gaits[0].1, true)?;
+        let (_, surrogate_wall) = run(&surrogate, &gaits[0].1, true)?;
+
+        let mut rows = Vec::new();
+        for (index, gait) in &gaits {
+            let (c, _) = run(&cfd, gait, false)?;
+            let (s, _) = run(&surrogate, gait, false)?;
+            rows.extend(compare(*index, gait.period(), config.cycles, config.tolerance, &frames_of(&c)?, &frames_of(&s)?));
+        }
+        let md = markdown(config, &model.meta.architecture.to_string(), &cfd.uses, &rows, cfd_wall, surrogate_wall, &gaits);
+        let report = ctx.lake.write_report(ctx.run_id, ctx.step_id, &md)?;
+        ctx.lake.write_table("surrogate_accuracy", ctx.run_id, ctx.shard.index, ctx.step_id, &batch(ctx.step_id, &rows, cfd_wall, surrogate_wall), &[])?;
+        eprintln!("{}", md);
+        Ok(Artifact::report_outputs(&report))
+    }
+}
+
+register_plugin!(CloneVsCfd);
+
+fn markdown(
+    config: &CloneVsCfdConfig,
+    model: &str,
+    cfd: &str,
+    rows: &[AccuracyRow],
+    cfd_wall: f64,
+    surrogate_wall: f64,
+    gaits: &[(u32, GaitParams)],
+) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "# Surrogate ({model}) vs {cfd}\n");
+    let _ = writeln!(
+        md,
+        "{} gaits of the {} split, {} cycles from rest. Tolerance on the displacement per cycle: {:.0}%.\n",
+        gaits.len(),
+        config.split,
+        config.cycles,
+        100.0 * config.tolerance
+    );
+    let _ = writeln!(md, "| gait | after cycle | quantity | CFD | surrogate | error |");
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- |");
+    for r in rows {
+        let error = if r.within.is_some() { format!("{:.1}%", 100.0 * r.error) } else { format!("{:.3} rad", r.error) };
+        let _ = writeln!(md, "| {} | {} | {} | {:.5} | {:.5} | {} |", r.gait, r.cycles, r.quantity, r.cfd, r.surrogate, error);
+    }
+    let displacement: Vec<&AccuracyRow> = rows.iter().filter(|r| r.within.is_some()).collect();
+    for k in [1, config.cycles] {
+        let at: Vec<f64> = displacement.iter().filter(|r| r.cycles == k).map(|r| r.error).collect();
+        if at.is_empty() {
+            continue;
+        }
+        let within = displacement.iter().filter(|r| r.cycles == k && r.within == Some(true)).count();
+        let mean = at.iter().sum::<f64>() / at.len() as f64;
+        let max = at.iter().cloned().fold(0.0, f64::max);
+        let _ = writeln!(
+            md,
+            "\nCycle {k}: displacement error mean {:.1}%, max {:.1}%; {within} of {} gaits within {:.0}%.",
+            100.0 * mean,
+            100.0 * max,
+            at.len(),
+            100.0 * config.tolerance
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\nWall time of one {}-cycle rollout of gait {} (recorded to the lake), run side by side: CFD {:.2} s, surrogate {:.4} s, speed-up {:.0}x.",
+        config.cycles,
+        gaits[0].0,
+        cfd_wall,
+        surrogate_wall,
+        cfd_wall / surrogate_wall
+    );
+    md
+}
+
+fn batch(step: &str, rows: &[AccuracyRow], cfd_wall: f64, surrogate_wall: f64) -> RecordBatch {
+    let n = rows.len();
+    let f = |name: &str, t: DataType| Field::new(name, t, false);
+    let schema = Schema::new(vec![
+        f("step", DataType::Utf8),
+        f("gait", DataType::UInt64),
+        f("quantity", DataType::Utf8),
+        f("cycles", DataType::UInt64),
+        f("cfd", DataType::Float64),
+        f("surrogate", DataType::Float64),
+        f("error", DataType::Float64),
+        Field::new("within", DataType::Boolean, true),
+        f("cfd_wall_seconds", DataType::Float64),
+        f("surrogate_wall_seconds", DataType::Float64),
+    ]);
+    let columns: Vec<ArrayRef> = vec![
+        Arc::new(StringArray::from(vec![step; n])),
+        Arc::new(UInt64Array::from(rows.iter().map(|r| r.gait as u64).collect::<Vec<_>>())),
+        Arc::new(StringArray::from(rows.iter().map(|r| r.quantity.as_str()).collect::<Vec<_>>())),
+        Arc::new(UInt64Array::from(rows.iter().map(|r| r.cycles as u64).collect::<Vec<_>>())),
+        Arc::new(Float64Array::from(rows.iter().map(|r| r.cfd).collect::<Vec<_>>())),
+        Arc::new(Float64Array::from(rows.iter().map(|r| r.surrogate).collect::<Vec<_>>())),
+        Arc::new(Float64Array::from(rows.iter().map(|r| r.error).collect::<Vec<_>>())),
+        Arc::new(BooleanArray::from(rows.iter().map(|r| r.within).collect::<Vec<_>>())),
+        Arc::new(Float64Array::from(vec![cfd_wall; n])),
+        Arc::new(Float64Array::from(vec![surrogate_wall; n])),
+    ];
+    RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
+}
