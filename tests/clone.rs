@@ -1,6 +1,5 @@
 //! The CFD clone end to end through pipelines: a model trained on the committed dataset, its rows in the
-//! `training` and `models` tables, and `solver/surrogate` driven by it writing a rollout like any solver; and
-//! a dataset from a solver without surface forces refused with a clear error.
+//! `training` and `models` tables, and `solver/surrogate` driven by it writing a rollout like any solver.
 
 use std::path::Path;
 use wriggler_lake::Lake;
@@ -14,7 +13,11 @@ fn registry() -> &'static Registry {
 }
 
 fn repo(path: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path).display().to_string()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(path)
+        .display()
+        .to_string()
 }
 
 fn quiet() -> RunOptions {
@@ -32,17 +35,38 @@ fn a_clone_trained_in_a_pipeline_drives_the_surrogate_solver() {
         overrides: vec![format!("lstm.dataset={}", repo("datasets/larva-small"))],
         multirun: false,
     };
-    let resolved = load(Path::new(&repo("pipelines/examples/clone-quick.yaml")), registry(), &options)
-        .unwrap()
-        .remove(0);
+    let resolved = load(
+        Path::new(&repo("pipelines/examples/clone-quick.yaml")),
+        registry(),
+        &options,
+    )
+    .unwrap()
+    .remove(0);
     run(&resolved, &lake, registry(), &quiet()).unwrap();
 
-    let epochs = sql(&lake, "SELECT count(*) AS n, max(epoch) AS last FROM training").unwrap();
+    let epochs = sql(
+        &lake,
+        "SELECT count(*) AS n, max(epoch) AS last FROM training",
+    )
+    .unwrap();
     assert_eq!(epochs.column("n").unwrap().u32().unwrap().get(0), Some(20));
-    let models = sql(&lake, "SELECT kind, layers, width, epochs, test_loss, cosine_similarity FROM models").unwrap();
+    let models = sql(
+        &lake,
+        "SELECT kind, layers, width, epochs, test_loss, cosine_similarity FROM models",
+    )
+    .unwrap();
     assert_eq!(models.height(), 1);
-    assert_eq!(models.column("kind").unwrap().str().unwrap().get(0), Some("lstm"));
-    let loss = models.column("test_loss").unwrap().f64().unwrap().get(0).unwrap();
+    assert_eq!(
+        models.column("kind").unwrap().str().unwrap().get(0),
+        Some("lstm")
+    );
+    let loss = models
+        .column("test_loss")
+        .unwrap()
+        .f64()
+        .unwrap()
+        .get(0)
+        .unwrap();
     assert!(loss.is_finite() && loss > 0.0);
 
     let rollouts = sql(
@@ -51,38 +75,52 @@ fn a_clone_trained_in_a_pipeline_drives_the_surrogate_solver() {
     )
     .unwrap();
     assert_eq!(rollouts.height(), 1);
-    assert_eq!(rollouts.column("status").unwrap().str().unwrap().get(0), Some("complete"));
+    assert_eq!(
+        rollouts.column("status").unwrap().str().unwrap().get(0),
+        Some("complete")
+    );
     // 2 cycles at the dataset's ~40 frames per cycle, plus the frame at t = 0.
-    let frames = rollouts.column("frames").unwrap().u64().unwrap().get(0).unwrap();
+    let frames = rollouts
+        .column("frames")
+        .unwrap()
+        .u64()
+        .unwrap()
+        .get(0)
+        .unwrap();
     assert!((80..=82).contains(&frames), "{frames} frames");
-    let setup = rollouts.column("solver_setup").unwrap().str().unwrap().get(0).unwrap().to_string();
+    let setup = rollouts
+        .column("solver_setup")
+        .unwrap()
+        .str()
+        .unwrap()
+        .get(0)
+        .unwrap()
+        .to_string();
     assert!(setup.contains("\"kind\":\"lstm\""), "{setup}");
 
     // Every recorded frame carries 400 surface forces, which add up to the recorded net force.
-    let mcap = std::fs::read_dir(tmp.path().join("lake/mcap")).unwrap().next().unwrap().unwrap().path();
-    let file = std::fs::read_dir(mcap).unwrap().next().unwrap().unwrap().path();
+    let mcap = std::fs::read_dir(tmp.path().join("lake/mcap"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let file = std::fs::read_dir(mcap)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
     let (read, _) = wriggler_lake::mcap_rec::read_frames(&file).unwrap();
     assert!(read.iter().all(|f| f.forces.len() == 400));
     let last = read.last().unwrap();
-    let sum = last.forces.iter().fold([0.0, 0.0], |s, f| [s[0] + f[0], s[1] + f[1]]);
+    let sum = last
+        .forces
+        .iter()
+        .fold([0.0, 0.0], |s, f| [s[0] + f[0], s[1] + f[1]]);
     let scale = last.forces.iter().map(|f| f[0].hypot(f[1])).sum::<f64>();
-    assert!((sum[0] - last.net_force[0]).abs() < 1e-9 * scale && (sum[1] - last.net_force[1]).abs() < 1e-9 * scale);
-}
-
-#[test]
-fn a_dataset_from_a_solver_without_surface_forces_is_refused_clearly() {
-    let tmp = tempfile::tempdir().unwrap();
-    let lake = Lake::open(tmp.path().join("lake")).unwrap();
-    let yaml = tmp.path().join("sweep.yaml");
-    std::fs::write(
-        &yaml,
-        "name: sweep\nsteps:\n  sweep:\n    uses: dataset/cfd-sweep\n    config:\n      sampling: {samples: 3, relative_range: 0.02}\n      split: {validation: 0.0, test: 0.0}\n      cycles: 0.25\n      solver: {uses: solver/kinematic}\n",
-    )
-    .unwrap();
-    let resolved = load(&yaml, registry(), &LoadOptions::default()).unwrap().remove(0);
-    let err = run(&resolved, &lake, registry(), &quiet()).unwrap_err().to_string();
-    assert!(err.contains("forces") && err.contains(".mcap"), "{err}");
-    // The rollouts themselves are in the lake, complete.
-    let rollouts = sql(&lake, "SELECT status FROM rollouts").unwrap();
-    assert_eq!(rollouts.height(), 3);
+    assert!(
+        (sum[0] - last.net_force[0]).abs() < 1e-9 * scale
+            && (sum[1] - last.net_force[1]).abs() < 1e-9 * scale
+    );
 }

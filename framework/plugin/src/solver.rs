@@ -280,6 +280,11 @@ pub fn record_rollout(
     let cache_path = target.lake.cache_path("rollouts", &hash);
     if !target.force
         && let Some(cached) = wriggler_lake::Lake::read_json::<CachedRollout>(&cache_path)?
+        // A recording removed from the lake by hand is recomputed, not handed out.
+        && target
+            .lake
+            .mcap_path(&cached.rollout.run_id, &cached.rollout.rollout_id)
+            .exists()
     {
         return Ok(cached.rollout);
     }
@@ -379,10 +384,12 @@ pub(crate) fn run_solver_step<S: SolverPlugin>(
     let gait = input_gait(inputs)?;
     let mut bound = config.solver.clone();
     S::bind(&mut bound, inputs)?;
-    S::check(&bound).map_err(|issue| StepError::Config(ConfigIssue {
-        path: crate::ConfigPath::root().key("solver").join(&issue.path),
-        message: issue.message,
-    }))?;
+    S::check(&bound).map_err(|issue| {
+        StepError::Config(ConfigIssue {
+            path: crate::ConfigPath::root().key("solver").join(&issue.path),
+            message: issue.message,
+        })
+    })?;
     let solver_config = serde_json::to_value(&bound).expect("solver configs serialise");
     let rollout = record_rollout(
         &RecordTarget::of(ctx),

@@ -81,13 +81,20 @@ pub struct CheckpointMeta {
 }
 
 /// Writes `dir/weights.safetensors` and then `dir/checkpoint.json` (each atomically; the folder is created).
-pub fn save(dir: &Path, meta: &CheckpointMeta, vs: &nn::VarStore) -> Result<PathBuf, CheckpointError> {
+pub fn save(
+    dir: &Path,
+    meta: &CheckpointMeta,
+    vs: &nn::VarStore,
+) -> Result<PathBuf, CheckpointError> {
     std::fs::create_dir_all(dir).map_err(|e| error(dir, e.to_string()))?;
     let weights = dir.join(WEIGHTS);
     let tmp = dir.join(format!(".{WEIGHTS}.tmp.safetensors"));
     // Copy to the CPU by name so the file does not depend on the training device.
-    let mut named: Vec<(String, Tensor)> =
-        vs.variables().into_iter().map(|(k, v)| (k, v.detach().to_device(Device::Cpu))).collect();
+    let mut named: Vec<(String, Tensor)> = vs
+        .variables()
+        .into_iter()
+        .map(|(k, v)| (k, v.detach().to_device(Device::Cpu)))
+        .collect();
     named.sort_by(|a, b| a.0.cmp(&b.0));
     Tensor::write_safetensors(&named, &tmp).map_err(|e| error(&tmp, e.to_string()))?;
     std::fs::rename(&tmp, &weights).map_err(|e| error(&weights, e.to_string()))?;
@@ -110,7 +117,11 @@ pub struct LoadedModel {
 
 /// `path` is a checkpoint folder or its `checkpoint.json`.
 fn checkpoint_file(path: &Path) -> PathBuf {
-    if path.is_dir() { path.join(CHECKPOINT) } else { path.to_path_buf() }
+    if path.is_dir() {
+        path.join(CHECKPOINT)
+    } else {
+        path.to_path_buf()
+    }
 }
 
 /// Loads a checkpoint onto `device`: checks the format and version, rebuilds the architecture, and checks
@@ -118,27 +129,42 @@ fn checkpoint_file(path: &Path) -> PathBuf {
 pub fn load(path: &Path, device: Device) -> Result<LoadedModel, CheckpointError> {
     let file = checkpoint_file(path);
     let text = std::fs::read_to_string(&file).map_err(|e| error(&file, e.to_string()))?;
-    let raw: serde_json::Value = serde_json::from_str(&text).map_err(|e| error(&file, format!("not JSON: {e}")))?;
+    let raw: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| error(&file, format!("not JSON: {e}")))?;
     if raw.get("format").and_then(|v| v.as_str()) != Some(FORMAT) {
-        return Err(error(&file, format!("not a {FORMAT} checkpoint (field `format`)")));
+        return Err(error(
+            &file,
+            format!("not a {FORMAT} checkpoint (field `format`)"),
+        ));
     }
     let version = raw.get("version").and_then(|v| v.as_u64());
     if version != Some(FORMAT_VERSION as u64) {
         return Err(error(
             &file,
-            format!("checkpoint format version {version:?}, this wriggler reads version {FORMAT_VERSION}: retrain the model"),
+            format!(
+                "checkpoint format version {version:?}, this wriggler reads version {FORMAT_VERSION}: retrain the model"
+            ),
         ));
     }
-    let meta: CheckpointMeta = serde_json::from_value(raw).map_err(|e| error(&file, format!("{e}")))?;
+    let meta: CheckpointMeta =
+        serde_json::from_value(raw).map_err(|e| error(&file, format!("{e}")))?;
     if let Err((field, message)) = meta.architecture.check() {
         return Err(error(&file, format!("architecture.{field}: {message}")));
     }
     let norm = &meta.normalisation;
     if norm.outline_mean.len() != 2 * norm.points {
-        return Err(error(&file, "normalisation.outline_mean does not have 2 x points values"));
+        return Err(error(
+            &file,
+            "normalisation.outline_mean does not have 2 x points values",
+        ));
     }
     let vs_owned = nn::VarStore::new(device);
-    let net = ForceNet::new(&vs_owned.root(), &meta.architecture, norm.input_width() as i64, norm.network_outputs() as i64);
+    let net = ForceNet::new(
+        &vs_owned.root(),
+        &meta.architecture,
+        norm.input_width() as i64,
+        norm.network_outputs() as i64,
+    );
     let weights = file.parent().unwrap_or(Path::new(".")).join(WEIGHTS);
     let stored = Tensor::read_safetensors(&weights).map_err(|e| error(&weights, e.to_string()))?;
     let vars = vs_owned.variables();
@@ -147,7 +173,10 @@ pub fn load(path: &Path, device: Device) -> Result<LoadedModel, CheckpointError>
         let Some(var) = vars.get(name) else {
             return Err(error(
                 &weights,
-                format!("holds `{name}`, which a {} network does not have: the weights are of another architecture", meta.architecture),
+                format!(
+                    "holds `{name}`, which a {} network does not have: the weights are of another architecture",
+                    meta.architecture
+                ),
             ));
         };
         if var.size() != tensor.size() {
@@ -165,8 +194,14 @@ pub fn load(path: &Path, device: Device) -> Result<LoadedModel, CheckpointError>
         seen += 1;
     }
     if seen != vars.len() {
-        let missing: Vec<&String> = vars.keys().filter(|k| !stored.iter().any(|(n, _)| n == *k)).collect();
-        return Err(error(&weights, format!("misses {missing:?} of the {} network", meta.architecture)));
+        let missing: Vec<&String> = vars
+            .keys()
+            .filter(|k| !stored.iter().any(|(n, _)| n == *k))
+            .collect();
+        return Err(error(
+            &weights,
+            format!("misses {missing:?} of the {} network", meta.architecture),
+        ));
     }
     tch::no_grad(|| {
         for (name, tensor) in &stored {
@@ -220,7 +255,8 @@ impl Clone {
     pub fn step(&mut self, outline: &[[f64; 2]], interval: f64) -> Vec<[f64; 2]> {
         let norm = &self.model.meta.normalisation;
         self.flat.clear();
-        self.flat.extend(outline.iter().flat_map(|p| [p[0] as f32, p[1] as f32]));
+        self.flat
+            .extend(outline.iter().flat_map(|p| [p[0] as f32, p[1] as f32]));
         self.features.clear();
         norm.push_features(&self.flat, interval, &mut self.features);
         let device = self.model.vs.device();
@@ -231,12 +267,20 @@ impl Clone {
             self.model.net.forward(&x, &self.state)
         });
         self.state = next;
-        let values: Vec<f32> = Vec::try_from(raw.to_kind(Kind::Float).to_device(Device::Cpu).flatten(0, -1))
-            .expect("a float tensor converts to Vec<f32>");
+        let values: Vec<f32> = Vec::try_from(
+            raw.to_kind(Kind::Float)
+                .to_device(Device::Cpu)
+                .flatten(0, -1),
+        )
+        .expect("a float tensor converts to Vec<f32>");
         let scale = norm.force_scale as f64;
         let width = norm.output_width();
         self.forces.clear();
-        self.forces.extend(values[..width].chunks(2).map(|c| [c[0] as f64 * scale, c[1] as f64 * scale]));
+        self.forces.extend(
+            values[..width]
+                .chunks(2)
+                .map(|c| [c[0] as f64 * scale, c[1] as f64 * scale]),
+        );
         let head = &values[width..width + 3];
         let net = [
             head[0] as f64 * norm.net_force_scale as f64,

@@ -65,7 +65,12 @@ fn components(forces: &Tensor, outline: &Tensor) -> (Tensor, Tensor, Tensor, Ten
     let points = [size[0], size[1], size[2] / 2, 2];
     let f = forces.view(points);
     let r = outline.view(points);
-    (f.select(3, 0), f.select(3, 1), r.select(3, 0), r.select(3, 1))
+    (
+        f.select(3, 0),
+        f.select(3, 1),
+        r.select(3, 0),
+        r.select(3, 1),
+    )
 }
 
 /// The per-point forces of a network's raw output (`[batch, time, 2 points + 3]`: per-point forces, then a
@@ -87,7 +92,11 @@ pub fn assemble(raw: &Tensor, outline: &Tensor, norm: &Normalisation) -> (Tensor
     let want_y = head.select(-1, 1) * (norm.net_force_scale as f64 / scale);
     let want_t = head.select(-1, 2) * (norm.torque_scale as f64 / scale / length);
     let rhs = Tensor::stack(
-        &[want_x - sum(&fx), want_y - sum(&fy), want_t - sum(&(&rx * &fy - &ry * &fx))],
+        &[
+            want_x - sum(&fx),
+            want_y - sum(&fy),
+            want_t - sum(&(&rx * &fy - &ry * &fx)),
+        ],
         -1,
     );
     let n = Tensor::full_like(&sum(&rx), rx.size()[2] as f64);
@@ -104,7 +113,11 @@ pub fn assemble(raw: &Tensor, outline: &Tensor, norm: &Normalisation) -> (Tensor
         -2,
     );
     let solution = Tensor::linalg_solve(&m, &rhs.unsqueeze(-1), true).squeeze_dim(-1);
-    let (ax, ay, w) = (solution.select(-1, 0), solution.select(-1, 1), solution.select(-1, 2));
+    let (ax, ay, w) = (
+        solution.select(-1, 0),
+        solution.select(-1, 1),
+        solution.select(-1, 2),
+    );
     let cx = ax.unsqueeze(-1) - w.unsqueeze(-1) * &ry;
     let cy = ay.unsqueeze(-1) + w.unsqueeze(-1) * &rx;
     let forces = Tensor::stack(&[fx + cx, fy + cy], -1).view(y.size().as_slice());
@@ -123,20 +136,40 @@ pub fn force_loss(
     weights: &LossWeights,
 ) -> LossParts {
     let frames = mask.sum(Kind::Float).clamp_min(1.0);
-    let mse = ((pred - target).square().mean_dim(&[-1][..], false, Kind::Float) * mask).sum(Kind::Float) / &frames;
+    let mse = ((pred - target)
+        .square()
+        .mean_dim(&[-1][..], false, Kind::Float)
+        * mask)
+        .sum(Kind::Float)
+        / &frames;
     let size = pred.size();
     let points = [size[0], size[1], size[2] / 2, 2];
     let a = pred.view(points);
     let b = target.view(points);
     let dot = (&a * &b).sum_dim_intlist(&[-1][..], false, Kind::Float);
-    let norms = a.square().sum_dim_intlist(&[-1][..], false, Kind::Float).sqrt()
-        * b.square().sum_dim_intlist(&[-1][..], false, Kind::Float).sqrt();
+    let norms = a
+        .square()
+        .sum_dim_intlist(&[-1][..], false, Kind::Float)
+        .sqrt()
+        * b.square()
+            .sum_dim_intlist(&[-1][..], false, Kind::Float)
+            .sqrt();
     let cos = dot / norms.clamp_min(1e-30);
     // Points with no force (the body at rest at t = 0) have no direction to match.
-    let directed = b.square().sum_dim_intlist(&[-1][..], false, Kind::Float).gt(0.0).to_kind(Kind::Float)
+    let directed = b
+        .square()
+        .sum_dim_intlist(&[-1][..], false, Kind::Float)
+        .gt(0.0)
+        .to_kind(Kind::Float)
         * mask.unsqueeze(-1);
-    let cosine = ((-cos + 1.0) * &directed).sum(Kind::Float) / directed.sum(Kind::Float).clamp_min(1.0);
-    let net_load = ((net - load).square().mean_dim(&[-1][..], false, Kind::Float) * mask).sum(Kind::Float) / &frames;
+    let cosine =
+        ((-cos + 1.0) * &directed).sum(Kind::Float) / directed.sum(Kind::Float).clamp_min(1.0);
+    let net_load = ((net - load)
+        .square()
+        .mean_dim(&[-1][..], false, Kind::Float)
+        * mask)
+        .sum(Kind::Float)
+        / &frames;
     let total = &mse + &cosine * weights.cosine + &net_load * weights.net_load;
     LossParts {
         total,

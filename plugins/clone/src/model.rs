@@ -70,9 +70,16 @@ impl Architecture {
         if !(1..=8).contains(&self.layers()) {
             return Err(("layers", format!("must be in 1..=8, got {}", self.layers())));
         }
-        let width_field = if matches!(self, Architecture::Resnet { .. }) { "width" } else { "hidden" };
+        let width_field = if matches!(self, Architecture::Resnet { .. }) {
+            "width"
+        } else {
+            "hidden"
+        };
         if !(1..=4096).contains(&self.width()) {
-            return Err((width_field, format!("must be in 1..=4096, got {}", self.width())));
+            return Err((
+                width_field,
+                format!("must be in 1..=4096, got {}", self.width()),
+            ));
         }
         if let Architecture::Resnet { history, .. } = self
             && !(0..=16).contains(history)
@@ -109,7 +116,10 @@ struct Elman {
 impl Elman {
     fn new(p: &nn::Path, input: i64, hidden: i64, layers: i64) -> Self {
         let bound = 1.0 / (hidden as f64).sqrt();
-        let init = nn::Init::Uniform { lo: -bound, up: bound };
+        let init = nn::Init::Uniform {
+            lo: -bound,
+            up: bound,
+        };
         let mut weights = Vec::new();
         for layer in 0..layers {
             let width = if layer == 0 { input } else { hidden };
@@ -118,7 +128,11 @@ impl Elman {
             weights.push(p.var(&format!("bias_ih_l{layer}"), &[hidden], init));
             weights.push(p.var(&format!("bias_hh_l{layer}"), &[hidden], init));
         }
-        Self { weights, layers, hidden }
+        Self {
+            weights,
+            layers,
+            hidden,
+        }
     }
 
     fn seq(&self, x: &Tensor, h: &Tensor) -> (Tensor, Tensor) {
@@ -171,7 +185,10 @@ pub struct ForceNet {
 
 fn lstm_config(layers: i64, hidden: i64) -> nn::RNNConfig {
     let bound = 1.0 / (hidden as f64).sqrt();
-    let init = nn::Init::Uniform { lo: -bound, up: bound };
+    let init = nn::Init::Uniform {
+        lo: -bound,
+        up: bound,
+    };
     nn::RNNConfig {
         num_layers: layers,
         batch_first: true,
@@ -188,14 +205,29 @@ impl ForceNet {
     pub fn new(p: &nn::Path, architecture: &Architecture, input: i64, output: i64) -> Self {
         let (core, last) = match *architecture {
             Architecture::Lstm { layers, hidden } => (
-                Core::Lstm(nn::lstm(p / "lstm", input, hidden, lstm_config(layers, hidden))),
+                Core::Lstm(nn::lstm(
+                    p / "lstm",
+                    input,
+                    hidden,
+                    lstm_config(layers, hidden),
+                )),
                 hidden,
             ),
-            Architecture::Rnn { layers, hidden } => {
-                (Core::Rnn(Elman::new(&(p / "rnn"), input, hidden, layers)), hidden)
-            }
-            Architecture::Resnet { layers, width, history } => {
-                let input_layer = nn::linear(p / "input", input * (history + 1), width, Default::default());
+            Architecture::Rnn { layers, hidden } => (
+                Core::Rnn(Elman::new(&(p / "rnn"), input, hidden, layers)),
+                hidden,
+            ),
+            Architecture::Resnet {
+                layers,
+                width,
+                history,
+            } => {
+                let input_layer = nn::linear(
+                    p / "input",
+                    input * (history + 1),
+                    width,
+                    Default::default(),
+                );
                 let blocks = (0..layers)
                     .map(|k| {
                         let b = p / format!("block{k}");
@@ -233,7 +265,10 @@ impl ForceNet {
     pub fn zero_state(&self, batch: i64) -> State {
         match &self.core {
             Core::Lstm(l) => State::Lstm(l.zero_state(batch)),
-            Core::Rnn(r) => State::Rnn(Tensor::zeros([r.layers, batch, r.hidden], (Kind::Float, self.device))),
+            Core::Rnn(r) => State::Rnn(Tensor::zeros(
+                [r.layers, batch, r.hidden],
+                (Kind::Float, self.device),
+            )),
             Core::Resnet { .. } => State::Resnet(None),
         }
     }
@@ -250,7 +285,14 @@ impl ForceNet {
                 let (out, h) = r.seq(x, h);
                 (out, State::Rnn(h))
             }
-            (Core::Resnet { input, blocks, history }, State::Resnet(past)) => {
+            (
+                Core::Resnet {
+                    input,
+                    blocks,
+                    history,
+                },
+                State::Resnet(past),
+            ) => {
                 let (h, t) = (*history, x.size()[1]);
                 let past = match past {
                     Some(p) => p.shallow_clone(),
@@ -274,5 +316,9 @@ impl ForceNet {
 
 /// Number of trainable values in a variable store.
 pub fn parameter_count(vs: &nn::VarStore) -> i64 {
-    vs.trainable_variables().iter().map(Tensor::numel).map(|n| n as i64).sum()
+    vs.trainable_variables()
+        .iter()
+        .map(Tensor::numel)
+        .map(|n| n as i64)
+        .sum()
 }

@@ -39,7 +39,10 @@ impl Normalisation {
     /// Statistics of `train` (the training sequences).
     pub fn fit(train: &[&Sequence]) -> Normalisation {
         let frames: usize = train.iter().map(|s| s.len()).sum();
-        let width = train.first().map(|s| s.outline.len() / s.len().max(1)).unwrap_or(0);
+        let width = train
+            .first()
+            .map(|s| s.outline.len() / s.len().max(1))
+            .unwrap_or(0);
         let mut mean = vec![0.0f64; width];
         for s in train {
             for row in s.outline.chunks(width) {
@@ -53,10 +56,18 @@ impl Normalisation {
         let mut interval = 0.0;
         for s in train {
             for row in s.outline.chunks(width) {
-                outline_sq += row.iter().zip(&mean).map(|(v, m)| (*v as f64 - m).powi(2)).sum::<f64>();
+                outline_sq += row
+                    .iter()
+                    .zip(&mean)
+                    .map(|(v, m)| (*v as f64 - m).powi(2))
+                    .sum::<f64>();
             }
             force_sq += s.forces.iter().map(|v| (*v as f64).powi(2)).sum::<f64>();
-            net_sq += s.load.iter().map(|l| l[0] * l[0] + l[1] * l[1]).sum::<f64>();
+            net_sq += s
+                .load
+                .iter()
+                .map(|l| l[0] * l[0] + l[1] * l[1])
+                .sum::<f64>();
             torque_sq += s.load.iter().map(|l| l[2] * l[2]).sum::<f64>();
             interval += frame_interval(s);
         }
@@ -92,7 +103,12 @@ impl Normalisation {
     /// the previous frame.
     pub fn push_features(&self, outline: &[f32], interval: f64, out: &mut Vec<f32>) {
         let inv = 1.0 / self.outline_scale;
-        out.extend(outline.iter().zip(&self.outline_mean).map(|(v, m)| (v - m) * inv));
+        out.extend(
+            outline
+                .iter()
+                .zip(&self.outline_mean)
+                .map(|(v, m)| (v - m) * inv),
+        );
         out.push((interval / self.frame_interval - 1.0) as f32);
     }
 }

@@ -15,8 +15,8 @@ use std::time::{Duration, Instant};
 use wriggler_dataset::Dataset;
 use wriggler_plugin::hash::content_hash;
 use wriggler_plugin::{
-    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, SlotSpec, StepContext, StepError,
-    register_plugin,
+    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, SlotSpec,
+    StepContext, StepError, register_plugin,
 };
 
 /// Rows of the `training` table are written at least this often while a model trains.
@@ -99,7 +99,9 @@ fn slots_out() -> Vec<SlotSpec> {
 }
 
 fn check_common(architecture: &Architecture, training: &TrainConfig) -> Result<(), ConfigIssue> {
-    architecture.check().map_err(|(field, message)| ConfigIssue::at(field, message))?;
+    architecture
+        .check()
+        .map_err(|(field, message)| ConfigIssue::at(field, message))?;
     training
         .check()
         .map_err(|(field, message)| ConfigIssue::at(&format!("training.{field}"), message))
@@ -126,9 +128,19 @@ macro_rules! model_plugin {
                 check_common(&architecture(config), &config.training)
             }
 
-            fn run(config: &Self::Config, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError> {
+            fn run(
+                config: &Self::Config,
+                inputs: &Inputs,
+                ctx: &mut StepContext<'_>,
+            ) -> Result<Outputs, StepError> {
                 let architecture: fn(&$config) -> Architecture = $arch;
-                train_step(&architecture(config), config.dataset.as_deref(), &config.training, inputs, ctx)
+                train_step(
+                    &architecture(config),
+                    config.dataset.as_deref(),
+                    &config.training,
+                    inputs,
+                    ctx,
+                )
             }
         }
         register_plugin!($plugin);
@@ -140,21 +152,31 @@ model_plugin!(
     RecurrentConfig,
     "lstm",
     "LSTM sequence model of the surface forces from the outline sequence (the paper's best clone)",
-    |c| Architecture::Lstm { layers: c.layers, hidden: c.hidden }
+    |c| Architecture::Lstm {
+        layers: c.layers,
+        hidden: c.hidden
+    }
 );
 model_plugin!(
     RnnPlugin,
     RecurrentConfig,
     "rnn",
     "Elman RNN sequence model of the surface forces from the outline sequence",
-    |c| Architecture::Rnn { layers: c.layers, hidden: c.hidden }
+    |c| Architecture::Rnn {
+        layers: c.layers,
+        hidden: c.hidden
+    }
 );
 model_plugin!(
     ResnetPlugin,
     ResnetConfig,
     "resnet",
     "feed-forward residual network of the surface forces from the current and previous outlines",
-    |c| Architecture::Resnet { layers: c.layers, width: c.width, history: c.history }
+    |c| Architecture::Resnet {
+        layers: c.layers,
+        width: c.width,
+        history: c.history
+    }
 );
 
 /// The dataset folder from the input or the config.
@@ -163,7 +185,9 @@ pub fn dataset_path(inputs: &Inputs, config: Option<&str>) -> Result<String, Ste
         (Some(Artifact::Dataset { path, .. }), None) => Ok(path.clone()),
         (Some(Artifact::Dataset { .. }), Some(_)) => Err(StepError::Input {
             slot: "dataset".into(),
-            message: "give the dataset as the `dataset` input or as `dataset:` in the config, not both".into(),
+            message:
+                "give the dataset as the `dataset` input or as `dataset:` in the config, not both"
+                    .into(),
         }),
         (Some(other), _) => Err(StepError::Input {
             slot: "dataset".into(),
@@ -172,7 +196,8 @@ pub fn dataset_path(inputs: &Inputs, config: Option<&str>) -> Result<String, Ste
         (None, Some(path)) => Ok(path.to_string()),
         (None, None) => Err(StepError::Input {
             slot: "dataset".into(),
-            message: "no dataset: connect the `dataset` input or set `dataset:` in the config".into(),
+            message: "no dataset: connect the `dataset` input or set `dataset:` in the config"
+                .into(),
         }),
     }
 }
@@ -185,26 +210,42 @@ fn train_step(
     ctx: &mut StepContext<'_>,
 ) -> Result<Outputs, StepError> {
     let path = dataset_path(inputs, dataset)?;
-    let data = Dataset::open(std::path::Path::new(&path)).map_err(|e| StepError::Other(e.to_string()))?;
+    let data =
+        Dataset::open(std::path::Path::new(&path)).map_err(|e| StepError::Other(e.to_string()))?;
     let bar = ctx.progress.add(ProgressBar::new(training.epochs as u64));
     bar.set_style(
-        ProgressStyle::with_template("{prefix:>12} [{bar:30}] epoch {pos}/{len} {msg} {elapsed_precise}")
-            .expect("valid progress template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{prefix:>12} [{bar:30}] epoch {pos}/{len} {msg} {elapsed_precise}",
+        )
+        .expect("valid progress template")
+        .progress_chars("=> "),
     );
     bar.set_prefix(format!("{} {}", ctx.step_id, architecture.kind()));
     let mut pending: Vec<EpochRow> = Vec::new();
     let mut last_flush = Instant::now();
     let mut flush_error = None;
     let mut files = 0usize;
+    // A retried attempt of the same run trains again: its files must not collide with the earlier ones.
+    let attempt = chrono::Utc::now().format("%Y%m%dT%H%M%S%3f").to_string();
     let lake = ctx.lake;
-    let (run_id, step_id, shard) = (ctx.run_id.to_string(), ctx.step_id.to_string(), ctx.shard.index);
+    let (run_id, step_id, shard) = (
+        ctx.run_id.to_string(),
+        ctx.step_id.to_string(),
+        ctx.shard.index,
+    );
     let flush = |rows: &mut Vec<EpochRow>, files: &mut usize| -> Result<(), StepError> {
         if rows.is_empty() {
             return Ok(());
         }
         let batch = training_batch(&step_id, architecture, rows);
-        lake.write_table("training", &run_id, shard, &format!("{step_id}-{:05}", *files), &batch, &[])?;
+        lake.write_table(
+            "training",
+            &run_id,
+            shard,
+            &format!("{step_id}-{attempt}-{:05}", *files),
+            &batch,
+            &[],
+        )?;
         *files += 1;
         rows.clear();
         Ok(())
@@ -217,7 +258,10 @@ fn train_step(
         ctx.seed,
         |row| {
             bar.set_position(row.epoch as u64);
-            bar.set_message(format!("train {:.4} val {:.4}", row.train_loss, row.validation_loss));
+            bar.set_message(format!(
+                "train {:.4} val {:.4}",
+                row.train_loss, row.validation_loss
+            ));
             pending.push(row.clone());
             if last_flush.elapsed() >= TRAINING_FLUSH {
                 if let Err(e) = flush(&mut pending, &mut files) {
@@ -258,10 +302,23 @@ fn train_step(
         test: trained.test.clone(),
         created_at: chrono::Utc::now().to_rfc3339(),
     };
-    let dir = ctx.lake.root().join("models").join(format!("run={}", ctx.run_id)).join(ctx.step_id);
-    let file = checkpoint::save(&dir, &meta, &trained.vs).map_err(|e| StepError::Other(e.to_string()))?;
+    let dir = ctx
+        .lake
+        .root()
+        .join("models")
+        .join(format!("run={}", ctx.run_id))
+        .join(ctx.step_id);
+    let file =
+        checkpoint::save(&dir, &meta, &trained.vs).map_err(|e| StepError::Other(e.to_string()))?;
     let batch = models_batch(ctx.step_id, &meta, seconds, &trained.vs.device(), &file);
-    ctx.lake.write_table("models", ctx.run_id, ctx.shard.index, ctx.step_id, &batch, &[])?;
+    ctx.lake.write_table(
+        "models",
+        ctx.run_id,
+        ctx.shard.index,
+        &format!("{}-{attempt}", ctx.step_id),
+        &batch,
+        &[],
+    )?;
     let mut out = Outputs::new();
     out.insert(
         "model".into(),
@@ -305,16 +362,32 @@ fn training_batch(step: &str, architecture: &Architecture, rows: &[EpochRow]) ->
         Arc::new(StringArray::from(vec![architecture.kind(); n])),
         Arc::new(Int64Array::from(vec![architecture.layers(); n])),
         Arc::new(Int64Array::from(vec![architecture.width(); n])),
-        Arc::new(UInt64Array::from(rows.iter().map(|r| r.epoch as u64).collect::<Vec<_>>())),
-        Arc::new(Float64Array::from(rows.iter().map(|r| r.train_loss).collect::<Vec<_>>())),
-        Arc::new(Float64Array::from(rows.iter().map(|r| r.validation_loss).collect::<Vec<_>>())),
-        Arc::new(Float64Array::from(rows.iter().map(|r| r.test_loss).collect::<Vec<_>>())),
-        Arc::new(Float64Array::from(rows.iter().map(|r| r.seconds).collect::<Vec<_>>())),
+        Arc::new(UInt64Array::from(
+            rows.iter().map(|r| r.epoch as u64).collect::<Vec<_>>(),
+        )),
+        Arc::new(Float64Array::from(
+            rows.iter().map(|r| r.train_loss).collect::<Vec<_>>(),
+        )),
+        Arc::new(Float64Array::from(
+            rows.iter().map(|r| r.validation_loss).collect::<Vec<_>>(),
+        )),
+        Arc::new(Float64Array::from(
+            rows.iter().map(|r| r.test_loss).collect::<Vec<_>>(),
+        )),
+        Arc::new(Float64Array::from(
+            rows.iter().map(|r| r.seconds).collect::<Vec<_>>(),
+        )),
     ];
     RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
 }
 
-fn models_batch(step: &str, meta: &CheckpointMeta, seconds: f64, device: &tch::Device, file: &std::path::Path) -> RecordBatch {
+fn models_batch(
+    step: &str,
+    meta: &CheckpointMeta,
+    seconds: f64,
+    device: &tch::Device,
+    file: &std::path::Path,
+) -> RecordBatch {
     let t = &meta.test;
     let a = &meta.architecture;
     let history = match a {

@@ -9,8 +9,8 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use wriggler_lake::query::sql;
 use wriggler_plugin::{
-    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, SlotSpec, StepContext, StepError,
-    many_inputs, register_plugin,
+    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, SlotSpec,
+    StepContext, StepError, many_inputs, register_plugin,
 };
 
 /// `analysis/clone-report`.
@@ -31,34 +31,56 @@ impl Plugin for CloneReport {
     type Config = CloneReportConfig;
     const KIND: PluginKind = PluginKind::Analysis;
     const NAME: &'static str = "clone-report";
-    const DESCRIPTION: &'static str = "test metrics and test-loss curves of trained clones, from the lake";
+    const DESCRIPTION: &'static str =
+        "test metrics and test-loss curves of trained clones, from the lake";
 
     fn inputs() -> Vec<SlotSpec> {
-        vec![SlotSpec::many("models", ArtifactType::Model, "the trained clones to compare")]
+        vec![SlotSpec::many(
+            "models",
+            ArtifactType::Model,
+            "the trained clones to compare",
+        )]
     }
 
     fn outputs() -> Vec<SlotSpec> {
-        vec![SlotSpec::required("report", ArtifactType::Report, "the Markdown report (with an SVG plot beside it)")]
+        vec![SlotSpec::required(
+            "report",
+            ArtifactType::Report,
+            "the Markdown report (with an SVG plot beside it)",
+        )]
     }
 
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
         if let Some(p) = &config.pipeline
             && (p.is_empty() || p.contains('\''))
         {
-            return Err(ConfigIssue::at("pipeline", "a pipeline name without quotes"));
+            return Err(ConfigIssue::at(
+                "pipeline",
+                "a pipeline name without quotes",
+            ));
         }
         Ok(())
     }
 
-    fn run(config: &Self::Config, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError> {
+    fn run(
+        config: &Self::Config,
+        inputs: &Inputs,
+        ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError> {
         let mut keys: Vec<String> = Vec::new();
         for artifact in many_inputs(inputs, "models") {
             let Artifact::Model { path, .. } = artifact else {
-                return Err(StepError::Input { slot: "models".into(), message: "expected models".into() });
+                return Err(StepError::Input {
+                    slot: "models".into(),
+                    message: "expected models".into(),
+                });
             };
             // `<lake>/models/run=<run>/<step>/checkpoint.json`.
             let p = std::path::Path::new(path);
-            let step = p.parent().and_then(|d| d.file_name()).map(|s| s.to_string_lossy().to_string());
+            let step = p
+                .parent()
+                .and_then(|d| d.file_name())
+                .map(|s| s.to_string_lossy().to_string());
             let run = p
                 .parent()
                 .and_then(|d| d.parent())
@@ -67,8 +89,14 @@ impl Plugin for CloneReport {
                 .and_then(|s| s.strip_prefix("run="))
                 .map(str::to_string);
             match (run, step) {
-                (Some(run), Some(step)) => keys.push(format!("(run = '{run}' AND step = '{step}')")),
-                _ => return Err(StepError::Other(format!("{path}: not a checkpoint in a lake's models folder"))),
+                (Some(run), Some(step)) => {
+                    keys.push(format!("(run = '{run}' AND step = '{step}')"))
+                }
+                _ => {
+                    return Err(StepError::Other(format!(
+                        "{path}: not a checkpoint in a lake's models folder"
+                    )));
+                }
             }
         }
         if let Some(pipeline) = &config.pipeline {
@@ -84,7 +112,9 @@ impl Plugin for CloneReport {
         )?;
         let curves = sql(
             ctx.lake,
-            &format!("SELECT run, step, model, epoch, test_loss FROM training WHERE {filter} ORDER BY run, step, epoch"),
+            &format!(
+                "SELECT run, step, model, epoch, test_loss FROM training WHERE {filter} ORDER BY run, step, epoch"
+            ),
         )?;
         let mut md = String::new();
         let _ = writeln!(md, "# Clone comparison ({})\n", ctx.run_id);
@@ -92,14 +122,32 @@ impl Plugin for CloneReport {
             md,
             "| model | run / step | parameters | epochs (best) | test loss | per-point MSE | cosine | net force error | torque error | train s |"
         );
-        let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
-        let col = |name: &str| models.column(name).map_err(|e| StepError::Other(e.to_string()));
+        let _ = writeln!(
+            md,
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+        );
+        let col = |name: &str| {
+            models
+                .column(name)
+                .map_err(|e| StepError::Other(e.to_string()))
+        };
         let text = |name: &str| -> Result<Vec<String>, StepError> {
-            Ok(col(name)?.str().map_err(|e| StepError::Other(e.to_string()))?.iter().map(|v| v.unwrap_or("").to_string()).collect())
+            Ok(col(name)?
+                .str()
+                .map_err(|e| StepError::Other(e.to_string()))?
+                .iter()
+                .map(|v| v.unwrap_or("").to_string())
+                .collect())
         };
         let num = |name: &str| -> Result<Vec<f64>, StepError> {
-            let c = col(name)?.cast(&DataType::Float64).map_err(|e| StepError::Other(e.to_string()))?;
-            Ok(c.f64().map_err(|e| StepError::Other(e.to_string()))?.iter().map(|v| v.unwrap_or(f64::NAN)).collect())
+            let c = col(name)?
+                .cast(&DataType::Float64)
+                .map_err(|e| StepError::Other(e.to_string()))?;
+            Ok(c.f64()
+                .map_err(|e| StepError::Other(e.to_string()))?
+                .iter()
+                .map(|v| v.unwrap_or(f64::NAN))
+                .collect())
         };
         let (run, step, model) = (text("run")?, text("step")?, text("model")?);
         let (params, epochs, best) = (num("parameters")?, num("epochs")?, num("best_epoch")?);
@@ -115,8 +163,18 @@ impl Plugin for CloneReport {
             let _ = writeln!(
                 md,
                 "| {} | {} / {} | {} | {} ({}) | {:.4} | {:.4} | {:.3} | {:.1}% | {:.1}% | {:.0} |",
-                model[i], run[i], step[i], params[i], epochs[i], best[i], loss[i], mse[i], cos[i],
-                100.0 * force[i], 100.0 * torque[i], secs[i]
+                model[i],
+                run[i],
+                step[i],
+                params[i],
+                epochs[i],
+                best[i],
+                loss[i],
+                mse[i],
+                cos[i],
+                100.0 * force[i],
+                100.0 * torque[i],
+                secs[i]
             );
         }
         let svg = loss_plot(&curves).map_err(|e| StepError::Other(e.to_string()))?;
@@ -144,9 +202,15 @@ fn loss_plot(curves: &DataFrame) -> PolarsResult<String> {
     let loss = curves.column("test_loss")?.f64()?.clone();
     let mut lines: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     for i in 0..curves.height() {
-        let key = format!("{} ({})", model.get(i).unwrap_or(""), step.get(i).unwrap_or(""));
+        let key = format!(
+            "{} ({})",
+            model.get(i).unwrap_or(""),
+            step.get(i).unwrap_or("")
+        );
         let full = format!("{}/{}", run.get(i).unwrap_or(""), key);
-        let (Some(e), Some(l)) = (epoch.get(i), loss.get(i)) else { continue };
+        let (Some(e), Some(l)) = (epoch.get(i), loss.get(i)) else {
+            continue;
+        };
         if !(l.is_finite() && l > 0.0) {
             continue;
         }
@@ -169,7 +233,10 @@ fn loss_plot(curves: &DataFrame) -> PolarsResult<String> {
     let (y0, y1) = (y0.floor(), y1.ceil().max(y0.floor() + 1.0));
     let px = |x: f64| m + (x - 1.0) / (x1 - 1.0).max(1.0) * (w - 2.0 * m);
     let py = |y: f64| h - m - (y - y0) / (y1 - y0) * (h - 2.0 * m);
-    let colours = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#17becf"];
+    let colours = [
+        "#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
+        "#17becf",
+    ];
     let mut svg = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n\
          <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
@@ -184,15 +251,33 @@ fn loss_plot(curves: &DataFrame) -> PolarsResult<String> {
     );
     let mut decade = y0;
     while decade <= y1 {
-        let _ = writeln!(svg, "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">1e{}</text>", m - 6.0, py(decade) + 4.0, decade as i64);
+        let _ = writeln!(
+            svg,
+            "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">1e{}</text>",
+            m - 6.0,
+            py(decade) + 4.0,
+            decade as i64
+        );
         decade += 1.0;
     }
     for (k, (name, points)) in lines.iter().enumerate() {
         let colour = colours[k % colours.len()];
-        let path: Vec<String> = points.iter().map(|(x, y)| format!("{:.1},{:.1}", px(*x), py(*y))).collect();
-        let _ = writeln!(svg, "<polyline fill=\"none\" stroke=\"{colour}\" stroke-width=\"1.5\" points=\"{}\"/>", path.join(" "));
+        let path: Vec<String> = points
+            .iter()
+            .map(|(x, y)| format!("{:.1},{:.1}", px(*x), py(*y)))
+            .collect();
+        let _ = writeln!(
+            svg,
+            "<polyline fill=\"none\" stroke=\"{colour}\" stroke-width=\"1.5\" points=\"{}\"/>",
+            path.join(" ")
+        );
         let label = name.rsplit('/').next().unwrap_or(name);
-        let _ = writeln!(svg, "<text x=\"{}\" y=\"{}\" fill=\"{colour}\">{label}</text>", w - m - 150.0, m + 14.0 * k as f64);
+        let _ = writeln!(
+            svg,
+            "<text x=\"{}\" y=\"{}\" fill=\"{colour}\">{label}</text>",
+            w - m - 150.0,
+            m + 14.0 * k as f64
+        );
     }
     svg.push_str("</svg>\n");
     Ok(svg)

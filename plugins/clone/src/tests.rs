@@ -19,9 +19,18 @@ fn committed() -> Dataset {
 fn tiny_split(gaits: usize, train: usize, frames: usize) -> Dataset {
     let mut data = committed();
     let width = 2 * data.manifest.points as usize;
-    let mut keep: Vec<_> = data.split(Split::Train).into_iter().take(gaits).cloned().collect();
+    let mut keep: Vec<_> = data
+        .split(Split::Train)
+        .into_iter()
+        .take(gaits)
+        .cloned()
+        .collect();
     for (i, s) in keep.iter_mut().enumerate() {
-        s.split = if i < train { Split::Train } else { Split::Validation };
+        s.split = if i < train {
+            Split::Train
+        } else {
+            Split::Validation
+        };
         s.time.truncate(frames);
         s.state.truncate(frames);
         s.load.truncate(frames);
@@ -52,7 +61,14 @@ fn the_loss_is_zero_for_the_truth_and_its_net_load_is_the_sum_over_points() {
     let norm = Normalisation::fit(&seqs);
     let batch = Batch::new(&seqs, &norm, Device::Cpu);
     let weights = LossWeights::default();
-    let exact = force_loss(&batch.y, &batch.load, &batch.y, &batch.load, &batch.mask, &weights);
+    let exact = force_loss(
+        &batch.y,
+        &batch.load,
+        &batch.y,
+        &batch.load,
+        &batch.mask,
+        &weights,
+    );
     assert!(exact.mse.double_value(&[]) == 0.0);
     assert!(exact.cosine.double_value(&[]).abs() < 1e-6);
     assert!(exact.net_load.double_value(&[]) == 0.0);
@@ -62,13 +78,26 @@ fn the_loss_is_zero_for_the_truth_and_its_net_load_is_the_sum_over_points() {
     assert!(off < 1e-3, "targets miss the load by {off} RMS");
     // Assembled forces add up to the net-load head, whatever the per-point part.
     tch::manual_seed(0);
-    let raw = Tensor::randn([1, 6, norm.network_outputs() as i64], (Kind::Float, Device::Cpu));
+    let raw = Tensor::randn(
+        [1, 6, norm.network_outputs() as i64],
+        (Kind::Float, Device::Cpu),
+    );
     let (forces, head) = assemble(&raw, &batch.outline.narrow(0, 0, 1), &norm);
-    let off = (net_load(&forces, &batch.outline.narrow(0, 0, 1), &norm) - &head).abs().max().double_value(&[]);
+    let off = (net_load(&forces, &batch.outline.narrow(0, 0, 1), &norm) - &head)
+        .abs()
+        .max()
+        .double_value(&[]);
     assert!(off < 1e-3, "assembled forces miss the head by {off} RMS");
     // Reversed forces: cosine 1 - (-1) = 2 everywhere, MSE = 4 x mean square.
     let reversed = batch.y.neg();
-    let parts = force_loss(&reversed, &batch.load.neg(), &batch.y, &batch.load, &batch.mask, &weights);
+    let parts = force_loss(
+        &reversed,
+        &batch.load.neg(),
+        &batch.y,
+        &batch.load,
+        &batch.mask,
+        &weights,
+    );
     assert!((parts.cosine.double_value(&[]) - 2.0).abs() < 1e-5);
     let mean_square = batch.y.square().mean(Kind::Float).double_value(&[]);
     assert!((parts.mse.double_value(&[]) - 4.0 * mean_square).abs() < 1e-5 * mean_square);
@@ -77,16 +106,28 @@ fn the_loss_is_zero_for_the_truth_and_its_net_load_is_the_sum_over_points() {
     let w = 2 * norm.points;
     let (mut fx, mut tz) = (0.0f64, 0.0f64);
     for p in 0..norm.points {
-        let (rx, ry) = (s.outline[3 * w + 2 * p] as f64, s.outline[3 * w + 2 * p + 1] as f64);
-        let (gx, gy) = (s.forces[3 * w + 2 * p] as f64, s.forces[3 * w + 2 * p + 1] as f64);
+        let (rx, ry) = (
+            s.outline[3 * w + 2 * p] as f64,
+            s.outline[3 * w + 2 * p + 1] as f64,
+        );
+        let (gx, gy) = (
+            s.forces[3 * w + 2 * p] as f64,
+            s.forces[3 * w + 2 * p + 1] as f64,
+        );
         fx += gx;
         tz += rx * gy - ry * gx;
     }
     let net = net_load(&batch.y, &batch.outline, &norm);
     let got_fx = net.double_value(&[0, 3, 0]) * norm.net_force_scale as f64;
     let got_tz = net.double_value(&[0, 3, 2]) * norm.torque_scale as f64;
-    assert!((got_fx - fx).abs() < 1e-4 * norm.net_force_scale as f64, "{got_fx} vs {fx}");
-    assert!((got_tz - tz).abs() < 1e-4 * norm.torque_scale as f64, "{got_tz} vs {tz}");
+    assert!(
+        (got_fx - fx).abs() < 1e-4 * norm.net_force_scale as f64,
+        "{got_fx} vs {fx}"
+    );
+    assert!(
+        (got_tz - tz).abs() < 1e-4 * norm.torque_scale as f64,
+        "{got_tz} vs {tz}"
+    );
     // Padded frames do not count.
     let short = tiny(2, 4);
     let mut both = short.sequences.clone();
@@ -101,9 +142,31 @@ fn every_architecture_overfits_a_tiny_dataset() {
     // Two gaits, both for training: early stopping watches the training loss.
     let data = tiny_split(2, 2, 12);
     for (architecture, epochs, learning_rate) in [
-        (Architecture::Lstm { layers: 1, hidden: 64 }, 800, 3e-3),
-        (Architecture::Rnn { layers: 1, hidden: 64 }, 1500, 3e-3),
-        (Architecture::Resnet { layers: 1, width: 64, history: 3 }, 1500, 1e-3),
+        (
+            Architecture::Lstm {
+                layers: 1,
+                hidden: 64,
+            },
+            800,
+            3e-3,
+        ),
+        (
+            Architecture::Rnn {
+                layers: 1,
+                hidden: 64,
+            },
+            1500,
+            3e-3,
+        ),
+        (
+            Architecture::Resnet {
+                layers: 1,
+                width: 64,
+                history: 3,
+            },
+            1500,
+            1e-3,
+        ),
     ] {
         let config = TrainConfig {
             learning_rate,
@@ -130,7 +193,10 @@ fn every_architecture_overfits_a_tiny_dataset() {
 #[test]
 fn checkpoints_round_trip_and_refuse_other_architectures_and_versions() {
     let data = tiny(2, 8);
-    let architecture = Architecture::Lstm { layers: 2, hidden: 16 };
+    let architecture = Architecture::Lstm {
+        layers: 2,
+        hidden: 16,
+    };
     let config = quick(3);
     let trained = train(&data, &architecture, &config, 1, |_| {}, || false).unwrap();
     let meta = CheckpointMeta {
@@ -160,20 +226,33 @@ fn checkpoints_round_trip_and_refuse_other_architectures_and_versions() {
     let seqs = data.split(Split::Validation);
     let batch = Batch::new(&seqs, &trained.norm, Device::Cpu);
     let (_, a) = evaluate(&trained.net, &batch, &trained.norm, &config.loss);
-    let (_, b) = evaluate(&loaded.net, &batch, &loaded.meta.normalisation, &config.loss);
+    let (_, b) = evaluate(
+        &loaded.net,
+        &batch,
+        &loaded.meta.normalisation,
+        &config.loss,
+    );
     assert_eq!(f64::try_from((a - b).abs().max()).unwrap(), 0.0);
 
     // The frame-by-frame clone gives what the whole-sequence network gives.
     let mut clone = checkpoint::Clone::new(checkpoint::load(&file, Device::Cpu).unwrap());
-    let (_, whole) = evaluate(&loaded.net, &batch, &loaded.meta.normalisation, &config.loss);
+    let (_, whole) = evaluate(
+        &loaded.net,
+        &batch,
+        &loaded.meta.normalisation,
+        &config.loss,
+    );
     let s = seqs[0];
     let w = 2 * meta.normalisation.points;
     let interval = crate::norm::frame_interval(s);
     for k in 0..s.len() {
-        let outline: Vec<[f64; 2]> =
-            s.outline[k * w..(k + 1) * w].chunks(2).map(|c| [c[0] as f64, c[1] as f64]).collect();
+        let outline: Vec<[f64; 2]> = s.outline[k * w..(k + 1) * w]
+            .chunks(2)
+            .map(|c| [c[0] as f64, c[1] as f64])
+            .collect();
         let forces = clone.step(&outline, interval);
-        let expected = whole.double_value(&[0, k as i64, 5]) * meta.normalisation.force_scale as f64;
+        let expected =
+            whole.double_value(&[0, k as i64, 5]) * meta.normalisation.force_scale as f64;
         assert!((forces[2][1] - expected).abs() <= 1e-5 * meta.normalisation.force_scale as f64);
     }
 
@@ -182,25 +261,50 @@ fn checkpoints_round_trip_and_refuse_other_architectures_and_versions() {
     let mut other: serde_json::Value = serde_json::from_str(&text).unwrap();
     other["architecture"]["hidden"] = 32.into();
     std::fs::write(&file, serde_json::to_string(&other).unwrap()).unwrap();
-    let err = checkpoint::load(&file, Device::Cpu).err().unwrap().to_string();
-    assert!(err.contains("weights.safetensors") && err.contains("shape"), "{err}");
+    let err = checkpoint::load(&file, Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("weights.safetensors") && err.contains("shape"),
+        "{err}"
+    );
     other["architecture"] = serde_json::json!({"kind": "rnn", "layers": 2, "hidden": 16});
     std::fs::write(&file, serde_json::to_string(&other).unwrap()).unwrap();
-    let err = checkpoint::load(&file, Device::Cpu).err().unwrap().to_string();
+    let err = checkpoint::load(&file, Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("another architecture"), "{err}");
     other["version"] = 99.into();
     std::fs::write(&file, serde_json::to_string(&other).unwrap()).unwrap();
-    let err = checkpoint::load(&file, Device::Cpu).err().unwrap().to_string();
-    assert!(err.contains("checkpoint.json") && err.contains("version"), "{err}");
+    let err = checkpoint::load(&file, Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("checkpoint.json") && err.contains("version"),
+        "{err}"
+    );
 }
 
 #[test]
 fn training_is_reproducible_for_a_seed() {
     let data = tiny(2, 8);
-    let architecture = Architecture::Resnet { layers: 1, width: 32, history: 3 };
-    let run = |seed| train(&data, &architecture, &quick(4), seed, |_| {}, || false).unwrap().history;
+    let architecture = Architecture::Resnet {
+        layers: 1,
+        width: 32,
+        history: 3,
+    };
+    let run = |seed| {
+        train(&data, &architecture, &quick(4), seed, |_| {}, || false)
+            .unwrap()
+            .history
+    };
     let losses = |h: Vec<crate::train::EpochRow>| -> Vec<[f64; 2]> {
-        h.iter().map(|r| [r.train_loss, r.validation_loss]).collect()
+        h.iter()
+            .map(|r| [r.train_loss, r.validation_loss])
+            .collect()
     };
     let (a, b, c) = (losses(run(3)), losses(run(3)), losses(run(4)));
     assert_eq!(a, b);

@@ -35,7 +35,9 @@ impl DeviceChoice {
             DeviceChoice::Auto => Ok(Device::cuda_if_available()),
             DeviceChoice::Cpu => Ok(Device::Cpu),
             DeviceChoice::Cuda if tch::Cuda::is_available() => Ok(Device::Cuda(0)),
-            DeviceChoice::Cuda => Err("device `cuda` asked for, but libtorch sees no CUDA device".into()),
+            DeviceChoice::Cuda => {
+                Err("device `cuda` asked for, but libtorch sees no CUDA device".into())
+            }
         }
     }
 }
@@ -81,18 +83,30 @@ impl TrainConfig {
     /// Range checks: `(field, message)` on failure.
     pub fn check(&self) -> Result<(), (&'static str, String)> {
         if self.epochs == 0 || self.epochs > 1_000_000 {
-            return Err(("epochs", format!("must be in 1..=1000000, got {}", self.epochs)));
+            return Err((
+                "epochs",
+                format!("must be in 1..=1000000, got {}", self.epochs),
+            ));
         }
         if self.batch_size == 0 {
             return Err(("batch_size", "must be at least 1".into()));
         }
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
-            return Err(("learning_rate", format!("must be positive, got {}", self.learning_rate)));
+            return Err((
+                "learning_rate",
+                format!("must be positive, got {}", self.learning_rate),
+            ));
         }
         if !(self.grad_clip.is_finite() && self.grad_clip > 0.0) {
-            return Err(("grad_clip", format!("must be positive, got {}", self.grad_clip)));
+            return Err((
+                "grad_clip",
+                format!("must be positive, got {}", self.grad_clip),
+            ));
         }
-        for (name, w) in [("loss.cosine", self.loss.cosine), ("loss.net_load", self.loss.net_load)] {
+        for (name, w) in [
+            ("loss.cosine", self.loss.cosine),
+            ("loss.net_load", self.loss.net_load),
+        ] {
             if !(w.is_finite() && w >= 0.0) {
                 return Err((name, format!("must be >= 0, got {w}")));
             }
@@ -136,7 +150,10 @@ impl Batch {
                 norm.push_features(o, interval, &mut row);
                 x[frame * fi..(frame + 1) * fi].copy_from_slice(&row);
                 let inv = 1.0 / norm.force_scale;
-                for (dst, f) in y[frame * fo..(frame + 1) * fo].iter_mut().zip(&s.forces[k * fo..(k + 1) * fo]) {
+                for (dst, f) in y[frame * fo..(frame + 1) * fo]
+                    .iter_mut()
+                    .zip(&s.forces[k * fo..(k + 1) * fo])
+                {
                     *dst = f * inv;
                 }
                 outline[frame * fo..(frame + 1) * fo].copy_from_slice(o);
@@ -227,21 +244,35 @@ pub struct Trained {
 
 /// The network's per-point forces (normalised, adding up to the head) and net-load head for the frames of
 /// `batch` after `state`, and the state after them.
-pub fn predict(net: &ForceNet, batch: &Batch, state: &State, norm: &Normalisation) -> (Tensor, Tensor, State) {
+pub fn predict(
+    net: &ForceNet,
+    batch: &Batch,
+    state: &State,
+    norm: &Normalisation,
+) -> (Tensor, Tensor, State) {
     let (raw, next) = net.forward(&batch.x, state);
     let (forces, head) = assemble(&raw, &batch.outline, norm);
     (forces, head, next)
 }
 
 /// Evaluates `net` on a whole batch (no gradient): the loss parts and the predictions.
-pub fn evaluate(net: &ForceNet, batch: &Batch, norm: &Normalisation, weights: &LossWeights) -> (Metrics, Tensor) {
+pub fn evaluate(
+    net: &ForceNet,
+    batch: &Batch,
+    norm: &Normalisation,
+    weights: &LossWeights,
+) -> (Metrics, Tensor) {
     tch::no_grad(|| {
         let size = batch.x.size()[0];
         let (pred, head, _) = predict(net, batch, &net.zero_state(size), norm);
         let parts = force_loss(&pred, &head, &batch.y, &batch.load, &batch.mask, weights);
         let frames = batch.mask.sum(Kind::Float).double_value(&[]).max(1.0);
         let net_pred = net_load(&pred, &batch.outline, norm);
-        let masked_sq = |d: &Tensor| (d.square().sum_dim_intlist(&[-1][..], false, Kind::Float) * &batch.mask).sum(Kind::Float).double_value(&[]);
+        let masked_sq = |d: &Tensor| {
+            (d.square().sum_dim_intlist(&[-1][..], false, Kind::Float) * &batch.mask)
+                .sum(Kind::Float)
+                .double_value(&[])
+        };
         let force_err = masked_sq(&(net_pred.narrow(2, 0, 2) - batch.load.narrow(2, 0, 2)));
         let force_ref = masked_sq(&batch.load.narrow(2, 0, 2));
         let torque_err = masked_sq(&(net_pred.narrow(2, 2, 1) - batch.load.narrow(2, 2, 1)));
@@ -261,7 +292,11 @@ pub fn evaluate(net: &ForceNet, batch: &Batch, norm: &Normalisation, weights: &L
 }
 
 fn snapshot(vs: &nn::VarStore) -> Vec<(String, Tensor)> {
-    let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().map(|(k, v)| (k, v.detach().copy())).collect();
+    let mut vars: Vec<(String, Tensor)> = vs
+        .variables()
+        .into_iter()
+        .map(|(k, v)| (k, v.detach().copy()))
+        .collect();
     vars.sort_by(|a, b| a.0.cmp(&b.0));
     vars
 }
@@ -286,13 +321,20 @@ pub fn train(
     stop: impl Fn() -> bool,
 ) -> Result<Trained, String> {
     let device = config.device.device()?;
-    let train_set = dataset.nonempty_split(Split::Train).map_err(|e| e.to_string())?;
+    let train_set = dataset
+        .nonempty_split(Split::Train)
+        .map_err(|e| e.to_string())?;
     let validation = dataset.split(Split::Validation);
     let test = dataset.split(Split::Test);
     let norm = Normalisation::fit(&train_set);
     tch::manual_seed(seed as i64);
     let vs = nn::VarStore::new(device);
-    let net = ForceNet::new(&vs.root(), architecture, norm.input_width() as i64, norm.network_outputs() as i64);
+    let net = ForceNet::new(
+        &vs.root(),
+        architecture,
+        norm.input_width() as i64,
+        norm.network_outputs() as i64,
+    );
     let mut opt = nn::Adam::default()
         .build(&vs, config.learning_rate)
         .map_err(|e| format!("optimiser: {e}"))?;
@@ -316,7 +358,11 @@ pub fn train(
             let seqs: Vec<&Sequence> = chunk.iter().map(|&i| train_set[i]).collect();
             let batch = Batch::new(&seqs, &norm, device);
             let t = batch.frames();
-            let window = if config.tbptt == 0 { t } else { config.tbptt as i64 };
+            let window = if config.tbptt == 0 {
+                t
+            } else {
+                config.tbptt as i64
+            };
             let mut state: State = net.zero_state(seqs.len() as i64);
             let mut start = 0;
             while start < t {
@@ -333,9 +379,14 @@ pub fn train(
         }
         let train_loss = loss_sum / windows.max(1) as f64;
         if !train_loss.is_finite() {
-            return Err(format!("training loss became {train_loss} in epoch {epoch}: lower the learning rate"));
+            return Err(format!(
+                "training loss became {train_loss} in epoch {epoch}: lower the learning rate"
+            ));
         }
-        let loss_of = |b: &Option<Batch>| b.as_ref().map_or(f64::NAN, |b| evaluate(&net, b, &norm, &config.loss).0.loss);
+        let loss_of = |b: &Option<Batch>| {
+            b.as_ref()
+                .map_or(f64::NAN, |b| evaluate(&net, b, &norm, &config.loss).0.loss)
+        };
         let row = EpochRow {
             epoch,
             train_loss,
@@ -345,7 +396,11 @@ pub fn train(
         };
         on_epoch(&row);
         // Without a validation split, early stopping watches the training loss.
-        let watched = if row.validation_loss.is_nan() { row.train_loss } else { row.validation_loss };
+        let watched = if row.validation_loss.is_nan() {
+            row.train_loss
+        } else {
+            row.validation_loss
+        };
         if watched < best {
             best = watched;
             best_epoch = epoch;
@@ -358,7 +413,9 @@ pub fn train(
     }
     restore(&vs, &best_weights);
     let held_out = test_batch.as_ref().or(validation_batch.as_ref());
-    let test = held_out.map(|b| evaluate(&net, b, &norm, &config.loss).0).unwrap_or_default();
+    let test = held_out
+        .map(|b| evaluate(&net, b, &norm, &config.loss).0)
+        .unwrap_or_default();
     Ok(Trained {
         vs,
         net,

@@ -660,7 +660,9 @@ mod tests {
             period: 0.2,
             time: (0..frames).map(|k| k as f64 * 0.05).collect(),
             outline: (0..frames * 2 * points).map(|i| i as f32 * 1e-4).collect(),
-            forces: (0..frames * 2 * points).map(|i| (i % 7) as f32 * 1e-3).collect(),
+            forces: (0..frames * 2 * points)
+                .map(|i| (i % 7) as f32 * 1e-3)
+                .collect(),
             state: vec![[0.0, 1.0, 2.0, 3.0, 4.0, 5.0]; frames],
             load: vec![[0.1, 0.2, 0.3]; frames],
         }
@@ -670,34 +672,64 @@ mod tests {
     fn a_written_dataset_reads_back_identically() {
         let dir = tempfile::tempdir().unwrap();
         let seqs = vec![sequence(0, Split::Train, 6), sequence(1, Split::Test, 6)];
-        write(dir.path(), &manifest(6, &[Split::Train, Split::Test]), &seqs).unwrap();
+        write(
+            dir.path(),
+            &manifest(6, &[Split::Train, Split::Test]),
+            &seqs,
+        )
+        .unwrap();
         let back = Dataset::open(dir.path()).unwrap();
         assert_eq!(back.sequences, seqs);
         assert_eq!(back.split(Split::Test).len(), 1);
-        let err = back.nonempty_split(Split::Validation).unwrap_err().to_string();
-        assert!(err.contains("validation split is empty") && err.contains("manifest.json"), "{err}");
+        let err = back
+            .nonempty_split(Split::Validation)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("validation split is empty") && err.contains("manifest.json"),
+            "{err}"
+        );
     }
 
     #[test]
     fn bad_datasets_are_refused_naming_the_file_and_place() {
         let dir = tempfile::tempdir().unwrap();
         // Point count in the manifest differs from the data.
-        write(dir.path(), &manifest(6, &[Split::Train]), &[sequence(0, Split::Train, 6)]).unwrap();
+        write(
+            dir.path(),
+            &manifest(6, &[Split::Train]),
+            &[sequence(0, Split::Train, 6)],
+        )
+        .unwrap();
         let path = dir.path().join(MANIFEST);
-        let text = std::fs::read_to_string(&path).unwrap().replace("\"points\": 6", "\"points\": 5");
+        let text = std::fs::read_to_string(&path)
+            .unwrap()
+            .replace("\"points\": 6", "\"points\": 5");
         std::fs::write(&path, text).unwrap();
         let err = Dataset::open(dir.path()).unwrap_err().to_string();
-        assert!(err.contains("frames.parquet") && err.contains("6 points per frame, the manifest says 5"), "{err}");
+        assert!(
+            err.contains("frames.parquet")
+                && err.contains("6 points per frame, the manifest says 5"),
+            "{err}"
+        );
 
         // NaN in the forces.
         let mut bad = sequence(0, Split::Train, 6);
         bad.forces[13] = f32::NAN;
         write(dir.path(), &manifest(6, &[Split::Train]), &[bad]).unwrap();
         let err = Dataset::open(dir.path()).unwrap_err().to_string();
-        assert!(err.contains("gait 0 frame 1") && err.contains("`forces` point 0"), "{err}");
+        assert!(
+            err.contains("gait 0 frame 1") && err.contains("`forces` point 0"),
+            "{err}"
+        );
 
         // No training gait.
-        write(dir.path(), &manifest(6, &[Split::Test]), &[sequence(0, Split::Test, 6)]).unwrap();
+        write(
+            dir.path(),
+            &manifest(6, &[Split::Test]),
+            &[sequence(0, Split::Test, 6)],
+        )
+        .unwrap();
         let err = Dataset::open(dir.path()).unwrap_err().to_string();
         assert!(err.contains("training split is empty"), "{err}");
 
@@ -706,7 +738,25 @@ mod tests {
         m.version = FORMAT_VERSION + 1;
         write(dir.path(), &m, &[sequence(0, Split::Train, 6)]).unwrap();
         let err = Dataset::open(dir.path()).unwrap_err().to_string();
-        assert!(err.contains("version") && err.contains("regenerate"), "{err}");
+        assert!(
+            err.contains("version") && err.contains("regenerate"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn frames_without_a_force_per_outline_point_are_refused() {
+        let frame = |forces: usize| Frame {
+            outline: vec![[0.0, 0.0]; 4],
+            forces: vec![[0.0, 0.0]; forces],
+            ..Frame::default()
+        };
+        let err =
+            sequence_from_frames(0, Split::Train, 0.2, 0.0, &[frame(4), frame(0)]).unwrap_err();
+        assert!(
+            err.contains("frame 1") && err.contains("4 outline points and 0 forces"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -717,13 +767,23 @@ mod tests {
                 [2.0 * a.cos() + 0.1, 0.5 * a.sin()]
             })
             .collect();
-        let forces: Vec<[f64; 2]> = (0..40).map(|k| [(k as f64).sin(), (k as f64 * 0.3).cos()]).collect();
+        let forces: Vec<[f64; 2]> = (0..40)
+            .map(|k| [(k as f64).sin(), (k as f64 * 0.3).cos()])
+            .collect();
         let (target, correction) = target_forces(&outline, &forces, [0.25, -0.5], 0.125);
-        let sum = target.iter().fold([0.0, 0.0], |s, f| [s[0] + f[0], s[1] + f[1]]);
-        let torque: f64 = outline.iter().zip(&target).map(|(r, f)| r[0] * f[1] - r[1] * f[0]).sum();
+        let sum = target
+            .iter()
+            .fold([0.0, 0.0], |s, f| [s[0] + f[0], s[1] + f[1]]);
+        let torque: f64 = outline
+            .iter()
+            .zip(&target)
+            .map(|(r, f)| r[0] * f[1] - r[1] * f[0])
+            .sum();
         assert!((sum[0] - 0.25).abs() < 1e-12 && (sum[1] + 0.5).abs() < 1e-12);
         assert!((torque - 0.125).abs() < 1e-12);
-        let raw: [f64; 2] = forces.iter().fold([0.0, 0.0], |s, f| [s[0] + f[0], s[1] + f[1]]);
+        let raw: [f64; 2] = forces
+            .iter()
+            .fold([0.0, 0.0], |s, f| [s[0] + f[0], s[1] + f[1]]);
         assert!((correction - (0.25 - raw[0]).hypot(-0.5 - raw[1])).abs() < 1e-12);
     }
 }

@@ -13,8 +13,9 @@ use std::time::Instant;
 use wriggler_dataset::{Dataset, Split};
 use wriggler_lake::Frame;
 use wriggler_plugin::{
-    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget, RolloutPlan, RolloutRef,
-    SlotSpec, SolverSpec, StartPose, StepContext, StepError, record_rollout, register_plugin,
+    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget,
+    RolloutPlan, RolloutRef, SlotSpec, SolverSpec, StartPose, StepContext, StepError,
+    record_rollout, register_plugin,
 };
 use wriggler_swimmer::GaitParams;
 
@@ -79,7 +80,14 @@ fn wrap(angle: f64) -> f64 {
 }
 
 /// Displacement-per-cycle and heading comparisons of two rollouts of one gait.
-pub fn compare(gait: u32, period: f64, cycles: u32, tolerance: f64, cfd: &[Frame], surrogate: &[Frame]) -> Vec<AccuracyRow> {
+pub fn compare(
+    gait: u32,
+    period: f64,
+    cycles: u32,
+    tolerance: f64,
+    cfd: &[Frame],
+    surrogate: &[Frame],
+) -> Vec<AccuracyRow> {
     let mut rows = Vec::new();
     let checkpoints: Vec<u32> = if cycles > 1 { vec![1, cycles] } else { vec![1] };
     for &k in &checkpoints {
@@ -131,20 +139,30 @@ impl Plugin for CloneVsCfd {
     type Config = CloneVsCfdConfig;
     const KIND: PluginKind = PluginKind::Analysis;
     const NAME: &'static str = "clone-vs-cfd";
-    const DESCRIPTION: &'static str =
-        "surrogate vs CFD on held-out gaits: displacement per cycle, heading, and wall-time speed-up";
+    const DESCRIPTION: &'static str = "surrogate vs CFD on held-out gaits: displacement per cycle, heading, and wall-time speed-up";
 
     fn inputs() -> Vec<SlotSpec> {
-        vec![SlotSpec::required("model", ArtifactType::Model, "the trained clone")]
+        vec![SlotSpec::required(
+            "model",
+            ArtifactType::Model,
+            "the trained clone",
+        )]
     }
 
     fn outputs() -> Vec<SlotSpec> {
-        vec![SlotSpec::required("report", ArtifactType::Report, "the Markdown report")]
+        vec![SlotSpec::required(
+            "report",
+            ArtifactType::Report,
+            "the Markdown report",
+        )]
     }
 
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
         if config.cycles == 0 || config.cycles > 100 {
-            return Err(ConfigIssue::at("cycles", format!("must be in 1..=100, got {}", config.cycles)));
+            return Err(ConfigIssue::at(
+                "cycles",
+                format!("must be in 1..=100, got {}", config.cycles),
+            ));
         }
         if !(config.tolerance.is_finite() && config.tolerance > 0.0) {
             return Err(ConfigIssue::at("tolerance", "must be positive"));
@@ -158,9 +176,16 @@ impl Plugin for CloneVsCfd {
         Ok(())
     }
 
-    fn run(config: &Self::Config, inputs: &Inputs, ctx: &mut StepContext<'_>) -> Result<Outputs, StepError> {
+    fn run(
+        config: &Self::Config,
+        inputs: &Inputs,
+        ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError> {
         let Some(Artifact::Model { path, .. }) = inputs.get("model") else {
-            return Err(StepError::Input { slot: "model".into(), message: "expected a model".into() });
+            return Err(StepError::Input {
+                slot: "model".into(),
+                message: "expected a model".into(),
+            });
         };
         let model = wriggler_clone::checkpoint::load(std::path::Path::new(path), tch::Device::Cpu)
             .map_err(|e| StepError::Other(e.to_string()))?;
@@ -184,32 +209,100 @@ impl Plugin for CloneVsCfd {
             Some(spec) => spec.checked().map_err(StepError::Config)?,
             None => data.manifest.solver.clone(),
         };
-        let surrogate = SolverSpec::new("solver/surrogate", serde_json::json!({"model": path})).checked().map_err(StepError::Config)?;
-        let plan = RolloutPlan { cycles: config.cycles as f64, start: StartPose::default() };
-        let target = RecordTarget::of(ctx);
-        let frames_of = |r: &RolloutRef| -> Result<Vec<Frame>, StepError> {
-            Ok(wriggler_lake::mcap_rec::read_frames(&ctx.lake.mcap_path(&r.run_id, &r.rollout_id))?.0)
+        let surrogate = SolverSpec::new("solver/surrogate", serde_json::json!({"model": path}))
+            .checked()
+            .map_err(StepError::Config)?;
+        let plan = RolloutPlan {
+            cycles: config.cycles as f64,
+            start: StartPose::default(),
         };
-        let run = |spec: &SolverSpec, gait: &GaitParams, force: bool| -> Result<(RolloutRef, f64), StepError> {
+        let target = RecordTarget::of(ctx);
+        let frames_of =
+            |r: &RolloutRef| -> Result<Vec<Frame>, StepError> {
+                Ok(wriggler_lake::mcap_rec::read_frames(
+                    &ctx.lake.mcap_path(&r.run_id, &r.rollout_id),
+                )?
+                .0)
+            };
+        let run = |spec: &SolverSpec,
+                   gait: &GaitParams,
+                   force: bool|
+         -> Result<(RolloutRef, f64), StepError> {
             let started = Instant::now();
             let target = RecordTarget { force, ..target };
-            let r = record_rollout(&target, &spec.uses, &spec.config, || spec.build(), gait, &plan)?;
+            let r = record_rollout(
+                &target,
+                &spec.uses,
+                &spec.config,
+                || spec.build(),
+                gait,
+                &plan,
+            )?;
             Ok((r, started.elapsed().as_secs_f64()))
         };
 
-        // Speed: one gait through both, fresh, one after the other.
+        // Speed: one gait through both, fresh, one after the other; recorded to the lake, and the solvers
+        // alone (frames dropped).
         let (_, cfd_wall) = run(&cfd, &gaits[0].1, true)?;
         let (_, surrogate_wall) = run(&surrogate, &gaits[0].1, true)?;
+        let bare = |spec: &SolverSpec| -> Result<f64, StepError> {
+            let mut solver = spec.build()?;
+            let started = Instant::now();
+            let hidden = indicatif::ProgressBar::hidden();
+            match wriggler_plugin::solver::run_rollout(
+                solver.as_mut(),
+                &gaits[0].1,
+                &plan,
+                &mut Discard,
+                ctx.interrupt,
+                &hidden,
+            ) {
+                wriggler_plugin::solver::RolloutEnd::Complete => {
+                    Ok(started.elapsed().as_secs_f64())
+                }
+                wriggler_plugin::solver::RolloutEnd::Failed(e) => Err(StepError::Solver(e)),
+                wriggler_plugin::solver::RolloutEnd::Interrupted => Err(StepError::Interrupted),
+            }
+        };
+        let cfd_bare = bare(&cfd)?;
+        let surrogate_bare = bare(&surrogate)?;
+        let timing = Timing {
+            cfd_wall,
+            surrogate_wall,
+            cfd_bare,
+            surrogate_bare,
+        };
 
         let mut rows = Vec::new();
         for (index, gait) in &gaits {
             let (c, _) = run(&cfd, gait, false)?;
             let (s, _) = run(&surrogate, gait, false)?;
-            rows.extend(compare(*index, gait.period(), config.cycles, config.tolerance, &frames_of(&c)?, &frames_of(&s)?));
+            rows.extend(compare(
+                *index,
+                gait.period(),
+                config.cycles,
+                config.tolerance,
+                &frames_of(&c)?,
+                &frames_of(&s)?,
+            ));
         }
-        let md = markdown(config, &model.meta.architecture.to_string(), &cfd.uses, &rows, cfd_wall, surrogate_wall, &gaits);
+        let md = markdown(
+            config,
+            &model.meta.architecture.to_string(),
+            &cfd.uses,
+            &rows,
+            &timing,
+            &gaits,
+        );
         let report = ctx.lake.write_report(ctx.run_id, ctx.step_id, &md)?;
-        ctx.lake.write_table("surrogate_accuracy", ctx.run_id, ctx.shard.index, ctx.step_id, &batch(ctx.step_id, &rows, cfd_wall, surrogate_wall), &[])?;
+        ctx.lake.write_table(
+            "surrogate_accuracy",
+            ctx.run_id,
+            ctx.shard.index,
+            ctx.step_id,
+            &batch(ctx.step_id, &rows, &timing),
+            &[],
+        )?;
         eprintln!("{}", md);
         Ok(Artifact::report_outputs(&report))
     }
@@ -217,13 +310,29 @@ impl Plugin for CloneVsCfd {
 
 register_plugin!(CloneVsCfd);
 
+/// Drops frames: times a solver without the lake.
+struct Discard;
+
+impl wriggler_lake::FrameSink for Discard {
+    fn record(&mut self, _frame: &Frame) -> wriggler_lake::Result<()> {
+        Ok(())
+    }
+}
+
+/// Wall times (s) of one rollout of the same gait by each solver.
+struct Timing {
+    cfd_wall: f64,
+    surrogate_wall: f64,
+    cfd_bare: f64,
+    surrogate_bare: f64,
+}
+
 fn markdown(
     config: &CloneVsCfdConfig,
     model: &str,
     cfd: &str,
     rows: &[AccuracyRow],
-    cfd_wall: f64,
-    surrogate_wall: f64,
+    timing: &Timing,
     gaits: &[(u32, GaitParams)],
 ) -> String {
     let mut md = String::new();
@@ -236,19 +345,37 @@ fn markdown(
         config.cycles,
         100.0 * config.tolerance
     );
-    let _ = writeln!(md, "| gait | after cycle | quantity | CFD | surrogate | error |");
+    let _ = writeln!(
+        md,
+        "| gait | after cycle | quantity | CFD | surrogate | error |"
+    );
     let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- |");
     for r in rows {
-        let error = if r.within.is_some() { format!("{:.1}%", 100.0 * r.error) } else { format!("{:.3} rad", r.error) };
-        let _ = writeln!(md, "| {} | {} | {} | {:.5} | {:.5} | {} |", r.gait, r.cycles, r.quantity, r.cfd, r.surrogate, error);
+        let error = if r.within.is_some() {
+            format!("{:.1}%", 100.0 * r.error)
+        } else {
+            format!("{:.3} rad", r.error)
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {:.5} | {:.5} | {} |",
+            r.gait, r.cycles, r.quantity, r.cfd, r.surrogate, error
+        );
     }
     let displacement: Vec<&AccuracyRow> = rows.iter().filter(|r| r.within.is_some()).collect();
     for k in [1, config.cycles] {
-        let at: Vec<f64> = displacement.iter().filter(|r| r.cycles == k).map(|r| r.error).collect();
+        let at: Vec<f64> = displacement
+            .iter()
+            .filter(|r| r.cycles == k)
+            .map(|r| r.error)
+            .collect();
         if at.is_empty() {
             continue;
         }
-        let within = displacement.iter().filter(|r| r.cycles == k && r.within == Some(true)).count();
+        let within = displacement
+            .iter()
+            .filter(|r| r.cycles == k && r.within == Some(true))
+            .count();
         let mean = at.iter().sum::<f64>() / at.len() as f64;
         let max = at.iter().cloned().fold(0.0, f64::max);
         let _ = writeln!(
@@ -262,17 +389,22 @@ fn markdown(
     }
     let _ = writeln!(
         md,
-        "\nWall time of one {}-cycle rollout of gait {} (recorded to the lake), run side by side: CFD {:.2} s, surrogate {:.4} s, speed-up {:.0}x.",
+        "\nWall time of one {}-cycle rollout of gait {}, run side by side: recorded to the lake, CFD {:.2} s, \
+         surrogate {:.4} s, speed-up {:.0}x; the solvers alone (frames dropped), CFD {:.2} s, surrogate {:.4} s, \
+         speed-up {:.0}x.",
         config.cycles,
         gaits[0].0,
-        cfd_wall,
-        surrogate_wall,
-        cfd_wall / surrogate_wall
+        timing.cfd_wall,
+        timing.surrogate_wall,
+        timing.cfd_wall / timing.surrogate_wall,
+        timing.cfd_bare,
+        timing.surrogate_bare,
+        timing.cfd_bare / timing.surrogate_bare,
     );
     md
 }
 
-fn batch(step: &str, rows: &[AccuracyRow], cfd_wall: f64, surrogate_wall: f64) -> RecordBatch {
+fn batch(step: &str, rows: &[AccuracyRow], timing: &Timing) -> RecordBatch {
     let n = rows.len();
     let f = |name: &str, t: DataType| Field::new(name, t, false);
     let schema = Schema::new(vec![
@@ -286,18 +418,36 @@ fn batch(step: &str, rows: &[AccuracyRow], cfd_wall: f64, surrogate_wall: f64) -
         Field::new("within", DataType::Boolean, true),
         f("cfd_wall_seconds", DataType::Float64),
         f("surrogate_wall_seconds", DataType::Float64),
+        f("cfd_solver_seconds", DataType::Float64),
+        f("surrogate_solver_seconds", DataType::Float64),
     ]);
     let columns: Vec<ArrayRef> = vec![
         Arc::new(StringArray::from(vec![step; n])),
-        Arc::new(UInt64Array::from(rows.iter().map(|r| r.gait as u64).collect::<Vec<_>>())),
-        Arc::new(StringArray::from(rows.iter().map(|r| r.quantity.as_str()).collect::<Vec<_>>())),
-        Arc::new(UInt64Array::from(rows.iter().map(|r| r.cycles as u64).collect::<Vec<_>>())),
-        Arc::new(Float64Array::from(rows.iter().map(|r| r.cfd).collect::<Vec<_>>())),
-        Arc::new(Float64Array::from(rows.iter().map(|r| r.surrogate).collect::<Vec<_>>())),
-        Arc::new(Float64Array::from(rows.iter().map(|r| r.error).collect::<Vec<_>>())),
-        Arc::new(BooleanArray::from(rows.iter().map(|r| r.within).collect::<Vec<_>>())),
-        Arc::new(Float64Array::from(vec![cfd_wall; n])),
-        Arc::new(Float64Array::from(vec![surrogate_wall; n])),
+        Arc::new(UInt64Array::from(
+            rows.iter().map(|r| r.gait as u64).collect::<Vec<_>>(),
+        )),
+        Arc::new(StringArray::from(
+            rows.iter().map(|r| r.quantity.as_str()).collect::<Vec<_>>(),
+        )),
+        Arc::new(UInt64Array::from(
+            rows.iter().map(|r| r.cycles as u64).collect::<Vec<_>>(),
+        )),
+        Arc::new(Float64Array::from(
+            rows.iter().map(|r| r.cfd).collect::<Vec<_>>(),
+        )),
+        Arc::new(Float64Array::from(
+            rows.iter().map(|r| r.surrogate).collect::<Vec<_>>(),
+        )),
+        Arc::new(Float64Array::from(
+            rows.iter().map(|r| r.error).collect::<Vec<_>>(),
+        )),
+        Arc::new(BooleanArray::from(
+            rows.iter().map(|r| r.within).collect::<Vec<_>>(),
+        )),
+        Arc::new(Float64Array::from(vec![timing.cfd_wall; n])),
+        Arc::new(Float64Array::from(vec![timing.surrogate_wall; n])),
+        Arc::new(Float64Array::from(vec![timing.cfd_bare; n])),
+        Arc::new(Float64Array::from(vec![timing.surrogate_bare; n])),
     ];
     RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
 }

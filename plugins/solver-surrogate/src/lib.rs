@@ -16,8 +16,8 @@ use std::path::Path;
 use wriggler_clone::checkpoint::{self, Clone as ForceClone};
 use wriggler_lake::{Frame, FrameSink};
 use wriggler_plugin::{
-    Artifact, ArtifactType, ConfigIssue, Inputs, SlotSpec, Solver, SolverError, SolverPlugin, StartPose,
-    StepError, body_frame, register_solver,
+    Artifact, ArtifactType, ConfigIssue, Inputs, SlotSpec, Solver, SolverError, SolverPlugin,
+    StartPose, StepError, body_frame, register_solver,
 };
 use wriggler_swimmer::{BodyConfig, Gait, Kinematics, RigidState, Shape, Vector2};
 
@@ -38,14 +38,16 @@ pub struct SurrogateConfig {
 impl SolverPlugin for SurrogatePlugin {
     type Config = SurrogateConfig;
     const NAME: &'static str = "surrogate";
-    const DESCRIPTION: &'static str =
-        "CFD clone: surface forces from a trained model, body moved by the shared rigid-body equations";
+    const DESCRIPTION: &'static str = "CFD clone: surface forces from a trained model, body moved by the shared rigid-body equations";
 
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
         if !config.model.is_empty() && !checkpoint_path(&config.model).exists() {
             return Err(ConfigIssue::at(
                 "model",
-                format!("no checkpoint at {}", checkpoint_path(&config.model).display()),
+                format!(
+                    "no checkpoint at {}",
+                    checkpoint_path(&config.model).display()
+                ),
             ));
         }
         Ok(())
@@ -82,7 +84,11 @@ register_solver!(SurrogatePlugin);
 
 fn checkpoint_path(model: &str) -> std::path::PathBuf {
     let p = Path::new(model);
-    if p.is_dir() { p.join(checkpoint::CHECKPOINT) } else { p.to_path_buf() }
+    if p.is_dir() {
+        p.join(checkpoint::CHECKPOINT)
+    } else {
+        p.to_path_buf()
+    }
 }
 
 /// Where the surrogate's per-point forces come from: a trained clone, or (in tests) recorded forces.
@@ -145,7 +151,10 @@ impl SurrogateSolver {
             .map_err(|e| SolverError::Invalid(format!("solver/surrogate: {e}")))?;
         let body: BodyConfig = match model.meta.dataset.solver.config.get("body") {
             Some(value) => serde_json::from_value(value.clone()).map_err(|e| {
-                SolverError::Invalid(format!("solver/surrogate: {}: dataset.solver.config.body: {e}", model.path.display()))
+                SolverError::Invalid(format!(
+                    "solver/surrogate: {}: dataset.solver.config.body: {e}",
+                    model.path.display()
+                ))
             })?,
             None => BodyConfig::default(),
         };
@@ -159,11 +168,19 @@ impl SurrogateSolver {
             )));
         }
         let frames_per_cycle = model.meta.dataset.frames_per_cycle;
-        Ok(Self::with_model(kinematics, frames_per_cycle, Box::new(ForceClone::new(model))))
+        Ok(Self::with_model(
+            kinematics,
+            frames_per_cycle,
+            Box::new(ForceClone::new(model)),
+        ))
     }
 
     /// A surrogate of `kinematics` stepping `frames_per_cycle` frames per gait cycle with forces from `model`.
-    pub fn with_model(kinematics: Kinematics, frames_per_cycle: f64, model: Box<dyn ForceModel>) -> Self {
+    pub fn with_model(
+        kinematics: Kinematics,
+        frames_per_cycle: f64,
+        model: Box<dyn ForceModel>,
+    ) -> Self {
         let joints = kinematics.num_joints();
         Self {
             clone: model,
@@ -184,7 +201,8 @@ impl SurrogateSolver {
     /// The outline the model sees: the shape relative to the COM in the body frame.
     fn model_input(&mut self) {
         self.relative.clear();
-        self.relative.extend(self.shape.outline.iter().map(|p| [p.x, p.y]));
+        self.relative
+            .extend(self.shape.outline.iter().map(|p| [p.x, p.y]));
     }
 }
 
@@ -200,9 +218,16 @@ impl Solver for SurrogateSolver {
     fn reset(&mut self, gait: &dyn Gait, start: &StartPose) -> Result<(), SolverError> {
         self.dt = gait.period() / self.frames_per_cycle;
         self.time = 0.0;
-        gait.joint_angles(0.0, self.kinematics.joint_positions(), &mut self.angles, &mut self.rates);
-        self.kinematics.shape_into(&self.angles, &self.rates, &mut self.shape);
-        self.state = RigidState::at_rest(Vector2::new(start.x, start.y), start.heading).with_shape(&self.shape);
+        gait.joint_angles(
+            0.0,
+            self.kinematics.joint_positions(),
+            &mut self.angles,
+            &mut self.rates,
+        );
+        self.kinematics
+            .shape_into(&self.angles, &self.rates, &mut self.shape);
+        self.state = RigidState::at_rest(Vector2::new(start.x, start.y), start.heading)
+            .with_shape(&self.shape);
         self.clone.reset();
         // The training sequences start with the body at rest at t = 0, whose forces are zero.
         self.model_input();
@@ -212,15 +237,26 @@ impl Solver for SurrogateSolver {
         Ok(())
     }
 
-    fn advance(&mut self, gait: &dyn Gait, duration: f64, sink: &mut dyn FrameSink) -> Result<(), SolverError> {
+    fn advance(
+        &mut self,
+        gait: &dyn Gait,
+        duration: f64,
+        sink: &mut dyn FrameSink,
+    ) -> Result<(), SolverError> {
         if self.dt <= 0.0 {
             return Err(SolverError::Invalid("advance called before reset".into()));
         }
         let steps = (duration / self.dt).round().max(0.0) as u64;
         for _ in 0..steps {
             let t = self.time + self.dt;
-            gait.joint_angles(t, self.kinematics.joint_positions(), &mut self.angles, &mut self.rates);
-            self.kinematics.shape_into(&self.angles, &self.rates, &mut self.shape);
+            gait.joint_angles(
+                t,
+                self.kinematics.joint_positions(),
+                &mut self.angles,
+                &mut self.rates,
+            );
+            self.kinematics
+                .shape_into(&self.angles, &self.rates, &mut self.shape);
             let old = self.state;
             let mut predicted = old;
             let (f, torque) = self.load;
@@ -228,16 +264,29 @@ impl Solver for SurrogateSolver {
             self.model_input();
             let forces = self.clone.forces(&self.relative, self.dt);
             // Torque in the body frame (it does not change with the frame).
-            let tz: f64 = self.relative.iter().zip(&forces).map(|(r, g)| r[0] * g[1] - r[1] * g[0]).sum();
-            let body: [f64; 2] = forces.iter().fold([0.0, 0.0], |s, g| [s[0] + g[0], s[1] + g[1]]);
+            let tz: f64 = self
+                .relative
+                .iter()
+                .zip(&forces)
+                .map(|(r, g)| r[0] * g[1] - r[1] * g[0])
+                .sum();
+            let body: [f64; 2] = forces
+                .iter()
+                .fold([0.0, 0.0], |s, g| [s[0] + g[0], s[1] + g[1]]);
             if !(body[0].is_finite() && body[1].is_finite() && tz.is_finite()) {
-                return Err(SolverError::Invalid(format!("solver/surrogate: the model's force is not finite at t = {t} s")));
+                return Err(SolverError::Invalid(format!(
+                    "solver/surrogate: the model's force is not finite at t = {t} s"
+                )));
             }
             // Into the world with the predicted heading. (Turning them once more with the corrected heading
             // was tried: fed the CFD's own forces, the path error grew from 1.8% to 2.8%.)
             let (sin, cos) = predicted.heading.sin_cos();
             self.forces.clear();
-            self.forces.extend(forces.iter().map(|g| [cos * g[0] - sin * g[1], sin * g[0] + cos * g[1]]));
+            self.forces.extend(
+                forces
+                    .iter()
+                    .map(|g| [cos * g[0] - sin * g[1], sin * g[0] + cos * g[1]]),
+            );
             let (fx, fy) = (cos * body[0] - sin * body[1], sin * body[0] + cos * body[1]);
             let mut state = old;
             state.advance(Vector2::new(fx, fy), tz, self.dt, &self.shape);
@@ -258,7 +307,15 @@ impl Solver for SurrogateSolver {
     }
 
     fn frame(&self) -> Frame {
-        body_frame(self.time, &self.state, &self.shape, &self.angles, self.forces.clone(), self.load.0, self.load.1)
+        body_frame(
+            self.time,
+            &self.state,
+            &self.shape,
+            &self.angles,
+            self.forces.clone(),
+            self.load.0,
+            self.load.1,
+        )
     }
 
     fn setup(&self) -> Option<serde_json::Value> {
@@ -317,24 +374,41 @@ mod tests {
     /// trajectory error.
     #[test]
     fn fed_the_cfd_forces_the_surrogate_retraces_the_cfd_path() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets/larva-small");
+        let dir =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets/larva-small");
         let data = Dataset::open(&dir).unwrap();
         let seq = data.split(Split::Test)[0];
-        let entry = data.manifest.gaits.iter().find(|g| g.index == seq.gait).unwrap();
+        let entry = data
+            .manifest
+            .gaits
+            .iter()
+            .find(|g| g.index == seq.gait)
+            .unwrap();
         let w = 2 * data.manifest.points as usize;
         let frames: Vec<Vec<[f64; 2]>> = (0..seq.len())
-            .map(|k| seq.forces[k * w..(k + 1) * w].chunks(2).map(|c| [c[0] as f64, c[1] as f64]).collect())
+            .map(|k| {
+                seq.forces[k * w..(k + 1) * w]
+                    .chunks(2)
+                    .map(|c| [c[0] as f64, c[1] as f64])
+                    .collect()
+            })
             .collect();
         let kinematics = Kinematics::new(&BodyConfig::default()).unwrap();
         let mut solver = SurrogateSolver::with_model(
             kinematics,
             data.manifest.frames_per_cycle,
-            Box::new(Replay { frames, loads: seq.load.clone(), next: 0 }),
+            Box::new(Replay {
+                frames,
+                loads: seq.load.clone(),
+                next: 0,
+            }),
         );
         let gait = entry.params.clone();
         solver.reset(&gait, &StartPose::default()).unwrap();
         let mut path = Path::default();
-        solver.advance(&gait, data.manifest.cycles * gait.period(), &mut path).unwrap();
+        solver
+            .advance(&gait, data.manifest.cycles * gait.period(), &mut path)
+            .unwrap();
         assert_eq!(path.0.len(), seq.len() - 1);
         let travelled = {
             let (a, b) = (seq.state[0], seq.state[seq.len() - 1]);
@@ -347,8 +421,13 @@ mod tests {
             worst = worst.max((p[0] - s[0]).hypot(p[1] - s[1]));
             heading = heading.max((p[2] - s[4]).abs());
         }
-        eprintln!("perfect clone: path off by at most {worst:.3e} m of {travelled:.3e} m, heading by {heading:.4} rad");
-        assert!(worst < 0.025 * travelled, "path off by {worst} m of {travelled} m travelled");
+        eprintln!(
+            "perfect clone: path off by at most {worst:.3e} m of {travelled:.3e} m, heading by {heading:.4} rad"
+        );
+        assert!(
+            worst < 0.025 * travelled,
+            "path off by {worst} m of {travelled} m travelled"
+        );
         assert!(heading < 0.05, "heading off by {heading} rad");
     }
 }
