@@ -115,6 +115,19 @@ enum BenchTarget {
         #[arg(long)]
         json: bool,
     },
+    /// PPO parity on Pendulum-v1 with the rl-baselines3-zoo hyperparameters (without gSDE): mean return per
+    /// seed against the published stable-baselines3 result, and environment steps per second.
+    Ppo {
+        /// Seeds to train, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
+        seeds: Vec<u64>,
+        /// Environment steps per seed.
+        #[arg(long, default_value_t = 100_000)]
+        steps: usize,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -370,6 +383,21 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                 );
             } else {
                 print!("{}", bench::format_report(&lattice, swimmer.as_ref()));
+            }
+            Ok(())
+        }
+        Command::Bench {
+            target: BenchTarget::Ppo { seeds, steps, json },
+        } => {
+            use wriggler_plugins::optimise::ppo::pendulum;
+            let rows = pendulum::parity(&seeds, steps).map_err(|e| anyhow::anyhow!(e))?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&rows).context("serialising")?
+                );
+            } else {
+                print!("{}", pendulum::format_parity(&rows));
             }
             Ok(())
         }

@@ -74,6 +74,15 @@ pub trait FrameSink {
     }
 }
 
+/// Drops every frame: for running a solver without the lake (timings, RL episodes).
+pub struct DiscardFrames;
+
+impl FrameSink for DiscardFrames {
+    fn record(&mut self, _frame: &Frame) -> Result<()> {
+        Ok(())
+    }
+}
+
 /// Collects frames in memory; for tests and for callers that post-process a rollout.
 impl FrameSink for Vec<Frame> {
     fn record(&mut self, frame: &Frame) -> Result<()> {

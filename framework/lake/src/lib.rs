@@ -21,12 +21,16 @@ mod error;
 mod tests;
 
 pub use error::{LakeError, Result};
-pub use frame::{FieldSnapshot, Frame, FrameSink};
+pub use frame::{DiscardFrames, FieldSnapshot, Frame, FrameSink};
 pub use layout::Lake;
-pub use query::{OutputFormat, TABLES, TableInfo, format_frame, list_tables, scan_table, sql};
+pub use query::{
+    OutputFormat, TABLES, TableInfo, f64_column, format_frame, list_tables, scan_table, sql,
+    str_column,
+};
 pub use rollout::{
     RolloutMeta, RolloutStatus, RolloutSummary, RolloutWriter, recover_partial_rollouts,
 };
+pub use table::BatchBuilder;
 
 /// Re-exported so users of the lake build batches and read results with the same versions.
 pub use arrow;

@@ -484,3 +484,31 @@ fn render_json(height: usize, names: &[&str], values: &[Vec<AnyValue>]) -> Strin
     out.push('\n');
     out
 }
+
+/// A query result's column as numbers (integers cast to f64; nulls as None), for steps that post-process
+/// a query in Rust.
+pub fn f64_column(df: &DataFrame, name: &str) -> std::result::Result<Vec<Option<f64>>, String> {
+    let column = df
+        .column(name)
+        .and_then(|c| c.cast(&DataType::Float64))
+        .map_err(|e| format!("column `{name}`: {e}"))?;
+    Ok(column
+        .f64()
+        .map_err(|e| format!("column `{name}`: {e}"))?
+        .iter()
+        .collect())
+}
+
+/// A query result's column as text (nulls as None).
+pub fn str_column(df: &DataFrame, name: &str) -> std::result::Result<Vec<Option<String>>, String> {
+    let column = df
+        .column(name)
+        .and_then(|c| c.cast(&DataType::String))
+        .map_err(|e| format!("column `{name}`: {e}"))?;
+    Ok(column
+        .str()
+        .map_err(|e| format!("column `{name}`: {e}"))?
+        .iter()
+        .map(|v| v.map(str::to_string))
+        .collect())
+}

@@ -203,3 +203,61 @@ pub fn rollouts_batch(
     columns.push(Arc::new(StringArray::from(vec![summary.solver_setup.as_deref()])) as ArrayRef);
     RecordBatch::try_new(rollouts_schema(), columns)
 }
+
+/// Builds a batch column by column, for steps that write their own tables (`optimiser`, `episodes`).
+#[derive(Default)]
+pub struct BatchBuilder {
+    fields: Vec<Field>,
+    columns: Vec<ArrayRef>,
+}
+
+impl BatchBuilder {
+    /// An empty batch.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// A nullable text column.
+    pub fn text<S: AsRef<str>>(
+        mut self,
+        name: &str,
+        values: impl IntoIterator<Item = Option<S>>,
+    ) -> Self {
+        let values: Vec<Option<String>> = values
+            .into_iter()
+            .map(|v| v.map(|s| s.as_ref().to_string()))
+            .collect();
+        self.fields.push(Field::new(name, DataType::Utf8, true));
+        self.columns.push(Arc::new(StringArray::from(values)));
+        self
+    }
+
+    /// A nullable float column.
+    pub fn float(mut self, name: &str, values: impl IntoIterator<Item = Option<f64>>) -> Self {
+        self.fields.push(Field::new(name, DataType::Float64, true));
+        self.columns.push(Arc::new(Float64Array::from_iter(values)));
+        self
+    }
+
+    /// An unsigned integer column.
+    pub fn uint(mut self, name: &str, values: impl IntoIterator<Item = u64>) -> Self {
+        self.fields.push(Field::new(name, DataType::UInt64, false));
+        self.columns
+            .push(Arc::new(UInt64Array::from_iter_values(values)));
+        self
+    }
+
+    /// A boolean column.
+    pub fn boolean(mut self, name: &str, values: impl IntoIterator<Item = bool>) -> Self {
+        self.fields.push(Field::new(name, DataType::Boolean, false));
+        self.columns.push(Arc::new(arrow::array::BooleanArray::from(
+            values.into_iter().collect::<Vec<_>>(),
+        )));
+        self
+    }
+
+    /// The batch; errors if the columns differ in length.
+    pub fn build(self) -> Result<RecordBatch, ArrowError> {
+        RecordBatch::try_new(Arc::new(Schema::new(self.fields)), self.columns)
+    }
+}

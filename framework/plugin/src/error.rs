@@ -22,6 +22,14 @@ impl ConfigIssue {
             message: message.into(),
         }
     }
+
+    /// This issue of a nested block, moved to its place under `key` in the enclosing config.
+    pub fn under(self, key: &str) -> Self {
+        Self {
+            path: ConfigPath::root().key(key).join(&self.path),
+            message: self.message,
+        }
+    }
 }
 
 impl fmt::Display for ConfigIssue {

@@ -88,6 +88,9 @@ pub trait SolverFactory: Sync {
     fn check_solver_config(&self, config: &Value) -> Result<Value, ConfigIssue>;
     /// Builds a solver from a configuration.
     fn build_solver(&self, config: &Value) -> Result<Box<dyn Solver>, StepError>;
+    /// Completes a configuration from a step's inputs ([`SolverPlugin::bind`]: e.g. the model of a
+    /// surrogate) and checks the result.
+    fn bind_solver_config(&self, config: &Value, inputs: &Inputs) -> Result<Value, StepError>;
 }
 
 /// A plugin with its types erased, as the registry holds it.
@@ -227,10 +230,7 @@ impl<S: SolverPlugin> DynPlugin for SolverAdapter<S> {
     fn check_config(&self, config: &Value) -> Result<Value, ConfigIssue> {
         let typed: SolverStepConfig<S::Config> = typed_config(config)?;
         typed.check()?;
-        S::check(&typed.solver).map_err(|issue| ConfigIssue {
-            path: ConfigPath::root().key("solver").join(&issue.path),
-            message: issue.message,
-        })?;
+        S::check(&typed.solver).map_err(|issue| issue.under("solver"))?;
         Ok(normalised(&typed))
     }
     fn run(
@@ -256,6 +256,12 @@ impl<S: SolverPlugin> SolverFactory for SolverAdapter<S> {
     fn build_solver(&self, config: &Value) -> Result<Box<dyn Solver>, StepError> {
         let typed: S::Config = typed_config(config).map_err(StepError::Config)?;
         Ok(S::build(&typed)?)
+    }
+    fn bind_solver_config(&self, config: &Value, inputs: &Inputs) -> Result<Value, StepError> {
+        let mut typed: S::Config = typed_config(config).map_err(StepError::Config)?;
+        S::bind(&mut typed, inputs)?;
+        S::check(&typed).map_err(StepError::Config)?;
+        Ok(normalised(&typed))
     }
 }
 

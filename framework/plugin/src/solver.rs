@@ -384,12 +384,7 @@ pub(crate) fn run_solver_step<S: SolverPlugin>(
     let gait = input_gait(inputs)?;
     let mut bound = config.solver.clone();
     S::bind(&mut bound, inputs)?;
-    S::check(&bound).map_err(|issue| {
-        StepError::Config(ConfigIssue {
-            path: crate::ConfigPath::root().key("solver").join(&issue.path),
-            message: issue.message,
-        })
-    })?;
+    S::check(&bound).map_err(|issue| StepError::Config(issue.under("solver")))?;
     let solver_config = serde_json::to_value(&bound).expect("solver configs serialise");
     let rollout = record_rollout(
         &RecordTarget::of(ctx),

@@ -1,7 +1,7 @@
 //! A solver named inside another plugin's config (`solver: {uses: solver/ib-lbm, config: {...}}`), so that
 //! datasets, optimisers and comparisons run on any registered solver.
 
-use crate::{ConfigIssue, ConfigPath, Registry, Solver, SolverFactory, StepError};
+use crate::{ConfigIssue, Inputs, Registry, Solver, SolverFactory, StepError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -58,9 +58,23 @@ impl SolverSpec {
         let config = self
             .factory()?
             .check_solver_config(&self.config)
-            .map_err(|issue| ConfigIssue {
-                path: ConfigPath::root().key("config").join(&issue.path),
-                message: issue.message,
+            .map_err(|issue| issue.under("config"))?;
+        Ok(Self::new(self.uses.clone(), config))
+    }
+
+    /// This spec checked and completed from a step's inputs (a surrogate's `model` input); issues are at
+    /// `<key>.uses` or `<key>.config.<path>`.
+    pub fn bound(&self, key: &str, inputs: &Inputs) -> Result<SolverSpec, StepError> {
+        let checked = self
+            .checked()
+            .map_err(|i| StepError::Config(i.under(key)))?;
+        let config = checked
+            .factory()
+            .map_err(|i| StepError::Config(i.under(key)))?
+            .bind_solver_config(&checked.config, inputs)
+            .map_err(|e| match e {
+                StepError::Config(i) => StepError::Config(i.under("config").under(key)),
+                other => other,
             })?;
         Ok(Self::new(self.uses.clone(), config))
     }

@@ -46,7 +46,9 @@ fn run() -> Result<ExitCode, String> {
         cmd.current_dir(&repo)
             .args(cargo_args)
             .args(extra)
-            .env("LIBTORCH", &torch)
+            // LIBTORCH comes from .cargo/config.toml (the repository's link to this install), so that plain
+            // `cargo build` and these commands hand torch-sys the same value and do not rebuild each other.
+            .env_remove("LIBTORCH")
             .env("LD_LIBRARY_PATH", &ld_path);
         cmd
     };

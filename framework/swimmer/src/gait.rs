@@ -95,6 +95,29 @@ impl GaitParams {
         self.amplitude_at(s) * self.omega * (self.omega * t + self.phase_at(s)).cos()
     }
 
+    /// The natural scale of each of the 12 parameters around this gait, for relative ranges and steps: the
+    /// parameter's magnitude or, for a coefficient that is zero, the peak over the body of its polynomial
+    /// (theta0(s) for a_i, phi(s) for b_i; zero if that polynomial vanishes everywhere).
+    pub fn parameter_scales(&self) -> [f64; 12] {
+        let peak = |f: &dyn Fn(f64) -> f64| {
+            (0..=200).fold(0.0_f64, |m, k| m.max(f(k as f64 / 200.0).abs()))
+        };
+        let amplitude_scale = peak(&|s| self.amplitude_at(s));
+        let phase_scale = peak(&|s| self.phase_at(s));
+        let p = self.to_vector();
+        std::array::from_fn(|i| {
+            if p[i] != 0.0 {
+                p[i].abs()
+            } else if i < 6 {
+                amplitude_scale
+            } else if i < 11 {
+                phase_scale
+            } else {
+                0.0
+            }
+        })
+    }
+
     /// Period of the gait, 2 pi / |omega| (s).
     pub fn period(&self) -> f64 {
         2.0 * PI / self.omega.abs()

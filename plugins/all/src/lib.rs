@@ -6,6 +6,7 @@ pub use wriggler_analysis as analysis;
 pub use wriggler_clone as clone;
 pub use wriggler_dataset as dataset;
 pub use wriggler_gait as gait;
+pub use wriggler_optimise as optimise;
 pub use wriggler_solver_ib_lbm as ib_lbm;
 pub use wriggler_solver_kinematic as kinematic;
 pub use wriggler_solver_surrogate as surrogate;
@@ -19,6 +20,7 @@ pub const PLUGIN_CRATES: &[&str] = &[
     "wriggler-dataset",
     "wriggler-clone",
     "wriggler-solver-surrogate",
+    "wriggler-optimise",
 ];
 
 /// Forces the linker to keep every plugin crate: call it once before reading the registry.
@@ -31,5 +33,6 @@ pub fn link_all() {
         std::any::type_name::<dataset::CfdSweep>(),
         std::any::type_name::<clone::LstmPlugin>(),
         std::any::type_name::<surrogate::SurrogatePlugin>(),
+        std::any::type_name::<optimise::BgpsPlugin>(),
     ));
 }

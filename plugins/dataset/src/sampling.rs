@@ -125,24 +125,11 @@ impl SamplingConfig {
 
     /// The half-width of each of the 12 parameters around `centre` (zero for those that do not vary).
     pub fn half_widths(&self, centre: &GaitParams) -> [f64; 12] {
-        let p = centre.to_vector();
-        let peak = |f: &dyn Fn(f64) -> f64| {
-            (0..=200).fold(0.0_f64, |m, k| m.max(f(k as f64 / 200.0).abs()))
-        };
-        let amplitude_scale = peak(&|s| centre.amplitude_at(s));
-        let phase_scale = peak(&|s| centre.phase_at(s));
+        let scales = centre.parameter_scales();
         let mut out = [0.0; 12];
         for name in &self.vary {
             let i = parameter_index(name).expect("checked");
-            let scale = if p[i] != 0.0 {
-                p[i].abs()
-            } else if i < 6 {
-                amplitude_scale
-            } else if i < 11 {
-                phase_scale
-            } else {
-                0.0
-            };
+            let scale = scales[i];
             let r = self
                 .ranges
                 .get(name)

@@ -13,8 +13,8 @@ use serde_json::json;
 use std::path::PathBuf;
 use wriggler_plugin::hash::content_hash;
 use wriggler_plugin::{
-    Artifact, ArtifactType, ConfigIssue, ConfigPath, Inputs, Outputs, Plugin, PluginKind,
-    RecordTarget, RolloutPlan, SlotSpec, SolverSpec, StartPose, StepContext, StepError, input_gait,
+    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget,
+    RolloutPlan, SlotSpec, SolverSpec, StartPose, StepContext, StepError, input_gait,
     record_rollout, register_plugin,
 };
 
@@ -53,13 +53,6 @@ impl Default for CfdSweepConfig {
     }
 }
 
-fn nested(prefix: &str, issue: ConfigIssue) -> ConfigIssue {
-    ConfigIssue {
-        path: ConfigPath::root().key(prefix).join(&issue.path),
-        message: issue.message,
-    }
-}
-
 impl Plugin for CfdSweep {
     type Config = CfdSweepConfig;
     const KIND: PluginKind = PluginKind::Dataset;
@@ -83,9 +76,9 @@ impl Plugin for CfdSweep {
     }
 
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
-        config.sampling.check().map_err(|i| nested("sampling", i))?;
-        config.split.check().map_err(|i| nested("split", i))?;
-        config.solver.checked().map_err(|i| nested("solver", i))?;
+        config.sampling.check().map_err(|i| i.under("sampling"))?;
+        config.split.check().map_err(|i| i.under("split"))?;
+        config.solver.checked().map_err(|i| i.under("solver"))?;
         if !(config.cycles.is_finite() && config.cycles > 0.0 && config.cycles <= 1000.0) {
             return Err(ConfigIssue::at(
                 "cycles",
@@ -104,7 +97,7 @@ impl Plugin for CfdSweep {
         let solver = config
             .solver
             .checked()
-            .map_err(|i| StepError::Config(nested("solver", i)))?;
+            .map_err(|i| StepError::Config(i.under("solver")))?;
         let gaits = config.sampling.sample(&centre, ctx.seed);
         let plan = RolloutPlan {
             cycles: config.cycles,

@@ -168,10 +168,7 @@ impl Plugin for CloneVsCfd {
             return Err(ConfigIssue::at("tolerance", "must be positive"));
         }
         if let Some(cfd) = &config.cfd {
-            cfd.checked().map_err(|i| ConfigIssue {
-                path: wriggler_plugin::ConfigPath::root().key("cfd").join(&i.path),
-                message: i.message,
-            })?;
+            cfd.checked().map_err(|i| i.under("cfd"))?;
         }
         Ok(())
     }
@@ -253,7 +250,7 @@ impl Plugin for CloneVsCfd {
                 solver.as_mut(),
                 &gaits[0].1,
                 &plan,
-                &mut Discard,
+                &mut wriggler_lake::DiscardFrames,
                 ctx.interrupt,
                 &hidden,
             ) {
@@ -309,15 +306,6 @@ impl Plugin for CloneVsCfd {
 }
 
 register_plugin!(CloneVsCfd);
-
-/// Drops frames: times a solver without the lake.
-struct Discard;
-
-impl wriggler_lake::FrameSink for Discard {
-    fn record(&mut self, _frame: &Frame) -> wriggler_lake::Result<()> {
-        Ok(())
-    }
-}
 
 /// Wall times (s) of one rollout of the same gait by each solver.
 struct Timing {

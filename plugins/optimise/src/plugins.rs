@@ -1,0 +1,610 @@
+//! The black-box optimiser steps (`optimiser/hill-climb`, `optimiser/cmaes`), the fitter step
+//! (`fitter/gait`) and the comparison report (`analysis/optimiser-comparison`).
+
+use crate::cmaes::{CmaesConfig, cmaes};
+use crate::evaluate::{Evaluation, Evaluator};
+use crate::fitter::{AngleSamples, FitterConfig, fit_gait};
+use crate::hill_climb::{HillClimbConfig, SearchOutcome, hill_climb};
+use crate::space::{GaitSpace, SearchConfig};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::fmt::Write as _;
+use wriggler_lake::{f64_column, sql, str_column};
+use wriggler_plugin::{
+    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget,
+    SlotSpec, SolverSpec, StepContext, StepError, input_gait, register_plugin,
+};
+use wriggler_swimmer::{BodyConfig, GaitParams};
+
+/// The settings of a black-box optimiser step: the solver, the objective's rollout, the search box, the
+/// budget, and the algorithm's own settings under `algorithm:`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+#[serde(bound(
+    serialize = "A: Serialize",
+    deserialize = "A: Deserialize<'de> + Default"
+))]
+#[schemars(bound = "A: JsonSchema + Default + Serialize")]
+pub struct BlackBoxConfig<A> {
+    /// The solver that evaluates gaits. Default `solver/ib-lbm`.
+    pub solver: SolverSpec,
+    /// A second solver that evaluates the start and the best gait at the end (multi-fidelity: search on
+    /// `solver/surrogate`, confirm on `solver/ib-lbm`); the step outputs the best gait only if it confirms
+    /// the improvement there. Default none.
+    pub verify: Option<SolverSpec>,
+    /// Rollout length in gait periods, from rest: the objective is the displacement over it. Default 2.
+    pub cycles: f64,
+    /// Which parameters move, and how far.
+    pub search: SearchConfig,
+    /// Largest number of rollouts the search may spend. Default 60.
+    pub budget: usize,
+    /// Rollouts evaluated at once; 0 = one per core. Default 0.
+    pub parallel: usize,
+    /// The algorithm's own settings.
+    pub algorithm: A,
+}
+
+impl<A: Default> Default for BlackBoxConfig<A> {
+    fn default() -> Self {
+        Self {
+            solver: SolverSpec::new("solver/ib-lbm", json!({})),
+            verify: None,
+            cycles: 2.0,
+            search: SearchConfig::default(),
+            budget: 60,
+            parallel: 0,
+            algorithm: A::default(),
+        }
+    }
+}
+
+impl<A> BlackBoxConfig<A> {
+    fn check(&self) -> Result<(), ConfigIssue> {
+        self.solver.checked().map_err(|i| i.under("solver"))?;
+        if let Some(v) = &self.verify {
+            v.checked().map_err(|i| i.under("verify"))?;
+        }
+        if !(self.cycles.is_finite() && self.cycles > 0.0 && self.cycles <= 100.0) {
+            return Err(ConfigIssue::at("cycles", "must be in (0, 100]"));
+        }
+        self.search.check().map_err(|i| i.under("search"))?;
+        if self.budget < 2 {
+            return Err(ConfigIssue::at("budget", "must be at least 2 rollouts"));
+        }
+        Ok(())
+    }
+}
+
+fn gait_outputs(
+    gait: GaitParams,
+    label: String,
+    rollouts: Vec<wriggler_plugin::RolloutRef>,
+) -> Outputs {
+    let mut out = Outputs::new();
+    out.insert(
+        "gait".into(),
+        Artifact::Gait {
+            params: gait,
+            label,
+        },
+    );
+    out.insert("rollouts".into(), Artifact::Rollouts { rollouts });
+    out
+}
+
+/// The optional `model` input of an optimiser: the trained clone of a `solver/surrogate` named in
+/// `solver:` or `verify:` without a `model:` path.
+pub fn model_slot() -> SlotSpec {
+    SlotSpec::optional(
+        "model",
+        ArtifactType::Model,
+        "a trained model for a solver/surrogate in `solver` or `verify`",
+    )
+}
+
+fn optimiser_slots() -> (Vec<SlotSpec>, Vec<SlotSpec>) {
+    (
+        vec![
+            SlotSpec::optional(
+                "gait",
+                ArtifactType::Gait,
+                "the starting gait (default: the larva gait)",
+            ),
+            model_slot(),
+        ],
+        vec![
+            SlotSpec::required("gait", ArtifactType::Gait, "the best gait found"),
+            SlotSpec::required(
+                "rollouts",
+                ArtifactType::Rollouts,
+                "the rollouts of the start and of the best gait",
+            ),
+        ],
+    )
+}
+
+/// Runs a black-box search over the normalised gait space and records it; `search` gets the start point,
+/// the box half-width, the budget and the batch objective.
+fn run_black_box<A>(
+    id: &str,
+    config: &BlackBoxConfig<A>,
+    inputs: &Inputs,
+    ctx: &mut StepContext<'_>,
+    search: impl FnOnce(
+        &[f64],
+        f64,
+        usize,
+        &mut dyn FnMut(&[Vec<f64>]) -> Result<Vec<Option<f64>>, StepError>,
+    ) -> Result<SearchOutcome, StepError>,
+) -> Result<Outputs, StepError> {
+    let start = input_gait(inputs)?;
+    let solver = config.solver.bound("solver", inputs)?;
+    let verify = match &config.verify {
+        Some(v) => Some(v.bound("verify", inputs)?),
+        None => None,
+    };
+    let space = GaitSpace::new(&start, &config.search)
+        .map_err(|e| StepError::Config(ConfigIssue::at("search.vary", e)))?;
+    let started = std::time::Instant::now();
+    let mut evaluator = Evaluator::new(
+        RecordTarget::of(ctx),
+        id,
+        config.cycles,
+        config.parallel,
+        true,
+    )?;
+    let mut all: Vec<Evaluation> = Vec::new();
+    let mut iteration = 0;
+    let interrupt = ctx.interrupt;
+    let outcome = search(
+        &vec![0.0; space.dim()],
+        space.bound(),
+        config.budget,
+        &mut |points: &[Vec<f64>]| {
+            if interrupt.is_raised() {
+                return Err(StepError::Interrupted);
+            }
+            let gaits: Vec<GaitParams> = points.iter().map(|x| space.gait(x)).collect();
+            let evals = evaluator.evaluate(&solver, &gaits, iteration, "candidate")?;
+            evaluator.flush()?;
+            iteration += 1;
+            let scores = evals.iter().map(|e| e.objective).collect();
+            all.extend(evals);
+            Ok(scores)
+        },
+    );
+    let outcome = match outcome {
+        Ok(o) => o,
+        Err(e) => {
+            evaluator.finish()?;
+            return Err(e);
+        }
+    };
+    let start_eval = all.first().cloned();
+    let best_eval = all
+        .iter()
+        .filter(|e| e.objective.is_some())
+        .max_by(|a, b| a.objective.unwrap().total_cmp(&b.objective.unwrap()))
+        .cloned();
+    let (Some(start_eval), Some(best_eval)) = (start_eval, best_eval) else {
+        evaluator.finish()?;
+        return Err(StepError::Other(format!(
+            "{id}: no gait could be evaluated (the start gait fails on {})",
+            solver.uses
+        )));
+    };
+    let mut chosen = best_eval.clone();
+    let mut verified = String::new();
+    if let Some(v) = &verify {
+        let checks = evaluator.evaluate(
+            v,
+            &[start_eval.gait.clone(), best_eval.gait.clone()],
+            iteration,
+            "verify",
+        )?;
+        let (s, b) = (checks[0].objective, checks[1].objective);
+        let confirmed = matches!((s, b), (Some(s), Some(b)) if b > s);
+        let mm = |v: Option<f64>| v.map_or("failed".to_string(), |v| format!("{:.4} mm", v * 1e3));
+        let _ = write!(
+            verified,
+            "; on {}: start {}, best {} ({})",
+            v.uses,
+            mm(s),
+            mm(b),
+            if confirmed {
+                "confirmed"
+            } else {
+                "not confirmed: output is the start gait"
+            }
+        );
+        if !confirmed {
+            chosen = start_eval.clone();
+        }
+    }
+    let spent = evaluator.finish()?;
+    let start_value = start_eval.objective.unwrap_or(f64::NAN);
+    eprintln!(
+        "{}: displacement {:.4} -> {:.4} mm ({:+.2}%) in {spent} rollouts, {} iterations, {:.0} s{verified}",
+        ctx.step_id,
+        start_value * 1e3,
+        outcome.best_value * 1e3,
+        100.0 * (outcome.best_value / start_value - 1.0),
+        outcome.iterations,
+        started.elapsed().as_secs_f64()
+    );
+    let rollouts = [&start_eval, &chosen]
+        .iter()
+        .filter_map(|e| e.rollout.clone())
+        .collect();
+    Ok(gait_outputs(
+        chosen.gait.clone(),
+        format!("{id} best of {spent} rollouts"),
+        rollouts,
+    ))
+}
+
+/// `optimiser/hill-climb`.
+pub struct HillClimbPlugin;
+
+impl Plugin for HillClimbPlugin {
+    type Config = BlackBoxConfig<HillClimbConfig>;
+    const KIND: PluginKind = PluginKind::Optimiser;
+    const NAME: &'static str = "hill-climb";
+    const DESCRIPTION: &'static str =
+        "finite-difference hill climbing over the gait parameters (the paper's baseline)";
+
+    fn inputs() -> Vec<SlotSpec> {
+        optimiser_slots().0
+    }
+
+    fn outputs() -> Vec<SlotSpec> {
+        optimiser_slots().1
+    }
+
+    fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
+        config.check()?;
+        config.algorithm.check().map_err(|i| i.under("algorithm"))
+    }
+
+    fn run(
+        config: &Self::Config,
+        inputs: &Inputs,
+        ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError> {
+        run_black_box(
+            "optimiser/hill-climb",
+            config,
+            inputs,
+            ctx,
+            |x0, bound, budget, eval| hill_climb(&config.algorithm, x0, bound, budget, eval),
+        )
+    }
+}
+
+register_plugin!(HillClimbPlugin);
+
+/// `optimiser/cmaes`.
+pub struct CmaesPlugin;
+
+impl Plugin for CmaesPlugin {
+    type Config = BlackBoxConfig<CmaesConfig>;
+    const KIND: PluginKind = PluginKind::Optimiser;
+    const NAME: &'static str = "cmaes";
+    const DESCRIPTION: &'static str =
+        "CMA-ES over the gait parameters inside a box (the standard gait-optimisation baseline)";
+
+    fn inputs() -> Vec<SlotSpec> {
+        optimiser_slots().0
+    }
+
+    fn outputs() -> Vec<SlotSpec> {
+        optimiser_slots().1
+    }
+
+    fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
+        config.check()?;
+        config.algorithm.check().map_err(|i| i.under("algorithm"))
+    }
+
+    fn run(
+        config: &Self::Config,
+        inputs: &Inputs,
+        ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError> {
+        let seed = ctx.seed;
+        run_black_box(
+            "optimiser/cmaes",
+            config,
+            inputs,
+            ctx,
+            |x0, bound, budget, eval| cmaes(&config.algorithm, x0, bound, budget, seed, eval),
+        )
+    }
+}
+
+register_plugin!(CmaesPlugin);
+
+/// `fitter/gait`.
+pub struct GaitFitterPlugin;
+
+/// Settings of `fitter/gait`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct GaitFitterStepConfig {
+    /// The fitter.
+    pub fitter: FitterConfig,
+    /// The body whose joints the recorded angles belong to (its joint positions). Default: the larva.
+    pub body: BodyConfig,
+}
+
+impl Plugin for GaitFitterPlugin {
+    type Config = GaitFitterStepConfig;
+    const KIND: PluginKind = PluginKind::Fitter;
+    const NAME: &'static str = "gait";
+    const DESCRIPTION: &'static str =
+        "fits the 12 gait parameters to the joint angles of a recorded rollout's last period";
+
+    fn inputs() -> Vec<SlotSpec> {
+        vec![
+            SlotSpec::required(
+                "rollouts",
+                ArtifactType::Rollouts,
+                "the rollout whose joint angles are fitted (the first one)",
+            ),
+            SlotSpec::optional(
+                "gait",
+                ArtifactType::Gait,
+                "where the fit starts (default: the larva gait)",
+            ),
+        ]
+    }
+
+    fn outputs() -> Vec<SlotSpec> {
+        vec![SlotSpec::required(
+            "gait",
+            ArtifactType::Gait,
+            "the fitted gait",
+        )]
+    }
+
+    fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
+        config.fitter.check().map_err(|i| i.under("fitter"))?;
+        config
+            .body
+            .validate()
+            .map_err(|e| ConfigIssue::from(e).under("body"))
+    }
+
+    fn run(
+        config: &Self::Config,
+        inputs: &Inputs,
+        ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError> {
+        let start = input_gait(inputs)?;
+        let Some(Artifact::Rollouts { rollouts }) = inputs.get("rollouts") else {
+            return Err(StepError::Input {
+                slot: "rollouts".into(),
+                message: "expected rollouts".into(),
+            });
+        };
+        let rollout = rollouts.first().ok_or_else(|| StepError::Input {
+            slot: "rollouts".into(),
+            message: "no rollout to fit".into(),
+        })?;
+        let path = ctx.lake.mcap_path(&rollout.run_id, &rollout.rollout_id);
+        let (frames, _) = wriggler_lake::mcap_rec::read_frames(&path)?;
+        let joints = config.body.joint_positions();
+        let period = start.period();
+        let end = frames.last().map_or(0.0, |f| f.time);
+        let last: Vec<_> = frames
+            .iter()
+            .filter(|f| f.time > end - period + 1e-12)
+            .collect();
+        if last.len() < 2 || end < period * (1.0 - 1e-9) {
+            return Err(StepError::Input {
+                slot: "rollouts".into(),
+                message: format!(
+                    "{}: needs at least one period ({period:.4} s) of frames, has {end:.4} s",
+                    path.display()
+                ),
+            });
+        }
+        if let Some(f) = last.iter().find(|f| f.joint_angles.len() != joints.len()) {
+            return Err(StepError::Input {
+                slot: "rollouts".into(),
+                message: format!(
+                    "{}: frame at t = {} has {} joint angles, the body has {} joints",
+                    path.display(),
+                    f.time,
+                    f.joint_angles.len(),
+                    joints.len()
+                ),
+            });
+        }
+        let samples = AngleSamples {
+            joints,
+            times: last.iter().map(|f| f.time).collect(),
+            angles: last.iter().map(|f| f.joint_angles.clone()).collect(),
+        };
+        let fit = fit_gait(&start, &samples, &config.fitter)
+            .map_err(|e| StepError::Other(format!("{}: {e}", path.display())))?;
+        eprintln!(
+            "{}: RMS angle error {:.3e} rad (start {:.3e}) over {} frames",
+            ctx.step_id,
+            fit.rmse,
+            fit.initial_rmse,
+            samples.times.len()
+        );
+        let mut out = Outputs::new();
+        out.insert(
+            "gait".into(),
+            Artifact::Gait {
+                params: fit.params,
+                label: format!(
+                    "fitted to {} (RMS {:.2e} rad)",
+                    rollout.rollout_id, fit.rmse
+                ),
+            },
+        );
+        Ok(out)
+    }
+}
+
+register_plugin!(GaitFitterPlugin);
+
+/// `analysis/optimiser-comparison`.
+pub struct OptimiserComparison;
+
+/// Settings of `analysis/optimiser-comparison`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ComparisonConfig {
+    /// Fractions of each optimiser's final improvement at which to report the rollouts spent. Default
+    /// [0.5, 0.9].
+    pub milestones: Option<Vec<f64>>,
+}
+
+impl Plugin for OptimiserComparison {
+    type Config = ComparisonConfig;
+    const KIND: PluginKind = PluginKind::Analysis;
+    const NAME: &'static str = "optimiser-comparison";
+    const DESCRIPTION: &'static str =
+        "displacement reached against rollouts spent and wall time, for the optimisers of this run";
+
+    fn inputs() -> Vec<SlotSpec> {
+        vec![SlotSpec::many(
+            "results",
+            ArtifactType::Gait,
+            "the optimisers' best gaits (to run after them)",
+        )]
+    }
+
+    fn outputs() -> Vec<SlotSpec> {
+        vec![SlotSpec::required(
+            "report",
+            ArtifactType::Report,
+            "Markdown table",
+        )]
+    }
+
+    fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
+        if let Some(m) = &config.milestones
+            && m.iter().any(|v| !(*v > 0.0 && *v <= 1.0))
+        {
+            return Err(ConfigIssue::at("milestones", "fractions in (0, 1]"));
+        }
+        Ok(())
+    }
+
+    fn run(
+        config: &Self::Config,
+        _inputs: &Inputs,
+        ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError> {
+        let milestones = config.milestones.clone().unwrap_or_else(|| vec![0.5, 0.9]);
+        let df = sql(
+            ctx.lake,
+            &format!(
+                "SELECT step, optimiser, evaluation, role, solver, objective, best, accepted, seconds FROM optimiser \
+                 WHERE run = '{}' ORDER BY step, evaluation",
+                ctx.run_id
+            ),
+        )?;
+        let err = StepError::Other;
+        let steps = str_column(&df, "step").map_err(err)?;
+        let optimisers = str_column(&df, "optimiser").map_err(err)?;
+        let roles = str_column(&df, "role").map_err(err)?;
+        let solvers = str_column(&df, "solver").map_err(err)?;
+        let evaluation = f64_column(&df, "evaluation").map_err(err)?;
+        let objective = f64_column(&df, "objective").map_err(err)?;
+        let best = f64_column(&df, "best").map_err(err)?;
+        let seconds = f64_column(&df, "seconds").map_err(err)?;
+        let mut names: Vec<String> = steps.iter().flatten().cloned().collect();
+        names.dedup();
+        let mut md = String::new();
+        let _ = writeln!(md, "# Optimiser comparison ({})\n", ctx.run_id);
+        let _ = writeln!(
+            md,
+            "Objective: displacement of the centre of mass over a rollout from rest. Rollouts spent count every \
+             simulation an optimiser asked for (for BGPS, every PPO episode too).\n"
+        );
+        let mut header =
+            "| step | optimiser | solver | start (mm) | best (mm) | improvement | rollouts |"
+                .to_string();
+        for m in &milestones {
+            let _ = write!(header, " rollouts to {:.0}% |", m * 100.0);
+        }
+        let _ = writeln!(md, "{header} wall s | verified start / best (mm) |");
+        let _ = writeln!(md, "|{}", " --- |".repeat(9 + milestones.len()));
+        for name in &names {
+            let rows: Vec<usize> = (0..df.height())
+                .filter(|&i| steps[i].as_deref() == Some(name))
+                .collect();
+            let candidates: Vec<usize> = rows
+                .iter()
+                .copied()
+                .filter(|&i| roles[i].as_deref() == Some("candidate"))
+                .collect();
+            let Some(&first) = candidates.first() else {
+                continue;
+            };
+            let start = objective[first].unwrap_or(f64::NAN);
+            let final_best = candidates
+                .iter()
+                .filter_map(|&i| best[i])
+                .fold(f64::NEG_INFINITY, f64::max);
+            let spent = rows
+                .iter()
+                .filter_map(|&i| evaluation[i])
+                .fold(0.0, f64::max);
+            let wall = rows.iter().filter_map(|&i| seconds[i]).fold(0.0, f64::max);
+            let mut line = format!(
+                "| {name} | {} | {} | {:.4} | {:.4} | {:+.2}% | {spent:.0} |",
+                optimisers[first].as_deref().unwrap_or(""),
+                solvers[first].as_deref().unwrap_or(""),
+                start * 1e3,
+                final_best * 1e3,
+                100.0 * (final_best / start - 1.0)
+            );
+            for m in &milestones {
+                let goal = start + m * (final_best - start);
+                let reached = candidates
+                    .iter()
+                    .find(|&&i| best[i].is_some_and(|b| b >= goal - 1e-15))
+                    .and_then(|&i| evaluation[i]);
+                let _ = write!(
+                    line,
+                    " {} |",
+                    reached.map_or("-".to_string(), |r| format!("{r:.0}"))
+                );
+            }
+            let verified: Vec<String> = rows
+                .iter()
+                .filter(|&&i| roles[i].as_deref() == Some("verify"))
+                .map(|&i| objective[i].map_or("failed".into(), |v| format!("{:.4}", v * 1e3)))
+                .collect();
+            let _ = writeln!(
+                md,
+                "{line} {wall:.0} | {} |",
+                if verified.is_empty() {
+                    "-".to_string()
+                } else {
+                    verified.join(" / ")
+                }
+            );
+        }
+        let dir = ctx
+            .lake
+            .root()
+            .join("runs")
+            .join(ctx.run_id)
+            .join("reports");
+        let path = dir.join(format!("{}.md", ctx.step_id));
+        wriggler_lake::Lake::write_bytes_atomic(&path, md.as_bytes())?;
+        eprintln!("{md}");
+        Ok(Artifact::report_outputs(&path))
+    }
+}
+
+register_plugin!(OptimiserComparison);

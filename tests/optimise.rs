@@ -1,0 +1,128 @@
+//! The optimisers end to end through a pipeline: hill climbing, CMA-ES and BGPS-PPO on a small surrogate
+//! record every evaluation in `optimiser`, every PPO episode in `episodes`, and never lose their history.
+
+use std::path::Path;
+use wriggler_lake::Lake;
+use wriggler_lake::query::sql;
+use wriggler_lake::{f64_column, str_column};
+use wriggler_pipeline::{LoadOptions, RunOptions, load, run};
+use wriggler_plugin::Registry;
+
+fn registry() -> &'static Registry {
+    wriggler_plugins::link_all();
+    Registry::global().unwrap()
+}
+
+fn repo(path: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(path)
+        .display()
+        .to_string()
+}
+
+#[test]
+fn optimisers_improve_on_the_surrogate_and_record_their_progress() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path().join("lake")).unwrap();
+    let options = LoadOptions {
+        overrides: vec![format!("lstm.dataset={}", repo("datasets/larva-small"))],
+        multirun: false,
+    };
+    let resolved = load(
+        Path::new(&repo("pipelines/examples/optimise-quick.yaml")),
+        registry(),
+        &options,
+    )
+    .unwrap()
+    .remove(0);
+    let options = RunOptions {
+        quiet: true,
+        ..RunOptions::default()
+    };
+    run(&resolved, &lake, registry(), &options).unwrap();
+
+    // Every candidate is a row with the rollouts spent so far; the best never decreases and never exceeds
+    // the best objective seen.
+    let df = sql(
+        &lake,
+        "SELECT step, evaluation, role, objective, best, accepted FROM optimiser ORDER BY step, evaluation",
+    )
+    .unwrap();
+    let steps = str_column(&df, "step").unwrap();
+    let evaluation = f64_column(&df, "evaluation").unwrap();
+    let objective = f64_column(&df, "objective").unwrap();
+    let best = f64_column(&df, "best").unwrap();
+    for name in ["hill-climb", "cmaes"] {
+        let rows: Vec<usize> = (0..df.height())
+            .filter(|&i| steps[i].as_deref() == Some(name))
+            .collect();
+        assert!(!rows.is_empty(), "{name} recorded nothing");
+        let budget = if name == "cmaes" { 16.0 } else { 12.0 };
+        let spent = evaluation[*rows.last().unwrap()].unwrap();
+        assert!(spent <= budget, "{name} spent {spent} of {budget}");
+        let mut last_best = f64::NEG_INFINITY;
+        let mut max_seen = f64::NEG_INFINITY;
+        for &i in &rows {
+            if let Some(o) = objective[i] {
+                max_seen = max_seen.max(o);
+            }
+            let b = best[i].unwrap();
+            assert!(b >= last_best && b <= max_seen + 1e-15, "{name} row {i}");
+            last_best = b;
+        }
+        // The start gait is the first row; the search must not end below it.
+        let start = objective[rows[0]].unwrap();
+        assert!(last_best >= start);
+    }
+
+    // BGPS: PPO episodes in `episodes`, the starting baseline accepted, rollouts counted with the episodes.
+    let episodes = sql(
+        &lake,
+        "SELECT kind, count(*) AS n FROM episodes GROUP BY kind ORDER BY kind",
+    )
+    .unwrap();
+    let kinds = str_column(&episodes, "kind").unwrap();
+    let counts = f64_column(&episodes, "n").unwrap();
+    assert_eq!(kinds[0].as_deref(), Some("deterministic"));
+    assert!((1.0..=3.0).contains(&counts[0].unwrap()));
+    assert_eq!(kinds[1].as_deref(), Some("training"));
+    // 20 steps x 2 environments per update, 10 steps per episode: 4 episodes per update.
+    let per_update = 4.0;
+    assert_eq!(counts[1].unwrap(), per_update * counts[0].unwrap());
+    let bgps = sql(
+        &lake,
+        "SELECT evaluation, accepted FROM optimiser WHERE step = 'bgps' ORDER BY evaluation",
+    )
+    .unwrap();
+    let accepted = bgps.column("accepted").unwrap().bool().unwrap();
+    assert_eq!(accepted.get(0), Some(true), "the starting baseline");
+    let bgps_spent = f64_column(&bgps, "evaluation").unwrap();
+    // At least the baseline rollout, the baseline episode and one update's episodes.
+    assert!(bgps_spent.last().unwrap().unwrap() >= 1.0);
+    let policy = tmp
+        .path()
+        .join("lake/models")
+        .read_dir()
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path()
+        .join("bgps/policy.json");
+    let report = std::fs::read_dir(tmp.path().join("lake/runs"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path()
+        .join("reports/compare.md");
+    let text = std::fs::read_to_string(&report).unwrap();
+    for name in ["hill-climb", "cmaes", "bgps"] {
+        assert!(text.contains(&format!("| {name} |")), "{text}");
+    }
+    // The policy is checkpointed with its observation layout.
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&policy).unwrap()).unwrap();
+    assert_eq!(meta["observation"].as_array().unwrap().len(), 6 + 5 + 5);
+}
