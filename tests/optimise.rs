@@ -95,6 +95,24 @@ fn optimisers_improve_on_the_surrogate_and_record_their_progress() {
         "SELECT evaluation, accepted FROM optimiser WHERE step = 'bgps' ORDER BY evaluation",
     )
     .unwrap();
+    // The baseline's return in the RL environment is the displacement of the baseline rollout, the same
+    // objective every optimiser records.
+    let base = sql(&lake, "SELECT max(baseline_return) AS b, min(baseline_return) AS a FROM episodes WHERE iteration = 1").unwrap();
+    let start = sql(
+        &lake,
+        "SELECT objective FROM optimiser WHERE step = 'bgps' AND evaluation = 1",
+    )
+    .unwrap();
+    let (b, a) = (
+        f64_column(&base, "b").unwrap()[0].unwrap(),
+        f64_column(&base, "a").unwrap()[0].unwrap(),
+    );
+    let start = f64_column(&start, "objective").unwrap()[0].unwrap();
+    assert_eq!(a, b);
+    assert!(
+        (b - start).abs() < 1e-6 * start,
+        "baseline return {b} vs rollout displacement {start}"
+    );
     let accepted = bgps.column("accepted").unwrap().bool().unwrap();
     assert_eq!(accepted.get(0), Some(true), "the starting baseline");
     let bgps_spent = f64_column(&bgps, "evaluation").unwrap();

@@ -60,6 +60,7 @@ steps:
         n_epochs: 2
       iterations: 1
       updates_per_iteration: 3
+      min_updates: 1
       fitter:
         iterations: 300
   compare:

@@ -2,8 +2,9 @@
 # baseline on the CFD clone (a 3-layer LSTM trained on the shared CFD dataset, as in clone-models) until the
 # augmented policy beats the baseline; its angles over the last period are fitted back to the 12 parameters;
 # the fitted gait becomes the new baseline only if the clone and then the IB-LBM (48 cells/L) confirm that it
-# swims further. Small by default (3 iterations of at most 10 PPO updates of 400 steps); full size with e.g.
-#   -s steps.bgps.config.iterations=10 -s steps.bgps.config.updates_per_iteration=50
+# swims further. Residuals stay within the clone's training range (0.04 rad, about 5% of the peak angle).
+# Small by default (5 iterations of 5 to 20 PPO updates of 400 steps); full size with e.g.
+#   -s steps.bgps.config.iterations=20 -s steps.bgps.config.updates_per_iteration=100
 #   cargo wriggler run pipelines/paper/bgps.yaml
 #   cargo wriggler query "SELECT iteration, kind, episode, return, baseline_return FROM episodes WHERE kind = 'deterministic'"
 #   cargo wriggler query "SELECT evaluation, role, solver, objective, accepted FROM optimiser WHERE step = 'bgps'"
@@ -61,6 +62,7 @@ steps:
       env:
         cycles: 2
         control_steps_per_cycle: 20
-        residual_scale: 0.1
-      iterations: 3
-      updates_per_iteration: 10
+        residual_scale: 0.04
+      iterations: 5
+      updates_per_iteration: 20
+      min_updates: 5

@@ -3,8 +3,10 @@
 # clone (the LSTM of clone-models, on the shared CFD dataset); each reports the displacement reached against
 # the rollouts it spent and the wall time, and each one's final gait is checked in the IB-LBM at 48 cells/L
 # (hill climbing and CMA-ES check their best gait at the end; BGPS checks every improvement before accepting
-# it). Small by default (60 rollouts for the black-box searches); full size with e.g.
-#   -s steps.hill-climb.config.budget=300 -s steps.cmaes.config.budget=300 -s steps.bgps.config.iterations=10
+# it). Every search stays within the clone's training range (+-5% of each parameter's scale; BGPS residuals of
+# at most 0.04 rad, about 5% of the peak angle): outside it the clone's errors are what gets optimised.
+# Small by default (150 rollouts for the black-box searches, 5 BGPS iterations); full size with e.g.
+#   -s steps.hill-climb.config.budget=600 -s steps.cmaes.config.budget=600 -s steps.bgps.config.iterations=20
 #   cargo wriggler run pipelines/paper/compare-optimisers.yaml
 #   cargo wriggler query "SELECT step, max(evaluation) AS rollouts, max(best) AS best FROM optimiser WHERE role = 'candidate' GROUP BY step"
 name: compare-optimisers
@@ -59,7 +61,9 @@ steps:
             frames_per_cycle: 40
             vorticity_per_cycle: 0
       cycles: 2
-      budget: 60
+      budget: 150
+      search:
+        bound: 0.05
   cmaes:
     uses: optimiser/cmaes
     inputs:
@@ -77,7 +81,9 @@ steps:
             frames_per_cycle: 40
             vorticity_per_cycle: 0
       cycles: 2
-      budget: 60
+      budget: 150
+      search:
+        bound: 0.05
   bgps:
     uses: optimiser/bgps-ppo
     inputs:
@@ -97,9 +103,10 @@ steps:
       env:
         cycles: 2
         control_steps_per_cycle: 20
-        residual_scale: 0.1
-      iterations: 3
-      updates_per_iteration: 10
+        residual_scale: 0.04
+      iterations: 5
+      updates_per_iteration: 20
+      min_updates: 5
   compare:
     uses: analysis/optimiser-comparison
     inputs:

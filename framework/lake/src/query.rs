@@ -69,7 +69,11 @@ pub const TABLES: &[(&str, &str)] = &[
     ),
     (
         "episodes",
-        "one row per RL episode of an optimiser (return, displacement)",
+        "one row per RL episode of optimiser/bgps-ppo: step, iteration, kind (training or deterministic), episode, env, total steps, return (= displacement along the baseline's direction), length, baseline return, status and reason, seconds",
+    ),
+    (
+        "optimiser",
+        "one row per gait an optimiser evaluated: step, optimiser, iteration, evaluation (rollouts spent so far), role (candidate or verify), solver, objective (displacement), best so far, accepted, status and reason, rollout, seconds, p01..p12",
     ),
     (
         "validation",

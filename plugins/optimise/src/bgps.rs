@@ -45,9 +45,12 @@ pub struct BgpsConfig {
     pub ppo: PpoConfig,
     /// Outer iterations: rounds of train, fit, evaluate, accept. Default 3.
     pub iterations: usize,
-    /// PPO updates allowed per iteration for the augmented policy to beat the baseline. Default 10.
+    /// PPO updates allowed per iteration for the augmented policy to beat the baseline. Default 20.
     pub updates_per_iteration: usize,
-    /// The augmented policy must beat the baseline's return by this fraction of it. Default 0.
+    /// PPO updates before the augmented policy is first checked against the baseline in an iteration, so
+    /// that a lucky first update does not end the iteration with a negligible gain. Default 5.
+    pub min_updates: usize,
+    /// The augmented policy must beat the baseline's return by this fraction of it. Default 0.01.
     pub margin: f64,
     /// The gait fitter.
     pub fitter: FitterConfig,
@@ -69,8 +72,9 @@ impl Default for BgpsConfig {
                 ..PpoConfig::default()
             },
             iterations: 3,
-            updates_per_iteration: 10,
-            margin: 0.0,
+            updates_per_iteration: 20,
+            min_updates: 5,
+            margin: 0.01,
             fitter: FitterConfig::default(),
             policy: None,
             parallel: 0,
@@ -151,7 +155,8 @@ fn other(e: String) -> StepError {
     StepError::Other(e)
 }
 
-/// The baseline episode (zero residual) of `env`: its return and displacement vector.
+/// The baseline episode (zero residual) of `env`: its displacement vector, and its length, which is the
+/// baseline's return once the reward direction is the displacement's own.
 fn baseline_episode(env: &mut SwimEnv) -> Result<([f64; 2], f64), StepError> {
     let n = crate::ppo::env::Env::action_size(env);
     let result = run_episode(env, &mut |_| vec![0.0; n]).map_err(other)?;
@@ -160,7 +165,8 @@ fn baseline_episode(env: &mut SwimEnv) -> Result<([f64; 2], f64), StepError> {
             "the baseline gait fails in the RL environment: {reason}"
         )));
     }
-    Ok((result.displacement, result.episode_return))
+    let [dx, dy] = result.displacement;
+    Ok((result.displacement, dx.hypot(dy)))
 }
 
 /// The samples of the last `period` seconds of a recording.
@@ -220,6 +226,15 @@ impl Plugin for BgpsPlugin {
                     "updates_per_iteration"
                 },
                 "must be at least 1",
+            ));
+        }
+        if config.min_updates > config.updates_per_iteration {
+            return Err(ConfigIssue::at(
+                "min_updates",
+                format!(
+                    "must not exceed updates_per_iteration ({})",
+                    config.updates_per_iteration
+                ),
             ));
         }
         if !(config.margin.is_finite() && config.margin >= 0.0) {
@@ -322,7 +337,7 @@ impl Plugin for BgpsPlugin {
         let mut stop_reason = None;
         'outer: for iteration in 1..=config.iterations {
             let mut beaten = None;
-            for _update in 0..config.updates_per_iteration {
+            for update in 1..=config.updates_per_iteration {
                 if ctx.interrupt.is_raised() {
                     log.flush()?;
                     evaluator.finish()?;
@@ -347,6 +362,10 @@ impl Plugin for BgpsPlugin {
                         seconds: started.elapsed().as_secs_f64(),
                     });
                     evaluator.add_spent(1);
+                }
+                if update < config.min_updates {
+                    log.flush()?;
+                    continue;
                 }
                 check_env.record_angles(true);
                 let result = run_episode(&mut check_env, &mut |obs| ppo.act(obs)).map_err(other)?;

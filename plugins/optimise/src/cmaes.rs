@@ -17,7 +17,7 @@ use wriggler_plugin::ConfigIssue;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct CmaesConfig {
-    /// Initial step size sigma. Default 0.05.
+    /// Initial step size sigma as a fraction of the search box half-width. Default 0.3.
     pub sigma: f64,
     /// Population size lambda; 0 (default) for 4 + floor(3 ln n).
     pub population: usize,
@@ -28,7 +28,7 @@ pub struct CmaesConfig {
 impl Default for CmaesConfig {
     fn default() -> Self {
         Self {
-            sigma: 0.05,
+            sigma: 0.3,
             population: 0,
             tolerance: 1e-4,
         }
@@ -95,7 +95,7 @@ pub fn cmaes<E>(
 
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut mean = DVector::from_iterator(n, start.iter().map(|x| x.clamp(-bound, bound)));
-    let mut sigma = config.sigma;
+    let mut sigma = config.sigma * bound;
     let mut cov = DMatrix::<f64>::identity(n, n);
     let mut p_sigma = DVector::<f64>::zeros(n);
     let mut p_c = DVector::<f64>::zeros(n);
@@ -196,7 +196,7 @@ mod tests {
     #[test]
     fn finds_the_rosenbrock_minimum_inside_the_box() {
         let config = CmaesConfig {
-            sigma: 0.5,
+            sigma: 0.25,
             tolerance: 1e-10,
             ..CmaesConfig::default()
         };

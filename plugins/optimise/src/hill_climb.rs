@@ -30,33 +30,33 @@ pub enum Update {
     Gradient,
 }
 
-/// Settings of the hill climber (all lengths in normalised coordinates).
+/// Settings of the hill climber (lengths as fractions of the search box half-width).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct HillClimbConfig {
-    /// Neighbour offset along each coordinate. Default 0.05.
+    /// Neighbour offset along each coordinate. Default 0.25.
     pub delta: f64,
     /// `one-sided` (default) or `central` differences.
     pub differences: Differences,
     /// `best-neighbour` (default) or `gradient`.
     pub update: Update,
-    /// Length of a gradient step. Default 0.05.
+    /// Length of a gradient step. Default 0.25.
     pub step: f64,
     /// Factor applied to `delta` (and `step`) after an update that does not improve. Default 0.5.
     pub shrink: f64,
-    /// Stop once `delta` falls below this. Default 0.005.
+    /// Stop once `delta` falls below this. Default 0.025.
     pub min_delta: f64,
 }
 
 impl Default for HillClimbConfig {
     fn default() -> Self {
         Self {
-            delta: 0.05,
+            delta: 0.25,
             differences: Differences::OneSided,
             update: Update::BestNeighbour,
-            step: 0.05,
+            step: 0.25,
             shrink: 0.5,
-            min_delta: 0.005,
+            min_delta: 0.025,
         }
     }
 }
@@ -124,7 +124,8 @@ pub fn hill_climb<E>(
             iterations: 0,
         });
     };
-    let (mut delta, mut step) = (config.delta, config.step);
+    let (mut delta, mut step) = (config.delta * bound, config.step * bound);
+    let min_delta = config.min_delta * bound;
     let mut iterations = 0;
     let mut side = vec![1.0; n];
     let mut failed_before = false;
@@ -132,7 +133,7 @@ pub fn hill_climb<E>(
         Differences::OneSided => n,
         Differences::Central => 2 * n,
     } + usize::from(config.update == Update::Gradient);
-    while delta >= config.min_delta && evaluations + per_update <= budget {
+    while delta >= min_delta && evaluations + per_update <= budget {
         iterations += 1;
         let mut points = Vec::with_capacity(2 * n);
         for i in 0..n {
@@ -273,7 +274,7 @@ mod tests {
         let config = HillClimbConfig {
             differences: Differences::Central,
             update: Update::Gradient,
-            min_delta: 1e-4,
+            min_delta: 5e-4,
             ..HillClimbConfig::default()
         };
         let out = hill_climb(&config, &[0.0; 3], 0.2, 200, batch).unwrap();

@@ -506,7 +506,7 @@ impl Plugin for OptimiserComparison {
         let df = sql(
             ctx.lake,
             &format!(
-                "SELECT step, optimiser, evaluation, role, solver, objective, best, accepted, seconds FROM optimiser \
+                "SELECT step, optimiser, iteration, evaluation, role, solver, objective, best, accepted, seconds FROM optimiser \
                  WHERE run = '{}' ORDER BY step, evaluation",
                 ctx.run_id
             ),
@@ -517,6 +517,7 @@ impl Plugin for OptimiserComparison {
         let roles = str_column(&df, "role").map_err(err)?;
         let solvers = str_column(&df, "solver").map_err(err)?;
         let evaluation = f64_column(&df, "evaluation").map_err(err)?;
+        let iteration = f64_column(&df, "iteration").map_err(err)?;
         let objective = f64_column(&df, "objective").map_err(err)?;
         let best = f64_column(&df, "best").map_err(err)?;
         let seconds = f64_column(&df, "seconds").map_err(err)?;
@@ -527,7 +528,10 @@ impl Plugin for OptimiserComparison {
         let _ = writeln!(
             md,
             "Objective: displacement of the centre of mass over a rollout from rest. Rollouts spent count every \
-             simulation an optimiser asked for (for BGPS, every PPO episode too).\n"
+             simulation an optimiser asked for (for BGPS, every PPO episode too); an improvement counts as reached \
+             once the whole batch (iteration) it came from has been spent. Verify rollouts: hill climbing and \
+             CMA-ES check the start and the best gait at the end, BGPS the start and every candidate that \
+             improved on the first solver.\n"
         );
         let mut header =
             "| step | optimiser | solver | start (mm) | best (mm) | improvement | rollouts |"
@@ -535,7 +539,7 @@ impl Plugin for OptimiserComparison {
         for m in &milestones {
             let _ = write!(header, " rollouts to {:.0}% |", m * 100.0);
         }
-        let _ = writeln!(md, "{header} wall s | verified start / best (mm) |");
+        let _ = writeln!(md, "{header} wall s | verify rollouts, in order (mm) |");
         let _ = writeln!(md, "|{}", " --- |".repeat(9 + milestones.len()));
         for name in &names {
             let rows: Vec<usize> = (0..df.height())
@@ -569,10 +573,17 @@ impl Plugin for OptimiserComparison {
             );
             for m in &milestones {
                 let goal = start + m * (final_best - start);
+                // A batch is evaluated together, so an improvement is known only once its whole iteration
+                // has been spent.
                 let reached = candidates
                     .iter()
                     .find(|&&i| best[i].is_some_and(|b| b >= goal - 1e-15))
-                    .and_then(|&i| evaluation[i]);
+                    .and_then(|&i| {
+                        rows.iter()
+                            .filter(|&&r| iteration[r] == iteration[i])
+                            .filter_map(|&r| evaluation[r])
+                            .reduce(f64::max)
+                    });
                 let _ = write!(
                     line,
                     " {} |",

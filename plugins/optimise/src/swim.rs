@@ -311,10 +311,10 @@ impl Env for SwimEnv {
                 t + interval
             )));
         }
-        if let Err(e) = self
-            .solver
-            .advance(&self.gait, interval, &mut DiscardFrames)
-        {
+        // Advance to the control step's absolute end time, so that the solver's rounding to whole time steps
+        // does not accumulate over an episode (the same clock as a plain rollout's).
+        let end = (self.steps + 1) as f64 * interval;
+        if let Err(e) = self.solver.advance(&self.gait, end - t, &mut DiscardFrames) {
             return Ok(self.failure(e.to_string()));
         }
         let position = self.solver.state().position;
@@ -379,5 +379,121 @@ pub fn run_episode(
                 failure: None,
             });
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use wriggler_plugin::solver::{RolloutEnd, run_rollout};
+    use wriggler_plugin::{Interrupt, RolloutPlan, SolverPlugin};
+    use wriggler_solver_ib_lbm::{IbLbmConfig, IbLbmPlugin};
+    use wriggler_solver_kinematic::{KinematicConfig, KinematicPlugin};
+
+    fn coarse_cfd() -> Box<dyn Solver> {
+        let mut config = IbLbmConfig::default();
+        config.grid.cells_per_length = 24;
+        config.record.vorticity_per_cycle = 0;
+        IbLbmPlugin::build(&config).unwrap()
+    }
+
+    #[test]
+    fn the_zero_action_episode_is_the_baseline_rollout() {
+        // The environment with no residual must swim exactly as a plain rollout of the baseline gait does,
+        // and its return is the displacement along the chosen direction.
+        let gait = GaitParams::larva_default();
+        let config = SwimEnvConfig {
+            cycles: 1.0,
+            ..SwimEnvConfig::default()
+        };
+        let mut env = SwimEnv::new(coarse_cfd(), &gait, &config, [1.0, 0.0]).unwrap();
+        let n = env.action_size();
+        let episode = run_episode(&mut env, &mut |_| vec![0.0; n]).unwrap();
+        assert!(episode.failure.is_none());
+        assert!((episode.episode_return - episode.displacement[0]).abs() < 1e-12);
+
+        let mut solver = coarse_cfd();
+        let mut frames: Vec<wriggler_lake::Frame> = Vec::new();
+        let plan = RolloutPlan {
+            cycles: 1.0,
+            start: StartPose::default(),
+        };
+        let end = run_rollout(
+            solver.as_mut(),
+            &gait,
+            &plan,
+            &mut frames,
+            &Interrupt::new(),
+            &indicatif::ProgressBar::hidden(),
+        );
+        assert!(matches!(end, RolloutEnd::Complete));
+        // Same clock, same state, to rounding.
+        assert!((solver.time() - env.solver.time()).abs() < 1e-12);
+        let p = solver.state().position;
+        let moved = p.norm();
+        assert!(moved > 1e-5, "the larva must swim: {moved} m");
+        let gap = (p.x - episode.displacement[0]).hypot(p.y - episode.displacement[1]);
+        assert!(
+            gap < 1e-9 * moved,
+            "env {:?} vs rollout {p:?}",
+            episode.displacement
+        );
+    }
+
+    #[test]
+    fn residuals_are_added_to_the_baseline_and_recorded() {
+        let gait = GaitParams::larva_default();
+        let solver = KinematicPlugin::build(&KinematicConfig::default()).unwrap();
+        let config = SwimEnvConfig::default();
+        let mut env = SwimEnv::new(solver, &gait, &config, [1.0, 0.0]).unwrap();
+        assert_eq!(env.observation_names().len(), env.observation_size());
+        env.record_angles(true);
+        env.reset(0).unwrap();
+        let n = env.action_size();
+        for _ in 0..3 {
+            let t = env.step(&vec![0.5; n]).unwrap();
+            assert!(t.failure.is_none());
+            assert_eq!(t.observation.len(), env.observation_size());
+        }
+        let rec = env.recorded().unwrap();
+        assert_eq!(rec.times.len(), 3 * SAMPLES_PER_CONTROL_STEP);
+        // After the first ramp has completed, every joint carries the full residual 0.05 rad on top of the
+        // baseline.
+        let k = 2 * SAMPLES_PER_CONTROL_STEP;
+        for (j, &s) in rec.joints.iter().enumerate() {
+            let want = gait.theta(s, rec.times[k]) + 0.5 * config.residual_scale;
+            assert!((rec.angles[k][j] - want).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn a_residual_that_folds_the_body_ends_the_episode_with_the_reason() {
+        let gait = GaitParams::larva_default();
+        let solver = KinematicPlugin::build(&KinematicConfig::default()).unwrap();
+        let config = SwimEnvConfig {
+            residual_scale: 0.5,
+            ..SwimEnvConfig::default()
+        };
+        let mut env = SwimEnv::new(solver, &gait, &config, [1.0, 0.0]).unwrap();
+        let n = env.action_size();
+        let result = run_episode(&mut env, &mut |_| vec![1.0; n]).unwrap();
+        let reason = result
+            .failure
+            .expect("0.5 rad more at every joint curls the larva onto itself");
+        assert!(reason.contains("intersects itself"), "{reason}");
+
+        let too_big = SwimEnvConfig {
+            residual_scale: 0.8,
+            ..SwimEnvConfig::default()
+        };
+        assert_eq!(
+            too_big.check().unwrap_err().path.to_string(),
+            "residual_scale"
+        );
+        let solver = KinematicPlugin::build(&KinematicConfig::default()).unwrap();
+        let err = SwimEnv::new(solver, &gait, &config, [0.0, 0.0])
+            .err()
+            .unwrap();
+        assert!(err.contains("does not move"), "{err}");
     }
 }

@@ -94,3 +94,38 @@ fn ppo_learns_to_swing_up_and_balance_the_pendulum() {
         "mean deterministic return {eval} after 100k steps"
     );
 }
+
+#[test]
+fn a_policy_from_another_observation_layout_is_refused() {
+    let config = PpoConfig {
+        n_steps: 16,
+        n_envs: 1,
+        ..PpoConfig::default()
+    };
+    let make = || {
+        let envs = VecEnv::new(vec![pendulum::Pendulum::default()], 0).unwrap();
+        Ppo::new(&config, envs, 0).unwrap()
+    };
+    let mut trained = make();
+    trained.iterate(&mut |_| {}).unwrap();
+    let names: Vec<String> = ["cos", "sin", "thdot"].map(String::from).to_vec();
+    let dir = tempfile::tempdir().unwrap();
+    let json = trained
+        .save(
+            dir.path(),
+            &trained.meta(names.clone(), serde_json::json!({})),
+        )
+        .unwrap();
+    // Same layout: the weights come back and act the same.
+    let mut again = make();
+    again.load(&json, &names).unwrap();
+    let obs = [0.3f32, -0.2, 0.5];
+    assert_eq!(again.act(&obs), trained.act(&obs));
+    // Another layout: refused, naming the file and both layouts.
+    let other: Vec<String> = ["sin", "cos", "thdot"].map(String::from).to_vec();
+    let err = make().load(&json, &other).unwrap_err();
+    assert!(
+        err.contains("policy.json") && err.contains("observes [cos, sin, thdot]"),
+        "{err}"
+    );
+}
