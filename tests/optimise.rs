@@ -46,7 +46,7 @@ fn optimisers_improve_on_the_surrogate_and_record_their_progress() {
     // the best objective seen.
     let df = sql(
         &lake,
-        "SELECT step, evaluation, role, objective, best, accepted FROM optimiser ORDER BY step, evaluation",
+        "SELECT step, evaluation, role, objective, best, accepted FROM optimiser ORDER BY step, evaluation, role",
     )
     .unwrap();
     let steps = str_column(&df, "step").unwrap();
@@ -59,6 +59,11 @@ fn optimisers_improve_on_the_surrogate_and_record_their_progress() {
             .collect();
         assert!(!rows.is_empty(), "{name} recorded nothing");
         let budget = if name == "cmaes" { 16.0 } else { 12.0 };
+        // The last row is the closing record: the rollouts spent and the best.
+        assert_eq!(
+            str_column(&df, "role").unwrap()[*rows.last().unwrap()].as_deref(),
+            Some("final")
+        );
         let spent = evaluation[*rows.last().unwrap()].unwrap();
         assert!(spent <= budget, "{name} spent {spent} of {budget}");
         let mut last_best = f64::NEG_INFINITY;

@@ -46,9 +46,10 @@ fn run() -> Result<ExitCode, String> {
         cmd.current_dir(&repo)
             .args(cargo_args)
             .args(extra)
-            // LIBTORCH comes from .cargo/config.toml (the repository's link to this install), so that plain
-            // `cargo build` and these commands hand torch-sys the same value and do not rebuild each other.
-            .env_remove("LIBTORCH")
+            // The install's own path, the same for every clone on the machine, so that CI's shared target
+            // folder stays valid across clones. (Plain `cargo` gets the clone's link from .cargo/config.toml:
+            // alternating the two rebuilds everything that depends on torch-sys.)
+            .env("LIBTORCH", &torch)
             .env("LD_LIBRARY_PATH", &ld_path);
         cmd
     };

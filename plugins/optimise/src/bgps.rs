@@ -25,6 +25,7 @@ use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget,
     SlotSpec, SolverSpec, StepContext, StepError, input_gait, register_plugin,
 };
+use wriggler_swimmer::GaitParams;
 
 /// `optimiser/bgps-ppo`.
 pub struct BgpsPlugin;
@@ -52,7 +53,8 @@ pub struct BgpsConfig {
     pub min_updates: usize,
     /// The augmented policy must beat the baseline's return by this fraction of it. Default 0.01.
     pub margin: f64,
-    /// The gait fitter.
+    /// The gait fitter. Default: Adam as in `fitter/gait`, fitting `p01`..`p11` (omega stays: a surrogate
+    /// trained at one frequency has not seen others, and the residuals do not change the beat period).
     pub fitter: FitterConfig,
     /// A saved policy (`policy.json` of an earlier run) to start from instead of a fresh one.
     pub policy: Option<String>,
@@ -75,7 +77,13 @@ impl Default for BgpsConfig {
             updates_per_iteration: 20,
             min_updates: 5,
             margin: 0.01,
-            fitter: FitterConfig::default(),
+            fitter: FitterConfig {
+                fit: GaitParams::NAMES[..11]
+                    .iter()
+                    .map(|s| s.to_string())
+                    .collect(),
+                ..FitterConfig::default()
+            },
             policy: None,
             parallel: 0,
         }
@@ -401,7 +409,13 @@ impl Plugin for BgpsPlugin {
             };
             let samples = last_period(&recorded, baseline.period());
             let fit = match fit_gait(&baseline, &samples, &config.fitter) {
-                Ok(f) => f,
+                Ok(f) => {
+                    eprintln!(
+                        "{}: iteration {iteration}: theta* fitted to RMS {:.2e} rad (baseline {:.2e} rad from it)",
+                        ctx.step_id, f.rmse, f.initial_rmse
+                    );
+                    f
+                }
                 Err(e) => {
                     eprintln!("{}: iteration {iteration}: fit failed: {e}", ctx.step_id);
                     continue;

@@ -53,6 +53,8 @@ pub struct Evaluator<'a> {
     auto_accept: bool,
     spent: u64,
     best: Option<f64>,
+    best_params: [f64; 12],
+    last_iteration: u64,
     started: Instant,
     rows: Vec<Row>,
     files: usize,
@@ -97,6 +99,8 @@ impl<'a> Evaluator<'a> {
             auto_accept,
             spent: 0,
             best: None,
+            best_params: [f64::NAN; 12],
+            last_iteration: 0,
             started: Instant::now(),
             rows: Vec::new(),
             files: 0,
@@ -186,7 +190,9 @@ impl<'a> Evaluator<'a> {
                     .is_some_and(|v| self.best.is_none_or(|b| v > b));
             if accepted {
                 self.best = evaluation.objective;
+                self.best_params = gait.to_vector();
             }
+            self.last_iteration = iteration as u64;
             self.rows.push(Row {
                 iteration: iteration as u64,
                 evaluation: self.spent,
@@ -217,6 +223,7 @@ impl<'a> Evaluator<'a> {
             row.accepted = true;
             row.best = row.objective;
             self.best = row.objective;
+            self.best_params = row.params;
         }
     }
 
@@ -269,8 +276,22 @@ impl<'a> Evaluator<'a> {
         Ok(())
     }
 
-    /// Finishes: flushes the rows and clears the progress line.
+    /// Finishes: records the total spent (a `final` row carrying the best, so that rollouts spent outside
+    /// evaluations, RL episodes, are on record), flushes the rows and clears the progress line.
     pub fn finish(mut self) -> Result<u64, StepError> {
+        self.rows.push(Row {
+            iteration: self.last_iteration,
+            evaluation: self.spent,
+            role: "final".into(),
+            solver: String::new(),
+            objective: self.best,
+            best: self.best,
+            reason: None,
+            rollout_id: None,
+            seconds: self.started.elapsed().as_secs_f64(),
+            accepted: false,
+            params: self.best_params,
+        });
         self.flush()?;
         self.bar.finish_and_clear();
         Ok(self.spent)
