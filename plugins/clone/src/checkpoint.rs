@@ -4,6 +4,7 @@
 //! for the surrogate solver.
 
 use crate::model::{Architecture, ForceNet, State};
+use crate::native::{NativeNet, NativeState};
 use crate::norm::Normalisation;
 use crate::train::{Metrics, TrainConfig};
 use serde::{Deserialize, Serialize};
@@ -216,10 +217,12 @@ pub fn load(path: &Path, device: Device) -> Result<LoadedModel, CheckpointError>
     })
 }
 
-/// A loaded model run one frame at a time: outline in, per-point forces out, state carried.
+/// A loaded model run one frame at a time: outline in, per-point forces out, state carried. On the CPU the
+/// network is evaluated by [`crate::native`] (the same layers in plain Rust), elsewhere by libtorch.
 pub struct Clone {
     model: LoadedModel,
     state: State,
+    native: Option<(NativeNet, NativeState)>,
     features: Vec<f32>,
     flat: Vec<f32>,
     forces: Vec<[f64; 2]>,
@@ -229,9 +232,17 @@ impl Clone {
     /// Wraps a loaded model, at the state before the first frame.
     pub fn new(model: LoadedModel) -> Self {
         let state = model.net.zero_state(1);
+        let native = (model.vs.device() == Device::Cpu)
+            .then(|| NativeNet::from_variables(&model.meta.architecture, &model.vs.variables()))
+            .and_then(Result::ok)
+            .map(|net| {
+                let state = net.zero_state();
+                (net, state)
+            });
         Self {
             model,
             state,
+            native,
             features: Vec::new(),
             flat: Vec::new(),
             forces: Vec::new(),
@@ -246,6 +257,9 @@ impl Clone {
     /// Back to the state before the first frame.
     pub fn reset(&mut self) {
         self.state = self.model.net.zero_state(1);
+        if let Some((net, state)) = &mut self.native {
+            *state = net.zero_state();
+        }
     }
 
     /// Forces (N per unit depth, same frame as the outline) on each point of `outline` (m from the COM, in
@@ -259,20 +273,29 @@ impl Clone {
             .extend(outline.iter().flat_map(|p| [p[0] as f32, p[1] as f32]));
         self.features.clear();
         norm.push_features(&self.flat, interval, &mut self.features);
-        let device = self.model.vs.device();
-        let (raw, next) = tch::no_grad(|| {
-            let x = Tensor::from_slice(&self.features)
-                .view([1, 1, norm.input_width() as i64])
-                .to_device(device);
-            self.model.net.forward(&x, &self.state)
-        });
-        self.state = next;
-        let values: Vec<f32> = Vec::try_from(
-            raw.to_kind(Kind::Float)
-                .to_device(Device::Cpu)
-                .flatten(0, -1),
-        )
-        .expect("a float tensor converts to Vec<f32>");
+        let values: Vec<f32> = match &mut self.native {
+            Some((net, state)) => {
+                let mut out = Vec::new();
+                net.step(&self.features, state, &mut out);
+                out
+            }
+            None => {
+                let device = self.model.vs.device();
+                let (raw, next) = tch::no_grad(|| {
+                    let x = Tensor::from_slice(&self.features)
+                        .view([1, 1, norm.input_width() as i64])
+                        .to_device(device);
+                    self.model.net.forward(&x, &self.state)
+                });
+                self.state = next;
+                Vec::try_from(
+                    raw.to_kind(Kind::Float)
+                        .to_device(Device::Cpu)
+                        .flatten(0, -1),
+                )
+                .expect("a float tensor converts to Vec<f32>")
+            }
+        };
         let scale = norm.force_scale as f64;
         let width = norm.output_width();
         self.forces.clear();

@@ -6,12 +6,15 @@
 //! - [`loss`]: MSE + cosine-similarity loss on the per-point forces, plus the net-load term.
 //! - [`train`]: minibatches of sequences, truncated backpropagation through time, early stopping, metrics.
 //! - [`checkpoint`]: saving, checked loading, and frame-by-frame inference ([`checkpoint::Clone`]).
+//! - [`native`]: the networks' single-frame forward pass in plain Rust, which frame-by-frame inference uses
+//!   on the CPU.
 //! - [`plugins`]: `model/lstm`, `model/rnn`, `model/resnet`.
 //! - [`report`]: `analysis/clone-report`, test metrics and loss curves of trained clones.
 
 pub mod checkpoint;
 pub mod loss;
 pub mod model;
+pub mod native;
 pub mod norm;
 pub mod plugins;
 pub mod report;

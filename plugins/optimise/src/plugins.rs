@@ -577,6 +577,7 @@ impl Plugin for OptimiserComparison {
                 // has been spent.
                 let reached = candidates
                     .iter()
+                    .filter(|_| final_best > start)
                     .find(|&&i| best[i].is_some_and(|b| b >= goal - 1e-15))
                     .and_then(|&i| {
                         rows.iter()
