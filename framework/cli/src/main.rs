@@ -74,8 +74,29 @@ enum Command {
         #[arg(long, value_enum, default_value = "table")]
         format: Format,
     },
-    /// List the lake's tables.
+    /// List the lake's tables and ready-made views.
     Tables,
+    /// Write a Rerun recording (.rrd) of rollouts: outlines, force arrows, trajectories, scalars, vorticity.
+    View {
+        /// Run ids (every rollout of the run, side by side), run patterns with `*`, or rollout ids.
+        #[arg(required = true)]
+        targets: Vec<String>,
+        /// The .rrd to write (default: <lake>/views/<first target>.rrd).
+        #[arg(short, long)]
+        out: Option<PathBuf>,
+        /// Open the recording in the Rerun viewer (`rerun` on PATH, version 0.36.3).
+        #[arg(long)]
+        spawn: bool,
+    },
+    /// Write the paper's figures (PNG + SVG) and a Markdown report for runs of the lake.
+    Report {
+        /// Run ids, or patterns with `*` (e.g. `clone-depth-*`).
+        #[arg(required = true)]
+        runs: Vec<String>,
+        /// The folder to write into (default: <lake>/reports/<first run>).
+        #[arg(short, long)]
+        out: Option<PathBuf>,
+    },
     /// Report the linked libtorch and whether CUDA is usable.
     Doctor,
     /// Measure performance (no files are written).
@@ -163,6 +184,89 @@ fn main() -> ExitCode {
             eprintln!("wriggler: {:#}", failure.error);
             ExitCode::from(failure.code)
         }
+    }
+}
+
+/// `wriggler view`: every target's rollouts into one .rrd; unknown targets are reported and skipped.
+fn view(
+    lake_root: &std::path::Path,
+    targets: &[String],
+    out: Option<PathBuf>,
+    spawn: bool,
+) -> std::result::Result<(), Failure> {
+    let lake = Lake::open_read_only(lake_root)?;
+    let mut sources = Vec::new();
+    let mut unknown = Vec::new();
+    for target in targets {
+        match wriggler_view::select(&lake, target) {
+            Ok(found) => {
+                for source in found {
+                    if !sources.contains(&source) {
+                        sources.push(source);
+                    }
+                }
+            }
+            Err(e @ wriggler_view::ViewError::UnknownTarget { .. }) => {
+                eprintln!("wriggler: {e}");
+                unknown.push(target.clone());
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+    if sources.is_empty() {
+        return Err(Failure {
+            code: 2,
+            error: anyhow::anyhow!("nothing to record: {} not found", unknown.join(", ")),
+        });
+    }
+    let first = targets
+        .iter()
+        .find(|t| !unknown.contains(t))
+        .unwrap_or(&targets[0]);
+    let path = out.unwrap_or_else(|| {
+        let stem = first.replace(['*', '/'], "_");
+        lake_root.join("views").join(format!("{stem}.rrd"))
+    });
+    let views = wriggler_view::write_recording(&sources, &path, first)?;
+    for v in &views {
+        let scale = v.force_scale.map_or(String::new(), |s| {
+            format!(", arrows 1 mm = {:.3e} N/m", 1e-3 / s)
+        });
+        println!(
+            "{}: {} frames, {} field snapshots{scale}",
+            v.rollout_id, v.frames, v.field_snapshots
+        );
+        for note in &v.notes {
+            println!("  note: {note}");
+        }
+    }
+    println!(
+        "{} ({} rollouts; open with Rerun {})",
+        path.display(),
+        views.len(),
+        wriggler_view::RERUN_SDK_VERSION
+    );
+    if spawn {
+        match std::process::Command::new("rerun").arg(&path).spawn() {
+            Ok(_) => println!("opened in the Rerun viewer"),
+            Err(e) => eprintln!(
+                "wriggler: cannot start the Rerun viewer `rerun` ({e}); install it with \
+                 `pip install rerun-sdk=={}` and open {}",
+                wriggler_view::RERUN_SDK_VERSION,
+                path.display()
+            ),
+        }
+    }
+    if unknown.is_empty() {
+        Ok(())
+    } else {
+        Err(Failure {
+            code: 2,
+            error: anyhow::anyhow!(
+                "recorded the rest, but {} not found in the lake",
+                unknown.join(", ")
+            ),
+        })
     }
 }
 
@@ -326,12 +430,55 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
             print!("{}", format_frame(&frame, format)?);
             Ok(())
         }
+        Command::View {
+            targets,
+            out,
+            spawn,
+        } => view(&cli.lake, &targets, out, spawn),
+        Command::Report { runs, out } => {
+            let lake = Lake::open_read_only(&cli.lake)?;
+            let out = out.unwrap_or_else(|| {
+                cli.lake
+                    .join("reports")
+                    .join(runs[0].replace(['*', '/'], "_"))
+            });
+            let report =
+                wriggler_report::build_report(&lake, &runs, &out).map_err(|e| Failure {
+                    code: if matches!(e, wriggler_report::ReportError::NoRuns { .. }) {
+                        2
+                    } else {
+                        1
+                    },
+                    error: e.into(),
+                })?;
+            for note in &report.notes {
+                eprintln!("wriggler: note: {note}");
+            }
+            for figure in &report.figures {
+                println!("{}", figure.png.display());
+            }
+            println!(
+                "{} ({} runs, {} figures as PNG + SVG)",
+                report.markdown.display(),
+                report.runs.len(),
+                report.figures.len()
+            );
+            Ok(())
+        }
         Command::Tables => {
             let lake = Lake::open_read_only(&cli.lake)?;
             for table in list_tables(&lake)? {
                 println!(
                     "{:<10} {:>5} files  {}",
                     table.name, table.files, table.description
+                );
+            }
+            for view in wriggler_lake::VIEWS {
+                println!(
+                    "{:<18} view over {}: {}",
+                    view.name,
+                    view.tables.join(", "),
+                    view.description
                 );
             }
             Ok(())

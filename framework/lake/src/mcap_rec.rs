@@ -1015,6 +1015,65 @@ pub fn read_frames(path: &Path) -> Result<(Vec<Frame>, RecordingEnd)> {
     Ok((frames, end))
 }
 
+/// Reads the field snapshots of a lake recording back (every channel under [`FIELD_TOPIC_PREFIX`]), in file
+/// order: the inverse of [`field_grid`], with the unit from the channel's [`FIELD_UNIT_KEY`]. A recording cut
+/// short gives the snapshots up to the cut; a snapshot that does not decode is an error naming it.
+pub fn read_fields(path: &Path) -> Result<(Vec<FieldSnapshot>, RecordingEnd)> {
+    let mut fields = Vec::new();
+    let end = read_recording(path, |item| {
+        let RecordingItem::Message(m) = item else {
+            return Ok(());
+        };
+        let Some(name) = m.channel.topic.strip_prefix(FIELD_TOPIC_PREFIX) else {
+            return Ok(());
+        };
+        let corrupt = |message: String| LakeError::CorruptMcap {
+            path: path.to_path_buf(),
+            message: format!("message {} on {}: {message}", m.sequence, m.channel.topic),
+        };
+        let grid = decode_grid(&m.data).map_err(corrupt)?;
+        let width = grid.column_count as usize;
+        if grid.cell_stride != 4
+            || grid.row_stride as usize != 4 * width
+            || grid.data.len() % (4 * width.max(1)) != 0
+        {
+            return Err(corrupt(format!(
+                "not a packed FLOAT32 grid ({} columns, cell stride {}, row stride {}, {} bytes)",
+                width,
+                grid.cell_stride,
+                grid.row_stride,
+                grid.data.len()
+            )));
+        }
+        let data: Vec<f32> = grid
+            .data
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        let origin = grid
+            .pose
+            .and_then(|p| p.position)
+            .map_or([0.0, 0.0], |p| [p.x, p.y]);
+        fields.push(FieldSnapshot {
+            time: m.log_time as f64 * 1e-9,
+            name: name.to_string(),
+            unit: m
+                .channel
+                .metadata
+                .get(FIELD_UNIT_KEY)
+                .cloned()
+                .unwrap_or_default(),
+            origin,
+            spacing: grid.cell_size.map_or(1.0, |c| c.x),
+            width,
+            height: data.len() / width.max(1),
+            data,
+        });
+        Ok(())
+    })?;
+    Ok((fields, end))
+}
+
 /// Copies everything [`read_recording`] delivers from `src` into a new, finished MCAP at
 /// `dst` (which is overwritten), showing each item to `observe` on the way and appending
 /// metadata record `extra` if given. Returns how the source ended.

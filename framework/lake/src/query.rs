@@ -81,6 +81,62 @@ pub const TABLES: &[(&str, &str)] = &[
     ),
 ];
 
+/// A ready-made view: a named query over the tables that [`sql`] registers like a table.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct View {
+    /// Name to use in `FROM`.
+    pub name: &'static str,
+    /// What a row is.
+    pub description: &'static str,
+    /// The tables it reads (all must have files for the view to exist).
+    pub tables: &'static [&'static str],
+    /// Its query.
+    pub query: &'static str,
+}
+
+/// The ready-made views, e.g. `SELECT * FROM run_summary`.
+pub const VIEWS: &[View] = &[
+    View {
+        name: "run_summary",
+        description: "one row per run (latest attempt): pipeline, status, times, rollouts, failed rollouts, best and mean displacement",
+        tables: &["runs", "rollouts"],
+        query: "SELECT r.run, r.pipeline, r.status, r.started_at, r.finished_at, \
+                COALESCE(o.rollouts, 0) AS rollouts, COALESCE(o.failed, 0) AS failed, \
+                o.best_displacement, o.mean_displacement \
+                FROM (SELECT runs.* FROM runs JOIN (SELECT run, max(attempt) AS last FROM runs GROUP BY run) a \
+                      ON runs.run = a.run AND runs.attempt = a.last) r \
+                LEFT JOIN (SELECT run, count(*) AS rollouts, \
+                           sum(CASE WHEN status = 'complete' THEN 0 ELSE 1 END) AS failed, \
+                           max(displacement) AS best_displacement, avg(displacement) AS mean_displacement \
+                           FROM rollouts GROUP BY run) o ON r.run = o.run \
+                ORDER BY r.started_at",
+    },
+    View {
+        name: "learning_curves",
+        description: "one row per epoch of a trained clone with its final metrics: run, step, kind, layers, width, epoch, train/validation/test loss, best epoch",
+        tables: &["training", "models"],
+        query: "SELECT t.run, t.step, t.kind, t.layers, t.width, t.epoch, t.train_loss, t.validation_loss, \
+                t.test_loss, m.best_epoch, m.test_loss AS final_test_loss \
+                FROM training t LEFT JOIN models m ON t.run = m.run AND t.step = m.step \
+                ORDER BY t.run, t.step, t.epoch",
+    },
+    View {
+        name: "optimiser_progress",
+        description: "one row per candidate gait an optimiser evaluated: run, step, optimiser, rollouts spent, objective, best so far, accepted, status",
+        tables: &["optimiser"],
+        query: "SELECT run, step, optimiser, iteration, evaluation AS rollouts_spent, objective, best, accepted, status \
+                FROM optimiser WHERE role = 'candidate' ORDER BY run, step, evaluation",
+    },
+    View {
+        name: "bgps_iterations",
+        description: "one row per BGPS iteration and episode kind: episodes, mean and best return against the baseline's",
+        tables: &["episodes"],
+        query: "SELECT run, step, iteration, kind, count(*) AS episodes, avg(return) AS mean_return, \
+                max(return) AS best_return, max(baseline_return) AS baseline_return \
+                FROM episodes GROUP BY run, step, iteration, kind ORDER BY run, step, iteration, kind",
+    },
+];
+
 const UNDOCUMENTED: &str = "(undocumented)";
 
 fn read_dir_sorted(dir: &Path) -> Result<Vec<(String, PathBuf, bool)>> {
@@ -300,6 +356,20 @@ pub fn sql(lake: &Lake, query: &str) -> Result<DataFrame> {
         // registered too, so that e.g. SHOW TABLES sees them.
         let lf = scan(lake, name, files, referenced.contains(name))?;
         ctx.register(name, lf);
+    }
+    // Only the views the query names are planned: a lake whose tables lack a view's columns can still be
+    // queried, and naming that view is then an error saying why.
+    for view in VIEWS.iter().filter(|v| referenced.contains(v.name)) {
+        if view
+            .tables
+            .iter()
+            .all(|t| tables.iter().any(|(n, _)| n == t))
+        {
+            let lf = ctx
+                .execute(view.query)
+                .map_err(|e| query_error(lake, format!("view {}: {e}", view.name)))?;
+            ctx.register(view.name, lf);
+        }
     }
     let result = ctx.execute(query).and_then(|lf| lf.collect());
     result.map_err(|e| {

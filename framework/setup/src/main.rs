@@ -6,7 +6,9 @@
 //! one install. The repository's `.wriggler/libtorch` link points at it; `.cargo/config.toml` hands that
 //! path to `torch-sys` as `LIBTORCH`, so plain `cargo build` works once this has run.
 //!
-//! - `cargo wriggler test [ARGS]`: the whole test suite (`cargo test --workspace`).
+//! - `cargo wriggler test [ARGS]`: the whole test suite (`cargo test --workspace`), with
+//!   `WRIGGLER_RERUN_PYTHON` set to a Python that has `rerun-sdk` of the `rerun` crate's version (installed
+//!   the same way, on first use), which the recording tests read .rrd files back with.
 //! - `cargo wriggler lint`: `cargo fmt --check` and `cargo clippy -D warnings` over the workspace.
 //! - `cargo wriggler ARGS`: `wriggler ARGS`, built in release mode.
 
@@ -15,6 +17,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 
 const TORCH_VERSION: &str = "2.11.0";
+/// The `rerun` crate's version (Cargo.toml pins it): recordings are read back with the same SDK.
+const RERUN_SDK_VERSION: &str = "0.36.3";
 
 fn main() -> ExitCode {
     match run() {
@@ -59,7 +63,11 @@ fn run() -> Result<ExitCode, String> {
             .map_err(|e| format!("cannot run cargo: {e}"))
     };
     let ok = match args.first().map(String::as_str) {
-        Some("test") => status(cargo_cmd(&["test", "--workspace"], &args[1..]))?,
+        Some("test") => {
+            let mut cmd = cargo_cmd(&["test", "--workspace"], &args[1..]);
+            cmd.env("WRIGGLER_RERUN_PYTHON", ensure_rerun_sdk()?);
+            status(cmd)?
+        }
         Some("lint") => {
             status(cargo_cmd(&["fmt", "--all", "--check"], &[]))?
                 && status(cargo_cmd(
@@ -113,51 +121,73 @@ fn cache_root() -> Result<PathBuf, String> {
 
 /// The `torch` package folder (with `include/` and `lib/`), installing it if needed.
 fn ensure_libtorch() -> Result<PathBuf, String> {
-    let venv = cache_root()?.join(format!("torch-{TORCH_VERSION}"));
-    let marker = venv.join(".wriggler-complete");
-    if !marker.exists() {
-        eprintln!(
-            "wriggler-setup: installing libtorch (PyPI torch=={TORCH_VERSION}, about 4.6 GB) into {} -- first use only",
-            venv.display()
-        );
-        let python = ["python3", "python"]
-            .into_iter()
-            .find(|p| {
-                Command::new(p)
-                    .arg("--version")
-                    .output()
-                    .is_ok_and(|o| o.status.success())
-            })
-            .ok_or("python3 is needed to install libtorch from PyPI, and none was found")?;
-        if !venv.join("bin/pip").exists() {
-            run_checked(
-                Command::new(python).args(["-m", "venv"]).arg(&venv),
-                "create the virtual environment",
-            )?;
-        }
-        run_checked(
-            Command::new(venv.join("bin/pip"))
-                .args([
-                    "install",
-                    "--disable-pip-version-check",
-                    "--progress-bar",
-                    "off",
-                ])
-                .arg(format!("torch=={TORCH_VERSION}")),
-            "install torch from PyPI",
-        )?;
-    }
-    let torch = find_torch(&venv).ok_or_else(|| {
+    let venv = ensure_venv(
+        &format!("torch-{TORCH_VERSION}"),
+        &format!("torch=={TORCH_VERSION}"),
+        "libtorch (about 4.6 GB)",
+    )?;
+    find_torch(&venv).ok_or_else(|| {
         format!(
             "torch {TORCH_VERSION} is not in {}: delete that folder and run again",
             venv.display()
         )
-    })?;
-    if !marker.exists() {
-        std::fs::write(&marker, TORCH_VERSION)
-            .map_err(|e| format!("cannot write {}: {e}", marker.display()))?;
+    })
+}
+
+/// The Python of a virtual environment holding the Rerun SDK of the version wriggler writes .rrd files with:
+/// the test suite reads its recordings back with it, as a reader independent of the writer.
+fn ensure_rerun_sdk() -> Result<PathBuf, String> {
+    let venv = ensure_venv(
+        &format!("rerun-sdk-{RERUN_SDK_VERSION}"),
+        &format!("rerun-sdk=={RERUN_SDK_VERSION}"),
+        "the Rerun SDK (about 150 MB), to read recordings back in the tests",
+    )?;
+    Ok(venv.join("bin/python"))
+}
+
+/// A virtual environment `<cache>/<name>` with `requirement` installed from PyPI, created on first use; a
+/// marker file records that the install finished, so an interrupted install is redone.
+fn ensure_venv(name: &str, requirement: &str, what: &str) -> Result<PathBuf, String> {
+    let venv = cache_root()?.join(name);
+    let marker = venv.join(".wriggler-complete");
+    if marker.exists() {
+        return Ok(venv);
     }
-    Ok(torch)
+    eprintln!(
+        "wriggler-setup: installing {what} from PyPI ({requirement}) into {} -- first use only",
+        venv.display()
+    );
+    let python = ["python3", "python"]
+        .into_iter()
+        .find(|p| {
+            Command::new(p)
+                .arg("--version")
+                .output()
+                .is_ok_and(|o| o.status.success())
+        })
+        .ok_or_else(|| {
+            format!("python3 is needed to install {requirement} from PyPI, and none was found")
+        })?;
+    if !venv.join("bin/pip").exists() {
+        run_checked(
+            Command::new(python).args(["-m", "venv"]).arg(&venv),
+            "create the virtual environment",
+        )?;
+    }
+    run_checked(
+        Command::new(venv.join("bin/pip"))
+            .args([
+                "install",
+                "--disable-pip-version-check",
+                "--progress-bar",
+                "off",
+            ])
+            .arg(requirement),
+        &format!("install {requirement} from PyPI"),
+    )?;
+    std::fs::write(&marker, requirement)
+        .map_err(|e| format!("cannot write {}: {e}", marker.display()))?;
+    Ok(venv)
 }
 
 fn find_torch(venv: &Path) -> Option<PathBuf> {

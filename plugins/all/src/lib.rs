@@ -7,6 +7,7 @@ pub use wriggler_clone as clone;
 pub use wriggler_dataset as dataset;
 pub use wriggler_gait as gait;
 pub use wriggler_optimise as optimise;
+pub use wriggler_report as report;
 pub use wriggler_solver_ib_lbm as ib_lbm;
 pub use wriggler_solver_kinematic as kinematic;
 pub use wriggler_solver_surrogate as surrogate;
@@ -21,6 +22,7 @@ pub const PLUGIN_CRATES: &[&str] = &[
     "wriggler-clone",
     "wriggler-solver-surrogate",
     "wriggler-optimise",
+    "wriggler-report",
 ];
 
 /// Forces the linker to keep every plugin crate: call it once before reading the registry.
@@ -34,5 +36,6 @@ pub fn link_all() {
         std::any::type_name::<clone::LstmPlugin>(),
         std::any::type_name::<surrogate::SurrogatePlugin>(),
         std::any::type_name::<optimise::BgpsPlugin>(),
+        std::any::type_name::<report::ReportPlugin>(),
     ));
 }

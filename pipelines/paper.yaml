@@ -1,0 +1,281 @@
+# The paper's experiments end to end, ending with the report (figures as PNG + SVG, and report.md):
+#   1. the CFD validation ladder (Taylor-Green, Poiseuille, DFG 2D-1 at D = 10 and 20 cells, towed cylinder);
+#   2. a CFD dataset of 32 gaits around the larva gait, and the clone comparison LSTM vs RNN vs ResNet;
+#   3. the LSTM depth study (1, 2, 3, 5 and 8 layers);
+#   4. the clone against the CFD on a held-out gait (trajectory error, speed-up);
+#   5. hill climbing, CMA-ES and BGPS-PPO on the clone, verified in the CFD;
+#   6. the larva gait in the CFD with vorticity (the outline and wake figures);
+#   7. analysis/report over all of it.
+# Steps share their configuration (and so the step and rollout caches) with pipelines/paper/*.yaml and
+# pipelines/quickstart.yaml: whatever those already computed is reused.
+#   cargo wriggler run pipelines/paper.yaml          # small scale; ~1.5 h on 2 cores from an empty lake
+#   ls lake/runs/paper-*/reports/report/             # report.md and the figures
+# At the paper's scale, e.g.:
+#   -s dataset.sampling.samples=256 -s dataset.solver.config.grid.cells_per_length=96
+#   -s lstm.training.epochs=2000 -s dfg.cells_per_diameter=[10,20,40]
+#   -s bgps.iterations=20 -s bgps.updates_per_iteration=100
+name: paper
+description: the paper's experiments (validation, clone models and depth, clone vs CFD, optimisers) and the report
+seed: 0
+steps:
+  # 1. CFD validation
+  taylor-green:
+    uses: analysis/lbm-validation
+    config:
+      case: taylor-green
+      resolutions: [32, 64, 128]
+      tau: 0.8
+      reynolds: 10
+      decay_fraction: 0.5
+  poiseuille:
+    uses: analysis/lbm-validation
+    config:
+      case: poiseuille
+      ny: 32
+      taus: [0.6, 0.8, 1.0, 1.5]
+      magic: 0.1875
+      max_velocity: 0.05
+  dfg:
+    uses: analysis/lbm-validation
+    config:
+      case: dfg-2d-1
+      cells_per_diameter: [10, 20]
+      max_velocity: 0.075
+      tolerance: 1.0e-5
+      max_time: 150
+  towed-cylinder:
+    uses: analysis/lbm-validation
+    config:
+      case: towed-cylinder
+      cells_per_diameter: 20
+      reynolds: 30
+      velocity: 0.04
+      domain: [8, 4]
+      duration: 4
+      tolerance: 0.03
+
+  # 2. dataset and clone models (as pipelines/paper/clone-models.yaml)
+  gait:
+    uses: gait/parametric
+  dataset:
+    uses: dataset/cfd-sweep
+    description: 32 gaits within +-5% of the larva gait (Latin hypercube, omega fixed), 3 cycles each in the IB-LBM at 48 cells/L
+    inputs:
+      gait: gait.gait
+    config:
+      sampling:
+        method: latin_hypercube
+        samples: 32
+        relative_range: 0.05
+      split:
+        validation: 0.2
+        test: 0.2
+      cycles: 3
+      solver:
+        uses: solver/ib-lbm
+        config:
+          grid:
+            cells_per_length: 48
+          record:
+            frames_per_cycle: 40
+            vorticity_per_cycle: 0
+  lstm:
+    uses: model/lstm
+    inputs:
+      dataset: dataset.dataset
+    config:
+      layers: 3
+      hidden: 128
+  rnn:
+    uses: model/rnn
+    inputs:
+      dataset: dataset.dataset
+    config:
+      layers: 3
+      hidden: 128
+  resnet:
+    uses: model/resnet
+    inputs:
+      dataset: dataset.dataset
+    config:
+      layers: 3
+      width: 256
+      history: 3
+  clone-models:
+    uses: analysis/clone-report
+    inputs:
+      models: [lstm.model, rnn.model, resnet.model]
+
+  # 3. LSTM depth (as pipelines/paper/clone-depth.yaml, whose `lstm` step seed these share)
+  depth-1:
+    uses: model/lstm
+    seed: 8636995840535830271
+    inputs:
+      dataset: dataset.dataset
+    config:
+      layers: 1
+      hidden: 64
+      training:
+        epochs: 150
+        patience: 30
+  depth-2:
+    uses: model/lstm
+    seed: 8636995840535830271
+    inputs:
+      dataset: dataset.dataset
+    config:
+      layers: 2
+      hidden: 64
+      training:
+        epochs: 150
+        patience: 30
+  depth-3:
+    uses: model/lstm
+    seed: 8636995840535830271
+    inputs:
+      dataset: dataset.dataset
+    config:
+      layers: 3
+      hidden: 64
+      training:
+        epochs: 150
+        patience: 30
+  depth-5:
+    uses: model/lstm
+    seed: 8636995840535830271
+    inputs:
+      dataset: dataset.dataset
+    config:
+      layers: 5
+      hidden: 64
+      training:
+        epochs: 150
+        patience: 30
+  depth-8:
+    uses: model/lstm
+    seed: 8636995840535830271
+    inputs:
+      dataset: dataset.dataset
+    config:
+      layers: 8
+      hidden: 64
+      training:
+        epochs: 150
+        patience: 30
+  clone-depth:
+    uses: analysis/clone-report
+    inputs:
+      models: [depth-1.model, depth-2.model, depth-3.model, depth-5.model, depth-8.model]
+
+  # 4. the clone against the CFD
+  clone-vs-cfd:
+    uses: analysis/clone-vs-cfd
+    inputs:
+      model: lstm.model
+    config:
+      cycles: 3
+      tolerance: 0.05
+
+  # 5. optimisers (as pipelines/paper/compare-optimisers.yaml)
+  hill-climb:
+    uses: optimiser/hill-climb
+    inputs:
+      gait: gait.gait
+      model: lstm.model
+    config:
+      solver:
+        uses: solver/surrogate
+      verify:
+        uses: solver/ib-lbm
+        config:
+          grid:
+            cells_per_length: 48
+          record:
+            frames_per_cycle: 40
+            vorticity_per_cycle: 0
+      cycles: 2
+      budget: 150
+      search:
+        bound: 0.05
+  cmaes:
+    uses: optimiser/cmaes
+    inputs:
+      gait: gait.gait
+      model: lstm.model
+    config:
+      solver:
+        uses: solver/surrogate
+      verify:
+        uses: solver/ib-lbm
+        config:
+          grid:
+            cells_per_length: 48
+          record:
+            frames_per_cycle: 40
+            vorticity_per_cycle: 0
+      cycles: 2
+      budget: 150
+      search:
+        bound: 0.05
+  bgps:
+    uses: optimiser/bgps-ppo
+    inputs:
+      gait: gait.gait
+      model: lstm.model
+    config:
+      solver:
+        uses: solver/surrogate
+      verify:
+        uses: solver/ib-lbm
+        config:
+          grid:
+            cells_per_length: 48
+          record:
+            frames_per_cycle: 40
+            vorticity_per_cycle: 0
+      env:
+        cycles: 2
+        control_steps_per_cycle: 20
+        residual_scale: 0.04
+      iterations: 5
+      updates_per_iteration: 20
+      min_updates: 5
+  optimisers:
+    uses: analysis/optimiser-comparison
+    inputs:
+      results: [hill-climb.gait, cmaes.gait, bgps.gait]
+
+  # 6. the larva gait in the CFD with vorticity (as pipelines/quickstart.yaml)
+  sim:
+    uses: solver/ib-lbm
+    inputs:
+      gait: gait.gait
+    config:
+      cycles: 2
+      solver:
+        grid:
+          cells_per_length: 48
+          domain: [5.0, 4.0]
+        record:
+          frames_per_cycle: 50
+          vorticity_per_cycle: 10
+          vorticity_stride: 2
+  summary:
+    uses: analysis/summary
+    inputs:
+      rollouts: sim.rollouts
+
+  # 7. the report
+  report:
+    uses: analysis/report
+    inputs:
+      after:
+        - taylor-green.report
+        - poiseuille.report
+        - dfg.report
+        - towed-cylinder.report
+        - clone-models.report
+        - clone-depth.report
+        - clone-vs-cfd.report
+        - optimisers.report
+        - summary.report
