@@ -4,28 +4,8 @@
 use std::path::Path;
 use wriggler_lake::Lake;
 use wriggler_lake::query::sql;
-use wriggler_pipeline::{LoadOptions, RunOptions, load, run};
-use wriggler_plugin::Registry;
-
-fn registry() -> &'static Registry {
-    wriggler_plugins::link_all();
-    Registry::global().unwrap()
-}
-
-fn repo(path: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join(path)
-        .display()
-        .to_string()
-}
-
-fn quiet() -> RunOptions {
-    RunOptions {
-        quiet: true,
-        ..RunOptions::default()
-    }
-}
+use wriggler_pipeline::{LoadOptions, load, run};
+use wriggler_tests::{quiet, registry, repo};
 
 #[test]
 fn a_clone_trained_in_a_pipeline_drives_the_surrogate_solver() {

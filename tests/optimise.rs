@@ -6,20 +6,7 @@ use wriggler_lake::Lake;
 use wriggler_lake::query::sql;
 use wriggler_lake::{f64_column, str_column};
 use wriggler_pipeline::{LoadOptions, RunOptions, load, run};
-use wriggler_plugin::Registry;
-
-fn registry() -> &'static Registry {
-    wriggler_plugins::link_all();
-    Registry::global().unwrap()
-}
-
-fn repo(path: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join(path)
-        .display()
-        .to_string()
-}
+use wriggler_tests::{registry, repo};
 
 #[test]
 fn optimisers_improve_on_the_surrogate_and_record_their_progress() {

@@ -3,12 +3,7 @@
 
 use std::path::{Path, PathBuf};
 use wriggler_pipeline::{LoadOptions, PipelineError, load};
-use wriggler_plugin::Registry;
-
-fn registry() -> &'static Registry {
-    wriggler_plugins::link_all();
-    Registry::global().unwrap()
-}
+use wriggler_tests::registry;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")

@@ -1,11 +1,6 @@
 //! The registry lists every plugin of every plugin crate (inventory drops unlinked crates silently).
 
-use wriggler_plugin::Registry;
-
-fn registry() -> &'static Registry {
-    wriggler_plugins::link_all();
-    Registry::global().expect("no duplicate plugins")
-}
+use wriggler_tests::registry;
 
 #[test]
 fn every_plugin_crate_registers_its_plugins() {

@@ -4,28 +4,8 @@
 
 use std::path::Path;
 use wriggler_lake::{Lake, f64_column, sql};
-use wriggler_pipeline::{LoadOptions, RunOptions, load, run};
-use wriggler_plugin::Registry;
 use wriggler_report::{ReportError, build_report};
-
-fn registry() -> &'static Registry {
-    wriggler_plugins::link_all();
-    Registry::global().unwrap()
-}
-
-fn run_pipeline(lake: &Lake, file: &str, overrides: &[&str]) -> bool {
-    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(file);
-    let options = LoadOptions {
-        overrides: overrides.iter().map(|s| s.to_string()).collect(),
-        multirun: false,
-    };
-    let resolved = load(&file, registry(), &options).unwrap().remove(0);
-    let quiet = RunOptions {
-        quiet: true,
-        ..RunOptions::default()
-    };
-    run(&resolved, lake, registry(), &quiet).is_ok()
-}
+use wriggler_tests::run_pipeline;
 
 /// PNG width and height from the IHDR chunk.
 fn png_size(path: &Path) -> (u32, u32) {
@@ -40,31 +20,21 @@ fn png_size(path: &Path) -> (u32, u32) {
 fn the_report_draws_every_figure_and_notes_what_is_missing() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = Lake::open(tmp.path().join("lake")).unwrap();
-    assert!(run_pipeline(
-        &lake,
-        "pipelines/examples/optimise-quick.yaml",
-        &[]
-    ));
-    assert!(run_pipeline(
+    run_pipeline(&lake, "pipelines/examples/optimise-quick.yaml", &[]).unwrap();
+    run_pipeline(
         &lake,
         "pipelines/examples/clone-quick.yaml",
-        &["lstm.layers=2"]
-    ));
-    assert!(run_pipeline(
-        &lake,
-        "pipelines/quickstart.yaml",
-        &["sim.cycles=0.5"]
-    ));
-    assert!(run_pipeline(
-        &lake,
-        "pipelines/validation/towed-cylinder.yaml",
-        &[]
-    ));
-    assert!(!run_pipeline(
+        &["lstm.layers=2"],
+    )
+    .unwrap();
+    run_pipeline(&lake, "pipelines/quickstart.yaml", &["sim.cycles=0.5"]).unwrap();
+    run_pipeline(&lake, "pipelines/validation/towed-cylinder.yaml", &[]).unwrap();
+    run_pipeline(
         &lake,
         "pipelines/examples/vacuum.yaml",
-        &["gait.amplitude=[0, 0, 22.5, -15, 0, 0]", "sim.cycles=1"]
-    ));
+        &["gait.amplitude=[0, 0, 22.5, -15, 0, 0]", "sim.cycles=1"],
+    )
+    .unwrap_err();
 
     let out = tmp.path().join("report");
     let patterns: Vec<String> = [
@@ -163,11 +133,7 @@ fn the_report_draws_every_figure_and_notes_what_is_missing() {
 fn a_report_of_runs_the_lake_does_not_have_lists_the_runs_it_has() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = Lake::open(tmp.path().join("lake")).unwrap();
-    assert!(run_pipeline(
-        &lake,
-        "pipelines/examples/vacuum.yaml",
-        &["sim.cycles=0.5"]
-    ));
+    run_pipeline(&lake, "pipelines/examples/vacuum.yaml", &["sim.cycles=0.5"]).unwrap();
     let err = build_report(&lake, &["nothing-*".to_string()], &tmp.path().join("r")).unwrap_err();
     assert!(matches!(err, ReportError::NoRuns { .. }));
     assert!(err.to_string().contains("vacuum-"), "{err}");

@@ -10,12 +10,8 @@ use wriggler_lake::query::sql;
 use wriggler_pipeline::{
     LoadOptions, PipelineError, ResolvedRun, RunOptions, StepOutcome, load, run,
 };
-use wriggler_plugin::{Artifact, Registry};
-
-fn registry() -> &'static Registry {
-    wriggler_plugins::link_all();
-    Registry::global().unwrap()
-}
+use wriggler_plugin::Artifact;
+use wriggler_tests::{quiet, registry};
 
 fn vacuum(overrides: &[&str]) -> ResolvedRun {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/examples/vacuum.yaml");
@@ -24,13 +20,6 @@ fn vacuum(overrides: &[&str]) -> ResolvedRun {
         multirun: false,
     };
     load(&file, registry(), &options).unwrap().remove(0)
-}
-
-fn quiet() -> RunOptions {
-    RunOptions {
-        quiet: true,
-        ..RunOptions::default()
-    }
 }
 
 fn rollout_of(outcome: &wriggler_pipeline::RunOutcome) -> String {

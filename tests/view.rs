@@ -8,30 +8,8 @@ use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use wriggler_lake::Lake;
-use wriggler_pipeline::{LoadOptions, RunOptions, load, run};
-use wriggler_plugin::Registry;
+use wriggler_tests::run_pipeline;
 use wriggler_view::{RERUN_SDK_VERSION, ViewError, select, write_recording};
-
-fn registry() -> &'static Registry {
-    wriggler_plugins::link_all();
-    Registry::global().unwrap()
-}
-
-fn run_pipeline(lake: &Lake, file: &str, overrides: &[&str]) -> Result<String, String> {
-    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(file);
-    let options = LoadOptions {
-        overrides: overrides.iter().map(|s| s.to_string()).collect(),
-        multirun: false,
-    };
-    let resolved = load(&file, registry(), &options).unwrap().remove(0);
-    let quiet = RunOptions {
-        quiet: true,
-        ..RunOptions::default()
-    };
-    run(&resolved, lake, registry(), &quiet)
-        .map(|o| o.run_id)
-        .map_err(|e| format!("{}: {e}", resolved.run_id))
-}
 
 /// The SDK's inventory of a recording, or `None` when no Rerun Python is configured.
 fn inventory(rrd: &Path) -> Option<Value> {
@@ -134,8 +112,7 @@ fn rollouts_of_several_runs_side_by_side_with_a_failed_one_and_no_fields() {
     let good = run_pipeline(&lake, "pipelines/examples/vacuum.yaml", &["sim.cycles=1"]).unwrap();
     // Ten times the larva's amplitude curls the body through itself: a failed rollout.
     let failing = &["gait.amplitude=[0, 0, 22.5, -15, 0, 0]", "sim.cycles=1"];
-    let err = run_pipeline(&lake, "pipelines/examples/vacuum.yaml", failing).unwrap_err();
-    let bad = err.split(':').next().unwrap().to_string();
+    let (bad, _) = run_pipeline(&lake, "pipelines/examples/vacuum.yaml", failing).unwrap_err();
     let mut sources = select(&lake, &good).unwrap();
     sources.extend(select(&lake, &bad).unwrap());
     assert_eq!(sources.len(), 2);

@@ -349,3 +349,73 @@ fn shards_split_a_multirun_and_the_lake_reads_them_as_one() {
     );
     assert_eq!(text(&q.stdout).trim(), "shard,cycles\n0,0.5\n1,1");
 }
+
+#[test]
+fn view_and_report_write_their_files_and_unknown_ids_exit_2() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = tmp.path().join("lake");
+    let run = wriggler(
+        &lake,
+        &[
+            "run",
+            "pipelines/examples/vacuum.yaml",
+            "-s",
+            "sim.cycles=0.5",
+            "--quiet",
+        ],
+    );
+    assert!(run.status.success(), "{}", text(&run.stderr));
+
+    let view = wriggler(&lake, &["view", "vacuum-*"]);
+    assert!(view.status.success(), "{}", text(&view.stderr));
+    let stdout = text(&view.stdout);
+    assert!(
+        stdout.contains("no surface forces") && stdout.contains("1 rollouts"),
+        "{stdout}"
+    );
+    let rrd = lake.join("views/vacuum-_.rrd");
+    // Rerun's file header: the magic "RRF2".
+    assert_eq!(
+        &std::fs::read(&rrd).unwrap()[..4],
+        b"RRF2",
+        "{}",
+        rrd.display()
+    );
+
+    // An unknown id next to a known one: the known one is still recorded, and the exit code says 2.
+    let out = tmp.path().join("both.rrd");
+    let partly = wriggler(
+        &lake,
+        &[
+            "view",
+            "vacuum-*",
+            "no-such-run",
+            "-o",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(partly.status.code(), Some(2));
+    assert!(
+        text(&partly.stderr).contains("no-such-run"),
+        "{}",
+        text(&partly.stderr)
+    );
+    assert!(out.is_file());
+
+    let dir = tmp.path().join("report");
+    let report = wriggler(&lake, &["report", "vacuum-*", "-o", dir.to_str().unwrap()]);
+    assert!(report.status.success(), "{}", text(&report.stderr));
+    assert!(dir.join("report.md").is_file() && dir.join("trajectories.png").is_file());
+    assert!(
+        text(&report.stderr).contains("note: no model/* steps"),
+        "{}",
+        text(&report.stderr)
+    );
+    let missing = wriggler(&lake, &["report", "no-such-run"]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(
+        text(&missing.stderr).contains("its runs: vacuum-"),
+        "{}",
+        text(&missing.stderr)
+    );
+}
