@@ -4,7 +4,8 @@
 
 Prints JSON: the SDK version, the number of recordings in the file, and per entity path the rows logged on
 timelines, the static rows, the timelines, and the component columns with the number of instances in their
-first row (e.g. points of an outline strip).
+first row (e.g. the strips of a line-strip entity), and for nested components the points of the first element
+(e.g. the points of the first strip).
 """
 
 import json
@@ -37,6 +38,9 @@ def main(path):
                 continue
             first = column[0].as_py()
             entry["components"][name] = len(first) if isinstance(first, list) else 1
+            # Nested lists (line strips): the points of the first element.
+            if isinstance(first, list) and first and isinstance(first[0], list):
+                entry.setdefault("first_element_points", {})[name] = len(first[0])
     print(
         json.dumps(
             {
