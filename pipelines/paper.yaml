@@ -1,5 +1,6 @@
 # The paper's experiments end to end, ending with the report (figures as PNG + SVG, and report.md):
-#   1. the CFD validation ladder (Taylor-Green, Poiseuille, DFG 2D-1 at D = 10 and 20 cells, towed cylinder);
+#   1. the CFD validation ladder (Taylor-Green, Poiseuille, DFG 2D-1 at D = 10 and 20 cells with markers on and
+#      retracted into the surface, towed cylinder);
 #   2. a CFD dataset of 32 gaits around the larva gait, and the clone comparison LSTM vs RNN vs ResNet;
 #   3. the LSTM depth study (1, 2, 3, 5 and 8 layers);
 #   4. the clone against the CFD on a held-out gait (trajectory error, speed-up);
@@ -12,7 +13,7 @@
 #   ls lake/runs/paper-*/reports/report/             # report.md and the figures
 # At the paper's scale, e.g.:
 #   -s dataset.sampling.samples=256 -s dataset.solver.config.grid.cells_per_length=96
-#   -s lstm.training.epochs=2000 -s dfg.cells_per_diameter=[10,20,40]
+#   -s lstm.training.epochs=2000 -s dfg.cells_per_diameter=[10,20,40] -s dfg-retracted.cells_per_diameter=[10,20,40]
 #   -s bgps.iterations=20 -s bgps.updates_per_iteration=100
 name: paper
 description: the paper's experiments (validation, clone models and depth, clone vs CFD, optimisers) and the report
@@ -43,6 +44,17 @@ steps:
       max_velocity: 0.075
       tolerance: 1.0e-5
       max_time: 150
+  dfg-retracted:
+    uses: analysis/lbm-validation
+    description: markers 0.5 lattice spacings inside the surface (effective-diameter correction)
+    config:
+      case: dfg-2d-1
+      cells_per_diameter: [10, 20]
+      max_velocity: 0.075
+      tolerance: 1.0e-5
+      max_time: 150
+      ib:
+        retraction: 0.5
   towed-cylinder:
     uses: analysis/lbm-validation
     config:
@@ -273,6 +285,7 @@ steps:
         - taylor-green.report
         - poiseuille.report
         - dfg.report
+        - dfg-retracted.report
         - towed-cylinder.report
         - clone-models.report
         - clone-depth.report

@@ -90,7 +90,10 @@ fn a_cfd_rollout_is_recorded_with_outline_forces_scalars_and_vorticity() {
     let outline = entity(&inv, &format!("world/{id}/outline"));
     let strips = outline["components"]["LineStrips2D:strips"].as_u64();
     assert_eq!(strips, Some(1), "{outline}");
-    assert_eq!(outline["first_element_points"]["LineStrips2D:strips"], 401, "{outline}");
+    assert_eq!(
+        outline["first_element_points"]["LineStrips2D:strips"], 401,
+        "{outline}"
+    );
     let forces = entity(&inv, &format!("world/{id}/forces"));
     assert_eq!(forces["components"]["Arrows2D:vectors"], 400, "{forces}");
     assert_eq!(forces["components"]["Arrows2D:origins"], 400, "{forces}");

@@ -1005,8 +1005,8 @@ fn validation(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
     let Some(frame) = query_or_empty(
         lake,
         &format!(
-            "SELECT \"case\", quantity, resolution, value, reference, relative_error, lower, upper, within \
-             FROM validation WHERE {} ORDER BY \"case\", quantity, resolution",
+            "SELECT step, \"case\", quantity, resolution, value, reference, relative_error, lower, upper, within \
+             FROM validation WHERE {} ORDER BY \"case\", step, quantity, resolution",
             step_filter(&cases, "step")
         ),
     )?
@@ -1016,7 +1016,8 @@ fn validation(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
             .push("no analysis/lbm-validation rows: no validation table".into());
         return Ok(section);
     };
-    let (case, quantity, within) = (
+    let (step, case, quantity, within) = (
+        texts(&frame, "step")?,
         texts(&frame, "case")?,
         texts(&frame, "quantity")?,
         texts(&frame, "within")?,
@@ -1035,6 +1036,7 @@ fn validation(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
     let rows: Vec<Vec<String>> = (0..case.len())
         .map(|i| {
             vec![
+                step[i].clone(),
                 case[i].clone(),
                 quantity[i].clone(),
                 number(cols[0][i]),
@@ -1057,6 +1059,7 @@ fn validation(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
     let _ = writeln!(section.markdown, "## CFD validation against references\n");
     section.markdown.push_str(&md_table(
         &[
+            "step",
             "case",
             "quantity",
             "resolution",
