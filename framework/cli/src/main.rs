@@ -48,6 +48,10 @@ enum Command {
         /// Print no progress lines.
         #[arg(short, long)]
         quiet: bool,
+        /// When the runs end (failed ones too), write a Rerun recording of their rollouts to FILE, as
+        /// `wriggler view` does.
+        #[arg(long, value_name = "FILE")]
+        rerun: Option<PathBuf>,
     },
     /// Check a pipeline and print the runs it expands to, without running anything.
     Check {
@@ -284,6 +288,7 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
             force,
             shard,
             quiet,
+            rerun,
         } => {
             let registry = registry()?;
             let shard = Shard::parse(&shard).map_err(|m| Failure {
@@ -317,10 +322,13 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                 ..RunOptions::default()
             };
             let mut failures = Vec::new();
+            let mut failure = None;
+            let mut ran = Vec::new();
             for (unit, run) in runs.iter().enumerate() {
                 if !shard.owns(unit) {
                     continue;
                 }
+                ran.push(run.run_id.clone());
                 match wriggler_pipeline::run(run, &lake, registry, &options) {
                     Ok(outcome) => {
                         let cached = outcome
@@ -346,8 +354,16 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                         eprintln!("wriggler: {err:#}");
                         failures.push(run.run_id.clone());
                     }
-                    Err(err) => return Err(err.into()),
+                    Err(err) => failure = Some(err),
                 }
+            }
+            if let Some(path) = rerun
+                && let Err(e) = view(&cli.lake, &ran, Some(path), false)
+            {
+                eprintln!("wriggler: no complete Rerun recording: {:#}", e.error);
+            }
+            if let Some(err) = failure {
+                return Err(err.into());
             }
             if !failures.is_empty() {
                 return Err(anyhow::anyhow!(

@@ -366,6 +366,23 @@ fn view_and_report_write_their_files_and_unknown_ids_exit_2() {
     );
     assert!(run.status.success(), "{}", text(&run.stderr));
 
+    // `run --rerun` writes the recording when the run ends (here served from the cache).
+    let recorded = tmp.path().join("run.rrd");
+    let again = wriggler(
+        &lake,
+        &[
+            "run",
+            "pipelines/examples/vacuum.yaml",
+            "-s",
+            "sim.cycles=0.5",
+            "--quiet",
+            "--rerun",
+            recorded.to_str().unwrap(),
+        ],
+    );
+    assert!(again.status.success(), "{}", text(&again.stderr));
+    assert_eq!(&std::fs::read(&recorded).unwrap()[..4], b"RRF2");
+
     let view = wriggler(&lake, &["view", "vacuum-*"]);
     assert!(view.status.success(), "{}", text(&view.stderr));
     let stdout = text(&view.stdout);
