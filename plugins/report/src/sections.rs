@@ -769,11 +769,29 @@ struct RolloutRow {
 
 fn trajectories(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Section> {
     let mut section = Section::default();
+    // An optimiser's rollouts served from the rollout cache are listed in `rollouts` under the run that
+    // computed them; the optimiser table names them.
+    let evaluated = match query_or_empty(
+        lake,
+        &format!(
+            "SELECT DISTINCT rollout_id FROM optimiser WHERE ({}) AND rollout_id IS NOT NULL",
+            step_filter(&with_plugin(steps, "optimiser/"), "step")
+        ),
+    )? {
+        Some(frame) => texts(&frame, "rollout_id")?,
+        None => Vec::new(),
+    };
+    let also = if evaluated.is_empty() {
+        String::new()
+    } else {
+        let ids: Vec<String> = evaluated.iter().map(|id| quote(id)).collect();
+        format!(" OR rollout_id IN ({})", ids.join(", "))
+    };
     let Some(frame) = query_or_empty(
         lake,
         &format!(
             "SELECT step_id, rollout_id, solver, status, reason, displacement, cycles, duration, mcap FROM rollouts \
-             WHERE {} ORDER BY displacement DESC",
+             WHERE {}{also} ORDER BY displacement DESC",
             step_filter(steps, "step_id")
         ),
     )?
@@ -836,7 +854,20 @@ fn trajectories(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Section> 
         return Ok(section);
     }
     let _ = writeln!(section.markdown, "## Swimmer trajectories\n");
-    let shown: Vec<&RolloutRow> = complete.iter().take(8).collect();
+    // The farthest rollout of each step first (so that every optimiser's best gait is drawn), then the next
+    // farthest overall, up to eight; `complete` is sorted by displacement.
+    let mut shown: Vec<&RolloutRow> = Vec::new();
+    for r in &complete {
+        if shown.len() < 8 && !shown.iter().any(|s| s.step == r.step) {
+            shown.push(r);
+        }
+    }
+    for r in &complete {
+        if shown.len() < 8 && !shown.iter().any(|s| s.rollout == r.rollout) {
+            shown.push(r);
+        }
+    }
+    shown.sort_by(|a, b| b.displacement.total_cmp(&a.displacement));
     let list: Vec<String> = shown.iter().map(|r| quote(&r.rollout)).collect();
     if let Some(frames) = query_or_empty(
         lake,
@@ -870,7 +901,7 @@ fn trajectories(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Section> 
             .collect();
         let chart = Chart {
             title: format!(
-                "Centre-of-mass trajectories ({} of {} rollouts, farthest first)",
+                "Centre-of-mass trajectories ({} of {} rollouts: each step's farthest, then the farthest)",
                 shown.len(),
                 complete.len()
             ),
