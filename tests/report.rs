@@ -5,7 +5,7 @@
 use std::path::Path;
 use wriggler_lake::{Lake, f64_column, sql};
 use wriggler_report::{ReportError, build_report};
-use wriggler_tests::run_pipeline;
+use wriggler_tests::{repo, run_pipeline};
 
 /// PNG width and height from the IHDR chunk.
 fn png_size(path: &Path) -> (u32, u32) {
@@ -20,11 +20,13 @@ fn png_size(path: &Path) -> (u32, u32) {
 fn the_report_draws_every_figure_and_notes_what_is_missing() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = Lake::open(tmp.path().join("lake")).unwrap();
-    run_pipeline(&lake, "pipelines/examples/optimise-quick.yaml", &[]).unwrap();
+    // The committed dataset by absolute path: tests run in the `tests` folder.
+    let dataset = format!("lstm.dataset={}", repo("datasets/larva-small"));
+    run_pipeline(&lake, "pipelines/examples/optimise-quick.yaml", &[&dataset]).unwrap();
     run_pipeline(
         &lake,
         "pipelines/examples/clone-quick.yaml",
-        &["lstm.layers=2"],
+        &[&dataset, "lstm.layers=2"],
     )
     .unwrap();
     run_pipeline(&lake, "pipelines/quickstart.yaml", &["sim.cycles=0.5"]).unwrap();
