@@ -191,6 +191,11 @@ fn main() -> ExitCode {
     }
 }
 
+/// A run id or pattern as a file name: `*` and `/` become `_`.
+fn file_stem(target: &str) -> String {
+    target.replace(['*', '/'], "_")
+}
+
 /// `wriggler view`: every target's rollouts into one .rrd; unknown targets are reported and skipped.
 fn view(
     lake_root: &std::path::Path,
@@ -228,8 +233,9 @@ fn view(
         .find(|t| !unknown.contains(t))
         .unwrap_or(&targets[0]);
     let path = out.unwrap_or_else(|| {
-        let stem = first.replace(['*', '/'], "_");
-        lake_root.join("views").join(format!("{stem}.rrd"))
+        lake_root
+            .join("views")
+            .join(format!("{}.rrd", file_stem(first)))
     });
     let views = wriggler_view::write_recording(&sources, &path, first)?;
     for v in &views {
@@ -453,11 +459,7 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
         } => view(&cli.lake, &targets, out, spawn),
         Command::Report { runs, out } => {
             let lake = Lake::open_read_only(&cli.lake)?;
-            let out = out.unwrap_or_else(|| {
-                cli.lake
-                    .join("reports")
-                    .join(runs[0].replace(['*', '/'], "_"))
-            });
+            let out = out.unwrap_or_else(|| cli.lake.join("reports").join(file_stem(&runs[0])));
             let report =
                 wriggler_report::build_report(&lake, &runs, &out).map_err(|e| Failure {
                     code: if matches!(e, wriggler_report::ReportError::NoRuns { .. }) {

@@ -956,122 +956,141 @@ pub fn read_recording(
     }
 }
 
-/// Reads the frames of a lake recording back: state, joint angles, outline and surface forces, joined by
-/// frame index (the message sequence), in time order. A recording cut short gives the frames up to the cut
-/// (see [`RecordingEnd`]); a frame whose channels are incomplete at the cut is left out.
-pub fn read_frames(path: &Path) -> Result<(Vec<Frame>, RecordingEnd)> {
-    let mut state: BTreeMap<u32, StateMessage> = BTreeMap::new();
-    let mut joints: HashMap<u32, JointsMessage> = HashMap::new();
-    let mut surface: HashMap<u32, SurfaceMessage> = HashMap::new();
-    let bad = |topic: &str, sequence: u32, e: serde_json::Error| LakeError::CorruptMcap {
-        path: path.to_path_buf(),
-        message: format!("message {sequence} on {topic}: {e}"),
-    };
-    let end = read_recording(path, |item| {
-        let RecordingItem::Message(m) = item else {
-            return Ok(());
-        };
+/// Collects the per-frame messages of a recording (state, joint angles, surface) by frame index.
+#[derive(Default)]
+struct FrameAssembler {
+    state: BTreeMap<u32, StateMessage>,
+    joints: HashMap<u32, JointsMessage>,
+    surface: HashMap<u32, SurfaceMessage>,
+}
+
+impl FrameAssembler {
+    /// Takes `m` if it is a frame message; other topics are ignored.
+    fn take(&mut self, path: &Path, m: &RecordedMessage) -> Result<()> {
+        fn decode<T: serde::de::DeserializeOwned>(path: &Path, m: &RecordedMessage) -> Result<T> {
+            serde_json::from_slice(&m.data).map_err(|e| LakeError::CorruptMcap {
+                path: path.to_path_buf(),
+                message: format!("message {} on {}: {e}", m.sequence, m.channel.topic),
+            })
+        }
         match m.channel.topic.as_str() {
             TOPIC_STATE => {
-                let v =
-                    serde_json::from_slice(&m.data).map_err(|e| bad(TOPIC_STATE, m.sequence, e))?;
-                state.insert(m.sequence, v);
+                self.state.insert(m.sequence, decode(path, m)?);
             }
             TOPIC_JOINTS => {
-                let v = serde_json::from_slice(&m.data)
-                    .map_err(|e| bad(TOPIC_JOINTS, m.sequence, e))?;
-                joints.insert(m.sequence, v);
+                self.joints.insert(m.sequence, decode(path, m)?);
             }
             TOPIC_SURFACE => {
-                let v = serde_json::from_slice(&m.data)
-                    .map_err(|e| bad(TOPIC_SURFACE, m.sequence, e))?;
-                surface.insert(m.sequence, v);
+                self.surface.insert(m.sequence, decode(path, m)?);
             }
             _ => {}
         }
         Ok(())
-    })?;
-    let frames = state
-        .into_iter()
-        .filter_map(|(sequence, s)| {
-            let j = joints.remove(&sequence)?;
-            let f = surface.remove(&sequence)?;
-            Some(Frame {
-                time: s.time,
-                x: s.x,
-                y: s.y,
-                vx: s.vx,
-                vy: s.vy,
-                heading: s.heading,
-                heading_rate: s.heading_rate,
-                joint_angles: j.angles,
-                outline: f.points,
-                forces: f.forces,
-                net_force: s.net_force,
-                torque: s.torque,
+    }
+
+    /// The complete frames, in frame-index order.
+    fn frames(mut self) -> Vec<Frame> {
+        std::mem::take(&mut self.state)
+            .into_iter()
+            .filter_map(|(sequence, s)| {
+                let j = self.joints.remove(&sequence)?;
+                let f = self.surface.remove(&sequence)?;
+                Some(Frame {
+                    time: s.time,
+                    x: s.x,
+                    y: s.y,
+                    vx: s.vx,
+                    vy: s.vy,
+                    heading: s.heading,
+                    heading_rate: s.heading_rate,
+                    joint_angles: j.angles,
+                    outline: f.points,
+                    forces: f.forces,
+                    net_force: s.net_force,
+                    torque: s.torque,
+                })
             })
-        })
-        .collect();
-    Ok((frames, end))
+            .collect()
+    }
 }
 
-/// Reads the field snapshots of a lake recording back (every channel under [`FIELD_TOPIC_PREFIX`]), in file
-/// order: the inverse of [`field_grid`], with the unit from the channel's [`FIELD_UNIT_KEY`]. A recording cut
-/// short gives the snapshots up to the cut; a snapshot that does not decode is an error naming it.
-pub fn read_fields(path: &Path) -> Result<(Vec<FieldSnapshot>, RecordingEnd)> {
+/// The field snapshot a message on a [`FIELD_TOPIC_PREFIX`] channel holds (the inverse of [`field_grid`],
+/// the unit from the channel's [`FIELD_UNIT_KEY`]); `None` for other topics.
+fn field_snapshot(path: &Path, m: &RecordedMessage) -> Result<Option<FieldSnapshot>> {
+    let Some(name) = m.channel.topic.strip_prefix(FIELD_TOPIC_PREFIX) else {
+        return Ok(None);
+    };
+    let corrupt = |message: String| LakeError::CorruptMcap {
+        path: path.to_path_buf(),
+        message: format!("message {} on {}: {message}", m.sequence, m.channel.topic),
+    };
+    let grid = decode_grid(&m.data).map_err(corrupt)?;
+    let width = grid.column_count as usize;
+    if grid.cell_stride != 4
+        || grid.row_stride as usize != 4 * width
+        || grid.data.len() % (4 * width.max(1)) != 0
+    {
+        return Err(corrupt(format!(
+            "not a packed FLOAT32 grid ({} columns, cell stride {}, row stride {}, {} bytes)",
+            width,
+            grid.cell_stride,
+            grid.row_stride,
+            grid.data.len()
+        )));
+    }
+    let data: Vec<f32> = grid
+        .data
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    let origin = grid
+        .pose
+        .and_then(|p| p.position)
+        .map_or([0.0, 0.0], |p| [p.x, p.y]);
+    Ok(Some(FieldSnapshot {
+        time: m.log_time as f64 * 1e-9,
+        name: name.to_string(),
+        unit: m
+            .channel
+            .metadata
+            .get(FIELD_UNIT_KEY)
+            .cloned()
+            .unwrap_or_default(),
+        origin,
+        spacing: grid.cell_size.map_or(1.0, |c| c.x),
+        width,
+        height: data.len() / width.max(1),
+        data,
+    }))
+}
+
+/// Reads the frames of a lake recording back: state, joint angles, outline and surface forces, joined by
+/// frame index (the message sequence), in time order. A recording cut short gives the frames up to the cut
+/// (see [`RecordingEnd`]); a frame whose channels are incomplete at the cut is left out.
+pub fn read_frames(path: &Path) -> Result<(Vec<Frame>, RecordingEnd)> {
+    let mut frames = FrameAssembler::default();
+    let end = read_recording(path, |item| match item {
+        RecordingItem::Message(m) => frames.take(path, &m),
+        RecordingItem::Metadata(_) => Ok(()),
+    })?;
+    Ok((frames.frames(), end))
+}
+
+/// Reads the frames (as [`read_frames`]) and the field snapshots (every channel under
+/// [`FIELD_TOPIC_PREFIX`], in file order) of a lake recording in one pass over the file. A snapshot that does
+/// not decode is an error naming it.
+pub fn read_rollout(path: &Path) -> Result<(Vec<Frame>, Vec<FieldSnapshot>, RecordingEnd)> {
+    let mut frames = FrameAssembler::default();
     let mut fields = Vec::new();
     let end = read_recording(path, |item| {
         let RecordingItem::Message(m) = item else {
             return Ok(());
         };
-        let Some(name) = m.channel.topic.strip_prefix(FIELD_TOPIC_PREFIX) else {
-            return Ok(());
-        };
-        let corrupt = |message: String| LakeError::CorruptMcap {
-            path: path.to_path_buf(),
-            message: format!("message {} on {}: {message}", m.sequence, m.channel.topic),
-        };
-        let grid = decode_grid(&m.data).map_err(corrupt)?;
-        let width = grid.column_count as usize;
-        if grid.cell_stride != 4
-            || grid.row_stride as usize != 4 * width
-            || grid.data.len() % (4 * width.max(1)) != 0
-        {
-            return Err(corrupt(format!(
-                "not a packed FLOAT32 grid ({} columns, cell stride {}, row stride {}, {} bytes)",
-                width,
-                grid.cell_stride,
-                grid.row_stride,
-                grid.data.len()
-            )));
-        }
-        let data: Vec<f32> = grid
-            .data
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
-        let origin = grid
-            .pose
-            .and_then(|p| p.position)
-            .map_or([0.0, 0.0], |p| [p.x, p.y]);
-        fields.push(FieldSnapshot {
-            time: m.log_time as f64 * 1e-9,
-            name: name.to_string(),
-            unit: m
-                .channel
-                .metadata
-                .get(FIELD_UNIT_KEY)
-                .cloned()
-                .unwrap_or_default(),
-            origin,
-            spacing: grid.cell_size.map_or(1.0, |c| c.x),
-            width,
-            height: data.len() / width.max(1),
-            data,
-        });
+        frames.take(path, &m)?;
+        fields.extend(field_snapshot(path, &m)?);
         Ok(())
     })?;
-    Ok((fields, end))
+    Ok((frames.frames(), fields, end))
 }
 
 /// Copies everything [`read_recording`] delivers from `src` into a new, finished MCAP at

@@ -27,7 +27,7 @@ mod colour;
 
 use std::path::{Path, PathBuf};
 
-use wriggler_lake::mcap_rec::{RecordingEnd, auto_force_scale, read_fields, read_frames};
+use wriggler_lake::mcap_rec::{RecordingEnd, auto_force_scale, read_frames, read_rollout};
 use wriggler_lake::{FieldSnapshot, Frame, Lake, sql, str_column};
 
 pub use colour::{diverging_rgb, rollout_colour};
@@ -176,6 +176,8 @@ struct LoadedRollout {
     frames: Vec<Frame>,
     fields: Vec<FieldSnapshot>,
     force_scale: Option<f64>,
+    /// The colour range of the field snapshots, see [`symmetric_range`] (`None` without snapshots).
+    field_range: Option<f64>,
     notes: Vec<String>,
 }
 
@@ -187,17 +189,25 @@ fn load(source: &RolloutSource) -> LoadedRollout {
             None => format!("rollout {}", source.status),
         });
     }
-    let (frames, end) = match read_frames(&source.mcap) {
+    let (frames, fields, end) = match read_rollout(&source.mcap) {
         Ok(read) => read,
-        Err(e) => {
-            notes.push(format!("recording not readable: {e}"));
-            return LoadedRollout {
-                frames: Vec::new(),
-                fields: Vec::new(),
-                force_scale: None,
-                notes,
-            };
-        }
+        // A snapshot that does not decode leaves the frames readable on their own.
+        Err(field_error) => match read_frames(&source.mcap) {
+            Ok((frames, end)) => {
+                notes.push(format!("field snapshots not readable: {field_error}"));
+                (frames, Vec::new(), end)
+            }
+            Err(e) => {
+                notes.push(format!("recording not readable: {e}"));
+                return LoadedRollout {
+                    frames: Vec::new(),
+                    fields: Vec::new(),
+                    force_scale: None,
+                    field_range: None,
+                    notes,
+                };
+            }
+        },
     };
     if let RecordingEnd::Truncated(why) = end {
         notes.push(format!(
@@ -205,19 +215,12 @@ fn load(source: &RolloutSource) -> LoadedRollout {
             source.mcap.display()
         ));
     }
-    let fields = match read_fields(&source.mcap) {
-        Ok((fields, _)) => fields,
-        Err(e) => {
-            notes.push(format!("field snapshots not readable: {e}"));
-            Vec::new()
-        }
-    };
+    // The recorder's own rule (first frame with forces), so arrows match the MCAP scene's; `None` when no
+    // frame has a nonzero force.
+    let force_scale = frames.iter().find_map(auto_force_scale);
     if frames.is_empty() {
         notes.push("no frames recorded".into());
-    } else if frames
-        .iter()
-        .all(|f| f.forces.iter().all(|v| v[0] == 0.0 && v[1] == 0.0))
-    {
+    } else if force_scale.is_none() {
         notes.push(format!(
             "no surface forces ({} computes none)",
             source.solver
@@ -226,12 +229,12 @@ fn load(source: &RolloutSource) -> LoadedRollout {
     if fields.is_empty() {
         notes.push("no vorticity snapshots".into());
     }
-    // The recorder's own rule (first frame with forces), so arrows match the MCAP scene's.
-    let force_scale = frames.iter().find_map(auto_force_scale);
+    let field_range = (!fields.is_empty()).then(|| symmetric_range(&fields));
     LoadedRollout {
         frames,
         fields,
         force_scale,
+        field_range,
         notes,
     }
 }
@@ -254,9 +257,9 @@ fn point(p: [f64; 2]) -> [f32; 2] {
     [p[0] as f32, p[1] as f32]
 }
 
-/// The outline as a closed strip (first point repeated at the end).
-fn closed(outline: &[[f64; 2]]) -> Vec<[f32; 2]> {
-    let mut strip: Vec<[f32; 2]> = outline.iter().copied().map(point).collect();
+/// A closed strip through `points` (the first point repeated at the end).
+fn closed(points: impl IntoIterator<Item = [f32; 2]>) -> Vec<[f32; 2]> {
+    let mut strip: Vec<[f32; 2]> = points.into_iter().collect();
     if let Some(first) = strip.first().copied() {
         strip.push(first);
     }
@@ -372,7 +375,8 @@ fn write_rollout(
         rec.set_duration_secs(TIMELINE, frame.time);
         rec.log(
             format!("{world}/outline"),
-            &rerun::LineStrips2D::new([closed(&frame.outline)]).with_colors([colour]),
+            &rerun::LineStrips2D::new([closed(frame.outline.iter().copied().map(point))])
+                .with_colors([colour]),
         )?;
         if let Some(scale) = rollout.force_scale
             && frame.forces.len() == frame.outline.len()
@@ -431,10 +435,9 @@ fn write_fields(
     id: &str,
     rollout: &LoadedRollout,
 ) -> rerun::RecordingStreamResult<()> {
-    let Some(geometry) = rollout.fields.first() else {
+    let (Some(geometry), Some(range)) = (rollout.fields.first(), rollout.field_range) else {
         return Ok(());
     };
-    let range = symmetric_range(&rollout.fields);
     for field in &rollout.fields {
         rec.set_duration_secs(TIMELINE, field.time);
         // Snapshots store row 0 at the lowest y; images put row 0 at the top.
@@ -457,10 +460,7 @@ fn write_fields(
     };
     for frame in &rollout.frames {
         rec.set_duration_secs(TIMELINE, frame.time);
-        let mut strip: Vec<[f32; 2]> = frame.outline.iter().map(to_pixels).collect();
-        if let Some(first) = strip.first().copied() {
-            strip.push(first);
-        }
+        let strip = closed(frame.outline.iter().map(to_pixels));
         rec.log(
             format!("fields/{id}/outline"),
             &rerun::LineStrips2D::new([strip]).with_colors([rerun::Color::from_rgb(0, 0, 0)]),
@@ -504,7 +504,7 @@ fn info_markdown(source: &RolloutSource, rollout: &LoadedRollout) -> String {
             1e-3 / scale
         ));
     }
-    if let Some(range) = (!rollout.fields.is_empty()).then(|| symmetric_range(&rollout.fields)) {
+    if let Some(range) = rollout.field_range {
         text.push_str(&format!(
             "- vorticity colours: blue -{range:.3e} .. white 0 .. red +{range:.3e} 1/s\n"
         ));
@@ -556,7 +556,7 @@ mod tests {
 
     #[test]
     fn closed_outline_repeats_its_first_point() {
-        let strip = closed(&[[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]);
+        let strip = closed([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]);
         assert_eq!(strip.len(), 4);
         assert_eq!(strip[0], strip[3]);
     }

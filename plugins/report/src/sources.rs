@@ -4,6 +4,8 @@
 //! in the run that computed it (the step record's `source_run`). Reports follow that link, so a pipeline whose clone was
 //! trained by an earlier run still plots the clone's learning curve.
 
+use std::collections::BTreeMap;
+
 use wriggler_lake::polars::prelude::DataFrame;
 use wriggler_lake::{Lake, LakeError, f64_column, sql, str_column};
 use wriggler_pipeline::{RunRecord, StepRecord};
@@ -173,15 +175,21 @@ fn step_records(lake: &Lake, run: &str) -> Result<Vec<(String, StepRecord)>, Rep
 
 fn steps_of(lake: &Lake, run: &str) -> Result<Vec<StepRef>, ReportError> {
     let mut out = Vec::new();
+    // Several steps often come from one earlier run: its records are read once.
+    let mut sources: BTreeMap<String, Vec<(String, StepRecord)>> = BTreeMap::new();
     for (step, record) in step_records(lake, run)? {
         let (data_run, data_step) = if record.source_run == run {
             (run.to_string(), step.clone())
         } else {
+            if !sources.contains_key(&record.source_run) {
+                let records = step_records(lake, &record.source_run)?;
+                sources.insert(record.source_run.clone(), records);
+            }
             // The computing run's record of the same step hash names the step its rows are filed under.
-            let source = step_records(lake, &record.source_run)?
-                .into_iter()
+            let source = sources[&record.source_run]
+                .iter()
                 .find(|(_, r)| r.step_hash == record.step_hash && r.source_run == record.source_run)
-                .map_or(record.step_id.clone(), |(id, _)| id);
+                .map_or(record.step_id.clone(), |(id, _)| id.clone());
             (record.source_run.clone(), source)
         };
         out.push(StepRef {
