@@ -123,6 +123,11 @@ pub trait Solver: Send {
         duration: f64,
         sink: &mut dyn FrameSink,
     ) -> Result<(), SolverError>;
+    /// Tells the solver that the caller will advance it with `gait` up to `until` seconds (unless
+    /// interrupted), so that it can prepare work for many steps at once (the surrogate evaluates part of its
+    /// network for all those frames in one pass). A hint only: advancing with another gait afterwards must
+    /// give what it gives without the hint. Default: ignored.
+    fn lookahead(&mut self, _gait: &dyn Gait, _until: f64) {}
     /// Simulated time (s).
     fn time(&self) -> f64;
     /// The rigid-body state of the swimmer now.
@@ -201,6 +206,7 @@ pub fn run_rollout(
     let period = gait.period();
     let chunks = (plan.cycles * CHUNKS_PER_CYCLE).ceil().max(1.0) as u64;
     let end_time = plan.cycles * period;
+    solver.lookahead(gait, end_time);
     progress.set_length(chunks);
     for chunk in 1..=chunks {
         if interrupt.is_raised() {

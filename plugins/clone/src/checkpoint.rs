@@ -6,8 +6,10 @@
 use crate::model::{Architecture, ForceNet, State};
 use crate::native::{NativeNet, NativeState};
 use crate::norm::Normalisation;
-use crate::train::{Metrics, TrainConfig};
+use crate::train::{Metrics, TrainConfig, Trained};
+use wriggler_dataset::Dataset;
 use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor, nn};
 
@@ -79,6 +81,40 @@ pub struct CheckpointMeta {
     pub test: Metrics,
     /// When it was written (RFC 3339).
     pub created_at: String,
+}
+
+impl CheckpointMeta {
+    /// The description of `trained`, a network of `architecture` trained with `training` and `seed` on
+    /// `data` (found at `dataset_path`), written now.
+    pub fn of(
+        trained: &Trained,
+        architecture: &Architecture,
+        data: &Dataset,
+        dataset_path: &str,
+        training: &TrainConfig,
+        seed: u64,
+    ) -> Self {
+        Self {
+            format: FORMAT.into(),
+            version: FORMAT_VERSION,
+            architecture: architecture.clone(),
+            normalisation: trained.norm.clone(),
+            dataset: DatasetRef {
+                path: dataset_path.into(),
+                content_hash: data.content_hash.clone(),
+                solver: data.manifest.solver.clone(),
+                frames_per_cycle: data.manifest.frames_per_cycle,
+                centre: data.manifest.centre.clone(),
+            },
+            training: training.clone(),
+            seed,
+            epochs: trained.history.len(),
+            best_epoch: trained.best_epoch,
+            parameters: crate::model::parameter_count(&trained.vs),
+            test: trained.test.clone(),
+            created_at: chrono::Utc::now().to_rfc3339(),
+        }
+    }
 }
 
 /// Writes `dir/weights.safetensors` and then `dir/checkpoint.json` (each atomically; the folder is created).
@@ -223,6 +259,9 @@ pub struct Clone {
     model: LoadedModel,
     state: State,
     native: Option<(NativeNet, NativeState)>,
+    /// Frames prepared ahead ([`Clone::prepare`]), oldest first: their known features and the first layer's
+    /// projection of them.
+    ahead: VecDeque<(Vec<f32>, Vec<f32>)>,
     features: Vec<f32>,
     flat: Vec<f32>,
     forces: Vec<[f64; 2]>,
@@ -233,7 +272,13 @@ impl Clone {
     pub fn new(model: LoadedModel) -> Self {
         let state = model.net.zero_state(1);
         let native = (model.vs.device() == Device::Cpu)
-            .then(|| NativeNet::from_variables(&model.meta.architecture, &model.vs.variables()))
+            .then(|| {
+                NativeNet::from_variables(
+                    &model.meta.architecture,
+                    &model.vs.variables(),
+                    model.meta.normalisation.live_inputs(),
+                )
+            })
             .and_then(Result::ok)
             .map(|net| {
                 let state = net.zero_state();
@@ -243,6 +288,7 @@ impl Clone {
             model,
             state,
             native,
+            ahead: VecDeque::new(),
             features: Vec::new(),
             flat: Vec::new(),
             forces: Vec::new(),
@@ -260,23 +306,69 @@ impl Clone {
         if let Some((net, state)) = &mut self.native {
             *state = net.zero_state();
         }
+        self.ahead.clear();
+    }
+
+    /// How many frames prepared by [`Clone::prepare`] wait to be stepped; None when this clone does not
+    /// prepare frames (a ResNet, or a network evaluated by libtorch).
+    pub fn prepared(&self) -> Option<usize> {
+        self.native
+            .as_ref()
+            .filter(|(net, _)| net.projects_ahead())
+            .map(|_| self.ahead.len())
+    }
+
+    /// Prepares the frames that will follow the ones already prepared, the outlines a surrogate knows from
+    /// the gait before it steps (as for [`Clone::step`], `interval` seconds apart): the first layer's
+    /// projection of all of them is computed in one pass over its weights, the largest part of a frame's
+    /// cost. [`Clone::step`] uses a prepared frame when its outline and interval are the ones prepared and
+    /// drops the rest otherwise, so a wrong guess costs time, never a different result.
+    pub fn prepare(&mut self, outlines: &[Vec<[f64; 2]>], interval: f64) {
+        let Some((net, _)) = self.native.as_ref().filter(|(net, _)| net.projects_ahead()) else {
+            return;
+        };
+        let norm = &self.model.meta.normalisation;
+        let known: Vec<Vec<f32>> = outlines
+            .iter()
+            .map(|outline| {
+                let flat: Vec<f32> = outline
+                    .iter()
+                    .flat_map(|p| [p[0] as f32, p[1] as f32])
+                    .collect();
+                let mut features = Vec::with_capacity(norm.input_width());
+                norm.push_known_features(&flat, interval, &mut features);
+                features
+            })
+            .collect();
+        let slices: Vec<&[f32]> = known.iter().map(Vec::as_slice).collect();
+        let projected = net.project(&slices).expect("checked: the network projects");
+        self.ahead.extend(known.into_iter().zip(projected));
     }
 
     /// Forces (N per unit depth, same frame as the outline) on each point of `outline` (m from the COM, in
-    /// the body frame), for a frame `interval` seconds after the previous one. The per-point forces add up
+    /// the body frame), for a frame `interval` seconds after the previous one, the body moving as `motion`
+    /// ([`crate::norm::body_motion`]) at the start of that interval. The per-point forces add up
     /// to the network's net-load head: the same completion as in training ([`crate::loss::assemble`]), done
     /// here in f64 by [`wriggler_dataset::store::target_forces`] without a batch of tensor operations.
-    pub fn step(&mut self, outline: &[[f64; 2]], interval: f64) -> Vec<[f64; 2]> {
+    pub fn step(&mut self, outline: &[[f64; 2]], interval: f64, motion: [f64; 3]) -> Vec<[f64; 2]> {
         let norm = &self.model.meta.normalisation;
         self.flat.clear();
         self.flat
             .extend(outline.iter().flat_map(|p| [p[0] as f32, p[1] as f32]));
         self.features.clear();
-        norm.push_features(&self.flat, interval, &mut self.features);
+        norm.push_features(&self.flat, interval, motion, &mut self.features);
         let values: Vec<f32> = match &mut self.native {
             Some((net, state)) => {
                 let mut out = Vec::new();
-                net.step(&self.features, state, &mut out);
+                let known = self.features.len() - norm.live_inputs();
+                let ready = matches!(self.ahead.front(), Some((f, _)) if f[..] == self.features[..known]);
+                if ready {
+                    let (_, projected) = self.ahead.pop_front().expect("checked: one is ready");
+                    net.step_projected(&projected, &self.features[known..], state, &mut out);
+                } else {
+                    self.ahead.clear();
+                    net.step(&self.features, state, &mut out);
+                }
                 out
             }
             None => {

@@ -8,7 +8,11 @@
 //!
 //! Loss: mean squared error plus cosine-similarity loss on the per-point force vectors (the paper's), plus
 //! the squared error of the net-load head, each component over its RMS (weight configurable; 0 leaves the
-//! head untrained and is the paper's loss on the per-point forces).
+//! head untrained and is the paper's loss on the per-point forces), plus (optionally) the net-load drift:
+//! the squared running mean of the head's error from the start of the window. A surrogate's path is the
+//! double integral of its net load, and the cycle's mean force that sets the swimming speed is a few
+//! percent of the force's RMS, so a small bias moves the path far while an equally large error that
+//! alternates from frame to frame does not; the drift term weights the bias the way the path does.
 
 use crate::norm::Normalisation;
 use schemars::JsonSchema;
@@ -23,6 +27,8 @@ pub struct LossWeights {
     pub cosine: f64,
     /// Weight of the net-load term (0 = the paper's loss). Default 1.
     pub net_load: f64,
+    /// Weight of the net-load drift term, the squared running mean of the net-load error. Default 0.
+    pub drift: f64,
 }
 
 impl Default for LossWeights {
@@ -30,6 +36,7 @@ impl Default for LossWeights {
         Self {
             cosine: 1.0,
             net_load: 1.0,
+            drift: 0.0,
         }
     }
 }
@@ -44,6 +51,8 @@ pub struct LossParts {
     pub cosine: Tensor,
     /// Mean squared error of the net force (x, y) and torque, each over its RMS.
     pub net_load: Tensor,
+    /// Mean over frames of the squared running mean (from the window's first frame) of the net-load error.
+    pub drift: Tensor,
 }
 
 /// Net force (x, y) and torque of normalised per-point forces `forces` (`[batch, time, 2 points]`) on the
@@ -170,11 +179,23 @@ pub fn force_loss(
         * mask)
         .sum(Kind::Float)
         / &frames;
-    let total = &mse + &cosine * weights.cosine + &net_load * weights.net_load;
+    let error = (net - load) * mask.unsqueeze(-1);
+    let seen = mask.cumsum(1, Kind::Float).clamp_min(1.0).unsqueeze(-1);
+    let drift = ((error.cumsum(1, Kind::Float) / seen)
+        .square()
+        .mean_dim(&[-1][..], false, Kind::Float)
+        * mask)
+        .sum(Kind::Float)
+        / &frames;
+    let total = &mse
+        + &cosine * weights.cosine
+        + &net_load * weights.net_load
+        + &drift * weights.drift;
     LossParts {
         total,
         mse,
         cosine,
         net_load,
+        drift,
     }
 }

@@ -18,18 +18,84 @@ struct Dense {
     inputs: usize,
 }
 
-/// `sum_i a_i b_i` with eight independent partial sums, which the compiler keeps in vector registers.
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut lanes = [0.0f32; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for k in 0..8 {
-            lanes[k] += x[k] * y[k];
+/// Partial sums per row of a matrix-vector product: enough independent accumulators to hide the latency
+/// of vector additions (four rows at a time, each with this many lanes).
+const LANES: usize = 16;
+
+/// `sum_k w_k x_k` over the part of the row beyond the last whole chunk of [`LANES`].
+fn tail_dot(w: &[f32], x: &[f32]) -> f32 {
+    let body = w.len() - w.len() % LANES;
+    w[body..].iter().zip(&x[body..]).map(|(a, b)| a * b).sum()
+}
+
+/// `out[r] += sum_k W[r][k] x[k]` (W row-major, `x.len()` columns). Every row is summed in the same order
+/// (per-lane partial sums over whole chunks, then the lanes, then the tail) whether it falls in a block of
+/// four rows or not, and the arithmetic is the same on every instruction set, so results do not depend on
+/// the CPU.
+#[inline(always)]
+fn matvec_add_kernel(weight: &[f32], x: &[f32], out: &mut [f32]) {
+    let inputs = x.len();
+    let mut blocks = weight.chunks_exact(4 * inputs);
+    let mut outs = out.chunks_exact_mut(4);
+    for (rows, o) in (&mut blocks).zip(&mut outs) {
+        let (w0, rest) = rows.split_at(inputs);
+        let (w1, rest) = rest.split_at(inputs);
+        let (w2, w3) = rest.split_at(inputs);
+        let mut acc = [[0.0f32; LANES]; 4];
+        for ((((xc, a), b), c), d) in x
+            .chunks_exact(LANES)
+            .zip(w0.chunks_exact(LANES))
+            .zip(w1.chunks_exact(LANES))
+            .zip(w2.chunks_exact(LANES))
+            .zip(w3.chunks_exact(LANES))
+        {
+            for k in 0..LANES {
+                acc[0][k] += a[k] * xc[k];
+                acc[1][k] += b[k] * xc[k];
+                acc[2][k] += c[k] * xc[k];
+                acc[3][k] += d[k] * xc[k];
+            }
+        }
+        for (o, (lanes, w)) in o.iter_mut().zip(acc.iter().zip([w0, w1, w2, w3])) {
+            *o += lanes.iter().sum::<f32>() + tail_dot(w, x);
         }
     }
-    let tail: f32 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
-    lanes.iter().sum::<f32>() + tail
+    for (o, w) in outs
+        .into_remainder()
+        .iter_mut()
+        .zip(blocks.remainder().chunks_exact(inputs))
+    {
+        let mut lanes = [0.0f32; LANES];
+        for (xc, a) in x.chunks_exact(LANES).zip(w.chunks_exact(LANES)) {
+            for k in 0..LANES {
+                lanes[k] += a[k] * xc[k];
+            }
+        }
+        *o += lanes.iter().sum::<f32>() + tail_dot(w, x);
+    }
+}
+
+/// [`matvec_add_kernel`] compiled for AVX2 (the same operations, eight lanes per instruction).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn matvec_add_avx2(weight: &[f32], x: &[f32], out: &mut [f32]) {
+    matvec_add_kernel(weight, x, out)
+}
+
+/// `out += W x`, with the widest vector instructions the CPU has.
+fn matvec_add(weight: &[f32], x: &[f32], out: &mut [f32]) {
+    debug_assert_eq!(weight.len(), x.len() * out.len());
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // The one unsafe call of the crate: a function compiled for AVX2 may only run on a CPU that has it.
+        #[allow(unsafe_code)]
+        // SAFETY: the CPU supports AVX2, checked just above.
+        unsafe {
+            matvec_add_avx2(weight, x, out)
+        };
+        return;
+    }
+    matvec_add_kernel(weight, x, out)
 }
 
 impl Dense {
@@ -40,28 +106,77 @@ impl Dense {
     /// `out = W x + b` (`out` resized).
     fn apply(&self, x: &[f32], out: &mut Vec<f32>) {
         out.clear();
-        out.extend(
-            self.weight
-                .chunks_exact(self.inputs)
-                .zip(&self.bias)
-                .map(|(row, b)| b + dot(row, x)),
-        );
+        out.extend_from_slice(&self.bias);
+        self.accumulate(x, out);
     }
 
     /// `out += W x` (no bias).
     fn accumulate(&self, x: &[f32], out: &mut [f32]) {
-        for (o, row) in out.iter_mut().zip(self.weight.chunks_exact(self.inputs)) {
-            *o += dot(row, x);
+        debug_assert_eq!(x.len(), self.inputs);
+        if self.inputs > 0 {
+            matvec_add(&self.weight, x, out);
         }
     }
+
+    /// Columns `..at` (with the bias) and columns `at..` (without) as two layers whose sum is this one.
+    fn split_columns(self, at: usize) -> (Dense, Dense) {
+        let rows = self.outputs();
+        let (mut first, mut rest) = (
+            Vec::with_capacity(rows * at),
+            Vec::with_capacity(rows * (self.inputs - at)),
+        );
+        for row in self.weight.chunks_exact(self.inputs) {
+            first.extend_from_slice(&row[..at]);
+            rest.extend_from_slice(&row[at..]);
+        }
+        (
+            Dense {
+                weight: first,
+                bias: self.bias,
+                inputs: at,
+            },
+            Dense {
+                weight: rest,
+                bias: vec![0.0; rows],
+                inputs: self.inputs - at,
+            },
+        )
+    }
+}
+
+/// Rows of the first layer per block when many frames are projected at once: a block (8 rows of the outline's
+/// 801 columns, 26 kB) stays in the L1 cache while every frame passes through it, so the layer's weights are
+/// read from memory once per batch instead of once per frame.
+const PROJECTION_ROWS: usize = 8;
+
+/// Below this magnitude a value is set to 0 before it enters a product.
+const NEGLIGIBLE: f32 = 1e-20;
+
+/// `v`, or 0 where `|v| <` [`NEGLIGIBLE`]. A saturated gate (sigmoid of a large negative pre-activation)
+/// leaves state values like 1e-30 whose products with the next matrix's weights are subnormal, and every
+/// subnormal result takes a microcode assist of about a hundred cycles: about 25 such values per frame (of
+/// a trained 3x128 LSTM's 768 state values) made its frame 1.8x slower than with random weights, because
+/// each one is multiplied by every row of the next matrix. Their contribution to a pre-activation is far
+/// below f32 resolution, so flushing them does not change the network's outputs.
+fn flush(v: f32) -> f32 {
+    if v.abs() < NEGLIGIBLE { 0.0 } else { v }
+}
+
+/// The layers of an LSTM or Elman RNN. The first layer's input weights are split by columns: `layers[0].0`
+/// sees the features known before the step (outline, frame interval), `live` the ones known only at the
+/// step (the body's motion), so the first part can be computed for many frames at once.
+#[derive(Clone, Debug)]
+struct Recurrent {
+    /// Per layer: input weights (bias = b_ih + b_hh) and recurrent weights.
+    layers: Vec<(Dense, Dense)>,
+    /// The first layer's weights of the live features.
+    live: Dense,
 }
 
 #[derive(Clone, Debug)]
 enum Core {
-    /// Per layer: input weights (bias = b_ih + b_hh) and recurrent weights.
-    Lstm(Vec<(Dense, Dense)>),
-    /// Per layer: input weights (bias = b_ih + b_hh) and recurrent weights.
-    Rnn(Vec<(Dense, Dense)>),
+    Lstm(Recurrent),
+    Rnn(Recurrent),
     Resnet {
         input: Dense,
         blocks: Vec<(Dense, Dense)>,
@@ -91,11 +206,13 @@ fn values(t: &Tensor) -> Vec<f32> {
 }
 
 impl NativeNet {
-    /// The weights of a network of `architecture` from its variables (as `VarStore::variables` names them);
-    /// errors name a missing variable.
+    /// The weights of a network of `architecture` from its variables (as `VarStore::variables` names them),
+    /// whose last `live_inputs` features are known only at the step (see [`NativeNet::project`]); errors
+    /// name a missing variable.
     pub fn from_variables(
         architecture: &Architecture,
         vars: &HashMap<String, Tensor>,
+        live_inputs: usize,
     ) -> Result<Self, String> {
         let get = |name: &str| {
             vars.get(name)
@@ -116,8 +233,8 @@ impl NativeNet {
                 inputs,
             })
         };
-        let recurrent = |prefix: &str, layers: i64| -> Result<Vec<(Dense, Dense)>, String> {
-            (0..layers)
+        let recurrent = |prefix: &str, layers: i64| -> Result<Recurrent, String> {
+            let mut layers = (0..layers)
                 .map(|l| {
                     Ok((
                         dense(
@@ -130,7 +247,25 @@ impl NativeNet {
                         dense(&format!("{prefix}.weight_hh_l{l}"), &[])?,
                     ))
                 })
-                .collect()
+                .collect::<Result<Vec<_>, String>>()?;
+            let first = &mut layers[0].0;
+            let ahead = first.inputs.checked_sub(live_inputs).ok_or_else(|| {
+                format!(
+                    "{live_inputs} live inputs, but the first layer has {}",
+                    first.inputs
+                )
+            })?;
+            let (known, live) = std::mem::replace(
+                first,
+                Dense {
+                    weight: Vec::new(),
+                    bias: Vec::new(),
+                    inputs: 0,
+                },
+            )
+            .split_columns(ahead);
+            *first = known;
+            Ok(Recurrent { layers, live })
         };
         let core = match *architecture {
             Architecture::Lstm { layers, .. } => Core::Lstm(recurrent("lstm", layers)?),
@@ -165,82 +300,149 @@ impl NativeNet {
     /// The state before the first frame.
     pub fn zero_state(&self) -> NativeState {
         match &self.core {
-            Core::Lstm(layers) | Core::Rnn(layers) => NativeState {
-                hidden: layers.iter().map(|(_, hh)| vec![0.0; hh.inputs]).collect(),
-                cell: layers.iter().map(|(_, hh)| vec![0.0; hh.inputs]).collect(),
+            Core::Lstm(net) | Core::Rnn(net) => NativeState {
+                hidden: net.layers.iter().map(|(_, hh)| vec![0.0; hh.inputs]).collect(),
+                cell: net.layers.iter().map(|(_, hh)| vec![0.0; hh.inputs]).collect(),
                 past: Vec::new(),
             },
             Core::Resnet { .. } => NativeState::default(),
         }
     }
 
+    fn recurrent(&self) -> Option<&Recurrent> {
+        match &self.core {
+            Core::Lstm(net) | Core::Rnn(net) => Some(net),
+            Core::Resnet { .. } => None,
+        }
+    }
+
+    /// Whether the network can take its first layer's projection of the known features computed ahead
+    /// ([`NativeNet::project`], [`NativeNet::step_projected`]): the recurrent networks. The ResNet's first
+    /// layer sees a window of frames and is evaluated at the step.
+    pub fn projects_ahead(&self) -> bool {
+        self.recurrent().is_some()
+    }
+
+    /// The first layer's input projection (bias included) of each frame's known features (all but the live
+    /// ones), in one pass over the weights; None for a network that does not project ahead. Equal, value for
+    /// value, to what [`NativeNet::step`] computes for the frame.
+    pub fn project(&self, frames: &[&[f32]]) -> Option<Vec<Vec<f32>>> {
+        let first = &self.recurrent()?.layers[0].0;
+        let inputs: Vec<Vec<f32>> = frames
+            .iter()
+            .map(|f| f.iter().map(|&v| flush(v)).collect())
+            .collect();
+        let mut out: Vec<Vec<f32>> = frames.iter().map(|_| first.bias.clone()).collect();
+        let rows = first.outputs();
+        for r0 in (0..rows).step_by(PROJECTION_ROWS) {
+            let r1 = (r0 + PROJECTION_ROWS).min(rows);
+            let block = &first.weight[r0 * first.inputs..r1 * first.inputs];
+            for (x, o) in inputs.iter().zip(&mut out) {
+                debug_assert_eq!(x.len(), first.inputs);
+                matvec_add(block, x, &mut o[r0..r1]);
+            }
+        }
+        Some(out)
+    }
+
     /// The network's outputs for one frame of features `x`, after `state` (updated).
     pub fn step(&self, x: &[f32], state: &mut NativeState, out: &mut Vec<f32>) {
-        let sigmoid = |v: f32| 1.0 / (1.0 + (-v).exp());
-        let mut features = x.to_vec();
-        let mut pre = Vec::new();
+        if let Some(net) = self.recurrent() {
+            let known = x.len() - net.live.inputs;
+            let projected = self
+                .project(&[&x[..known]])
+                .expect("a recurrent network projects");
+            self.step_projected(&projected[0], &x[known..], state, out);
+            return;
+        }
+        let mut features: Vec<f32> = x.iter().map(|&v| flush(v)).collect();
         match &self.core {
-            Core::Lstm(layers) => {
-                for (l, (ih, hh)) in layers.iter().enumerate() {
-                    let n = hh.inputs;
-                    ih.apply(&features, &mut pre);
-                    hh.accumulate(&state.hidden[l], &mut pre);
-                    let (h, c) = (&mut state.hidden[l], &mut state.cell[l]);
-                    for k in 0..n {
-                        let i = sigmoid(pre[k]);
-                        let f = sigmoid(pre[n + k]);
-                        let g = pre[2 * n + k].tanh();
-                        let o = sigmoid(pre[3 * n + k]);
-                        c[k] = f * c[k] + i * g;
-                        h[k] = o * c[k].tanh();
-                    }
-                    features.clone_from(h);
-                }
-            }
-            Core::Rnn(layers) => {
-                for (l, (ih, hh)) in layers.iter().enumerate() {
-                    ih.apply(&features, &mut pre);
-                    hh.accumulate(&state.hidden[l], &mut pre);
-                    let h = &mut state.hidden[l];
-                    for (hk, p) in h.iter_mut().zip(&pre) {
-                        *hk = p.tanh();
-                    }
-                    features.clone_from(h);
-                }
-            }
+            Core::Lstm(_) | Core::Rnn(_) => unreachable!("handled above"),
             Core::Resnet {
                 input,
                 blocks,
                 history,
             } => {
+                let current = features.clone();
                 if state.past.is_empty() {
-                    state.past = vec![x.to_vec(); *history];
+                    state.past = vec![current.clone(); *history];
                 }
-                let mut window = x.to_vec();
+                let mut window = current.clone();
                 for p in &state.past {
                     window.extend_from_slice(p);
                 }
                 input.apply(&window, &mut features);
-                features.iter_mut().for_each(|v| *v = v.max(0.0));
+                features.iter_mut().for_each(|v| *v = flush(v.max(0.0)));
                 let mut mid = Vec::new();
                 let mut delta = Vec::new();
                 for (fc1, fc2) in blocks {
                     fc1.apply(&features, &mut mid);
-                    mid.iter_mut().for_each(|v| *v = v.max(0.0));
+                    mid.iter_mut().for_each(|v| *v = flush(v.max(0.0)));
                     fc2.apply(&mid, &mut delta);
                     for (z, d) in features.iter_mut().zip(&delta) {
-                        *z += d;
+                        *z = flush(*z + d);
                     }
                 }
                 if *history > 0 {
                     state.past.pop();
-                    state.past.insert(0, x.to_vec());
+                    state.past.insert(0, current);
                 }
             }
         }
         debug_assert_eq!(self.head.inputs, features.len());
         self.head.apply(&features, out);
         debug_assert_eq!(out.len(), self.head.outputs());
+    }
+
+    /// [`NativeNet::step`] of a recurrent network from the first layer's projection of the frame's known
+    /// features ([`NativeNet::project`]) and its `live` features.
+    ///
+    /// # Panics
+    /// For a network that does not project ahead.
+    pub fn step_projected(
+        &self,
+        projected: &[f32],
+        live: &[f32],
+        state: &mut NativeState,
+        out: &mut Vec<f32>,
+    ) {
+        let sigmoid = |v: f32| 1.0 / (1.0 + (-v).exp());
+        let net = self
+            .recurrent()
+            .expect("step_projected needs a recurrent network");
+        let lstm = matches!(self.core, Core::Lstm(_));
+        let mut features = Vec::new();
+        let mut pre = Vec::new();
+        for (l, (ih, hh)) in net.layers.iter().enumerate() {
+            if l == 0 {
+                pre.clear();
+                pre.extend_from_slice(projected);
+                let live: Vec<f32> = live.iter().map(|&v| flush(v)).collect();
+                net.live.accumulate(&live, &mut pre);
+            } else {
+                ih.apply(&features, &mut pre);
+            }
+            hh.accumulate(&state.hidden[l], &mut pre);
+            let h = &mut state.hidden[l];
+            if lstm {
+                let n = hh.inputs;
+                let c = &mut state.cell[l];
+                for k in 0..n {
+                    let i = sigmoid(pre[k]);
+                    let f = sigmoid(pre[n + k]);
+                    let g = pre[2 * n + k].tanh();
+                    let o = sigmoid(pre[3 * n + k]);
+                    c[k] = flush(f * c[k] + i * g);
+                    h[k] = flush(o * c[k].tanh());
+                }
+            } else {
+                for (hk, p) in h.iter_mut().zip(&pre) {
+                    *hk = flush(p.tanh());
+                }
+            }
+            features.clone_from(h);
+        }
+        self.head.apply(&features, out);
     }
 }
 
@@ -276,21 +478,132 @@ mod tests {
             let net = ForceNet::new(&vs.root(), architecture, inputs, outputs);
             let x = Tensor::randn([1, frames, inputs], (Kind::Float, Device::Cpu));
             let (whole, _) = tch::no_grad(|| net.forward(&x, &net.zero_state(1)));
-            let native = NativeNet::from_variables(architecture, &vs.variables()).unwrap();
-            let mut state = native.zero_state();
-            let mut out = Vec::new();
-            for t in 0..frames {
-                let frame = values(&x.get(0).get(t));
-                native.step(&frame, &mut state, &mut out);
-                let want = values(&whole.get(0).get(t));
-                let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-                for (a, b) in out.iter().zip(&want) {
-                    assert!(
-                        (a - b).abs() <= 1e-5 * scale.max(1.0),
-                        "{architecture}: frame {t}: {a} vs {b}"
-                    );
+            // With the last 3 features live (as the body's motion is) and with none.
+            for live in [0, 3] {
+                let native =
+                    NativeNet::from_variables(architecture, &vs.variables(), live).unwrap();
+                let mut state = native.zero_state();
+                let mut out = Vec::new();
+                for t in 0..frames {
+                    let frame = values(&x.get(0).get(t));
+                    native.step(&frame, &mut state, &mut out);
+                    let want = values(&whole.get(0).get(t));
+                    let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+                    for (a, b) in out.iter().zip(&want) {
+                        assert!(
+                            (a - b).abs() <= 1e-5 * scale.max(1.0),
+                            "{architecture}, {live} live: frame {t}: {a} vs {b}"
+                        );
+                    }
                 }
             }
         }
+    }
+
+    /// The first layer projected for all frames at once, then stepped with the live features, gives exactly
+    /// (bit for bit) the outputs of stepping each frame whole.
+    #[test]
+    fn projecting_frames_ahead_changes_no_output() {
+        for architecture in [
+            Architecture::Lstm {
+                layers: 2,
+                hidden: 24,
+            },
+            Architecture::Rnn {
+                layers: 2,
+                hidden: 20,
+            },
+        ] {
+            tch::manual_seed(9);
+            let vs = nn::VarStore::new(Device::Cpu);
+            let (inputs, live, frames) = (45usize, 3usize, 11usize);
+            let _net = ForceNet::new(&vs.root(), &architecture, inputs as i64, 17);
+            let native = NativeNet::from_variables(&architecture, &vs.variables(), live).unwrap();
+            assert!(native.projects_ahead());
+            let x: Vec<Vec<f32>> = (0..frames)
+                .map(|_| values(&Tensor::randn([inputs as i64], (Kind::Float, Device::Cpu))))
+                .collect();
+            let known: Vec<&[f32]> = x.iter().map(|f| &f[..inputs - live]).collect();
+            let projected = native.project(&known).unwrap();
+            let (mut whole, mut split) = (native.zero_state(), native.zero_state());
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            for (f, p) in x.iter().zip(&projected) {
+                native.step(f, &mut whole, &mut a);
+                native.step_projected(p, &f[inputs - live..], &mut split, &mut b);
+                assert_eq!(a, b, "{architecture}");
+            }
+        }
+        let resnet = Architecture::Resnet {
+            layers: 1,
+            width: 8,
+            history: 3,
+        };
+        let vs = nn::VarStore::new(Device::Cpu);
+        let _net = ForceNet::new(&vs.root(), &resnet, 10, 4);
+        let native = NativeNet::from_variables(&resnet, &vs.variables(), 0).unwrap();
+        assert!(!native.projects_ahead() && native.project(&[&[0.0; 10]]).is_none());
+    }
+}
+
+#[cfg(test)]
+mod timing_probe {
+    use super::*;
+    use crate::model::ForceNet;
+    use tch::nn;
+
+    #[test]
+    #[ignore]
+    fn probe() {
+        let architecture = Architecture::Lstm {
+            layers: 3,
+            hidden: 128,
+        };
+        let vs = nn::VarStore::new(Device::Cpu);
+        let _net = ForceNet::new(&vs.root(), &architecture, 801, 803);
+        let native = NativeNet::from_variables(&architecture, &vs.variables(), 0).unwrap();
+        let mut state = native.zero_state();
+        let x = vec![0.1f32; 801];
+        let mut out = Vec::new();
+        for _ in 0..200 {
+            native.step(&x, &mut state, &mut out);
+        }
+        let n = 5000;
+        let t = std::time::Instant::now();
+        for _ in 0..n {
+            native.step(&x, &mut state, &mut out);
+        }
+        eprintln!("{:.1} us per step", t.elapsed().as_secs_f64() / n as f64 * 1e6);
+    }
+
+    #[test]
+    #[ignore]
+    fn probe_real() {
+        let model = crate::checkpoint::load(
+            std::path::Path::new("/work/main/lake/models/run=clone-vs-cfd-3ef97e42cf/lstm"),
+            Device::Cpu,
+        )
+        .unwrap();
+        let native = NativeNet::from_variables(&model.meta.architecture, &model.vs.variables(), 0).unwrap();
+        let data = wriggler_dataset::Dataset::open(std::path::Path::new("/work/main/datasets/larva-small")).unwrap();
+        let s = data.split(wriggler_dataset::Split::Train)[0];
+        let norm = &model.meta.normalisation;
+        let w = 2 * norm.points;
+        let frames: Vec<Vec<f32>> = (0..s.len()).map(|k| {
+            let mut f = Vec::new();
+            norm.push_features(&s.outline[k * w..(k + 1) * w], 0.005, [0.0; 3], &mut f);
+            f
+        }).collect();
+        let mut state = native.zero_state();
+        let mut out = Vec::new();
+        let n = 3000;
+        let t = std::time::Instant::now();
+        let mut sub = 0usize;
+        for i in 0..n {
+            native.step(&frames[i % frames.len()], &mut state, &mut out);
+            sub += state.hidden.iter().chain(&state.cell).flatten().filter(|v| **v != 0.0 && v.abs() < 1e-20).count();
+        }
+        eprintln!("real: {:.1} us per step, subnormal state values {sub}", t.elapsed().as_secs_f64() / n as f64 * 1e6);
+        let sub_x = frames.iter().flatten().filter(|v| v.is_subnormal()).count();
+        eprintln!("subnormal inputs {sub_x}");
     }
 }

@@ -2,8 +2,8 @@
 //! checkpoint under the lake's `models/` folder, one row per epoch to the `training` table (flushed at
 //! least every few seconds) and one row per model to the `models` table.
 
-use crate::checkpoint::{self, CheckpointMeta, DatasetRef};
-use crate::model::{Architecture, parameter_count};
+use crate::checkpoint::{self, CheckpointMeta};
+use crate::model::Architecture;
 use crate::train::{EpochRow, TrainConfig, Trained, train};
 use arrow::array::{ArrayRef, Float64Array, Int64Array, RecordBatch, StringArray, UInt64Array};
 use arrow::datatypes::{DataType, Field, Schema};
@@ -282,26 +282,7 @@ fn train_step(
         return Err(StepError::Interrupted);
     }
     let seconds = trained.history.last().map_or(0.0, |r| r.seconds);
-    let meta = CheckpointMeta {
-        format: checkpoint::FORMAT.into(),
-        version: checkpoint::FORMAT_VERSION,
-        architecture: architecture.clone(),
-        normalisation: trained.norm.clone(),
-        dataset: DatasetRef {
-            path: path.clone(),
-            content_hash: data.content_hash.clone(),
-            solver: data.manifest.solver.clone(),
-            frames_per_cycle: data.manifest.frames_per_cycle,
-            centre: data.manifest.centre.clone(),
-        },
-        training: training.clone(),
-        seed: ctx.seed,
-        epochs: trained.history.len(),
-        best_epoch: trained.best_epoch,
-        parameters: parameter_count(&trained.vs),
-        test: trained.test.clone(),
-        created_at: chrono::Utc::now().to_rfc3339(),
-    };
+    let meta = CheckpointMeta::of(&trained, architecture, &data, &path, training, ctx.seed);
     let dir = ctx
         .lake
         .root()

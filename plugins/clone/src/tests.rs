@@ -1,8 +1,8 @@
 //! Tests of the loss, training, and checkpoints on the committed dataset `datasets/larva-small`.
 
-use crate::checkpoint::{self, CheckpointMeta, DatasetRef};
+use crate::checkpoint::{self, CheckpointMeta};
 use crate::loss::{LossWeights, assemble, force_loss, net_load};
-use crate::model::{Architecture, parameter_count};
+use crate::model::Architecture;
 use crate::norm::Normalisation;
 use crate::train::{Batch, DeviceChoice, TrainConfig, evaluate, train};
 use std::path::Path;
@@ -58,7 +58,7 @@ fn quick(epochs: usize) -> TrainConfig {
 fn the_loss_is_zero_for_the_truth_and_its_net_load_is_the_sum_over_points() {
     let data = tiny(2, 6);
     let seqs = data.split(Split::Train);
-    let norm = Normalisation::fit(&seqs);
+    let norm = Normalisation::fit(&seqs, false);
     let batch = Batch::new(&seqs, &norm, Device::Cpu);
     let weights = LossWeights::default();
     let exact = force_loss(
@@ -72,6 +72,32 @@ fn the_loss_is_zero_for_the_truth_and_its_net_load_is_the_sum_over_points() {
     assert!(exact.mse.double_value(&[]) == 0.0);
     assert!(exact.cosine.double_value(&[]).abs() < 1e-6);
     assert!(exact.net_load.double_value(&[]) == 0.0);
+    assert!(exact.drift.double_value(&[]) == 0.0);
+    // Drift: a constant net-load error e counts e^2, as in the net-load term; one that alternates in sign
+    // from frame to frame, as large, counts far less (running means 1, 0, 1/3, 0, 1/5, 0 of e).
+    let e = 0.1;
+    let biased = force_loss(
+        &batch.y,
+        &(&batch.load + e),
+        &batch.y,
+        &batch.load,
+        &batch.mask,
+        &weights,
+    );
+    assert!((biased.drift.double_value(&[]) - e * e).abs() < 1e-6);
+    assert!((biased.net_load.double_value(&[]) - e * e).abs() < 1e-6);
+    let sign = Tensor::from_slice(&[1.0f32, -1.0, 1.0, -1.0, 1.0, -1.0]).view([1, 6, 1]);
+    let alternating = force_loss(
+        &batch.y,
+        &(&batch.load + sign * e),
+        &batch.y,
+        &batch.load,
+        &batch.mask,
+        &weights,
+    );
+    let want = e * e * (1.0 + 1.0 / 9.0 + 1.0 / 25.0) / 6.0;
+    assert!((alternating.drift.double_value(&[]) - want).abs() < 1e-6);
+    assert!((alternating.net_load.double_value(&[]) - e * e).abs() < 1e-6);
     // The targets add up to the recorded load (the dataset's rigid-mode completion).
     let sums = net_load(&batch.y, &batch.outline, &norm);
     let off = (&sums - &batch.load).abs().max().double_value(&[]);
@@ -197,28 +223,26 @@ fn checkpoints_round_trip_and_refuse_other_architectures_and_versions() {
         layers: 2,
         hidden: 16,
     };
-    let config = quick(3);
-    let trained = train(&data, &architecture, &config, 1, |_| {}, || false).unwrap();
-    let meta = CheckpointMeta {
-        format: checkpoint::FORMAT.into(),
-        version: checkpoint::FORMAT_VERSION,
-        architecture: architecture.clone(),
-        normalisation: trained.norm.clone(),
-        dataset: DatasetRef {
-            path: data.dir.display().to_string(),
-            content_hash: data.content_hash.clone(),
-            solver: data.manifest.solver.clone(),
-            frames_per_cycle: data.manifest.frames_per_cycle,
-            centre: data.manifest.centre.clone(),
-        },
-        training: config.clone(),
-        seed: 1,
-        epochs: 3,
-        best_epoch: trained.best_epoch,
-        parameters: parameter_count(&trained.vs),
-        test: trained.test.clone(),
-        created_at: "2026-01-01T00:00:00Z".into(),
+    // With the body's motion among the inputs, so that the frame-by-frame path below feeds it as training did.
+    let config = TrainConfig {
+        motion: true,
+        ..quick(3)
     };
+    let trained = train(&data, &architecture, &config, 1, |_| {}, || false).unwrap();
+    assert_eq!(
+        trained.norm.input_width(),
+        2 * trained.norm.points + 4,
+        "outline, interval, motion"
+    );
+    let meta = CheckpointMeta::of(
+        &trained,
+        &architecture,
+        &data,
+        &data.dir.display().to_string(),
+        &config,
+        1,
+    );
+    assert_eq!(meta.epochs, 3);
     let dir = tempfile::tempdir().unwrap();
     let file = checkpoint::save(dir.path(), &meta, &trained.vs).unwrap();
     let loaded = checkpoint::load(dir.path(), Device::Cpu).unwrap();
@@ -250,7 +274,7 @@ fn checkpoints_round_trip_and_refuse_other_architectures_and_versions() {
             .chunks(2)
             .map(|c| [c[0] as f64, c[1] as f64])
             .collect();
-        let forces = clone.step(&outline, interval);
+        let forces = clone.step(&outline, interval, crate::norm::motion_before(s, k));
         let expected =
             whole.double_value(&[0, k as i64, 5]) * meta.normalisation.force_scale as f64;
         assert!((forces[2][1] - expected).abs() <= 1e-5 * meta.normalisation.force_scale as f64);

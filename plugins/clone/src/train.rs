@@ -5,7 +5,7 @@
 
 use crate::loss::{LossWeights, assemble, force_loss, net_load};
 use crate::model::{Architecture, ForceNet, State};
-use crate::norm::{Normalisation, frame_interval};
+use crate::norm::{Normalisation, frame_interval, motion_before};
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
@@ -52,6 +52,11 @@ pub struct TrainConfig {
     pub batch_size: usize,
     /// Adam learning rate. Default 1e-3.
     pub learning_rate: f64,
+    /// Factor applied to the learning rate when the validation loss has not improved for
+    /// `decay_patience` epochs (1 = constant rate). Default 1.
+    pub learning_rate_decay: f64,
+    /// Epochs without a better validation loss before the learning rate decays. Default 10.
+    pub decay_patience: usize,
     /// Frames per window of truncated backpropagation through time; 0 = whole sequences. Default 40.
     pub tbptt: usize,
     /// Stop after this many epochs without a better validation loss. Default 50.
@@ -62,6 +67,10 @@ pub struct TrainConfig {
     pub loss: LossWeights,
     /// CPU, CUDA, or CUDA when available (default).
     pub device: DeviceChoice,
+    /// The model also sees the body's motion (body-frame velocity and heading rate at the start of each
+    /// frame), so the surrogate's drag follows its own velocity. Default false: the outline only, as in the
+    /// paper.
+    pub motion: bool,
 }
 
 impl Default for TrainConfig {
@@ -70,11 +79,14 @@ impl Default for TrainConfig {
             epochs: 300,
             batch_size: 2,
             learning_rate: 1e-3,
+            learning_rate_decay: 1.0,
+            decay_patience: 10,
             tbptt: 40,
             patience: 50,
             grad_clip: 1.0,
             loss: LossWeights::default(),
             device: DeviceChoice::Auto,
+            motion: false,
         }
     }
 }
@@ -97,6 +109,15 @@ impl TrainConfig {
                 format!("must be positive, got {}", self.learning_rate),
             ));
         }
+        if !(self.learning_rate_decay > 0.0 && self.learning_rate_decay <= 1.0) {
+            return Err((
+                "learning_rate_decay",
+                format!("must be in (0, 1], got {}", self.learning_rate_decay),
+            ));
+        }
+        if self.decay_patience == 0 {
+            return Err(("decay_patience", "must be at least 1".into()));
+        }
         if !(self.grad_clip.is_finite() && self.grad_clip > 0.0) {
             return Err((
                 "grad_clip",
@@ -106,6 +127,7 @@ impl TrainConfig {
         for (name, w) in [
             ("loss.cosine", self.loss.cosine),
             ("loss.net_load", self.loss.net_load),
+            ("loss.drift", self.loss.drift),
         ] {
             if !(w.is_finite() && w >= 0.0) {
                 return Err((name, format!("must be >= 0, got {w}")));
@@ -147,7 +169,7 @@ impl Batch {
                 let frame = i * t_max + k;
                 let o = &s.outline[k * fo..(k + 1) * fo];
                 row.clear();
-                norm.push_features(o, interval, &mut row);
+                norm.push_features(o, interval, motion_before(s, k), &mut row);
                 x[frame * fi..(frame + 1) * fi].copy_from_slice(&row);
                 let inv = 1.0 / norm.force_scale;
                 for (dst, f) in y[frame * fo..(frame + 1) * fo]
@@ -326,7 +348,7 @@ pub fn train(
         .map_err(|e| e.to_string())?;
     let validation = dataset.split(Split::Validation);
     let test = dataset.split(Split::Test);
-    let norm = Normalisation::fit(&train_set);
+    let norm = Normalisation::fit(&train_set, config.motion);
     tch::manual_seed(seed as i64);
     let vs = nn::VarStore::new(device);
     let net = ForceNet::new(
@@ -345,6 +367,7 @@ pub fn train(
     let started = Instant::now();
     let mut history = Vec::new();
     let (mut best, mut best_epoch, mut best_weights) = (f64::INFINITY, 0, snapshot(&vs));
+    let (mut learning_rate, mut decayed_at) = (config.learning_rate, 0);
     let mut interrupted = false;
     for epoch in 1..=config.epochs {
         if stop() {
@@ -409,6 +432,13 @@ pub fn train(
         history.push(row);
         if epoch - best_epoch >= config.patience {
             break;
+        }
+        if config.learning_rate_decay < 1.0
+            && epoch - best_epoch.max(decayed_at) >= config.decay_patience
+        {
+            learning_rate *= config.learning_rate_decay;
+            opt.set_lr(learning_rate);
+            decayed_at = epoch;
         }
     }
     restore(&vs, &best_weights);

@@ -14,6 +14,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use wriggler_clone::checkpoint::{self, Clone as ForceClone};
+use wriggler_clone::norm::body_motion;
 use wriggler_lake::{Frame, FrameSink};
 use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, SlotSpec, Solver, SolverError, SolverPlugin,
@@ -96,25 +97,48 @@ pub trait ForceModel: Send {
     /// Back to the state before the first frame.
     fn reset(&mut self);
     /// Forces (N per unit depth, body frame) on each point of `outline` (m from the COM, body frame),
-    /// `interval` seconds after the previous frame.
-    fn forces(&mut self, outline: &[[f64; 2]], interval: f64) -> Vec<[f64; 2]>;
+    /// `interval` seconds after the previous frame, the body moving as `motion` at the start of the interval
+    /// (body-frame velocity, m/s, and heading rate, rad/s: [`wriggler_clone::norm::body_motion`]).
+    fn forces(&mut self, outline: &[[f64; 2]], interval: f64, motion: [f64; 3]) -> Vec<[f64; 2]>;
     /// What to record about the model with each rollout.
     fn describe(&self) -> serde_json::Value;
+    /// How many frames given to [`ForceModel::prepare`] wait to be used; None (the default) for a model
+    /// that does not prepare frames.
+    fn prepared(&self) -> Option<usize> {
+        None
+    }
+    /// The body-frame outlines of the frames that follow the prepared ones, `interval` seconds apart (see
+    /// [`ForceClone::prepare`]). Default: ignored.
+    fn prepare(&mut self, _outlines: &[Vec<[f64; 2]>], _interval: f64) {}
 }
+
+/// Frames a surrogate prepares ahead at most at once: a few cycles, enough that the first layer's weights
+/// are read once for many frames, few enough that a wrong guess (a gait changed by a controller) wastes
+/// little.
+const MAX_AHEAD: usize = 128;
 
 impl ForceModel for ForceClone {
     fn reset(&mut self) {
         ForceClone::reset(self);
     }
 
-    fn forces(&mut self, outline: &[[f64; 2]], interval: f64) -> Vec<[f64; 2]> {
-        self.step(outline, interval)
+    fn forces(&mut self, outline: &[[f64; 2]], interval: f64, motion: [f64; 3]) -> Vec<[f64; 2]> {
+        self.step(outline, interval, motion)
+    }
+
+    fn prepared(&self) -> Option<usize> {
+        ForceClone::prepared(self)
+    }
+
+    fn prepare(&mut self, outlines: &[Vec<[f64; 2]>], interval: f64) {
+        ForceClone::prepare(self, outlines, interval);
     }
 
     fn describe(&self) -> serde_json::Value {
         let meta = self.meta();
         serde_json::json!({
             "architecture": meta.architecture,
+            "sees_motion": meta.normalisation.motion_scale.is_some(),
             "dataset": meta.dataset.content_hash,
             "trained_on": meta.dataset.solver.uses,
         })
@@ -135,6 +159,8 @@ pub struct SurrogateSolver {
     forces: Vec<[f64; 2]>,
     load: ([f64; 2], f64),
     relative: Vec<[f64; 2]>,
+    /// The caller advances with the same gait up to this time ([`Solver::lookahead`]); 0 when unknown.
+    ahead_until: f64,
 }
 
 impl SurrogateSolver {
@@ -195,7 +221,30 @@ impl SurrogateSolver {
             forces: Vec::new(),
             load: ([0.0; 2], 0.0),
             relative: Vec::new(),
+            ahead_until: 0.0,
         }
+    }
+
+    /// Hands the model the outlines of the frames after `self.time` up to `horizon` (at most [`MAX_AHEAD`]),
+    /// at the times the stepping loop will reach them (the same sums of `dt`, so the shapes are the same to
+    /// the bit).
+    fn prepare_frames(&mut self, gait: &dyn Gait, horizon: f64) {
+        let mut outlines = Vec::new();
+        let (mut angles, mut rates) = (self.angles.clone(), self.rates.clone());
+        let mut shape = self.shape.clone();
+        let mut t = self.time;
+        while outlines.len() < MAX_AHEAD && t + 0.5 * self.dt < horizon {
+            t += self.dt;
+            gait.joint_angles(
+                t,
+                self.kinematics.joint_positions(),
+                &mut angles,
+                &mut rates,
+            );
+            self.kinematics.shape_into(&angles, &rates, &mut shape);
+            outlines.push(shape.outline.iter().map(|p| [p.x, p.y]).collect());
+        }
+        self.clone.prepare(&outlines, self.dt);
     }
 
     /// The outline the model sees: the shape relative to the COM in the body frame.
@@ -231,10 +280,15 @@ impl Solver for SurrogateSolver {
         self.clone.reset();
         // The training sequences start with the body at rest at t = 0, whose forces are zero.
         self.model_input();
-        let _ = self.clone.forces(&self.relative, self.dt);
+        let _ = self.clone.forces(&self.relative, self.dt, [0.0; 3]);
         self.forces = vec![[0.0; 2]; self.relative.len()];
         self.load = ([0.0; 2], 0.0);
+        self.ahead_until = 0.0;
         Ok(())
+    }
+
+    fn lookahead(&mut self, _gait: &dyn Gait, until: f64) {
+        self.ahead_until = until;
     }
 
     fn advance(
@@ -247,7 +301,11 @@ impl Solver for SurrogateSolver {
             return Err(SolverError::Invalid("advance called before reset".into()));
         }
         let steps = (duration / self.dt).round().max(0.0) as u64;
+        let horizon = (self.time + steps as f64 * self.dt).max(self.ahead_until);
         for _ in 0..steps {
+            if self.clone.prepared() == Some(0) {
+                self.prepare_frames(gait, horizon);
+            }
             let t = self.time + self.dt;
             gait.joint_angles(
                 t,
@@ -262,7 +320,12 @@ impl Solver for SurrogateSolver {
             let (f, torque) = self.load;
             predicted.advance(Vector2::new(f[0], f[1]), torque, self.dt, &self.shape);
             self.model_input();
-            let forces = self.clone.forces(&self.relative, self.dt);
+            let motion = body_motion(
+                [old.velocity.x, old.velocity.y],
+                old.heading,
+                old.heading_rate,
+            );
+            let forces = self.clone.forces(&self.relative, self.dt, motion);
             // Torque in the body frame (it does not change with the frame).
             let tz: f64 = self
                 .relative
@@ -341,13 +404,21 @@ mod tests {
         frames: Vec<Vec<[f64; 2]>>,
         loads: Vec<[f64; 3]>,
         next: usize,
+        /// The motion the surrogate reported with each call.
+        motions: std::sync::Arc<std::sync::Mutex<Vec<[f64; 3]>>>,
     }
 
     impl ForceModel for Replay {
         fn reset(&mut self) {
             self.next = 0;
         }
-        fn forces(&mut self, outline: &[[f64; 2]], _interval: f64) -> Vec<[f64; 2]> {
+        fn forces(
+            &mut self,
+            outline: &[[f64; 2]],
+            _interval: f64,
+            motion: [f64; 3],
+        ) -> Vec<[f64; 2]> {
+            self.motions.lock().unwrap().push(motion);
             let k = self.next.min(self.frames.len() - 1);
             self.next += 1;
             let l = self.loads[k];
@@ -356,6 +427,97 @@ mod tests {
         fn describe(&self) -> serde_json::Value {
             serde_json::json!("replay")
         }
+    }
+
+    /// A trained clone that never prepares frames ahead: every frame through [`ForceClone::step`] whole.
+    struct Unprepared(ForceClone);
+
+    impl ForceModel for Unprepared {
+        fn reset(&mut self) {
+            self.0.reset();
+        }
+        fn forces(&mut self, outline: &[[f64; 2]], interval: f64, motion: [f64; 3]) -> Vec<[f64; 2]> {
+            self.0.step(outline, interval, motion)
+        }
+        fn describe(&self) -> serde_json::Value {
+            serde_json::json!("unprepared")
+        }
+    }
+
+    /// The frames prepared ahead (the first layer's projection of many outlines at once) change no frame,
+    /// whether the whole rollout is announced ([`run_rollout`], which calls [`Solver::lookahead`]) or the
+    /// solver is advanced piece by piece as a controller does, with the gait changing between pieces.
+    #[test]
+    fn frames_prepared_ahead_change_no_frame() {
+        use wriggler_clone::checkpoint::CheckpointMeta;
+        use wriggler_clone::model::Architecture;
+        use wriggler_clone::train::{DeviceChoice, TrainConfig, train};
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets/larva-small");
+        let data = Dataset::open(&dir).unwrap();
+        let architecture = Architecture::Lstm {
+            layers: 2,
+            hidden: 16,
+        };
+        let training = TrainConfig {
+            epochs: 2,
+            motion: true,
+            device: DeviceChoice::Cpu,
+            ..TrainConfig::default()
+        };
+        let trained = train(&data, &architecture, &training, 4, |_| {}, || false).unwrap();
+        let saved = tempfile::tempdir().unwrap();
+        let meta = CheckpointMeta::of(&trained, &architecture, &data, "larva-small", &training, 4);
+        checkpoint::save(saved.path(), &meta, &trained.vs).unwrap();
+        let clone = || ForceClone::new(checkpoint::load(saved.path(), tch::Device::Cpu).unwrap());
+        assert_eq!(clone().prepared(), Some(0), "an LSTM on the CPU prepares frames");
+        let fpc = data.manifest.frames_per_cycle;
+        let solver = |model: Box<dyn ForceModel>| {
+            SurrogateSolver::with_model(Kinematics::new(&BodyConfig::default()).unwrap(), fpc, model)
+        };
+        let gait = data.manifest.centre.clone();
+        let mut other = gait.clone();
+        other.amplitude[0] *= 1.1;
+        let plan = wriggler_plugin::RolloutPlan {
+            cycles: 2.0,
+            start: StartPose::default(),
+        };
+        let rollout = |model: Box<dyn ForceModel>| {
+            let mut s = solver(model);
+            let mut frames: Vec<Frame> = Vec::new();
+            let end = wriggler_plugin::solver::run_rollout(
+                &mut s,
+                &gait,
+                &plan,
+                &mut frames,
+                &wriggler_plugin::Interrupt::new(),
+                &indicatif::ProgressBar::hidden(),
+            );
+            assert!(matches!(end, wriggler_plugin::solver::RolloutEnd::Complete));
+            frames
+        };
+        // A controller: pieces of 7 frames, every other one with another gait.
+        let controlled = |model: Box<dyn ForceModel>| {
+            let mut s = solver(model);
+            s.reset(&gait, &StartPose::default()).unwrap();
+            let mut frames: Vec<Frame> = Vec::new();
+            for piece in 0..12 {
+                let g = if piece % 2 == 0 { &gait } else { &other };
+                s.advance(g, 7.0 * s.dt, &mut frames).unwrap();
+            }
+            frames
+        };
+        let same = |a: &[Frame], b: &[Frame]| {
+            assert_eq!(a.len(), b.len());
+            for (x, y) in a.iter().zip(b) {
+                assert_eq!((x.time, x.x, x.y, x.heading), (y.time, y.x, y.y, y.heading));
+                assert_eq!((&x.forces, x.net_force, x.torque), (&y.forces, y.net_force, y.torque));
+            }
+        };
+        same(&rollout(Box::new(clone())), &rollout(Box::new(Unprepared(clone()))));
+        same(
+            &controlled(Box::new(clone())),
+            &controlled(Box::new(Unprepared(clone()))),
+        );
     }
 
     #[derive(Default)]
@@ -394,6 +556,7 @@ mod tests {
             })
             .collect();
         let kinematics = Kinematics::new(&BodyConfig::default()).unwrap();
+        let motions = std::sync::Arc::default();
         let mut solver = SurrogateSolver::with_model(
             kinematics,
             data.manifest.frames_per_cycle,
@@ -401,6 +564,7 @@ mod tests {
                 frames,
                 loads: seq.load.clone(),
                 next: 0,
+                motions: std::sync::Arc::clone(&motions),
             }),
         );
         let gait = entry.params.clone();
@@ -429,5 +593,58 @@ mod tests {
             "path off by {worst} m of {travelled} m travelled"
         );
         assert!(heading < 0.05, "heading off by {heading} rad");
+
+        // The motion a clone is told at each frame is the one training fed it for that frame (the state at
+        // the start of the interval, in the body frame), up to the path error above (the heading error turns
+        // some forward velocity into lateral).
+        let motions = motions.lock().unwrap();
+        assert_eq!(motions.len(), seq.len());
+        let want: Vec<[f64; 3]> = (0..seq.len())
+            .map(|k| wriggler_clone::norm::motion_before(seq, k))
+            .collect();
+        let rms = |f: &dyn Fn(&[f64; 3]) -> f64| {
+            (want.iter().map(|m| f(m).powi(2)).sum::<f64>() / want.len() as f64).sqrt()
+        };
+        let worst = |f: &dyn Fn(&[f64; 3], &[f64; 3]) -> f64| {
+            motions
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| f(a, b))
+                .fold(0.0, f64::max)
+        };
+        let speed = rms(&|m| m[0].hypot(m[1]));
+        let velocity_off = worst(&|a, b| (a[0] - b[0]).hypot(a[1] - b[1]));
+        let rate = rms(&|m| m[2]);
+        let rate_off = worst(&|a, b| (a[2] - b[2]).abs());
+        eprintln!(
+            "motion: velocity off by at most {velocity_off:.3e} of RMS speed {speed:.3e} m/s, heading rate by \
+             {rate_off:.3e} of RMS {rate:.3e} rad/s"
+        );
+        assert!(velocity_off < 0.1 * speed, "velocity off by {velocity_off} m/s");
+        assert!(rate_off < 0.1 * rate, "heading rate off by {rate_off} rad/s");
+    }
+}
+
+#[cfg(test)]
+mod timing_probe {
+    use super::*;
+
+    #[test]
+    #[ignore]
+    fn probe() {
+        let mut solver = SurrogateSolver::new(&SurrogateConfig {
+            model: "/work/main/lake/models/run=clone-vs-cfd-3ef97e42cf/lstm".into(),
+            device: wriggler_clone::train::DeviceChoice::Cpu,
+        })
+        .unwrap();
+        let gait = wriggler_swimmer::GaitParams::larva_default();
+        let mut sink = wriggler_lake::DiscardFrames;
+        for _ in 0..3 {
+            solver.reset(&gait, &StartPose::default()).unwrap();
+            let t = std::time::Instant::now();
+            solver.advance(&gait, 50.0 * gait.period(), &mut sink).unwrap();
+            let frames = (50.0 * solver.frames_per_cycle).round();
+            eprintln!("{:.1} us per frame", t.elapsed().as_secs_f64() / frames * 1e6);
+        }
     }
 }
