@@ -7,11 +7,11 @@ use crate::model::{Architecture, ForceNet, State};
 use crate::native::{NativeNet, NativeState};
 use crate::norm::Normalisation;
 use crate::train::{Metrics, TrainConfig, Trained};
-use wriggler_dataset::Dataset;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor, nn};
+use wriggler_dataset::Dataset;
 
 /// The format this code writes and reads.
 pub const FORMAT: &str = "wriggler-clone";
@@ -361,7 +361,8 @@ impl Clone {
             Some((net, state)) => {
                 let mut out = Vec::new();
                 let known = self.features.len() - norm.live_inputs();
-                let ready = matches!(self.ahead.front(), Some((f, _)) if f[..] == self.features[..known]);
+                let ready =
+                    matches!(self.ahead.front(), Some((f, _)) if f[..] == self.features[..known]);
                 if ready {
                     let (_, projected) = self.ahead.pop_front().expect("checked: one is ready");
                     net.step_projected(&projected, &self.features[known..], state, &mut out);

@@ -181,16 +181,15 @@ pub fn force_loss(
         / &frames;
     let error = (net - load) * mask.unsqueeze(-1);
     let seen = mask.cumsum(1, Kind::Float).clamp_min(1.0).unsqueeze(-1);
-    let drift = ((error.cumsum(1, Kind::Float) / seen)
-        .square()
-        .mean_dim(&[-1][..], false, Kind::Float)
-        * mask)
-        .sum(Kind::Float)
-        / &frames;
-    let total = &mse
-        + &cosine * weights.cosine
-        + &net_load * weights.net_load
-        + &drift * weights.drift;
+    let drift =
+        ((error.cumsum(1, Kind::Float) / seen)
+            .square()
+            .mean_dim(&[-1][..], false, Kind::Float)
+            * mask)
+            .sum(Kind::Float)
+            / &frames;
+    let total =
+        &mse + &cosine * weights.cosine + &net_load * weights.net_load + &drift * weights.drift;
     LossParts {
         total,
         mse,

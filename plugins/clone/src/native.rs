@@ -158,6 +158,7 @@ const NEGLIGIBLE: f32 = 1e-20;
 /// a trained 3x128 LSTM's 768 state values) made its frame 1.8x slower than with random weights, because
 /// each one is multiplied by every row of the next matrix. Their contribution to a pre-activation is far
 /// below f32 resolution, so flushing them does not change the network's outputs.
+#[inline(always)]
 fn flush(v: f32) -> f32 {
     if v.abs() < NEGLIGIBLE { 0.0 } else { v }
 }
@@ -171,6 +172,76 @@ struct Recurrent {
     layers: Vec<(Dense, Dense)>,
     /// The first layer's weights of the live features.
     live: Dense,
+}
+
+/// `e^x` in f32 without a library call, so that the gate loops vectorise: `x = n ln 2 + r` with `|r| <=
+/// ln 2 / 2` and Cephes' degree-7 polynomial for `e^r` (within 2 ulp of the correctly rounded value;
+/// tested), `x` clamped to [-87, 88], where `e^x` stays a normal float.
+#[inline(always)]
+fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // 1.5 x 2^23: adding and subtracting it rounds to the nearest integer without a rounding instruction.
+    const ROUND: f32 = 12_582_912.0;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * LOG2E + ROUND) - ROUND;
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let p = 1.987_569_1e-4;
+    let p = p * r + 1.398_199_9e-3;
+    let p = p * r + 8.333_452e-3;
+    let p = p * r + 4.166_579_6e-2;
+    let p = p * r + 0.166_666_65;
+    let p = p * r + 0.5;
+    let e = p * r * r + r + 1.0;
+    e * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+/// The LSTM cell update from the gate pre-activations `pre` (i, f, g, o blocks of `c.len()`).
+#[inline(always)]
+fn lstm_cell_kernel(pre: &[f32], c: &mut [f32], h: &mut [f32]) {
+    let n = c.len();
+    let (i, rest) = pre.split_at(n);
+    let (f, rest) = rest.split_at(n);
+    let (g, o) = rest.split_at(n);
+    for k in 0..n {
+        let ck = flush(sigmoid(f[k]) * c[k] + sigmoid(i[k]) * tanh(g[k]));
+        c[k] = ck;
+        h[k] = flush(sigmoid(o[k]) * tanh(ck));
+    }
+}
+
+/// [`lstm_cell_kernel`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn lstm_cell_avx2(pre: &[f32], c: &mut [f32], h: &mut [f32]) {
+    lstm_cell_kernel(pre, c, h)
+}
+
+/// The LSTM cell update, with the widest vector instructions the CPU has (the same operations either way).
+fn lstm_cell(pre: &[f32], c: &mut [f32], h: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        #[allow(unsafe_code)]
+        // SAFETY: the CPU supports AVX2, checked just above.
+        unsafe {
+            lstm_cell_avx2(pre, c, h)
+        };
+        return;
+    }
+    lstm_cell_kernel(pre, c, h)
+}
+
+#[inline(always)]
+fn sigmoid(v: f32) -> f32 {
+    1.0 / (1.0 + exp(-v))
+}
+
+/// `tanh v = 1 - 2 / (e^(2v) + 1)`: within 2e-7 of the true value (absolute; tested), which is what the
+/// state needs.
+#[inline(always)]
+fn tanh(v: f32) -> f32 {
+    1.0 - 2.0 / (exp(2.0 * v) + 1.0)
 }
 
 #[derive(Clone, Debug)]
@@ -301,8 +372,16 @@ impl NativeNet {
     pub fn zero_state(&self) -> NativeState {
         match &self.core {
             Core::Lstm(net) | Core::Rnn(net) => NativeState {
-                hidden: net.layers.iter().map(|(_, hh)| vec![0.0; hh.inputs]).collect(),
-                cell: net.layers.iter().map(|(_, hh)| vec![0.0; hh.inputs]).collect(),
+                hidden: net
+                    .layers
+                    .iter()
+                    .map(|(_, hh)| vec![0.0; hh.inputs])
+                    .collect(),
+                cell: net
+                    .layers
+                    .iter()
+                    .map(|(_, hh)| vec![0.0; hh.inputs])
+                    .collect(),
                 past: Vec::new(),
             },
             Core::Resnet { .. } => NativeState::default(),
@@ -406,7 +485,6 @@ impl NativeNet {
         state: &mut NativeState,
         out: &mut Vec<f32>,
     ) {
-        let sigmoid = |v: f32| 1.0 / (1.0 + (-v).exp());
         let net = self
             .recurrent()
             .expect("step_projected needs a recurrent network");
@@ -425,19 +503,10 @@ impl NativeNet {
             hh.accumulate(&state.hidden[l], &mut pre);
             let h = &mut state.hidden[l];
             if lstm {
-                let n = hh.inputs;
-                let c = &mut state.cell[l];
-                for k in 0..n {
-                    let i = sigmoid(pre[k]);
-                    let f = sigmoid(pre[n + k]);
-                    let g = pre[2 * n + k].tanh();
-                    let o = sigmoid(pre[3 * n + k]);
-                    c[k] = flush(f * c[k] + i * g);
-                    h[k] = flush(o * c[k].tanh());
-                }
+                lstm_cell(&pre, &mut state.cell[l], h);
             } else {
                 for (hk, p) in h.iter_mut().zip(&pre) {
-                    *hk = flush(p.tanh());
+                    *hk = flush(tanh(*p));
                 }
             }
             features.clone_from(h);
@@ -498,6 +567,25 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The vectorisable exponential, sigmoid and tanh against the standard library's over the range a
+    /// network's pre-activations take.
+    #[test]
+    fn the_gate_functions_match_the_standard_library() {
+        let (mut exp_rel, mut sig_abs, mut tanh_abs) = (0.0f64, 0.0f64, 0.0f64);
+        for k in -200_000..=200_000 {
+            let x = k as f32 * 4e-4;
+            let want = (x as f64).exp();
+            exp_rel = exp_rel.max(((exp(x) as f64) - want).abs() / want);
+            sig_abs = sig_abs.max((sigmoid(x) as f64 - 1.0 / (1.0 + (-x as f64).exp())).abs());
+            tanh_abs = tanh_abs.max((tanh(x) as f64 - (x as f64).tanh()).abs());
+        }
+        eprintln!("exp: {exp_rel:.2e} relative; sigmoid {sig_abs:.2e}, tanh {tanh_abs:.2e} absolute");
+        assert!(exp_rel < 2.5e-7, "exp off by {exp_rel}");
+        assert!(sig_abs < 2e-7 && tanh_abs < 2e-7, "{sig_abs} {tanh_abs}");
+        assert_eq!(exp(-200.0), exp(-87.0));
+        assert!(exp(-87.0) > f32::MIN_POSITIVE && exp(88.0).is_finite());
     }
 
     /// The first layer projected for all frames at once, then stepped with the live features, gives exactly
@@ -572,7 +660,10 @@ mod timing_probe {
         for _ in 0..n {
             native.step(&x, &mut state, &mut out);
         }
-        eprintln!("{:.1} us per step", t.elapsed().as_secs_f64() / n as f64 * 1e6);
+        eprintln!(
+            "{:.1} us per step",
+            t.elapsed().as_secs_f64() / n as f64 * 1e6
+        );
     }
 
     #[test]
@@ -583,16 +674,22 @@ mod timing_probe {
             Device::Cpu,
         )
         .unwrap();
-        let native = NativeNet::from_variables(&model.meta.architecture, &model.vs.variables(), 0).unwrap();
-        let data = wriggler_dataset::Dataset::open(std::path::Path::new("/work/main/datasets/larva-small")).unwrap();
+        let native =
+            NativeNet::from_variables(&model.meta.architecture, &model.vs.variables(), 0).unwrap();
+        let data = wriggler_dataset::Dataset::open(std::path::Path::new(
+            "/work/main/datasets/larva-small",
+        ))
+        .unwrap();
         let s = data.split(wriggler_dataset::Split::Train)[0];
         let norm = &model.meta.normalisation;
         let w = 2 * norm.points;
-        let frames: Vec<Vec<f32>> = (0..s.len()).map(|k| {
-            let mut f = Vec::new();
-            norm.push_features(&s.outline[k * w..(k + 1) * w], 0.005, [0.0; 3], &mut f);
-            f
-        }).collect();
+        let frames: Vec<Vec<f32>> = (0..s.len())
+            .map(|k| {
+                let mut f = Vec::new();
+                norm.push_features(&s.outline[k * w..(k + 1) * w], 0.005, [0.0; 3], &mut f);
+                f
+            })
+            .collect();
         let mut state = native.zero_state();
         let mut out = Vec::new();
         let n = 3000;
@@ -600,9 +697,18 @@ mod timing_probe {
         let mut sub = 0usize;
         for i in 0..n {
             native.step(&frames[i % frames.len()], &mut state, &mut out);
-            sub += state.hidden.iter().chain(&state.cell).flatten().filter(|v| **v != 0.0 && v.abs() < 1e-20).count();
+            sub += state
+                .hidden
+                .iter()
+                .chain(&state.cell)
+                .flatten()
+                .filter(|v| **v != 0.0 && v.abs() < 1e-20)
+                .count();
         }
-        eprintln!("real: {:.1} us per step, subnormal state values {sub}", t.elapsed().as_secs_f64() / n as f64 * 1e6);
+        eprintln!(
+            "real: {:.1} us per step, subnormal state values {sub}",
+            t.elapsed().as_secs_f64() / n as f64 * 1e6
+        );
         let sub_x = frames.iter().flatten().filter(|v| v.is_subnormal()).count();
         eprintln!("subnormal inputs {sub_x}");
     }

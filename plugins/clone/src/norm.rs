@@ -162,7 +162,13 @@ impl Normalisation {
     /// Appends the features of one frame (`outline`: 2 x points, COM-centred, m) `interval` seconds after
     /// the previous frame, with the body moving as `motion` ([`body_motion`]) at the start of the interval
     /// (ignored by a model that does not see the motion).
-    pub fn push_features(&self, outline: &[f32], interval: f64, motion: [f64; 3], out: &mut Vec<f32>) {
+    pub fn push_features(
+        &self,
+        outline: &[f32],
+        interval: f64,
+        motion: [f64; 3],
+        out: &mut Vec<f32>,
+    ) {
         self.push_known_features(outline, interval, out);
         if let Some(scale) = self.motion_scale {
             out.extend(motion.iter().zip(scale).map(|(v, s)| (v / s as f64) as f32));

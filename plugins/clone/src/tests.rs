@@ -223,9 +223,11 @@ fn checkpoints_round_trip_and_refuse_other_architectures_and_versions() {
         layers: 2,
         hidden: 16,
     };
-    // With the body's motion among the inputs, so that the frame-by-frame path below feeds it as training did.
+    // With the body's motion among the inputs, so that the frame-by-frame path below feeds it as training
+    // did, and mirrored training gaits.
     let config = TrainConfig {
         motion: true,
+        mirror: true,
         ..quick(3)
     };
     let trained = train(&data, &architecture, &config, 1, |_| {}, || false).unwrap();
@@ -234,6 +236,16 @@ fn checkpoints_round_trip_and_refuse_other_architectures_and_versions() {
         2 * trained.norm.points + 4,
         "outline, interval, motion"
     );
+    // A training set with every gait and its mirror image has a mirror-symmetric mean outline.
+    let (mean, n) = (&trained.norm.outline_mean, trained.norm.points);
+    for k in 0..n {
+        let j = (n - k) % n;
+        assert!((mean[2 * k] - mean[2 * j]).abs() < 1e-7, "x of point {k}");
+        assert!(
+            (mean[2 * k + 1] + mean[2 * j + 1]).abs() < 1e-7,
+            "y of point {k}"
+        );
+    }
     let meta = CheckpointMeta::of(
         &trained,
         &architecture,
@@ -333,4 +345,34 @@ fn training_is_reproducible_for_a_seed() {
     let (a, b, c) = (losses(run(3)), losses(run(3)), losses(run(4)));
     assert_eq!(a, b);
     assert_ne!(a, c);
+}
+
+#[test]
+fn training_settings_out_of_range_name_their_field() {
+    let field = |config: TrainConfig| config.check().err().map(|(field, _)| field);
+    assert_eq!(field(TrainConfig::default()), None);
+    assert_eq!(
+        field(TrainConfig {
+            learning_rate_decay: 0.0,
+            ..TrainConfig::default()
+        }),
+        Some("learning_rate_decay")
+    );
+    assert_eq!(
+        field(TrainConfig {
+            learning_rate_decay: 1.5,
+            ..TrainConfig::default()
+        }),
+        Some("learning_rate_decay")
+    );
+    assert_eq!(
+        field(TrainConfig {
+            decay_patience: 0,
+            ..TrainConfig::default()
+        }),
+        Some("decay_patience")
+    );
+    let mut config = TrainConfig::default();
+    config.loss.drift = -1.0;
+    assert_eq!(field(config), Some("loss.drift"));
 }

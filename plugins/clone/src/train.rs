@@ -71,6 +71,10 @@ pub struct TrainConfig {
     /// frame), so the surrogate's drag follows its own velocity. Default false: the outline only, as in the
     /// paper.
     pub motion: bool,
+    /// Also train on every training gait mirrored about the body's axis ([`Sequence::mirrored`]: the CFD's
+    /// answer to the negated gait, which a mirror-symmetric solver gives exactly), doubling the training
+    /// data. Default false.
+    pub mirror: bool,
 }
 
 impl Default for TrainConfig {
@@ -87,6 +91,7 @@ impl Default for TrainConfig {
             loss: LossWeights::default(),
             device: DeviceChoice::Auto,
             motion: false,
+            mirror: false,
         }
     }
 }
@@ -346,6 +351,12 @@ pub fn train(
     let train_set = dataset
         .nonempty_split(Split::Train)
         .map_err(|e| e.to_string())?;
+    let mirrored: Vec<Sequence> = if config.mirror {
+        train_set.iter().map(|s| s.mirrored()).collect()
+    } else {
+        Vec::new()
+    };
+    let train_set: Vec<&Sequence> = train_set.into_iter().chain(&mirrored).collect();
     let validation = dataset.split(Split::Validation);
     let test = dataset.split(Split::Test);
     let norm = Normalisation::fit(&train_set, config.motion);

@@ -166,6 +166,45 @@ impl Sequence {
     pub fn is_empty(&self) -> bool {
         self.time.is_empty()
     }
+
+    /// The same rollout mirrored about the body's axis at rest (the start frame's x axis): what the CFD gives
+    /// for the gait with every joint angle negated, which a mirror-symmetric solver (the IB-LBM is, to about
+    /// 1e-9 of the forces) produces exactly. y components, heading, heading rate and torque change sign, and
+    /// the outline points are renumbered so that point k is again the k-th counter-clockwise from the head
+    /// tip (point k mirrors to point (N - k) mod N).
+    pub fn mirrored(&self) -> Sequence {
+        let frames = self.len();
+        let points = if frames == 0 {
+            0
+        } else {
+            self.outline.len() / frames / 2
+        };
+        let mirror = |values: &[f32]| -> Vec<f32> {
+            let mut out = Vec::with_capacity(values.len());
+            for frame in values.chunks_exact(2 * points) {
+                for k in 0..points {
+                    let j = (points - k) % points;
+                    out.push(frame[2 * j]);
+                    out.push(-frame[2 * j + 1]);
+                }
+            }
+            out
+        };
+        Sequence {
+            gait: self.gait,
+            split: self.split,
+            period: self.period,
+            time: self.time.clone(),
+            outline: mirror(&self.outline),
+            forces: mirror(&self.forces),
+            state: self
+                .state
+                .iter()
+                .map(|s| [s[0], -s[1], s[2], -s[3], -s[4], -s[5]])
+                .collect(),
+            load: self.load.iter().map(|l| [l[0], -l[1], -l[2]]).collect(),
+        }
+    }
 }
 
 /// Turns a shape-independent vector by `-angle`.
@@ -495,6 +534,11 @@ impl Dataset {
         self.sequences.iter().filter(|s| s.split == split).collect()
     }
 
+    /// The manifest's entry of gait `index` (a sequence's `gait`).
+    pub fn gait(&self, index: u32) -> Option<&GaitEntry> {
+        self.manifest.gaits.iter().find(|g| g.index == index)
+    }
+
     /// The sequences of one split, or an error naming the dataset when there are none.
     pub fn nonempty_split(&self, split: Split) -> Result<Vec<&Sequence>, DatasetError> {
         let found = self.split(split);
@@ -665,6 +709,77 @@ mod tests {
                 .collect(),
             state: vec![[0.0, 1.0, 2.0, 3.0, 4.0, 5.0]; frames],
             load: vec![[0.1, 0.2, 0.3]; frames],
+        }
+    }
+
+    /// A recorded CFD rollout mirrored: the outline is the body's shape under the negated gait at every
+    /// frame (so the points are renumbered right), the forces still add up to the mirrored net force and
+    /// torque, and mirroring twice gives the rollout back.
+    #[test]
+    fn a_mirrored_rollout_is_the_rollout_of_the_negated_gait() {
+        use wriggler_swimmer::{BodyConfig, Gait, Kinematics};
+        let dir =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets/larva-small");
+        let data = Dataset::open(&dir).unwrap();
+        let seq = &data.sequences[0];
+        let mirrored = seq.mirrored();
+        assert_eq!(mirrored.mirrored(), *seq);
+        let entry = data.gait(seq.gait).unwrap();
+        let mut negated = entry.params.clone();
+        negated.amplitude.iter_mut().for_each(|a| *a = -*a);
+        let body: BodyConfig = data
+            .manifest
+            .solver
+            .config
+            .get("body")
+            .map(|b| serde_json::from_value(b.clone()).unwrap())
+            .unwrap_or_default();
+        let kinematics = Kinematics::new(&body).unwrap();
+        let n = kinematics.num_joints();
+        let (mut angles, mut rates) = (vec![0.0; n], vec![0.0; n]);
+        let mut shape = kinematics.straight_shape();
+        let w = 2 * data.manifest.points as usize;
+        let mut worst: f64 = 0.0;
+        for (k, &t) in mirrored.time.iter().enumerate() {
+            negated.joint_angles(t, kinematics.joint_positions(), &mut angles, &mut rates);
+            kinematics.shape_into(&angles, &rates, &mut shape);
+            for (p, q) in shape
+                .outline
+                .iter()
+                .zip(mirrored.outline[k * w..(k + 1) * w].chunks(2))
+            {
+                worst = worst.max((p.x - q[0] as f64).hypot(p.y - q[1] as f64));
+            }
+        }
+        let length = body.length;
+        assert!(worst < 1e-5 * length, "outline off by {worst} m");
+        for k in 0..mirrored.len() {
+            let (mut fx, mut fy, mut tz) = (0.0f64, 0.0f64, 0.0f64);
+            for (r, f) in mirrored.outline[k * w..(k + 1) * w]
+                .chunks(2)
+                .zip(mirrored.forces[k * w..(k + 1) * w].chunks(2))
+            {
+                let (r, f) = ([r[0] as f64, r[1] as f64], [f[0] as f64, f[1] as f64]);
+                fx += f[0];
+                fy += f[1];
+                tz += r[0] * f[1] - r[1] * f[0];
+            }
+            let l = mirrored.load[k];
+            let scale = seq
+                .load
+                .iter()
+                .map(|l| l[0].hypot(l[1]))
+                .fold(0.0, f64::max);
+            assert!(
+                (fx - l[0]).abs() + (fy - l[1]).abs() < 1e-3 * scale,
+                "frame {k}"
+            );
+            let tscale = seq.load.iter().map(|l| l[2].abs()).fold(0.0, f64::max);
+            assert!(
+                (tz - l[2]).abs() < 1e-2 * tscale,
+                "frame {k}: {tz} vs {}",
+                l[2]
+            );
         }
     }
 

@@ -35,6 +35,9 @@ pub struct CloneVsCfdConfig {
     pub tolerance: f64,
     /// The CFD to compare against. Default: the solver and settings that made the model's dataset.
     pub cfd: Option<SolverSpec>,
+    /// Side-by-side repetitions of the wall-time measurement (each: both solvers recorded, then both bare);
+    /// the report gives the median of each. Default 3.
+    pub timing_repeats: u32,
 }
 
 impl Default for CloneVsCfdConfig {
@@ -44,6 +47,7 @@ impl Default for CloneVsCfdConfig {
             split: Split::Test,
             tolerance: 0.05,
             cfd: None,
+            timing_repeats: 3,
         }
     }
 }
@@ -167,6 +171,12 @@ impl Plugin for CloneVsCfd {
         if !(config.tolerance.is_finite() && config.tolerance > 0.0) {
             return Err(ConfigIssue::at("tolerance", "must be positive"));
         }
+        if config.timing_repeats == 0 || config.timing_repeats > 100 {
+            return Err(ConfigIssue::at(
+                "timing_repeats",
+                format!("must be in 1..=100, got {}", config.timing_repeats),
+            ));
+        }
         if let Some(cfd) = &config.cfd {
             cfd.checked().map_err(|i| i.under("cfd"))?;
         }
@@ -239,9 +249,7 @@ impl Plugin for CloneVsCfd {
         };
 
         // Speed: one gait through both, fresh, one after the other; recorded to the lake, and the solvers
-        // alone (frames dropped).
-        let (_, cfd_wall) = run(&cfd, &gaits[0].1, true)?;
-        let (_, surrogate_wall) = run(&surrogate, &gaits[0].1, true)?;
+        // alone (frames dropped); each repeated, the medians reported.
         let bare = |spec: &SolverSpec| -> Result<f64, StepError> {
             let mut solver = spec.build()?;
             let started = Instant::now();
@@ -261,13 +269,23 @@ impl Plugin for CloneVsCfd {
                 wriggler_plugin::solver::RolloutEnd::Interrupted => Err(StepError::Interrupted),
             }
         };
-        let cfd_bare = bare(&cfd)?;
-        let surrogate_bare = bare(&surrogate)?;
+        let mut samples = Vec::new();
+        for _ in 0..config.timing_repeats {
+            let (_, cfd_wall) = run(&cfd, &gaits[0].1, true)?;
+            let (_, surrogate_wall) = run(&surrogate, &gaits[0].1, true)?;
+            samples.push([cfd_wall, surrogate_wall, bare(&cfd)?, bare(&surrogate)?]);
+        }
+        let median = |i: usize| {
+            let mut v: Vec<f64> = samples.iter().map(|s| s[i]).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
         let timing = Timing {
-            cfd_wall,
-            surrogate_wall,
-            cfd_bare,
-            surrogate_bare,
+            cfd_wall: median(0),
+            surrogate_wall: median(1),
+            cfd_bare: median(2),
+            surrogate_bare: median(3),
+            repeats: config.timing_repeats,
         };
 
         let mut rows = Vec::new();
@@ -313,6 +331,7 @@ struct Timing {
     surrogate_wall: f64,
     cfd_bare: f64,
     surrogate_bare: f64,
+    repeats: u32,
 }
 
 fn markdown(
@@ -377,11 +396,12 @@ fn markdown(
     }
     let _ = writeln!(
         md,
-        "\nWall time of one {}-cycle rollout of gait {}, run side by side: recorded to the lake, CFD {:.2} s, \
-         surrogate {:.4} s, speed-up {:.0}x; the solvers alone (frames dropped), CFD {:.2} s, surrogate {:.4} s, \
-         speed-up {:.0}x.",
+        "\nWall time of one {}-cycle rollout of gait {}, run side by side (median of {}): recorded to the lake, \
+         CFD {:.2} s, surrogate {:.4} s, speed-up {:.0}x; the solvers alone (frames dropped), CFD {:.2} s, \
+         surrogate {:.4} s, speed-up {:.0}x.",
         config.cycles,
         gaits[0].0,
+        timing.repeats,
         timing.cfd_wall,
         timing.surrogate_wall,
         timing.cfd_wall / timing.surrogate_wall,

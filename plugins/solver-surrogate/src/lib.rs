@@ -161,6 +161,8 @@ pub struct SurrogateSolver {
     relative: Vec<[f64; 2]>,
     /// The caller advances with the same gait up to this time ([`Solver::lookahead`]); 0 when unknown.
     ahead_until: f64,
+    /// The shapes of the frames prepared ahead, oldest first, with the joint angles and rates they are of.
+    shapes_ahead: std::collections::VecDeque<(Vec<f64>, Vec<f64>, Shape)>,
 }
 
 impl SurrogateSolver {
@@ -222,6 +224,7 @@ impl SurrogateSolver {
             load: ([0.0; 2], 0.0),
             relative: Vec::new(),
             ahead_until: 0.0,
+            shapes_ahead: std::collections::VecDeque::new(),
         }
     }
 
@@ -230,11 +233,12 @@ impl SurrogateSolver {
     /// the bit).
     fn prepare_frames(&mut self, gait: &dyn Gait, horizon: f64) {
         let mut outlines = Vec::new();
-        let (mut angles, mut rates) = (self.angles.clone(), self.rates.clone());
-        let mut shape = self.shape.clone();
+        self.shapes_ahead.clear();
         let mut t = self.time;
         while outlines.len() < MAX_AHEAD && t + 0.5 * self.dt < horizon {
             t += self.dt;
+            let (mut angles, mut rates) = (self.angles.clone(), self.rates.clone());
+            let mut shape = self.shape.clone();
             gait.joint_angles(
                 t,
                 self.kinematics.joint_positions(),
@@ -243,6 +247,7 @@ impl SurrogateSolver {
             );
             self.kinematics.shape_into(&angles, &rates, &mut shape);
             outlines.push(shape.outline.iter().map(|p| [p.x, p.y]).collect());
+            self.shapes_ahead.push_back((angles, rates, shape));
         }
         self.clone.prepare(&outlines, self.dt);
     }
@@ -284,6 +289,7 @@ impl Solver for SurrogateSolver {
         self.forces = vec![[0.0; 2]; self.relative.len()];
         self.load = ([0.0; 2], 0.0);
         self.ahead_until = 0.0;
+        self.shapes_ahead.clear();
         Ok(())
     }
 
@@ -313,8 +319,16 @@ impl Solver for SurrogateSolver {
                 &mut self.angles,
                 &mut self.rates,
             );
-            self.kinematics
-                .shape_into(&self.angles, &self.rates, &mut self.shape);
+            match self.shapes_ahead.pop_front() {
+                Some((angles, rates, shape)) if angles == self.angles && rates == self.rates => {
+                    self.shape = shape;
+                }
+                _ => {
+                    self.shapes_ahead.clear();
+                    self.kinematics
+                        .shape_into(&self.angles, &self.rates, &mut self.shape);
+                }
+            }
             let old = self.state;
             let mut predicted = old;
             let (f, torque) = self.load;
@@ -436,7 +450,12 @@ mod tests {
         fn reset(&mut self) {
             self.0.reset();
         }
-        fn forces(&mut self, outline: &[[f64; 2]], interval: f64, motion: [f64; 3]) -> Vec<[f64; 2]> {
+        fn forces(
+            &mut self,
+            outline: &[[f64; 2]],
+            interval: f64,
+            motion: [f64; 3],
+        ) -> Vec<[f64; 2]> {
             self.0.step(outline, interval, motion)
         }
         fn describe(&self) -> serde_json::Value {
@@ -446,13 +465,15 @@ mod tests {
 
     /// The frames prepared ahead (the first layer's projection of many outlines at once) change no frame,
     /// whether the whole rollout is announced ([`run_rollout`], which calls [`Solver::lookahead`]) or the
-    /// solver is advanced piece by piece as a controller does, with the gait changing between pieces.
+    /// solver is advanced piece by piece as a controller does, with the gait changing between pieces
+    /// against what was announced.
     #[test]
     fn frames_prepared_ahead_change_no_frame() {
         use wriggler_clone::checkpoint::CheckpointMeta;
         use wriggler_clone::model::Architecture;
         use wriggler_clone::train::{DeviceChoice, TrainConfig, train};
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets/larva-small");
+        let dir =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets/larva-small");
         let data = Dataset::open(&dir).unwrap();
         let architecture = Architecture::Lstm {
             layers: 2,
@@ -469,10 +490,18 @@ mod tests {
         let meta = CheckpointMeta::of(&trained, &architecture, &data, "larva-small", &training, 4);
         checkpoint::save(saved.path(), &meta, &trained.vs).unwrap();
         let clone = || ForceClone::new(checkpoint::load(saved.path(), tch::Device::Cpu).unwrap());
-        assert_eq!(clone().prepared(), Some(0), "an LSTM on the CPU prepares frames");
+        assert_eq!(
+            clone().prepared(),
+            Some(0),
+            "an LSTM on the CPU prepares frames"
+        );
         let fpc = data.manifest.frames_per_cycle;
         let solver = |model: Box<dyn ForceModel>| {
-            SurrogateSolver::with_model(Kinematics::new(&BodyConfig::default()).unwrap(), fpc, model)
+            SurrogateSolver::with_model(
+                Kinematics::new(&BodyConfig::default()).unwrap(),
+                fpc,
+                model,
+            )
         };
         let gait = data.manifest.centre.clone();
         let mut other = gait.clone();
@@ -495,10 +524,12 @@ mod tests {
             assert!(matches!(end, wriggler_plugin::solver::RolloutEnd::Complete));
             frames
         };
-        // A controller: pieces of 7 frames, every other one with another gait.
+        // A controller: pieces of 7 frames, every other one with another gait than the one announced, so
+        // that prepared frames are also dropped.
         let controlled = |model: Box<dyn ForceModel>| {
             let mut s = solver(model);
             s.reset(&gait, &StartPose::default()).unwrap();
+            s.lookahead(&gait, 84.0 * s.dt);
             let mut frames: Vec<Frame> = Vec::new();
             for piece in 0..12 {
                 let g = if piece % 2 == 0 { &gait } else { &other };
@@ -510,10 +541,16 @@ mod tests {
             assert_eq!(a.len(), b.len());
             for (x, y) in a.iter().zip(b) {
                 assert_eq!((x.time, x.x, x.y, x.heading), (y.time, y.x, y.y, y.heading));
-                assert_eq!((&x.forces, x.net_force, x.torque), (&y.forces, y.net_force, y.torque));
+                assert_eq!(
+                    (&x.forces, x.net_force, x.torque),
+                    (&y.forces, y.net_force, y.torque)
+                );
             }
         };
-        same(&rollout(Box::new(clone())), &rollout(Box::new(Unprepared(clone()))));
+        same(
+            &rollout(Box::new(clone())),
+            &rollout(Box::new(Unprepared(clone()))),
+        );
         same(
             &controlled(Box::new(clone())),
             &controlled(Box::new(Unprepared(clone()))),
@@ -540,12 +577,7 @@ mod tests {
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../datasets/larva-small");
         let data = Dataset::open(&dir).unwrap();
         let seq = data.split(Split::Test)[0];
-        let entry = data
-            .manifest
-            .gaits
-            .iter()
-            .find(|g| g.index == seq.gait)
-            .unwrap();
+        let entry = data.gait(seq.gait).unwrap();
         let w = 2 * data.manifest.points as usize;
         let frames: Vec<Vec<[f64; 2]>> = (0..seq.len())
             .map(|k| {
@@ -620,8 +652,14 @@ mod tests {
             "motion: velocity off by at most {velocity_off:.3e} of RMS speed {speed:.3e} m/s, heading rate by \
              {rate_off:.3e} of RMS {rate:.3e} rad/s"
         );
-        assert!(velocity_off < 0.1 * speed, "velocity off by {velocity_off} m/s");
-        assert!(rate_off < 0.1 * rate, "heading rate off by {rate_off} rad/s");
+        assert!(
+            velocity_off < 0.1 * speed,
+            "velocity off by {velocity_off} m/s"
+        );
+        assert!(
+            rate_off < 0.1 * rate,
+            "heading rate off by {rate_off} rad/s"
+        );
     }
 }
 
@@ -642,9 +680,14 @@ mod timing_probe {
         for _ in 0..3 {
             solver.reset(&gait, &StartPose::default()).unwrap();
             let t = std::time::Instant::now();
-            solver.advance(&gait, 50.0 * gait.period(), &mut sink).unwrap();
+            solver
+                .advance(&gait, 50.0 * gait.period(), &mut sink)
+                .unwrap();
             let frames = (50.0 * solver.frames_per_cycle).round();
-            eprintln!("{:.1} us per frame", t.elapsed().as_secs_f64() / frames * 1e6);
+            eprintln!(
+                "{:.1} us per frame",
+                t.elapsed().as_secs_f64() / frames * 1e6
+            );
         }
     }
 }
