@@ -3,6 +3,13 @@
 # and heading after 1 and 3 cycles, and the wall time of one rollout of each, side by side.
 #   cargo wriggler run pipelines/paper/clone-vs-cfd.yaml
 #   cargo wriggler query "SELECT gait, quantity, cycles, cfd, surrogate, error, within FROM surrogate_accuracy"
+# Larger (160 gaits, about 24 min of CFD on 2 cores, then 15-40 min of training), with the clone options
+# beyond the paper (body motion as input, mirrored gaits, net-load drift loss, learning-rate decay):
+#   cargo wriggler run pipelines/paper/clone-vs-cfd.yaml -s steps.dataset.config.sampling.samples=160 \
+#     -s steps.lstm.config.training.motion=true -s steps.lstm.config.training.mirror=true \
+#     -s steps.lstm.config.training.loss.drift=3 -s steps.lstm.config.training.learning_rate_decay=0.5 \
+#     -s steps.lstm.config.training.decay_patience=5 -s steps.lstm.config.training.epochs=120 \
+#     -s steps.lstm.config.training.patience=30
 name: clone-vs-cfd
 description: solver/surrogate (LSTM clone) vs solver/ib-lbm on held-out gaits
 seed: 0

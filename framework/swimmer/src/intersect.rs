@@ -28,10 +28,15 @@ fn segments_meet(a: Vector2<f64>, b: Vector2<f64>, c: Vector2<f64>, d: Vector2<f
         || (d4 == 0.0 && within(a, b, d))
 }
 
-/// First pair (i, j) of non-adjacent outline edges that cross, if any (O(n^2) with a bounding-box reject).
+/// First pair (i, j) of non-adjacent outline edges that cross, if any: the smallest i, then the smallest j.
 ///
 /// Edge i joins points i and i + 1 (the last edge closes the polygon back to point 0); i < j. Edges that
 /// merely touch count as crossing: a body touching itself is as unusable to a solver as one overlapping.
+///
+/// A sweep over x: the edges sorted by the left end of their bounding box, each compared only with the
+/// edges whose x range starts before its own ends. A body's edges are short, so each meets a handful of
+/// others in x, and the check costs O(n log n) instead of the n^2 / 2 box tests of every pair (which, at 64
+/// shapes per gait, cost a surrogate rollout more than its 121 frames).
 pub fn self_intersection(outline: &[Vector2<f64>]) -> Option<(usize, usize)> {
     let n = outline.len();
     if n < 4 {
@@ -44,21 +49,35 @@ pub fn self_intersection(outline: &[Vector2<f64>]) -> Option<(usize, usize)> {
             [a.x.min(b.x), a.x.max(b.x), a.y.min(b.y), a.y.max(b.y)]
         })
         .collect();
-    for i in 0..n {
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&i, &j| boxes[i][0].total_cmp(&boxes[j][0]));
+    // Edges i and i + 1 share a point, and so do edges n - 1 and 0.
+    let adjacent = |i: usize, j: usize| {
+        let (lo, hi) = (i.min(j), i.max(j));
+        hi - lo == 1 || (lo == 0 && hi == n - 1)
+    };
+    let mut first: Option<(usize, usize)> = None;
+    for (k, &i) in order.iter().enumerate() {
         let bi = boxes[i];
-        // Edge n-1 is adjacent to edge 0 through point 0.
-        let last = if i == 0 { n - 1 } else { n };
-        for (j, bj) in boxes.iter().enumerate().take(last).skip(i + 2) {
-            if bj[0] > bi[1] || bj[1] < bi[0] || bj[2] > bi[3] || bj[3] < bi[2] {
+        for &j in &order[k + 1..] {
+            let bj = boxes[j];
+            if bj[0] > bi[1] {
+                break;
+            }
+            if adjacent(i, j) || bj[2] > bi[3] || bj[3] < bi[2] {
                 continue;
             }
-            let ((a, b), (c, d)) = (edge(i), edge(j));
+            let pair = (i.min(j), i.max(j));
+            if first.is_some_and(|f| f <= pair) {
+                continue;
+            }
+            let ((a, b), (c, d)) = (edge(pair.0), edge(pair.1));
             if segments_meet(a, b, c, d) {
-                return Some((i, j));
+                first = Some(pair);
             }
         }
     }
-    None
+    first
 }
 
 /// Samples `samples` instants over one period of `gait` and returns an error naming the time (s) and the edges if
@@ -129,6 +148,90 @@ mod tests {
         (0..n)
             .map(|k| f(2.0 * PI * (k as f64 + 0.3) / n as f64))
             .collect()
+    }
+
+    /// Every pair of non-adjacent edges, in order: what the sweep must agree with.
+    fn first_crossing_by_brute_force(outline: &[Vector2<f64>]) -> Option<(usize, usize)> {
+        let n = outline.len();
+        if n < 4 {
+            return None;
+        }
+        let edge = |i: usize| (outline[i], outline[(i + 1) % n]);
+        for i in 0..n {
+            let last = if i == 0 { n - 1 } else { n };
+            for j in i + 2..last {
+                let ((a, b), (c, d)) = (edge(i), edge(j));
+                if segments_meet(a, b, c, d) {
+                    return Some((i, j));
+                }
+            }
+        }
+        None
+    }
+
+    /// Random star-shaped and random-walk polygons (many crossing, some not) and the larva over a period: the
+    /// sweep finds the same first crossing as comparing every pair.
+    #[test]
+    fn the_sweep_finds_what_every_pair_finds() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut crossing, mut simple) = (0, 0);
+        for case in 0..300 {
+            let n = 4 + case % 60;
+            let outline: Vec<Vector2<f64>> = if case % 2 == 0 {
+                (0..n)
+                    .map(|k| {
+                        let t = 2.0 * PI * k as f64 / n as f64;
+                        let r = 0.5 + uniform();
+                        Vector2::new(r * t.cos(), r * t.sin())
+                    })
+                    .collect()
+            } else {
+                let mut p = Vector2::new(0.0, 0.0);
+                (0..n)
+                    .map(|_| {
+                        p += Vector2::new(uniform() - 0.5, uniform() - 0.5);
+                        p
+                    })
+                    .collect()
+            };
+            let want = first_crossing_by_brute_force(&outline);
+            assert_eq!(self_intersection(&outline), want, "case {case}");
+            if want.is_some() {
+                crossing += 1;
+            } else {
+                simple += 1;
+            }
+        }
+        assert!(
+            crossing > 50 && simple > 50,
+            "{crossing} crossing, {simple} simple"
+        );
+        let kin = Kinematics::new(&BodyConfig::default()).unwrap();
+        let gait = GaitParams {
+            amplitude: [0.0, 0.0, 3.3, -2.2, 0.0, 0.0],
+            ..GaitParams::larva_default()
+        };
+        let (mut angles, mut rates) = (vec![0.0; kin.num_joints()], vec![0.0; kin.num_joints()]);
+        let mut shape = Shape::default();
+        for k in 0..16 {
+            gait.joint_angles(
+                gait.period() * k as f64 / 16.0,
+                kin.joint_positions(),
+                &mut angles,
+                &mut rates,
+            );
+            kin.shape_into(&angles, &rates, &mut shape);
+            assert_eq!(
+                self_intersection(&shape.outline),
+                first_crossing_by_brute_force(&shape.outline)
+            );
+        }
     }
 
     #[test]

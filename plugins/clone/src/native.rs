@@ -581,7 +581,9 @@ mod tests {
             sig_abs = sig_abs.max((sigmoid(x) as f64 - 1.0 / (1.0 + (-x as f64).exp())).abs());
             tanh_abs = tanh_abs.max((tanh(x) as f64 - (x as f64).tanh()).abs());
         }
-        eprintln!("exp: {exp_rel:.2e} relative; sigmoid {sig_abs:.2e}, tanh {tanh_abs:.2e} absolute");
+        eprintln!(
+            "exp: {exp_rel:.2e} relative; sigmoid {sig_abs:.2e}, tanh {tanh_abs:.2e} absolute"
+        );
         assert!(exp_rel < 2.5e-7, "exp off by {exp_rel}");
         assert!(sig_abs < 2e-7 && tanh_abs < 2e-7, "{sig_abs} {tanh_abs}");
         assert_eq!(exp(-200.0), exp(-87.0));
@@ -630,86 +632,5 @@ mod tests {
         let _net = ForceNet::new(&vs.root(), &resnet, 10, 4);
         let native = NativeNet::from_variables(&resnet, &vs.variables(), 0).unwrap();
         assert!(!native.projects_ahead() && native.project(&[&[0.0; 10]]).is_none());
-    }
-}
-
-#[cfg(test)]
-mod timing_probe {
-    use super::*;
-    use crate::model::ForceNet;
-    use tch::nn;
-
-    #[test]
-    #[ignore]
-    fn probe() {
-        let architecture = Architecture::Lstm {
-            layers: 3,
-            hidden: 128,
-        };
-        let vs = nn::VarStore::new(Device::Cpu);
-        let _net = ForceNet::new(&vs.root(), &architecture, 801, 803);
-        let native = NativeNet::from_variables(&architecture, &vs.variables(), 0).unwrap();
-        let mut state = native.zero_state();
-        let x = vec![0.1f32; 801];
-        let mut out = Vec::new();
-        for _ in 0..200 {
-            native.step(&x, &mut state, &mut out);
-        }
-        let n = 5000;
-        let t = std::time::Instant::now();
-        for _ in 0..n {
-            native.step(&x, &mut state, &mut out);
-        }
-        eprintln!(
-            "{:.1} us per step",
-            t.elapsed().as_secs_f64() / n as f64 * 1e6
-        );
-    }
-
-    #[test]
-    #[ignore]
-    fn probe_real() {
-        let model = crate::checkpoint::load(
-            std::path::Path::new("/work/main/lake/models/run=clone-vs-cfd-3ef97e42cf/lstm"),
-            Device::Cpu,
-        )
-        .unwrap();
-        let native =
-            NativeNet::from_variables(&model.meta.architecture, &model.vs.variables(), 0).unwrap();
-        let data = wriggler_dataset::Dataset::open(std::path::Path::new(
-            "/work/main/datasets/larva-small",
-        ))
-        .unwrap();
-        let s = data.split(wriggler_dataset::Split::Train)[0];
-        let norm = &model.meta.normalisation;
-        let w = 2 * norm.points;
-        let frames: Vec<Vec<f32>> = (0..s.len())
-            .map(|k| {
-                let mut f = Vec::new();
-                norm.push_features(&s.outline[k * w..(k + 1) * w], 0.005, [0.0; 3], &mut f);
-                f
-            })
-            .collect();
-        let mut state = native.zero_state();
-        let mut out = Vec::new();
-        let n = 3000;
-        let t = std::time::Instant::now();
-        let mut sub = 0usize;
-        for i in 0..n {
-            native.step(&frames[i % frames.len()], &mut state, &mut out);
-            sub += state
-                .hidden
-                .iter()
-                .chain(&state.cell)
-                .flatten()
-                .filter(|v| **v != 0.0 && v.abs() < 1e-20)
-                .count();
-        }
-        eprintln!(
-            "real: {:.1} us per step, subnormal state values {sub}",
-            t.elapsed().as_secs_f64() / n as f64 * 1e6
-        );
-        let sub_x = frames.iter().flatten().filter(|v| v.is_subnormal()).count();
-        eprintln!("subnormal inputs {sub_x}");
     }
 }

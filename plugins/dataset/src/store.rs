@@ -173,12 +173,11 @@ impl Sequence {
     /// the outline points are renumbered so that point k is again the k-th counter-clockwise from the head
     /// tip (point k mirrors to point (N - k) mod N).
     pub fn mirrored(&self) -> Sequence {
-        let frames = self.len();
-        let points = if frames == 0 {
-            0
-        } else {
-            self.outline.len() / frames / 2
-        };
+        let points = self
+            .outline
+            .len()
+            .checked_div(self.len())
+            .map_or(0, |w| w / 2);
         let mirror = |values: &[f32]| -> Vec<f32> {
             let mut out = Vec::with_capacity(values.len());
             for frame in values.chunks_exact(2 * points) {

@@ -662,32 +662,3 @@ mod tests {
         );
     }
 }
-
-#[cfg(test)]
-mod timing_probe {
-    use super::*;
-
-    #[test]
-    #[ignore]
-    fn probe() {
-        let mut solver = SurrogateSolver::new(&SurrogateConfig {
-            model: "/work/main/lake/models/run=clone-vs-cfd-3ef97e42cf/lstm".into(),
-            device: wriggler_clone::train::DeviceChoice::Cpu,
-        })
-        .unwrap();
-        let gait = wriggler_swimmer::GaitParams::larva_default();
-        let mut sink = wriggler_lake::DiscardFrames;
-        for _ in 0..3 {
-            solver.reset(&gait, &StartPose::default()).unwrap();
-            let t = std::time::Instant::now();
-            solver
-                .advance(&gait, 50.0 * gait.period(), &mut sink)
-                .unwrap();
-            let frames = (50.0 * solver.frames_per_cycle).round();
-            eprintln!(
-                "{:.1} us per frame",
-                t.elapsed().as_secs_f64() / frames * 1e6
-            );
-        }
-    }
-}
