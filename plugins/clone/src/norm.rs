@@ -43,11 +43,8 @@ pub struct Normalisation {
 /// `heading` (rad), and the heading rate (rad/s).
 pub fn body_motion(velocity: [f64; 2], heading: f64, heading_rate: f64) -> [f64; 3] {
     let (sin, cos) = heading.sin_cos();
-    [
-        cos * velocity[0] + sin * velocity[1],
-        -sin * velocity[0] + cos * velocity[1],
-        heading_rate,
-    ]
+    let [u, v] = wriggler_dataset::store::unrotate(velocity, cos, sin);
+    [u, v, heading_rate]
 }
 
 /// The body's motion at the start of frame `k`'s interval (the state of frame `k - 1`; at rest before the

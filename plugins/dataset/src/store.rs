@@ -206,8 +206,9 @@ impl Sequence {
     }
 }
 
-/// Turns a shape-independent vector by `-angle`.
-fn unrotate(v: [f64; 2], cos: f64, sin: f64) -> [f64; 2] {
+/// Turns a shape-independent vector by `-angle` (given its cosine and sine): a world vector into the frame
+/// of a body heading at `angle`.
+pub fn unrotate(v: [f64; 2], cos: f64, sin: f64) -> [f64; 2] {
     [cos * v[0] + sin * v[1], -sin * v[0] + cos * v[1]]
 }
 
