@@ -140,6 +140,25 @@ enum BenchTarget {
         #[arg(long)]
         json: bool,
     },
+    /// Bare rollouts of a trained clone as `solver/surrogate` (frames dropped): time per rollout and per
+    /// frame, and against the CFD that made its dataset, on the dataset's first test gait.
+    Surrogate {
+        /// The checkpoint folder or its checkpoint.json.
+        #[arg(long)]
+        model: PathBuf,
+        /// Rollout length, gait cycles from rest.
+        #[arg(long, default_value_t = 3.0)]
+        cycles: f64,
+        /// Surrogate rollouts; the median counts.
+        #[arg(long, default_value_t = 20)]
+        repeats: usize,
+        /// CFD rollouts of the same gait (0 skips the CFD); the median counts.
+        #[arg(long, default_value_t = 1)]
+        cfd_repeats: usize,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// PPO parity on Pendulum-v1 with the rl-baselines3-zoo hyperparameters (without gSDE): mean return per
     /// seed against the published stable-baselines3 result, and environment steps per second.
     Ppo {
@@ -548,6 +567,40 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                 );
             } else {
                 print!("{}", bench::format_report(&lattice, swimmer.as_ref()));
+            }
+            Ok(())
+        }
+        Command::Bench {
+            target:
+                BenchTarget::Surrogate {
+                    model,
+                    cycles,
+                    repeats,
+                    cfd_repeats,
+                    json,
+                },
+        } => {
+            use wriggler_plugins::surrogate::speed;
+            if repeats == 0 || !(cycles.is_finite() && cycles > 0.0) {
+                return Err(Failure {
+                    code: 2,
+                    error: anyhow::anyhow!("--repeats must be at least 1 and --cycles positive"),
+                });
+            }
+            let file = if model.is_dir() {
+                model.join(wriggler_plugins::clone::checkpoint::CHECKPOINT)
+            } else {
+                model
+            };
+            let measured = speed::measure(&file, cycles, repeats, cfd_repeats)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&measured).context("serialising")?
+                );
+            } else {
+                print!("{}", speed::format_report(&measured));
             }
             Ok(())
         }

@@ -191,6 +191,33 @@ fn an_unwritable_lake_is_a_clear_error() {
 }
 
 #[test]
+fn bench_surrogate_names_a_missing_model_and_rejects_zero_repeats() {
+    let tmp = tempfile::tempdir().unwrap();
+    let missing = tmp.path().join("no-such-model");
+    let model = missing.to_str().unwrap();
+    let out = wriggler(
+        tmp.path(),
+        &["bench", "surrogate", "--model", model, "--cfd-repeats", "0"],
+    );
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("no-such-model"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = wriggler(
+        tmp.path(),
+        &["bench", "surrogate", "--model", model, "--repeats", "0"],
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("--repeats"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
 fn querying_a_missing_lake_or_a_corrupt_file_names_it() {
     let tmp = tempfile::tempdir().unwrap();
     let missing = tmp.path().join("nope");

@@ -259,12 +259,20 @@ pub struct Clone {
     model: LoadedModel,
     state: State,
     native: Option<(NativeNet, NativeState)>,
-    /// Frames prepared ahead ([`Clone::prepare`]), oldest first: their known features and the first layer's
-    /// projection of them.
-    ahead: VecDeque<(Vec<f32>, Vec<f32>)>,
+    /// Frames prepared ahead ([`Clone::prepare`]), oldest first: their known features and what is computed
+    /// of them.
+    ahead: VecDeque<(Vec<f32>, Ahead)>,
     features: Vec<f32>,
     flat: Vec<f32>,
     forces: Vec<[f64; 2]>,
+}
+
+/// What [`Clone::prepare`] computes of a frame ahead.
+enum Ahead {
+    /// The first layer's projection of its known features (a network that also sees live features).
+    Projection(Vec<f32>),
+    /// The network's outputs and its state after the frame (a network that sees only known features).
+    Frame(Vec<f32>, NativeState),
 }
 
 impl Clone {
@@ -319,12 +327,15 @@ impl Clone {
     }
 
     /// Prepares the frames that will follow the ones already prepared, the outlines a surrogate knows from
-    /// the gait before it steps (as for [`Clone::step`], `interval` seconds apart): the first layer's
-    /// projection of all of them is computed in one pass over its weights, the largest part of a frame's
-    /// cost. [`Clone::step`] uses a prepared frame when its outline and interval are the ones prepared and
-    /// drops the rest otherwise, so a wrong guess costs time, never a different result.
+    /// the gait before it steps (as for [`Clone::step`], `interval` seconds apart). A network that sees
+    /// only the outline and interval is run over all of them layer by layer ([`NativeNet::run_ahead`]);
+    /// one that also sees the body's motion gets the first layer's projection of all of them in one pass
+    /// over its weights ([`NativeNet::project`]), the largest part of its frame. [`Clone::step`] uses a
+    /// prepared frame when its outline and interval are the ones prepared and drops the rest otherwise, so
+    /// a wrong guess costs time, never a different result.
     pub fn prepare(&mut self, outlines: &[Vec<[f64; 2]>], interval: f64) {
-        let Some((net, _)) = self.native.as_ref().filter(|(net, _)| net.projects_ahead()) else {
+        let Some((net, state)) = self.native.as_ref().filter(|(net, _)| net.projects_ahead())
+        else {
             return;
         };
         let norm = &self.model.meta.normalisation;
@@ -341,8 +352,23 @@ impl Clone {
             })
             .collect();
         let slices: Vec<&[f32]> = known.iter().map(Vec::as_slice).collect();
-        let projected = net.project(&slices).expect("checked: the network projects");
-        self.ahead.extend(known.into_iter().zip(projected));
+        let after_queued = match self.ahead.back() {
+            Some((_, Ahead::Frame(_, after))) => after,
+            _ => state,
+        };
+        let prepared: Vec<Ahead> = match net.run_ahead(&slices, after_queued) {
+            Some(frames) => frames
+                .into_iter()
+                .map(|(out, after)| Ahead::Frame(out, after))
+                .collect(),
+            None => net
+                .project(&slices)
+                .expect("checked: the network projects")
+                .into_iter()
+                .map(Ahead::Projection)
+                .collect(),
+        };
+        self.ahead.extend(known.into_iter().zip(prepared));
     }
 
     /// Forces (N per unit depth, same frame as the outline) on each point of `outline` (m from the COM, in
@@ -364,8 +390,15 @@ impl Clone {
                 let ready =
                     matches!(self.ahead.front(), Some((f, _)) if f[..] == self.features[..known]);
                 if ready {
-                    let (_, projected) = self.ahead.pop_front().expect("checked: one is ready");
-                    net.step_projected(&projected, &self.features[known..], state, &mut out);
+                    match self.ahead.pop_front().expect("checked: one is ready").1 {
+                        Ahead::Projection(projected) => {
+                            net.step_projected(&projected, &self.features[known..], state, &mut out)
+                        }
+                        Ahead::Frame(outputs, after) => {
+                            out = outputs;
+                            *state = after;
+                        }
+                    }
                 } else {
                     self.ahead.clear();
                     net.step(&self.features, state, &mut out);

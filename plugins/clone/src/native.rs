@@ -30,8 +30,9 @@ fn tail_dot(w: &[f32], x: &[f32]) -> f32 {
 
 /// `out[r] += sum_k W[r][k] x[k]` (W row-major, `x.len()` columns). Every row is summed in the same order
 /// (per-lane partial sums over whole chunks, then the lanes, then the tail) whether it falls in a block of
-/// four rows or not, and the arithmetic is the same on every instruction set, so results do not depend on
-/// the CPU.
+/// four rows or not. The partial sums are fused multiply-adds (`mul_add`, one rounding), which are exactly
+/// defined: the same values on a CPU with FMA instructions (x86-64 with AVX2 and FMA, every AArch64) as on
+/// one that computes them in software, so results do not depend on the CPU; only the speed does.
 #[inline(always)]
 fn matvec_add_kernel(weight: &[f32], x: &[f32], out: &mut [f32]) {
     let inputs = x.len();
@@ -50,10 +51,10 @@ fn matvec_add_kernel(weight: &[f32], x: &[f32], out: &mut [f32]) {
             .zip(w3.chunks_exact(LANES))
         {
             for k in 0..LANES {
-                acc[0][k] += a[k] * xc[k];
-                acc[1][k] += b[k] * xc[k];
-                acc[2][k] += c[k] * xc[k];
-                acc[3][k] += d[k] * xc[k];
+                acc[0][k] = a[k].mul_add(xc[k], acc[0][k]);
+                acc[1][k] = b[k].mul_add(xc[k], acc[1][k]);
+                acc[2][k] = c[k].mul_add(xc[k], acc[2][k]);
+                acc[3][k] = d[k].mul_add(xc[k], acc[3][k]);
             }
         }
         for (o, (lanes, w)) in o.iter_mut().zip(acc.iter().zip([w0, w1, w2, w3])) {
@@ -68,34 +69,53 @@ fn matvec_add_kernel(weight: &[f32], x: &[f32], out: &mut [f32]) {
         let mut lanes = [0.0f32; LANES];
         for (xc, a) in x.chunks_exact(LANES).zip(w.chunks_exact(LANES)) {
             for k in 0..LANES {
-                lanes[k] += a[k] * xc[k];
+                lanes[k] = a[k].mul_add(xc[k], lanes[k]);
             }
         }
         *o += lanes.iter().sum::<f32>() + tail_dot(w, x);
     }
 }
 
-/// [`matvec_add_kernel`] compiled for AVX2 (the same operations, eight lanes per instruction).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn matvec_add_avx2(weight: &[f32], x: &[f32], out: &mut [f32]) {
-    matvec_add_kernel(weight, x, out)
+/// Defines `fn $name(args)`, which runs `$kernel(args)` compiled for AVX2 and FMA (eight lanes per
+/// instruction, fused multiply-adds in hardware) when the CPU has them, and as compiled for the baseline
+/// otherwise: the same operations either way, so results do not depend on the CPU.
+macro_rules! dispatch_avx2 {
+    ($(#[$doc:meta])* fn $name:ident($($arg:ident: $ty:ty),*) => $kernel:ident) => {
+        $(#[$doc])*
+        fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2,fma")]
+                fn avx2($($arg: $ty),*) {
+                    $kernel($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // The crate's one kind of unsafe call: a function compiled for AVX2 and FMA may only
+                    // run on a CPU that has them.
+                    #[allow(unsafe_code)]
+                    // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+                    unsafe {
+                        avx2($($arg),*)
+                    };
+                    return;
+                }
+            }
+            $kernel($($arg),*)
+        }
+    };
+}
+
+dispatch_avx2! {
+    /// `out += W x` ([`matvec_add_kernel`]), with the widest vector instructions the CPU has.
+    fn matvec_add_dispatched(weight: &[f32], x: &[f32], out: &mut [f32]) => matvec_add_kernel
 }
 
 /// `out += W x`, with the widest vector instructions the CPU has.
 fn matvec_add(weight: &[f32], x: &[f32], out: &mut [f32]) {
     debug_assert_eq!(weight.len(), x.len() * out.len());
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // The one unsafe call of the crate: a function compiled for AVX2 may only run on a CPU that has it.
-        #[allow(unsafe_code)]
-        // SAFETY: the CPU supports AVX2, checked just above.
-        unsafe {
-            matvec_add_avx2(weight, x, out)
-        };
-        return;
-    }
-    matvec_add_kernel(weight, x, out)
+    matvec_add_dispatched(weight, x, out)
 }
 
 impl Dense {
@@ -116,6 +136,26 @@ impl Dense {
         if self.inputs > 0 {
             matvec_add(&self.weight, x, out);
         }
+    }
+
+    /// `W x + b` for each of `inputs`, in blocks of [`PROJECTION_ROWS`] rows that stay in the L1 cache while
+    /// every input passes through them, so the weights are read from memory once for all the inputs. Equal,
+    /// value for value, to [`Dense::apply`] of each (the rows sum in the same order).
+    fn apply_all(&self, inputs: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        let mut out: Vec<Vec<f32>> = inputs.iter().map(|_| self.bias.clone()).collect();
+        if self.inputs == 0 {
+            return out;
+        }
+        let rows = self.outputs();
+        for r0 in (0..rows).step_by(PROJECTION_ROWS) {
+            let r1 = (r0 + PROJECTION_ROWS).min(rows);
+            let block = &self.weight[r0 * self.inputs..r1 * self.inputs];
+            for (x, o) in inputs.iter().zip(&mut out) {
+                debug_assert_eq!(x.len(), self.inputs);
+                matvec_add(block, x, &mut o[r0..r1]);
+            }
+        }
+        out
     }
 
     /// Columns `..at` (with the bias) and columns `at..` (without) as two layers whose sum is this one.
@@ -144,8 +184,8 @@ impl Dense {
     }
 }
 
-/// Rows of the first layer per block when many frames are projected at once: a block (8 rows of the outline's
-/// 801 columns, 26 kB) stays in the L1 cache while every frame passes through it, so the layer's weights are
+/// Rows of a layer per block when many frames pass through it at once: a block (8 rows of the outline's 801
+/// columns, 26 kB) stays in the L1 cache while every frame passes through it, so the layer's weights are
 /// read from memory once per batch instead of once per frame.
 const PROJECTION_ROWS: usize = 8;
 
@@ -211,25 +251,9 @@ fn lstm_cell_kernel(pre: &[f32], c: &mut [f32], h: &mut [f32]) {
     }
 }
 
-/// [`lstm_cell_kernel`] compiled for AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn lstm_cell_avx2(pre: &[f32], c: &mut [f32], h: &mut [f32]) {
-    lstm_cell_kernel(pre, c, h)
-}
-
-/// The LSTM cell update, with the widest vector instructions the CPU has (the same operations either way).
-fn lstm_cell(pre: &[f32], c: &mut [f32], h: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        #[allow(unsafe_code)]
-        // SAFETY: the CPU supports AVX2, checked just above.
-        unsafe {
-            lstm_cell_avx2(pre, c, h)
-        };
-        return;
-    }
-    lstm_cell_kernel(pre, c, h)
+dispatch_avx2! {
+    /// The LSTM cell update ([`lstm_cell_kernel`]), with the widest vector instructions the CPU has.
+    fn lstm_cell(pre: &[f32], c: &mut [f32], h: &mut [f32]) => lstm_cell_kernel
 }
 
 #[inline(always)]
@@ -263,7 +287,7 @@ pub struct NativeNet {
 }
 
 /// What a [`NativeNet`] carries from one frame to the next.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct NativeState {
     hidden: Vec<Vec<f32>>,
     cell: Vec<Vec<f32>>,
@@ -411,17 +435,62 @@ impl NativeNet {
             .iter()
             .map(|f| f.iter().map(|&v| flush(v)).collect())
             .collect();
-        let mut out: Vec<Vec<f32>> = frames.iter().map(|_| first.bias.clone()).collect();
-        let rows = first.outputs();
-        for r0 in (0..rows).step_by(PROJECTION_ROWS) {
-            let r1 = (r0 + PROJECTION_ROWS).min(rows);
-            let block = &first.weight[r0 * first.inputs..r1 * first.inputs];
-            for (x, o) in inputs.iter().zip(&mut out) {
-                debug_assert_eq!(x.len(), first.inputs);
-                matvec_add(block, x, &mut o[r0..r1]);
+        Some(first.apply_all(&inputs))
+    }
+
+    /// Whole frames computed ahead: the outputs of a recurrent network without live features for the
+    /// frames of known features `frames`, after `state`, each with the state after it; None for a network
+    /// that has live features or is not recurrent. Computed layer by layer over all the frames, so that each
+    /// input and head matrix is read once for the batch and each recurrent matrix (256 kB at 128 wide) stays
+    /// in the cache while the frames pass through it, instead of the whole network (1.7 MB for a 3x128 LSTM
+    /// of 400 points) being read for every frame. Equal, value for value, to [`NativeNet::step`] frame by
+    /// frame: every product sums in the same order.
+    pub fn run_ahead(
+        &self,
+        frames: &[&[f32]],
+        state: &NativeState,
+    ) -> Option<Vec<(Vec<f32>, NativeState)>> {
+        let net = self.recurrent()?;
+        if net.live.inputs > 0 {
+            return None;
+        }
+        let lstm = matches!(self.core, Core::Lstm(_));
+        let mut states: Vec<NativeState> = frames
+            .iter()
+            .map(|_| NativeState {
+                hidden: Vec::with_capacity(net.layers.len()),
+                cell: Vec::with_capacity(net.layers.len()),
+                past: Vec::new(),
+            })
+            .collect();
+        let mut features: Vec<Vec<f32>> = frames
+            .iter()
+            .map(|f| f.iter().map(|&v| flush(v)).collect())
+            .collect();
+        for (l, (ih, hh)) in net.layers.iter().enumerate() {
+            let mut pre = ih.apply_all(&features);
+            let (mut h, mut c) = (state.hidden[l].clone(), state.cell[l].clone());
+            for ((p, x), s) in pre.iter_mut().zip(&mut features).zip(&mut states) {
+                hh.accumulate(&h, p);
+                if lstm {
+                    lstm_cell(p, &mut c, &mut h);
+                } else {
+                    for (hk, v) in h.iter_mut().zip(p.iter()) {
+                        *hk = flush(tanh(*v));
+                    }
+                }
+                x.clone_from(&h);
+                s.hidden.push(h.clone());
+                s.cell.push(c.clone());
             }
         }
-        Some(out)
+        Some(
+            self.head
+                .apply_all(&features)
+                .into_iter()
+                .zip(states)
+                .collect(),
+        )
     }
 
     /// The network's outputs for one frame of features `x`, after `state` (updated).
@@ -632,5 +701,50 @@ mod tests {
         let _net = ForceNet::new(&vs.root(), &resnet, 10, 4);
         let native = NativeNet::from_variables(&resnet, &vs.variables(), 0).unwrap();
         assert!(!native.projects_ahead() && native.project(&[&[0.0; 10]]).is_none());
+        assert!(
+            native
+                .run_ahead(&[&[0.0; 10]], &native.zero_state())
+                .is_none()
+        );
+    }
+
+    /// Frames run ahead layer by layer, from a state some frames in, give exactly (bit for bit) the outputs
+    /// and states of stepping each frame whole; a network with live features does not run ahead.
+    #[test]
+    fn running_frames_ahead_changes_no_output() {
+        for architecture in [
+            Architecture::Lstm {
+                layers: 3,
+                hidden: 24,
+            },
+            Architecture::Rnn {
+                layers: 2,
+                hidden: 20,
+            },
+        ] {
+            tch::manual_seed(11);
+            let vs = nn::VarStore::new(Device::Cpu);
+            let (inputs, outputs, frames) = (45usize, 19i64, 13usize);
+            let _net = ForceNet::new(&vs.root(), &architecture, inputs as i64, outputs);
+            let native = NativeNet::from_variables(&architecture, &vs.variables(), 0).unwrap();
+            let x: Vec<Vec<f32>> = (0..frames)
+                .map(|_| values(&Tensor::randn([inputs as i64], (Kind::Float, Device::Cpu))))
+                .collect();
+            let mut state = native.zero_state();
+            let mut out = Vec::new();
+            for f in &x[..4] {
+                native.step(f, &mut state, &mut out);
+            }
+            let later: Vec<&[f32]> = x[4..].iter().map(Vec::as_slice).collect();
+            let ahead = native.run_ahead(&later, &state).unwrap();
+            assert_eq!(ahead.len(), frames - 4);
+            for (f, (outputs, after)) in later.iter().zip(&ahead) {
+                native.step(f, &mut state, &mut out);
+                assert_eq!(&out, outputs, "{architecture}");
+                assert_eq!(&state, after, "{architecture}");
+            }
+            let live = NativeNet::from_variables(&architecture, &vs.variables(), 3).unwrap();
+            assert!(live.run_ahead(&later, &live.zero_state()).is_none());
+        }
     }
 }

@@ -27,8 +27,13 @@ pub enum Method {
 pub struct SamplingConfig {
     /// Latin hypercube or grid.
     pub method: Method,
-    /// Number of gaits (Latin hypercube).
+    /// Number of gaits (Latin hypercube), per batch.
     pub samples: usize,
+    /// Latin hypercubes of `samples` gaits drawn one after another (Latin hypercube only). Batch 0 is the
+    /// design one batch would give, and batch b does not depend on how many follow, so raising `batches`
+    /// grows a dataset: the rollouts of the earlier batches are identical and come from the lake.
+    #[serde(skip_serializing_if = "is_one")]
+    pub batches: usize,
     /// Values per varied parameter (grid).
     pub grid_points: usize,
     /// The parameters that vary, by paper name `p01`..`p12` (amplitude a0..a5, phase b0..b4, omega).
@@ -49,6 +54,7 @@ impl Default for SamplingConfig {
         Self {
             method: Method::LatinHypercube,
             samples: 12,
+            batches: 1,
             grid_points: 3,
             vary: GaitParams::NAMES[..11]
                 .iter()
@@ -59,6 +65,15 @@ impl Default for SamplingConfig {
         }
     }
 }
+
+// A default of 1 is left out of the settings' JSON, so that configurations written before `batches` keep
+// their content hash (and their cached steps).
+fn is_one(n: &usize) -> bool {
+    *n == 1
+}
+
+/// Added (times the batch number) to the step seed for each batch after the first.
+const BATCH_SEED_STRIDE: u64 = 0x2545_f491_4f6c_dd1d;
 
 fn parameter_index(name: &str) -> Option<usize> {
     GaitParams::NAMES.iter().position(|n| *n == name)
@@ -105,6 +120,22 @@ impl SamplingConfig {
                     format!("must be in [1, 100000], got {}", self.samples),
                 ))
             }
+            Method::LatinHypercube if self.batches < 1 || self.samples * self.batches > 100_000 => {
+                Err(ConfigIssue::at(
+                    "batches",
+                    format!(
+                        "{} batches of {} gaits: need 1 to 100000 gaits in all",
+                        self.batches, self.samples
+                    ),
+                ))
+            }
+            Method::Grid if self.batches != 1 => Err(ConfigIssue::at(
+                "batches",
+                format!(
+                    "batches are Latin hypercubes; a grid has one (got {})",
+                    self.batches
+                ),
+            )),
             Method::Grid if self.grid_points < 2 => Err(ConfigIssue::at(
                 "grid_points",
                 format!("must be at least 2, got {}", self.grid_points),
@@ -147,24 +178,15 @@ impl SamplingConfig {
         let varied: Vec<usize> = (0..12).filter(|i| half[*i] > 0.0).collect();
         // Unit-cube coordinates in [-1, 1] per varied parameter.
         let unit: Vec<Vec<f64>> = match self.method {
-            Method::LatinHypercube => {
-                let mut rng = ChaCha8Rng::seed_from_u64(seed);
-                let n = self.samples;
-                let mut columns: Vec<Vec<f64>> = Vec::new();
-                for _ in &varied {
-                    let mut slots: Vec<usize> = (0..n).collect();
-                    slots.shuffle(&mut rng);
-                    columns.push(
-                        slots
-                            .iter()
-                            .map(|&k| 2.0 * (k as f64 + rng.r#gen::<f64>()) / n as f64 - 1.0)
-                            .collect(),
-                    );
-                }
-                (0..n)
-                    .map(|row| columns.iter().map(|c| c[row]).collect())
-                    .collect()
-            }
+            Method::LatinHypercube => (0..self.batches as u64)
+                .flat_map(|b| {
+                    latin_hypercube(
+                        self.samples,
+                        varied.len(),
+                        seed.wrapping_add(b.wrapping_mul(BATCH_SEED_STRIDE)),
+                    )
+                })
+                .collect(),
             Method::Grid => {
                 let g = self.grid_points;
                 let total = g.pow(varied.len() as u32);
@@ -191,6 +213,26 @@ impl SamplingConfig {
             })
             .collect()
     }
+}
+
+/// `n` points of a Latin hypercube in `[-1, 1]^dims`: in every dimension, one point in each of `n` equal
+/// slices.
+fn latin_hypercube(n: usize, dims: usize, seed: u64) -> Vec<Vec<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut columns: Vec<Vec<f64>> = Vec::new();
+    for _ in 0..dims {
+        let mut slots: Vec<usize> = (0..n).collect();
+        slots.shuffle(&mut rng);
+        columns.push(
+            slots
+                .iter()
+                .map(|&k| 2.0 * (k as f64 + rng.r#gen::<f64>()) / n as f64 - 1.0)
+                .collect(),
+        );
+    }
+    (0..n)
+        .map(|row| columns.iter().map(|c| c[row]).collect())
+        .collect()
 }
 
 #[cfg(test)]
@@ -224,6 +266,59 @@ mod tests {
         }
         // Omega is not varied by default.
         assert!(a.iter().all(|g| g.omega == centre.omega));
+    }
+
+    #[test]
+    fn batches_grow_a_design_without_changing_its_first_batch() {
+        let centre = GaitParams::larva_default();
+        let one = SamplingConfig {
+            samples: 10,
+            ..SamplingConfig::default()
+        };
+        let three = SamplingConfig {
+            batches: 3,
+            ..one.clone()
+        };
+        let a = one.sample(&centre, 7);
+        let b = three.sample(&centre, 7);
+        assert_eq!(b.len(), 30);
+        assert_eq!(&b[..10], &a[..], "batch 0 is the one-batch design");
+        assert_eq!(
+            &three.sample(&centre, 7)[..20],
+            &SamplingConfig {
+                batches: 2,
+                ..one.clone()
+            }
+            .sample(&centre, 7)[..]
+        );
+        // Each batch is a Latin hypercube of its own, and not a copy of another.
+        let c = centre.to_vector();
+        let half = three.half_widths(&centre);
+        for batch in b.chunks(10) {
+            let mut slices: Vec<usize> = batch
+                .iter()
+                .map(|g| {
+                    ((((g.to_vector()[0] - c[0]) / half[0] + 1.0) / 2.0) * 10.0).floor() as usize
+                })
+                .collect();
+            slices.sort();
+            assert_eq!(slices, (0..10).collect::<Vec<_>>());
+        }
+        assert_ne!(&b[10..20], &b[..10]);
+        // One batch leaves the settings' JSON as before `batches` existed.
+        assert!(serde_json::to_value(&one).unwrap().get("batches").is_none());
+        assert_eq!(serde_json::to_value(&three).unwrap()["batches"], 3);
+        let zero = SamplingConfig {
+            batches: 0,
+            ..one.clone()
+        };
+        assert_eq!(zero.check().unwrap_err().path.to_string(), "batches");
+        let grid = SamplingConfig {
+            method: Method::Grid,
+            batches: 2,
+            ..one
+        };
+        assert_eq!(grid.check().unwrap_err().path.to_string(), "batches");
     }
 
     #[test]

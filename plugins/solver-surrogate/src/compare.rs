@@ -19,6 +19,8 @@ use wriggler_plugin::{
 };
 use wriggler_swimmer::GaitParams;
 
+use crate::speed::{bare_rollout_seconds, median};
+
 /// `analysis/clone-vs-cfd`.
 pub struct CloneVsCfd;
 
@@ -250,36 +252,15 @@ impl Plugin for CloneVsCfd {
 
         // Speed: one gait through both, fresh, one after the other; recorded to the lake, and the solvers
         // alone (frames dropped); each repeated, the medians reported.
-        let bare = |spec: &SolverSpec| -> Result<f64, StepError> {
-            let mut solver = spec.build()?;
-            let started = Instant::now();
-            let hidden = indicatif::ProgressBar::hidden();
-            match wriggler_plugin::solver::run_rollout(
-                solver.as_mut(),
-                &gaits[0].1,
-                &plan,
-                &mut wriggler_lake::DiscardFrames,
-                ctx.interrupt,
-                &hidden,
-            ) {
-                wriggler_plugin::solver::RolloutEnd::Complete => {
-                    Ok(started.elapsed().as_secs_f64())
-                }
-                wriggler_plugin::solver::RolloutEnd::Failed(e) => Err(StepError::Solver(e)),
-                wriggler_plugin::solver::RolloutEnd::Interrupted => Err(StepError::Interrupted),
-            }
-        };
+        let bare =
+            |spec: &SolverSpec| bare_rollout_seconds(spec, &gaits[0].1, &plan, ctx.interrupt);
         let mut samples = Vec::new();
         for _ in 0..config.timing_repeats {
             let (_, cfd_wall) = run(&cfd, &gaits[0].1, true)?;
             let (_, surrogate_wall) = run(&surrogate, &gaits[0].1, true)?;
             samples.push([cfd_wall, surrogate_wall, bare(&cfd)?, bare(&surrogate)?]);
         }
-        let median = |i: usize| {
-            let mut v: Vec<f64> = samples.iter().map(|s| s[i]).collect();
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        };
+        let median = |i: usize| median(&samples.iter().map(|s| s[i]).collect::<Vec<_>>());
         let timing = Timing {
             cfd_wall: median(0),
             surrogate_wall: median(1),

@@ -9,6 +9,7 @@
 //! forces give the load; the body moves from the old state under that load.
 
 pub mod compare;
+pub mod speed;
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -463,12 +464,19 @@ mod tests {
         }
     }
 
-    /// The frames prepared ahead (the first layer's projection of many outlines at once) change no frame,
-    /// whether the whole rollout is announced ([`run_rollout`], which calls [`Solver::lookahead`]) or the
-    /// solver is advanced piece by piece as a controller does, with the gait changing between pieces
-    /// against what was announced.
+    /// The frames prepared ahead (whole frames for a clone of the outline alone, the first layer's
+    /// projection for one that also sees the body's motion) change no frame, whether the whole rollout is
+    /// announced ([`run_rollout`], which calls [`Solver::lookahead`]) or the solver is advanced piece by
+    /// piece as a controller does, with the gait changing between pieces against what was announced.
     #[test]
     fn frames_prepared_ahead_change_no_frame() {
+        prepared_frames_change_no_frame(false);
+        prepared_frames_change_no_frame(true);
+    }
+
+    /// A 2x16 LSTM trained for 2 epochs on the committed `datasets/larva-small` (seed 4), with or without
+    /// the body's motion as input, saved in a temporary folder; and the dataset.
+    pub(crate) fn tiny_clone(motion: bool) -> (tempfile::TempDir, Dataset) {
         use wriggler_clone::checkpoint::CheckpointMeta;
         use wriggler_clone::model::Architecture;
         use wriggler_clone::train::{DeviceChoice, TrainConfig, train};
@@ -481,14 +489,20 @@ mod tests {
         };
         let training = TrainConfig {
             epochs: 2,
-            motion: true,
+            motion,
             device: DeviceChoice::Cpu,
             ..TrainConfig::default()
         };
         let trained = train(&data, &architecture, &training, 4, |_| {}, || false).unwrap();
         let saved = tempfile::tempdir().unwrap();
-        let meta = CheckpointMeta::of(&trained, &architecture, &data, "larva-small", &training, 4);
+        let path = dir.display().to_string();
+        let meta = CheckpointMeta::of(&trained, &architecture, &data, &path, &training, 4);
         checkpoint::save(saved.path(), &meta, &trained.vs).unwrap();
+        (saved, data)
+    }
+
+    fn prepared_frames_change_no_frame(motion: bool) {
+        let (saved, data) = tiny_clone(motion);
         let clone = || ForceClone::new(checkpoint::load(saved.path(), tch::Device::Cpu).unwrap());
         assert_eq!(
             clone().prepared(),

@@ -1,0 +1,183 @@
+//! Wall time of bare rollouts (the solver alone, its frames dropped): what `analysis/clone-vs-cfd` reports
+//! side by side with the recorded rollouts, and what `wriggler bench surrogate` measures on its own.
+
+use serde::Serialize;
+use std::path::Path;
+use std::time::Instant;
+use wriggler_dataset::{Dataset, Split};
+use wriggler_plugin::solver::{RolloutEnd, run_rollout};
+use wriggler_plugin::{Interrupt, RolloutPlan, SolverSpec, StartPose, StepError};
+use wriggler_swimmer::GaitParams;
+
+/// Seconds one rollout of `gait` takes in a fresh solver of `spec` (built before the clock starts), its
+/// frames discarded.
+pub fn bare_rollout_seconds(
+    spec: &SolverSpec,
+    gait: &GaitParams,
+    plan: &RolloutPlan,
+    interrupt: &Interrupt,
+) -> Result<f64, StepError> {
+    let mut solver = spec.build()?;
+    let hidden = indicatif::ProgressBar::hidden();
+    let started = Instant::now();
+    match run_rollout(
+        solver.as_mut(),
+        gait,
+        plan,
+        &mut wriggler_lake::DiscardFrames,
+        interrupt,
+        &hidden,
+    ) {
+        RolloutEnd::Complete => Ok(started.elapsed().as_secs_f64()),
+        RolloutEnd::Failed(e) => Err(StepError::Solver(e)),
+        RolloutEnd::Interrupted => Err(StepError::Interrupted),
+    }
+}
+
+/// The median of `values` (the upper one of an even count); NaN for none.
+pub fn median(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+/// What `wriggler bench surrogate` measured.
+#[derive(Clone, Debug, Serialize)]
+pub struct SurrogateSpeed {
+    /// The checkpoint.
+    pub model: String,
+    /// The gait (dataset index): the first of the model's test split, as in `analysis/clone-vs-cfd`.
+    pub gait: u32,
+    /// Rollout length (cycles, from rest).
+    pub cycles: f64,
+    /// Frames per rollout.
+    pub frames: usize,
+    /// Seconds per surrogate rollout, one per repetition.
+    pub surrogate_seconds: Vec<f64>,
+    /// Seconds per CFD rollout (the dataset's solver and settings), one per repetition; empty when not
+    /// measured.
+    pub cfd_seconds: Vec<f64>,
+}
+
+impl SurrogateSpeed {
+    /// Median seconds per surrogate rollout.
+    pub fn surrogate_median(&self) -> f64 {
+        median(&self.surrogate_seconds)
+    }
+
+    /// Median CFD seconds over median surrogate seconds; None without CFD repetitions.
+    pub fn speed_up(&self) -> Option<f64> {
+        (!self.cfd_seconds.is_empty()).then(|| median(&self.cfd_seconds) / self.surrogate_median())
+    }
+}
+
+/// Bare rollouts of the first test gait of `model`'s dataset: `repeats` through the surrogate, then
+/// `cfd_repeats` through the CFD that made the dataset.
+pub fn measure(
+    model: &Path,
+    cycles: f64,
+    repeats: usize,
+    cfd_repeats: usize,
+) -> Result<SurrogateSpeed, String> {
+    let loaded =
+        wriggler_clone::checkpoint::load(model, tch::Device::Cpu).map_err(|e| e.to_string())?;
+    let data = Dataset::open(Path::new(&loaded.meta.dataset.path)).map_err(|e| e.to_string())?;
+    let entry = data
+        .manifest
+        .gaits
+        .iter()
+        .find(|g| g.split == Some(Split::Test))
+        .ok_or_else(|| format!("{}: the test split is empty", data.dir.display()))?;
+    let plan = RolloutPlan {
+        cycles,
+        start: StartPose::default(),
+    };
+    let surrogate = SolverSpec::new(
+        "solver/surrogate",
+        serde_json::json!({"model": loaded.path.display().to_string()}),
+    );
+    let interrupt = Interrupt::new();
+    let time = |spec: &SolverSpec, n: usize| -> Result<Vec<f64>, String> {
+        (0..n)
+            .map(|_| {
+                bare_rollout_seconds(spec, &entry.params, &plan, &interrupt)
+                    .map_err(|e| e.to_string())
+            })
+            .collect()
+    };
+    Ok(SurrogateSpeed {
+        model: loaded.path.display().to_string(),
+        gait: entry.index,
+        cycles,
+        frames: (cycles * data.manifest.frames_per_cycle).round() as usize,
+        surrogate_seconds: time(&surrogate, repeats)?,
+        cfd_seconds: time(&data.manifest.solver, cfd_repeats)?,
+    })
+}
+
+/// The measurement as a few lines of text.
+pub fn format_report(speed: &SurrogateSpeed) -> String {
+    let min = speed
+        .surrogate_seconds
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    let median = speed.surrogate_median();
+    let mut out = format!(
+        "{}\ngait {} of the test split, {} cycles from rest, {} frames, solvers alone (frames dropped)\n\
+         surrogate: median {:.2} ms, fastest {:.2} ms per rollout of {} ({:.1} us per frame)\n",
+        speed.model,
+        speed.gait,
+        speed.cycles,
+        speed.frames,
+        1e3 * median,
+        1e3 * min,
+        speed.surrogate_seconds.len(),
+        1e6 * median / speed.frames.max(1) as f64,
+    );
+    if let Some(ratio) = speed.speed_up() {
+        out.push_str(&format!(
+            "CFD:       median {:.2} s per rollout of {}\nspeed-up:  {ratio:.0}x (medians)\n",
+            self::median(&speed.cfd_seconds),
+            speed.cfd_seconds.len(),
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The measurement times the first test gait of the model's dataset, once per repetition, and leaves
+    /// the CFD out when asked to; the report says what was measured.
+    #[test]
+    fn measures_the_first_test_gait_per_repetition() {
+        let (saved, data) = crate::tests::tiny_clone(false);
+        let file = saved.path().join(wriggler_clone::checkpoint::CHECKPOINT);
+        let speed = measure(&file, 0.5, 3, 0).unwrap();
+        let first_test = data
+            .manifest
+            .gaits
+            .iter()
+            .find(|g| g.split == Some(Split::Test))
+            .unwrap();
+        assert_eq!(speed.gait, first_test.index);
+        assert_eq!(speed.frames, 20, "half a cycle at 40.2 frames per cycle");
+        assert_eq!(speed.surrogate_seconds.len(), 3);
+        assert!(
+            speed
+                .surrogate_seconds
+                .iter()
+                .all(|s| s.is_finite() && *s > 0.0)
+        );
+        assert!(speed.cfd_seconds.is_empty() && speed.speed_up().is_none());
+        let report = format_report(&speed);
+        assert!(
+            report.contains("us per frame") && !report.contains("speed-up"),
+            "{report}"
+        );
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert!(median(&[]).is_nan());
+    }
+}
