@@ -267,6 +267,12 @@ pub struct Clone {
     forces: Vec<[f64; 2]>,
 }
 
+/// `outline` as the network's f32 coordinates, x and y of each point in turn, into `flat` (replaced).
+fn flatten(outline: &[[f64; 2]], flat: &mut Vec<f32>) {
+    flat.clear();
+    flat.extend(outline.iter().flat_map(|p| [p[0] as f32, p[1] as f32]));
+}
+
 /// What [`Clone::prepare`] computes of a frame ahead.
 enum Ahead {
     /// The first layer's projection of its known features (a network that also sees live features).
@@ -342,10 +348,8 @@ impl Clone {
         let known: Vec<Vec<f32>> = outlines
             .iter()
             .map(|outline| {
-                let flat: Vec<f32> = outline
-                    .iter()
-                    .flat_map(|p| [p[0] as f32, p[1] as f32])
-                    .collect();
+                let mut flat = Vec::new();
+                flatten(outline, &mut flat);
                 let mut features = Vec::with_capacity(norm.input_width());
                 norm.push_known_features(&flat, interval, &mut features);
                 features
@@ -378,9 +382,7 @@ impl Clone {
     /// here in f64 by [`wriggler_dataset::store::target_forces`] without a batch of tensor operations.
     pub fn step(&mut self, outline: &[[f64; 2]], interval: f64, motion: [f64; 3]) -> Vec<[f64; 2]> {
         let norm = &self.model.meta.normalisation;
-        self.flat.clear();
-        self.flat
-            .extend(outline.iter().flat_map(|p| [p[0] as f32, p[1] as f32]));
+        flatten(outline, &mut self.flat);
         self.features.clear();
         norm.push_features(&self.flat, interval, motion, &mut self.features);
         let values: Vec<f32> = match &mut self.native {

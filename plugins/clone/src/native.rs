@@ -22,6 +22,22 @@ struct Dense {
 /// of vector additions (four rows at a time, each with this many lanes).
 const LANES: usize = 16;
 
+/// The sum of the partial sums, as a tree (halves added lane by lane, then again): four dependent additions
+/// instead of fifteen in a row, which over the thousands of rows of a frame cost as much as the products.
+#[inline(always)]
+fn sum_lanes(lanes: &[f32; LANES]) -> f32 {
+    const _: () = assert!(LANES == 16, "the last line adds four quarters");
+    let mut half = [0.0f32; LANES / 2];
+    for k in 0..LANES / 2 {
+        half[k] = lanes[k] + lanes[k + LANES / 2];
+    }
+    let mut quarter = [0.0f32; LANES / 4];
+    for k in 0..LANES / 4 {
+        quarter[k] = half[k] + half[k + LANES / 4];
+    }
+    (quarter[0] + quarter[2]) + (quarter[1] + quarter[3])
+}
+
 /// `sum_k w_k x_k` over the part of the row beyond the last whole chunk of [`LANES`].
 fn tail_dot(w: &[f32], x: &[f32]) -> f32 {
     let body = w.len() - w.len() % LANES;
@@ -58,7 +74,7 @@ fn matvec_add_kernel(weight: &[f32], x: &[f32], out: &mut [f32]) {
             }
         }
         for (o, (lanes, w)) in o.iter_mut().zip(acc.iter().zip([w0, w1, w2, w3])) {
-            *o += lanes.iter().sum::<f32>() + tail_dot(w, x);
+            *o += sum_lanes(lanes) + tail_dot(w, x);
         }
     }
     for (o, w) in outs
@@ -72,7 +88,7 @@ fn matvec_add_kernel(weight: &[f32], x: &[f32], out: &mut [f32]) {
                 lanes[k] = a[k].mul_add(xc[k], lanes[k]);
             }
         }
-        *o += lanes.iter().sum::<f32>() + tail_dot(w, x);
+        *o += sum_lanes(&lanes) + tail_dot(w, x);
     }
 }
 
@@ -244,10 +260,10 @@ fn lstm_cell_kernel(pre: &[f32], c: &mut [f32], h: &mut [f32]) {
     let (i, rest) = pre.split_at(n);
     let (f, rest) = rest.split_at(n);
     let (g, o) = rest.split_at(n);
-    for k in 0..n {
-        let ck = flush(sigmoid(f[k]) * c[k] + sigmoid(i[k]) * tanh(g[k]));
-        c[k] = ck;
-        h[k] = flush(sigmoid(o[k]) * tanh(ck));
+    // Zipped slices rather than indices: no bounds checks, so the loop vectorises.
+    for (((((c, h), i), f), g), o) in c.iter_mut().zip(h).zip(i).zip(f).zip(g).zip(o) {
+        *c = flush(sigmoid(*f) * *c + sigmoid(*i) * tanh(*g));
+        *h = flush(sigmoid(*o) * tanh(*c));
     }
 }
 

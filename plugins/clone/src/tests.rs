@@ -375,4 +375,49 @@ fn training_settings_out_of_range_name_their_field() {
     let mut config = TrainConfig::default();
     config.loss.drift = -1.0;
     assert_eq!(field(config), Some("loss.drift"));
+    assert_eq!(
+        field(TrainConfig {
+            weight_average: 1.0,
+            ..TrainConfig::default()
+        }),
+        Some("weight_average")
+    );
+    // Off, the average is left out of the settings (their hash is what it was before the option).
+    let json = serde_json::to_value(TrainConfig::default()).unwrap();
+    assert!(json.get("weight_average").is_none());
+}
+
+/// With the weight average the held-out losses are the average's: seeded like the rest, and not those
+/// of the last step's weights.
+#[test]
+fn training_with_a_weight_average_is_seeded_and_validates_the_average() {
+    let data = tiny_split(3, 2, 8);
+    let architecture = Architecture::Lstm {
+        layers: 1,
+        hidden: 16,
+    };
+    let run = |weight_average| {
+        let config = TrainConfig {
+            weight_average,
+            ..quick(3)
+        };
+        train(&data, &architecture, &config, 2, |_| {}, || false)
+            .unwrap()
+            .history
+            .iter()
+            .map(|r| [r.train_loss, r.validation_loss])
+            .collect::<Vec<_>>()
+    };
+    let (plain, averaged) = (run(0.0), run(0.9));
+    assert_eq!(averaged, run(0.9));
+    // The same steps (the average does not feed back), so the same training losses...
+    assert_eq!(
+        plain.iter().map(|r| r[0]).collect::<Vec<_>>(),
+        averaged.iter().map(|r| r[0]).collect::<Vec<_>>()
+    );
+    // ... but other validation losses.
+    assert!(
+        plain.iter().zip(&averaged).all(|(a, b)| a[1] != b[1]),
+        "{plain:?} {averaged:?}"
+    );
 }

@@ -75,6 +75,18 @@ pub struct TrainConfig {
     /// answer to the negated gait, which a mirror-symmetric solver gives exactly), doubling the training
     /// data. Default false.
     pub mirror: bool,
+    /// Keep an exponential moving average of the weights, updated after every optimiser step with this
+    /// weight on the old average (e.g. 0.995: about the last 200 steps), and validate, keep and save the
+    /// average instead of the last step's weights (Polyak averaging: it smooths the step-to-step noise of
+    /// Adam). Default 0: off.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub weight_average: f64,
+}
+
+// Off is left out of the settings' JSON, so that configurations written before `weight_average` keep their
+// content hash (and their cached steps).
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl Default for TrainConfig {
@@ -92,6 +104,7 @@ impl Default for TrainConfig {
             device: DeviceChoice::Auto,
             motion: false,
             mirror: false,
+            weight_average: 0.0,
         }
     }
 }
@@ -122,6 +135,12 @@ impl TrainConfig {
         }
         if self.decay_patience == 0 {
             return Err(("decay_patience", "must be at least 1".into()));
+        }
+        if !(self.weight_average.is_finite() && (0.0..1.0).contains(&self.weight_average)) {
+            return Err((
+                "weight_average",
+                format!("must be in [0, 1), got {}", self.weight_average),
+            ));
         }
         if !(self.grad_clip.is_finite() && self.grad_clip > 0.0) {
             return Err((
@@ -328,6 +347,46 @@ fn snapshot(vs: &nn::VarStore) -> Vec<(String, Tensor)> {
     vars
 }
 
+/// The moving average of the weights ([`TrainConfig::weight_average`]): each variable with its average.
+struct WeightAverage {
+    decay: f64,
+    pairs: Vec<(String, Tensor, Tensor)>,
+}
+
+impl WeightAverage {
+    /// Starts at the current weights.
+    fn new(vs: &nn::VarStore, decay: f64) -> Self {
+        let mut pairs: Vec<(String, Tensor, Tensor)> = vs
+            .variables()
+            .into_iter()
+            .map(|(name, v)| {
+                let average = v.detach().copy();
+                (name, v, average)
+            })
+            .collect();
+        pairs.sort_by(|a, b| a.0.cmp(&b.0));
+        Self { decay, pairs }
+    }
+
+    /// `average = decay x average + (1 - decay) x weights`, after an optimiser step.
+    fn update(&mut self) {
+        let step = 1.0 - self.decay;
+        tch::no_grad(|| {
+            for (_, live, average) in &mut self.pairs {
+                let _ = average.lerp_(live, step);
+            }
+        });
+    }
+
+    /// The averages, as [`snapshot`] gives weights.
+    fn values(&self) -> Vec<(String, Tensor)> {
+        self.pairs
+            .iter()
+            .map(|(name, _, average)| (name.clone(), average.shallow_clone()))
+            .collect()
+    }
+}
+
 fn restore(vs: &nn::VarStore, saved: &[(String, Tensor)]) {
     let vars = vs.variables();
     tch::no_grad(|| {
@@ -379,6 +438,8 @@ pub fn train(
     let mut history = Vec::new();
     let (mut best, mut best_epoch, mut best_weights) = (f64::INFINITY, 0, snapshot(&vs));
     let (mut learning_rate, mut decayed_at) = (config.learning_rate, 0);
+    let mut average =
+        (config.weight_average > 0.0).then(|| WeightAverage::new(&vs, config.weight_average));
     let mut interrupted = false;
     for epoch in 1..=config.epochs {
         if stop() {
@@ -405,6 +466,9 @@ pub fn train(
                 let (pred, head, next) = predict(&net, &w, &state, &norm);
                 let parts = force_loss(&pred, &head, &w.y, &w.load, &w.mask, &config.loss);
                 opt.backward_step_clip_norm(&parts.total, config.grad_clip);
+                if let Some(average) = &mut average {
+                    average.update();
+                }
                 loss_sum += parts.total.double_value(&[]);
                 windows += 1;
                 state = next.detach();
@@ -417,6 +481,12 @@ pub fn train(
                 "training loss became {train_loss} in epoch {epoch}: lower the learning rate"
             ));
         }
+        // Held-out losses (and the weights kept) are the average's; training goes on from the live weights.
+        let live = average.as_ref().map(|a| {
+            let live = snapshot(&vs);
+            restore(&vs, &a.values());
+            live
+        });
         let loss_of = |b: &Option<Batch>| {
             b.as_ref()
                 .map_or(f64::NAN, |b| evaluate(&net, b, &norm, &config.loss).0.loss)
@@ -439,6 +509,9 @@ pub fn train(
             best = watched;
             best_epoch = epoch;
             best_weights = snapshot(&vs);
+        }
+        if let Some(live) = &live {
+            restore(&vs, live);
         }
         history.push(row);
         if epoch - best_epoch >= config.patience {
@@ -466,4 +539,35 @@ pub fn train(
         test,
         interrupted,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One update moves the average `1 - decay` of the way to the weights, for every variable.
+    #[test]
+    fn the_weight_average_moves_a_fraction_of_the_way() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let mut w = vs.root().zeros("w", &[3]);
+        let mut b = vs.root().zeros("b", &[1]);
+        let mut average = WeightAverage::new(&vs, 0.75);
+        tch::no_grad(|| {
+            w.copy_(&Tensor::from_slice(&[4.0f32, -8.0, 1.0]));
+            b.copy_(&Tensor::from_slice(&[2.0f32]));
+        });
+        average.update();
+        average.update();
+        let values = average.values();
+        let got = |name: &str| -> Vec<f32> {
+            let t = &values.iter().find(|(n, _)| n == name).unwrap().1;
+            Vec::<f32>::try_from(t.flatten(0, -1)).unwrap()
+        };
+        // From 0 towards x twice: x (1 - 0.75^2).
+        let f = 1.0 - 0.75f32 * 0.75;
+        assert_eq!(got("w"), vec![4.0 * f, -8.0 * f, 1.0 * f]);
+        assert_eq!(got("b"), vec![2.0 * f]);
+        // The live weights are untouched.
+        assert_eq!(Vec::<f32>::try_from(&w).unwrap(), vec![4.0, -8.0, 1.0]);
+    }
 }
