@@ -559,16 +559,10 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                 .then(|| bench::swimmer_throughput(swimmer_cells, swimmer_cycles))
                 .transpose()
                 .map_err(|e| anyhow::anyhow!("swimmer benchmark: {e}"))?;
-            if json {
-                let value = serde_json::json!({ "lattice": lattice, "swimmer": swimmer });
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&value).context("serialising")?
-                );
-            } else {
-                print!("{}", bench::format_report(&lattice, swimmer.as_ref()));
-            }
-            Ok(())
+            let value = serde_json::json!({ "lattice": lattice, "swimmer": swimmer });
+            print_report(json, &value, || {
+                bench::format_report(&lattice, swimmer.as_ref())
+            })
         }
         Command::Bench {
             target:
@@ -594,30 +588,31 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
             };
             let measured = speed::measure(&file, cycles, repeats, cfd_repeats)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-            if json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&measured).context("serialising")?
-                );
-            } else {
-                print!("{}", speed::format_report(&measured));
-            }
-            Ok(())
+            print_report(json, &measured, || speed::format_report(&measured))
         }
         Command::Bench {
             target: BenchTarget::Ppo { seeds, steps, json },
         } => {
             use wriggler_plugins::optimise::ppo::pendulum;
             let rows = pendulum::parity(&seeds, steps).map_err(|e| anyhow::anyhow!(e))?;
-            if json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&rows).context("serialising")?
-                );
-            } else {
-                print!("{}", pendulum::format_parity(&rows));
-            }
-            Ok(())
+            print_report(json, &rows, || pendulum::format_parity(&rows))
         }
     }
+}
+
+/// Prints a measurement: `value` as pretty JSON when `json`, else the text `report` gives.
+fn print_report<T: serde::Serialize>(
+    json: bool,
+    value: &T,
+    report: impl FnOnce() -> String,
+) -> Result<(), Failure> {
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(value).context("serialising")?
+        );
+    } else {
+        print!("{}", report());
+    }
+    Ok(())
 }

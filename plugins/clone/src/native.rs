@@ -675,29 +675,39 @@ mod tests {
         assert!(exp(-87.0) > f32::MIN_POSITIVE && exp(88.0).is_finite());
     }
 
-    /// The first layer projected for all frames at once, then stepped with the live features, gives exactly
-    /// (bit for bit) the outputs of stepping each frame whole.
-    #[test]
-    fn projecting_frames_ahead_changes_no_output() {
-        for architecture in [
+    /// The recurrent architectures, small.
+    fn recurrent() -> [Architecture; 2] {
+        [
             Architecture::Lstm {
-                layers: 2,
+                layers: 3,
                 hidden: 24,
             },
             Architecture::Rnn {
                 layers: 2,
                 hidden: 20,
             },
-        ] {
+        ]
+    }
+
+    /// `frames` frames of `inputs` standard-normal features (libtorch's generator, as seeded).
+    fn random_frames(frames: usize, inputs: usize) -> Vec<Vec<f32>> {
+        (0..frames)
+            .map(|_| values(&Tensor::randn([inputs as i64], (Kind::Float, Device::Cpu))))
+            .collect()
+    }
+
+    /// The first layer projected for all frames at once, then stepped with the live features, gives exactly
+    /// (bit for bit) the outputs of stepping each frame whole.
+    #[test]
+    fn projecting_frames_ahead_changes_no_output() {
+        for architecture in recurrent() {
             tch::manual_seed(9);
             let vs = nn::VarStore::new(Device::Cpu);
             let (inputs, live, frames) = (45usize, 3usize, 11usize);
             let _net = ForceNet::new(&vs.root(), &architecture, inputs as i64, 17);
             let native = NativeNet::from_variables(&architecture, &vs.variables(), live).unwrap();
             assert!(native.projects_ahead());
-            let x: Vec<Vec<f32>> = (0..frames)
-                .map(|_| values(&Tensor::randn([inputs as i64], (Kind::Float, Device::Cpu))))
-                .collect();
+            let x = random_frames(frames, inputs);
             let known: Vec<&[f32]> = x.iter().map(|f| &f[..inputs - live]).collect();
             let projected = native.project(&known).unwrap();
             let (mut whole, mut split) = (native.zero_state(), native.zero_state());
@@ -728,24 +738,13 @@ mod tests {
     /// and states of stepping each frame whole; a network with live features does not run ahead.
     #[test]
     fn running_frames_ahead_changes_no_output() {
-        for architecture in [
-            Architecture::Lstm {
-                layers: 3,
-                hidden: 24,
-            },
-            Architecture::Rnn {
-                layers: 2,
-                hidden: 20,
-            },
-        ] {
+        for architecture in recurrent() {
             tch::manual_seed(11);
             let vs = nn::VarStore::new(Device::Cpu);
             let (inputs, outputs, frames) = (45usize, 19i64, 13usize);
             let _net = ForceNet::new(&vs.root(), &architecture, inputs as i64, outputs);
             let native = NativeNet::from_variables(&architecture, &vs.variables(), 0).unwrap();
-            let x: Vec<Vec<f32>> = (0..frames)
-                .map(|_| values(&Tensor::randn([inputs as i64], (Kind::Float, Device::Cpu))))
-                .collect();
+            let x = random_frames(frames, inputs);
             let mut state = native.zero_state();
             let mut out = Vec::new();
             for f in &x[..4] {

@@ -239,6 +239,28 @@ fn latin_hypercube(n: usize, dims: usize, seed: u64) -> Vec<Vec<f64>> {
 mod tests {
     use super::*;
 
+    /// Which of `n` equal slices of parameter `i`'s range each gait falls in, sorted: `0..n` for a Latin
+    /// hypercube of `n` gaits.
+    fn sorted_slices(
+        gaits: &[GaitParams],
+        config: &SamplingConfig,
+        i: usize,
+        n: usize,
+    ) -> Vec<usize> {
+        let centre = GaitParams::larva_default();
+        let (c, half) = (centre.to_vector(), config.half_widths(&centre));
+        let mut slices: Vec<usize> = gaits
+            .iter()
+            .map(|g| {
+                let u = (g.to_vector()[i] - c[i]) / half[i];
+                assert!((-1.0..=1.0).contains(&u));
+                (((u + 1.0) / 2.0) * n as f64).floor() as usize
+            })
+            .collect();
+        slices.sort();
+        slices
+    }
+
     #[test]
     fn latin_hypercube_puts_one_sample_in_every_slice_and_is_seeded() {
         let centre = GaitParams::larva_default();
@@ -250,19 +272,12 @@ mod tests {
         assert_eq!(a, config.sample(&centre, 7));
         assert_ne!(a, config.sample(&centre, 8));
         let half = config.half_widths(&centre);
-        let c = centre.to_vector();
         for i in 0..11 {
             assert!(half[i] > 0.0, "p{:02} varies", i + 1);
-            let mut slices: Vec<usize> = a
-                .iter()
-                .map(|g| {
-                    let u = (g.to_vector()[i] - c[i]) / half[i];
-                    assert!((-1.0..=1.0).contains(&u));
-                    (((u + 1.0) / 2.0) * 10.0).floor() as usize
-                })
-                .collect();
-            slices.sort();
-            assert_eq!(slices, (0..10).collect::<Vec<_>>());
+            assert_eq!(
+                sorted_slices(&a, &config, i, 10),
+                (0..10).collect::<Vec<_>>()
+            );
         }
         // Omega is not varied by default.
         assert!(a.iter().all(|g| g.omega == centre.omega));
@@ -292,17 +307,11 @@ mod tests {
             .sample(&centre, 7)[..]
         );
         // Each batch is a Latin hypercube of its own, and not a copy of another.
-        let c = centre.to_vector();
-        let half = three.half_widths(&centre);
         for batch in b.chunks(10) {
-            let mut slices: Vec<usize> = batch
-                .iter()
-                .map(|g| {
-                    ((((g.to_vector()[0] - c[0]) / half[0] + 1.0) / 2.0) * 10.0).floor() as usize
-                })
-                .collect();
-            slices.sort();
-            assert_eq!(slices, (0..10).collect::<Vec<_>>());
+            assert_eq!(
+                sorted_slices(batch, &three, 0, 10),
+                (0..10).collect::<Vec<_>>()
+            );
         }
         assert_ne!(&b[10..20], &b[..10]);
         // One batch leaves the settings' JSON as before `batches` existed.
