@@ -387,6 +387,71 @@ impl WeightAverage {
     }
 }
 
+/// Subnormal floats flushed to zero (results) and read as zero (operands) on this thread while the guard
+/// lives, as `torch.set_flush_denormal(True)` does; the previous mode comes back on drop. As a network trains
+/// its gates saturate, and the subnormal values they leave cost a microcode assist in every product: five
+/// training steps of a 3x128 LSTM (the 160-gait clone's weights, 8 gaits of 121 frames) took 7.0 s with
+/// subnormals and 0.9 s without, and epochs grew 6x slower over a training. Only values below 1.2e-38 change.
+/// Threads the CPU's thread pool starts later inherit the mode; ones it started earlier keep theirs.
+struct FlushSubnormals {
+    #[cfg(target_arch = "x86_64")]
+    saved: Option<u32>,
+}
+
+/// MXCSR bits: flush-to-zero (15) and denormals-are-zero (6).
+#[cfg(target_arch = "x86_64")]
+const FTZ_DAZ: u32 = (1 << 15) | (1 << 6);
+
+#[cfg(target_arch = "x86_64")]
+fn mxcsr() -> u32 {
+    let mut csr = 0u32;
+    #[allow(unsafe_code)]
+    // SAFETY: stmxcsr stores the SSE control register to the given 4-byte location, here a local.
+    unsafe {
+        std::arch::asm!("stmxcsr [{}]", in(reg) &mut csr, options(nostack));
+    }
+    csr
+}
+
+#[cfg(target_arch = "x86_64")]
+fn set_mxcsr(csr: u32) {
+    #[allow(unsafe_code)]
+    // SAFETY: ldmxcsr loads the SSE control register from a local; the values written differ from the
+    // current ones only in the FTZ and DAZ bits, which change rounding of subnormals, not memory safety.
+    unsafe {
+        std::arch::asm!("ldmxcsr [{}]", in(reg) &csr, options(nostack, readonly));
+    }
+}
+
+impl FlushSubnormals {
+    /// On, for CPU training (a GPU has its own arithmetic).
+    fn on(device: Device) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let saved = (device == Device::Cpu).then(|| {
+                let csr = mxcsr();
+                set_mxcsr(csr | FTZ_DAZ);
+                csr
+            });
+            Self { saved }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = device;
+            Self {}
+        }
+    }
+}
+
+impl Drop for FlushSubnormals {
+    fn drop(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(csr) = self.saved {
+            set_mxcsr(csr);
+        }
+    }
+}
+
 fn restore(vs: &nn::VarStore, saved: &[(String, Tensor)]) {
     let vars = vs.variables();
     tch::no_grad(|| {
@@ -407,6 +472,7 @@ pub fn train(
     stop: impl Fn() -> bool,
 ) -> Result<Trained, String> {
     let device = config.device.device()?;
+    let _flush = FlushSubnormals::on(device);
     let train_set = dataset
         .nonempty_split(Split::Train)
         .map_err(|e| e.to_string())?;
@@ -544,6 +610,22 @@ pub fn train(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Under the guard a product below the smallest normal float is 0; after it, subnormal again.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn subnormals_are_flushed_while_the_guard_lives() {
+        let half_of_smallest =
+            || std::hint::black_box(f32::MIN_POSITIVE) * std::hint::black_box(0.5);
+        assert!(half_of_smallest() > 0.0);
+        {
+            let _flush = FlushSubnormals::on(Device::Cpu);
+            assert_eq!(half_of_smallest(), 0.0);
+        }
+        assert!(half_of_smallest() > 0.0);
+        let _gpu = FlushSubnormals::on(Device::Cuda(0));
+        assert!(half_of_smallest() > 0.0, "no change for a GPU");
+    }
 
     /// One update moves the average `1 - decay` of the way to the weights, for every variable.
     #[test]
