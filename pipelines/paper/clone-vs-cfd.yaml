@@ -3,13 +3,15 @@
 # and heading after 1 and 3 cycles, and the wall time of one rollout of each, side by side.
 #   cargo wriggler run pipelines/paper/clone-vs-cfd.yaml
 #   cargo wriggler query "SELECT gait, quantity, cycles, cfd, surrogate, error, within FROM surrogate_accuracy"
-# Larger (160 gaits, about 24 min of CFD on 2 cores, then 15-40 min of training), with the clone options
-# beyond the paper (body motion as input, mirrored gaits, net-load drift loss, learning-rate decay):
+# Larger: three Latin hypercubes of 160 gaits (480; the first 160 are the 160-gait dataset, so that one's
+# rollouts are reused; about 75 min of CFD on 2 cores from scratch), then about 30 min of training:
 #   cargo wriggler run pipelines/paper/clone-vs-cfd.yaml -s steps.dataset.config.sampling.samples=160 \
-#     -s steps.lstm.config.training.motion=true -s steps.lstm.config.training.mirror=true \
-#     -s steps.lstm.config.training.loss.drift=3 -s steps.lstm.config.training.learning_rate_decay=0.5 \
-#     -s steps.lstm.config.training.decay_patience=5 -s steps.lstm.config.training.epochs=120 \
+#     -s steps.dataset.config.sampling.batches=3 -s steps.lstm.config.training.batch_size=8 \
+#     -s steps.lstm.config.training.learning_rate=0.002 -s steps.lstm.config.training.learning_rate_decay=0.5 \
+#     -s steps.lstm.config.training.decay_patience=8 -s steps.lstm.config.training.epochs=200 \
 #     -s steps.lstm.config.training.patience=30
+# Add `-s steps.lstm.config.training.weight_average=0.995` to keep the moving average of the weights; the
+# other clone options beyond the paper are `training.motion`, `training.mirror` and `training.loss.drift`.
 name: clone-vs-cfd
 description: solver/surrogate (LSTM clone) vs solver/ib-lbm on held-out gaits
 seed: 0
