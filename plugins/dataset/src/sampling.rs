@@ -272,8 +272,8 @@ mod tests {
         assert_eq!(a, config.sample(&centre, 7));
         assert_ne!(a, config.sample(&centre, 8));
         let half = config.half_widths(&centre);
-        for i in 0..11 {
-            assert!(half[i] > 0.0, "p{:02} varies", i + 1);
+        for (i, h) in half.iter().enumerate().take(11) {
+            assert!(*h > 0.0, "p{:02} varies", i + 1);
             assert_eq!(
                 sorted_slices(&a, &config, i, 10),
                 (0..10).collect::<Vec<_>>()
