@@ -581,11 +581,7 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                     error: anyhow::anyhow!("--repeats must be at least 1 and --cycles positive"),
                 });
             }
-            let file = if model.is_dir() {
-                model.join(wriggler_plugins::clone::checkpoint::CHECKPOINT)
-            } else {
-                model
-            };
+            let file = wriggler_plugins::clone::checkpoint::checkpoint_file(&model);
             let measured = speed::measure(&file, cycles, repeats, cfd_repeats)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             print_report(json, &measured, || speed::format_report(&measured))

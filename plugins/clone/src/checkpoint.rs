@@ -152,8 +152,8 @@ pub struct LoadedModel {
     pub net: ForceNet,
 }
 
-/// `path` is a checkpoint folder or its `checkpoint.json`.
-fn checkpoint_file(path: &Path) -> PathBuf {
+/// The `checkpoint.json` of `path`, a checkpoint folder or that file itself.
+pub fn checkpoint_file(path: &Path) -> PathBuf {
     if path.is_dir() {
         path.join(CHECKPOINT)
     } else {

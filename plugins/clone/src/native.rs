@@ -272,6 +272,18 @@ dispatch_avx2! {
     fn lstm_cell(pre: &[f32], c: &mut [f32], h: &mut [f32]) => lstm_cell_kernel
 }
 
+/// A recurrent layer's state update from its pre-activations `pre`: the LSTM cell, or the Elman RNN's tanh
+/// (which has no cell state).
+fn recurrent_update(lstm: bool, pre: &[f32], c: &mut [f32], h: &mut [f32]) {
+    if lstm {
+        lstm_cell(pre, c, h);
+    } else {
+        for (hk, p) in h.iter_mut().zip(pre) {
+            *hk = flush(tanh(*p));
+        }
+    }
+}
+
 #[inline(always)]
 fn sigmoid(v: f32) -> f32 {
     1.0 / (1.0 + exp(-v))
@@ -488,13 +500,7 @@ impl NativeNet {
             let (mut h, mut c) = (state.hidden[l].clone(), state.cell[l].clone());
             for ((p, x), s) in pre.iter_mut().zip(&mut features).zip(&mut states) {
                 hh.accumulate(&h, p);
-                if lstm {
-                    lstm_cell(p, &mut c, &mut h);
-                } else {
-                    for (hk, v) in h.iter_mut().zip(p.iter()) {
-                        *hk = flush(tanh(*v));
-                    }
-                }
+                recurrent_update(lstm, p, &mut c, &mut h);
                 x.clone_from(&h);
                 s.hidden.push(h.clone());
                 s.cell.push(c.clone());
@@ -587,13 +593,7 @@ impl NativeNet {
             }
             hh.accumulate(&state.hidden[l], &mut pre);
             let h = &mut state.hidden[l];
-            if lstm {
-                lstm_cell(&pre, &mut state.cell[l], h);
-            } else {
-                for (hk, p) in h.iter_mut().zip(&pre) {
-                    *hk = flush(tanh(*p));
-                }
-            }
+            recurrent_update(lstm, &pre, &mut state.cell[l], h);
             features.clone_from(h);
         }
         self.head.apply(&features, out);

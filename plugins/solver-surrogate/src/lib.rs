@@ -85,12 +85,7 @@ impl SolverPlugin for SurrogatePlugin {
 register_solver!(SurrogatePlugin);
 
 fn checkpoint_path(model: &str) -> std::path::PathBuf {
-    let p = Path::new(model);
-    if p.is_dir() {
-        p.join(checkpoint::CHECKPOINT)
-    } else {
-        p.to_path_buf()
-    }
+    checkpoint::checkpoint_file(Path::new(model))
 }
 
 /// Where the surrogate's per-point forces come from: a trained clone, or (in tests) recorded forces.
