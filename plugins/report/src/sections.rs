@@ -464,7 +464,11 @@ fn surrogate_accuracy(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
                 number(cols[1][i]),
                 number(cols[2][i]),
                 number(cols[3][i]),
-                format!("{:.1}%", 100.0 * cols[4][i]),
+                if quantities[i].ends_with("(rad)") {
+                    format!("{:.3} rad", cols[4][i])
+                } else {
+                    format!("{:.1}%", 100.0 * cols[4][i])
+                },
                 within.get(i).cloned().unwrap_or_default(),
             ]
         })

@@ -1,7 +1,10 @@
 //! `analysis/clone-vs-cfd`: the surrogate against the CFD on gaits the model never saw (its dataset's test
 //! split): displacement per cycle and heading after 1 and after `cycles` cycles, from the two rollouts'
 //! frames in the lake, and the wall time of one CFD rollout and one surrogate rollout of the same gait, run
-//! side by side in this step. Writes a Markdown report and the `surrogate_accuracy` table.
+//! side by side in this step. Beside each gait's displacements it gives the floor under them: the
+//! surrogate's stepping fed the CFD's own recorded forces ([`crate::RecordedForces`]), whose error is the
+//! time discretisation at the dataset's frame interval, which no clone can go below. Writes a Markdown
+//! report and the `surrogate_accuracy` table.
 
 use arrow::array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow::datatypes::{DataType, Field, Schema};
@@ -12,12 +15,13 @@ use std::sync::Arc;
 use std::time::Instant;
 use wriggler_dataset::{Dataset, Split};
 use wriggler_lake::Frame;
+use wriggler_plugin::solver::{RolloutEnd, run_rollout};
 use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget,
-    RolloutPlan, RolloutRef, SlotSpec, SolverSpec, StartPose, StepContext, StepError,
+    RolloutPlan, RolloutRef, SlotSpec, SolverError, SolverSpec, StartPose, StepContext, StepError,
     record_rollout, register_plugin,
 };
-use wriggler_swimmer::GaitParams;
+use wriggler_swimmer::{GaitParams, Kinematics};
 
 use crate::speed::{bare_rollout_seconds, median};
 
@@ -73,6 +77,12 @@ pub struct AccuracyRow {
     pub within: Option<bool>,
 }
 
+/// The quantity of the displacement rows.
+pub const DISPLACEMENT: &str = "displacement in the cycle (m)";
+/// The quantity of the floor's displacement rows: `surrogate` is the displacement of the surrogate's
+/// stepping fed the CFD's recorded forces.
+pub const REPLAYED_DISPLACEMENT: &str = "displacement in the cycle, CFD forces replayed (m)";
+
 /// The COM position and heading at the frame nearest `time`.
 fn pose_at(frames: &[Frame], time: f64) -> Option<([f64; 2], f64)> {
     let f = frames
@@ -83,6 +93,26 @@ fn pose_at(frames: &[Frame], time: f64) -> Option<([f64; 2], f64)> {
 
 fn wrap(angle: f64) -> f64 {
     (angle + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+/// The floor's rows: the displacement rows of [`compare`] of the CFD and the surrogate's stepping fed the
+/// CFD's forces (`replayed`), named [`REPLAYED_DISPLACEMENT`].
+pub fn floor(
+    gait: u32,
+    period: f64,
+    cycles: u32,
+    tolerance: f64,
+    cfd: &[Frame],
+    replayed: &[Frame],
+) -> Vec<AccuracyRow> {
+    compare(gait, period, cycles, tolerance, cfd, replayed)
+        .into_iter()
+        .filter(|r| r.quantity == DISPLACEMENT)
+        .map(|r| AccuracyRow {
+            quantity: REPLAYED_DISPLACEMENT.into(),
+            ..r
+        })
+        .collect()
 }
 
 /// Displacement-per-cycle and heading comparisons of two rollouts of one gait.
@@ -111,7 +141,7 @@ pub fn compare(
         let error = (ls - lc).abs() / lc.max(f64::MIN_POSITIVE);
         rows.push(AccuracyRow {
             gait,
-            quantity: "displacement in the cycle (m)".into(),
+            quantity: DISPLACEMENT.into(),
             cycles: k,
             cfd: lc,
             surrogate: ls,
@@ -269,18 +299,66 @@ impl Plugin for CloneVsCfd {
             repeats: config.timing_repeats,
         };
 
+        // The floor needs the dataset's own CFD rollouts, as long as the comparison's.
+        let replay = (config.cfd.is_none() && data.manifest.cycles >= config.cycles as f64)
+            .then(|| -> Result<_, StepError> {
+                let body = crate::dataset_body(&data.manifest.solver.config, &data.dir)?;
+                let sequences: std::collections::HashMap<u32, &wriggler_dataset::Sequence> = data
+                    .split(config.split)
+                    .into_iter()
+                    .map(|s| (s.gait, s))
+                    .collect();
+                Ok((
+                    Kinematics::new(&body).map_err(SolverError::from)?,
+                    sequences,
+                ))
+            })
+            .transpose()?;
         let mut rows = Vec::new();
         for (index, gait) in &gaits {
             let (c, _) = run(&cfd, gait, false)?;
             let (s, _) = run(&surrogate, gait, false)?;
+            let cfd_frames = frames_of(&c)?;
             rows.extend(compare(
                 *index,
                 gait.period(),
                 config.cycles,
                 config.tolerance,
-                &frames_of(&c)?,
+                &cfd_frames,
                 &frames_of(&s)?,
             ));
+            if let Some((kinematics, sequences)) = &replay
+                && let Some(sequence) = sequences.get(index)
+            {
+                let mut solver = crate::SurrogateSolver::with_model(
+                    kinematics.clone(),
+                    data.manifest.frames_per_cycle,
+                    Box::new(crate::RecordedForces::of(
+                        sequence,
+                        data.manifest.points as usize,
+                    )),
+                );
+                let mut replayed: Vec<Frame> = Vec::new();
+                match run_rollout(
+                    &mut solver,
+                    gait,
+                    &plan,
+                    &mut replayed,
+                    ctx.interrupt,
+                    &indicatif::ProgressBar::hidden(),
+                ) {
+                    RolloutEnd::Complete => rows.extend(floor(
+                        *index,
+                        gait.period(),
+                        config.cycles,
+                        config.tolerance,
+                        &cfd_frames,
+                        &replayed,
+                    )),
+                    RolloutEnd::Failed(e) => return Err(StepError::Solver(e)),
+                    RolloutEnd::Interrupted => return Err(StepError::Interrupted),
+                }
+            }
         }
         let md = markdown(
             config,
@@ -350,30 +428,38 @@ fn markdown(
             r.gait, r.cycles, r.quantity, r.cfd, r.surrogate, error
         );
     }
-    let displacement: Vec<&AccuracyRow> = rows.iter().filter(|r| r.within.is_some()).collect();
+    let errors = |quantity: &str, k: u32| -> Vec<&AccuracyRow> {
+        rows.iter()
+            .filter(|r| r.quantity == quantity && r.cycles == k)
+            .collect()
+    };
+    let mean_max = |at: &[&AccuracyRow]| {
+        let mean = at.iter().map(|r| r.error).sum::<f64>() / at.len() as f64;
+        let max = at.iter().map(|r| r.error).fold(0.0, f64::max);
+        (100.0 * mean, 100.0 * max)
+    };
     for k in [1, config.cycles] {
-        let at: Vec<f64> = displacement
-            .iter()
-            .filter(|r| r.cycles == k)
-            .map(|r| r.error)
-            .collect();
+        let at = errors(DISPLACEMENT, k);
         if at.is_empty() {
             continue;
         }
-        let within = displacement
-            .iter()
-            .filter(|r| r.cycles == k && r.within == Some(true))
-            .count();
-        let mean = at.iter().sum::<f64>() / at.len() as f64;
-        let max = at.iter().cloned().fold(0.0, f64::max);
-        let _ = writeln!(
+        let within = at.iter().filter(|r| r.within == Some(true)).count();
+        let (mean, max) = mean_max(&at);
+        let _ = write!(
             md,
-            "\nCycle {k}: displacement error mean {:.1}%, max {:.1}%; {within} of {} gaits within {:.0}%.",
-            100.0 * mean,
-            100.0 * max,
+            "\nCycle {k}: displacement error mean {mean:.1}%, max {max:.1}%; {within} of {} gaits within {:.0}%.",
             at.len(),
             100.0 * config.tolerance
         );
+        let floor = errors(REPLAYED_DISPLACEMENT, k);
+        if !floor.is_empty() {
+            let (mean, max) = mean_max(&floor);
+            let _ = write!(
+                md,
+                " Floor (the surrogate's stepping fed the CFD's own forces): mean {mean:.1}%, max {max:.1}%."
+            );
+        }
+        let _ = writeln!(md);
     }
     let _ = writeln!(
         md,
@@ -439,4 +525,69 @@ fn batch(step: &str, rows: &[AccuracyRow], timing: &Timing) -> RecordBatch {
         Arc::new(Float64Array::from(vec![timing.surrogate_bare; n])),
     ];
     RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Frames of a body moving along x at `speed` m/s, heading 0, every 0.1 s for 3 s.
+    fn straight(speed: f64) -> Vec<Frame> {
+        (0..=30)
+            .map(|k| Frame {
+                time: 0.1 * k as f64,
+                x: speed * 0.1 * k as f64,
+                ..Frame::default()
+            })
+            .collect()
+    }
+
+    /// A surrogate 10% fast is 10% off in every cycle's displacement, outside a 5% tolerance; the floor's
+    /// rows are the displacement rows of the replayed frames under their own name, and the report gives
+    /// their mean beside the surrogate's.
+    #[test]
+    fn displacement_errors_and_the_floor() {
+        let (cfd, surrogate, replayed) = (straight(1.0), straight(1.1), straight(1.02));
+        let mut rows = compare(7, 1.0, 3, 0.05, &cfd, &surrogate);
+        let displacement: Vec<&AccuracyRow> =
+            rows.iter().filter(|r| r.quantity == DISPLACEMENT).collect();
+        assert_eq!(displacement.len(), 2);
+        for r in &displacement {
+            assert!(
+                (r.cfd - 1.0).abs() < 1e-12 && (r.error - 0.1).abs() < 1e-9,
+                "{r:?}"
+            );
+            assert_eq!(r.within, Some(false));
+        }
+        let floor_rows = floor(7, 1.0, 3, 0.05, &cfd, &replayed);
+        assert_eq!(floor_rows.len(), 2);
+        for r in &floor_rows {
+            assert_eq!(r.quantity, REPLAYED_DISPLACEMENT);
+            assert!((r.error - 0.02).abs() < 1e-9, "{r:?}");
+            assert_eq!(r.within, Some(true));
+        }
+        rows.extend(floor_rows);
+        let timing = Timing {
+            cfd_wall: 10.0,
+            surrogate_wall: 0.1,
+            cfd_bare: 9.0,
+            surrogate_bare: 0.01,
+            repeats: 1,
+        };
+        let md = markdown(
+            &CloneVsCfdConfig::default(),
+            "lstm",
+            "solver/ib-lbm",
+            &rows,
+            &timing,
+            &[(7, GaitParams::larva_default())],
+        );
+        assert!(
+            md.contains(
+                "Cycle 3: displacement error mean 10.0%, max 10.0%; 0 of 1 gaits within 5%. Floor (the \
+                 surrogate's stepping fed the CFD's own forces): mean 2.0%, max 2.0%."
+            ),
+            "{md}"
+        );
+    }
 }

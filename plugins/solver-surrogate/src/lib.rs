@@ -88,7 +88,8 @@ fn checkpoint_path(model: &str) -> std::path::PathBuf {
     checkpoint::checkpoint_file(Path::new(model))
 }
 
-/// Where the surrogate's per-point forces come from: a trained clone, or (in tests) recorded forces.
+/// Where the surrogate's per-point forces come from: a trained clone, or the CFD's recorded forces
+/// ([`RecordedForces`]: the floor under any clone's trajectory error).
 pub trait ForceModel: Send {
     /// Back to the state before the first frame.
     fn reset(&mut self);
@@ -106,6 +107,75 @@ pub trait ForceModel: Send {
     /// The body-frame outlines of the frames that follow the prepared ones, `interval` seconds apart (see
     /// [`ForceClone::prepare`]). Default: ignored.
     fn prepare(&mut self, _outlines: &[Vec<[f64; 2]>], _interval: f64) {}
+}
+
+/// A perfect clone: a CFD rollout's recorded forces (a dataset sequence), frame by frame, completed (as
+/// the clone's net-load head does) so that on the outline they are given they add up to the recorded net
+/// force and torque. The torque of 400 large per-point forces is a small difference, so without the
+/// completion a heading error of 0.02 rad changes it by tens of percent. Stepped by the surrogate it
+/// retraces the CFD's path up to the time discretisation of the frame interval: what is left is the error
+/// no clone can go below. After the last recorded frame it repeats that frame's forces.
+pub struct RecordedForces {
+    frames: Vec<Vec<[f64; 2]>>,
+    loads: Vec<[f64; 3]>,
+    next: usize,
+}
+
+impl RecordedForces {
+    /// The forces of `sequence` (a dataset rollout of `points` outline points).
+    pub fn of(sequence: &wriggler_dataset::Sequence, points: usize) -> Self {
+        let w = 2 * points;
+        let frames = (0..sequence.len())
+            .map(|k| {
+                sequence.forces[k * w..(k + 1) * w]
+                    .chunks(2)
+                    .map(|c| [c[0] as f64, c[1] as f64])
+                    .collect()
+            })
+            .collect();
+        Self {
+            frames,
+            loads: sequence.load.clone(),
+            next: 0,
+        }
+    }
+}
+
+impl ForceModel for RecordedForces {
+    fn reset(&mut self) {
+        self.next = 0;
+    }
+
+    fn forces(&mut self, outline: &[[f64; 2]], _interval: f64, _motion: [f64; 3]) -> Vec<[f64; 2]> {
+        let k = self.next.min(self.frames.len().saturating_sub(1));
+        self.next += 1;
+        let Some(frame) = self.frames.get(k) else {
+            return vec![[0.0; 2]; outline.len()];
+        };
+        let l = self.loads[k];
+        wriggler_dataset::store::target_forces(outline, frame, [l[0], l[1]], l[2]).0
+    }
+
+    fn describe(&self) -> serde_json::Value {
+        serde_json::json!("recorded CFD forces")
+    }
+}
+
+/// The body a dataset's solver simulated (its settings' `body`, else the default larva); errors name
+/// `source` and the field.
+pub fn dataset_body(
+    solver_config: &serde_json::Value,
+    source: &Path,
+) -> Result<BodyConfig, SolverError> {
+    match solver_config.get("body") {
+        Some(value) => serde_json::from_value(value.clone()).map_err(|e| {
+            SolverError::Invalid(format!(
+                "solver/surrogate: {}: dataset.solver.config.body: {e}",
+                source.display()
+            ))
+        }),
+        None => Ok(BodyConfig::default()),
+    }
 }
 
 /// Frames a surrogate prepares ahead at most at once: a few cycles, enough that the first layer's weights
@@ -173,15 +243,7 @@ impl SurrogateSolver {
         let device = config.device.device().map_err(SolverError::Invalid)?;
         let model = checkpoint::load(&checkpoint_path(&config.model), device)
             .map_err(|e| SolverError::Invalid(format!("solver/surrogate: {e}")))?;
-        let body: BodyConfig = match model.meta.dataset.solver.config.get("body") {
-            Some(value) => serde_json::from_value(value.clone()).map_err(|e| {
-                SolverError::Invalid(format!(
-                    "solver/surrogate: {}: dataset.solver.config.body: {e}",
-                    model.path.display()
-                ))
-            })?,
-            None => BodyConfig::default(),
-        };
+        let body = dataset_body(&model.meta.dataset.solver.config, &model.path)?;
         let kinematics = Kinematics::new(&body)?;
         let points = model.meta.normalisation.points;
         if kinematics.straight_shape().outline.len() != points {
@@ -406,36 +468,27 @@ mod tests {
     use wriggler_dataset::{Dataset, Split};
     use wriggler_lake::FrameSink;
 
-    /// A perfect clone: the CFD's recorded forces frame by frame, completed (as the clone's net-load head
-    /// does) so that on the outline it is given they add up to the recorded net force and torque. The torque
-    /// of 400 large per-point forces is a small difference, so without the completion a heading error of
-    /// 0.02 rad changes it by tens of percent.
+    /// Recorded forces that also log the motion the surrogate reported with each call.
     struct Replay {
-        frames: Vec<Vec<[f64; 2]>>,
-        loads: Vec<[f64; 3]>,
-        next: usize,
-        /// The motion the surrogate reported with each call.
+        forces: RecordedForces,
         motions: std::sync::Arc<std::sync::Mutex<Vec<[f64; 3]>>>,
     }
 
     impl ForceModel for Replay {
         fn reset(&mut self) {
-            self.next = 0;
+            self.forces.reset();
         }
         fn forces(
             &mut self,
             outline: &[[f64; 2]],
-            _interval: f64,
+            interval: f64,
             motion: [f64; 3],
         ) -> Vec<[f64; 2]> {
             self.motions.lock().unwrap().push(motion);
-            let k = self.next.min(self.frames.len() - 1);
-            self.next += 1;
-            let l = self.loads[k];
-            wriggler_dataset::store::target_forces(outline, &self.frames[k], [l[0], l[1]], l[2]).0
+            self.forces.forces(outline, interval, motion)
         }
         fn describe(&self) -> serde_json::Value {
-            serde_json::json!("replay")
+            self.forces.describe()
         }
     }
 
@@ -587,24 +640,13 @@ mod tests {
         let data = Dataset::open(&dir).unwrap();
         let seq = data.split(Split::Test)[0];
         let entry = data.gait(seq.gait).unwrap();
-        let w = 2 * data.manifest.points as usize;
-        let frames: Vec<Vec<[f64; 2]>> = (0..seq.len())
-            .map(|k| {
-                seq.forces[k * w..(k + 1) * w]
-                    .chunks(2)
-                    .map(|c| [c[0] as f64, c[1] as f64])
-                    .collect()
-            })
-            .collect();
         let kinematics = Kinematics::new(&BodyConfig::default()).unwrap();
         let motions = std::sync::Arc::default();
         let mut solver = SurrogateSolver::with_model(
             kinematics,
             data.manifest.frames_per_cycle,
             Box::new(Replay {
-                frames,
-                loads: seq.load.clone(),
-                next: 0,
+                forces: RecordedForces::of(seq, data.manifest.points as usize),
                 motions: std::sync::Arc::clone(&motions),
             }),
         );
