@@ -167,6 +167,19 @@ impl Sequence {
         self.time.is_empty()
     }
 
+    /// Frames per gait cycle of this rollout (its mean frame interval over its period; NaN for fewer than 2
+    /// frames). The CFD records a whole number of lattice steps per frame, and its time step depends on the
+    /// gait, so this differs from the dataset's mean rate ([`Manifest::frames_per_cycle`]) by a fraction of a
+    /// percent from gait to gait.
+    pub fn frames_per_cycle(&self) -> f64 {
+        match (self.time.first(), self.time.last()) {
+            (Some(first), Some(last)) if self.len() > 1 => {
+                (self.len() - 1) as f64 * self.period / (last - first)
+            }
+            _ => f64::NAN,
+        }
+    }
+
     /// The same rollout mirrored about the body's axis at rest (the start frame's x axis): what the CFD gives
     /// for the gait with every joint angle negated, which a mirror-symmetric solver (the IB-LBM is, to about
     /// 1e-9 of the forces) produces exactly. y components, heading, heading rate and torque change sign, and
@@ -710,6 +723,18 @@ mod tests {
             state: vec![[0.0, 1.0, 2.0, 3.0, 4.0, 5.0]; frames],
             load: vec![[0.1, 0.2, 0.3]; frames],
         }
+    }
+
+    /// A rollout's own frame rate: 4 frames 0.05 s apart over a period of 0.2 s, 4 per cycle, whatever the
+    /// dataset's mean; one frame has none.
+    #[test]
+    fn a_rollout_knows_its_frames_per_cycle() {
+        let mut seq = sequence(0, Split::Train, 3);
+        assert!((seq.frames_per_cycle() - 4.0).abs() < 1e-12);
+        seq.time = seq.time.iter().map(|t| t * 1.004).collect();
+        assert!((seq.frames_per_cycle() - 4.0 / 1.004).abs() < 1e-12);
+        seq.time.truncate(1);
+        assert!(seq.frames_per_cycle().is_nan());
     }
 
     /// A recorded CFD rollout mirrored: the outline is the body's shape under the negated gait at every

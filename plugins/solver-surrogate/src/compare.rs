@@ -83,12 +83,40 @@ pub const DISPLACEMENT: &str = "displacement in the cycle (m)";
 /// stepping fed the CFD's recorded forces.
 pub const REPLAYED_DISPLACEMENT: &str = "displacement in the cycle, CFD forces replayed (m)";
 
-/// The COM position and heading at the frame nearest `time`.
+/// The COM position and heading at `time`: cubic Hermite interpolation between the two frames around it,
+/// from their positions and velocities (headings and heading rates); up to one frame interval after the last
+/// frame, the last two frames' cubic carried on (a rollout of whole lattice steps per frame can end just
+/// short of its last cycle); the first or last frame's pose further out. Two rollouts' frames fall at different times (the CFD records a whole number of lattice
+/// steps per frame, so its frame interval differs from gait to gait by up to half a percent of the period
+/// over the frames per cycle), and the body's velocity swings through several times its mean within a cycle:
+/// the pose of the nearest frame would put half a frame's swing into each cycle's displacement.
 fn pose_at(frames: &[Frame], time: f64) -> Option<([f64; 2], f64)> {
-    let f = frames
-        .iter()
-        .min_by(|a, b| (a.time - time).abs().total_cmp(&(b.time - time).abs()))?;
-    Some(([f.x, f.y], f.heading))
+    let after = frames.partition_point(|f| f.time < time);
+    let (a, b) = match (after.checked_sub(1).map(|i| &frames[i]), frames.get(after)) {
+        (Some(a), Some(b)) if b.time > a.time => (a, b),
+        (Some(b), None) if after >= 2 => {
+            let a = &frames[after - 2];
+            if b.time <= a.time || time > b.time + (b.time - a.time) {
+                return Some(([b.x, b.y], b.heading));
+            }
+            (a, b)
+        }
+        (_, Some(f)) | (Some(f), None) => return Some(([f.x, f.y], f.heading)),
+        (None, None) => return None,
+    };
+    let h = b.time - a.time;
+    let s = (time - a.time) / h;
+    let (s2, s3) = (s * s, s * s * s);
+    let hermite = |p0: f64, v0: f64, p1: f64, v1: f64| {
+        (2.0 * s3 - 3.0 * s2 + 1.0) * p0
+            + (s3 - 2.0 * s2 + s) * h * v0
+            + (3.0 * s2 - 2.0 * s3) * p1
+            + (s3 - s2) * h * v1
+    };
+    Some((
+        [hermite(a.x, a.vx, b.x, b.vx), hermite(a.y, a.vy, b.y, b.vy)],
+        hermite(a.heading, a.heading_rate, b.heading, b.heading_rate),
+    ))
 }
 
 fn wrap(angle: f64) -> f64 {
@@ -330,9 +358,10 @@ impl Plugin for CloneVsCfd {
             if let Some((kinematics, sequences)) = &replay
                 && let Some(sequence) = sequences.get(index)
             {
+                // At the rollout's own frame interval: the recorded forces are means over its intervals.
                 let mut solver = crate::SurrogateSolver::with_model(
                     kinematics.clone(),
-                    data.manifest.frames_per_cycle,
+                    sequence.frames_per_cycle(),
                     Box::new(crate::RecordedForces::of(
                         sequence,
                         data.manifest.points as usize,
@@ -537,9 +566,57 @@ mod tests {
             .map(|k| Frame {
                 time: 0.1 * k as f64,
                 x: speed * 0.1 * k as f64,
+                vx: speed,
                 ..Frame::default()
             })
             .collect()
+    }
+
+    /// Between frames 1/40 of a cycle apart, the pose of a body that sways (x = 0.01 t + 0.02 sin(wt), a
+    /// swing of 2.5x the mean speed, heading 0.6 sin(wt)) is interpolated to 2e-5 of the sway's amplitude,
+    /// where the nearest frame's would be off by up to 8%, and carried on half a frame past the last frame
+    /// to 1e-3; further outside the frames it is the end frame's.
+    #[test]
+    fn poses_between_frames_are_interpolated() {
+        let w = std::f64::consts::TAU / 0.2;
+        let dt = 0.2 / 40.3;
+        let frames: Vec<Frame> = (0..=130)
+            .map(|k| {
+                let t = k as f64 * dt;
+                Frame {
+                    time: t,
+                    x: 0.01 * t + 0.02 * (w * t).sin(),
+                    vx: 0.01 + 0.02 * w * (w * t).cos(),
+                    heading: 0.6 * (w * t).sin(),
+                    heading_rate: 0.6 * w * (w * t).cos(),
+                    ..Frame::default()
+                }
+            })
+            .collect();
+        let mut worst: f64 = 0.0;
+        for k in 0..300 {
+            let t = 0.6 * k as f64 / 300.0;
+            let ([x, y], heading) = pose_at(&frames, t).unwrap();
+            worst = worst
+                .max((x - 0.01 * t - 0.02 * (w * t).sin()).abs() / 0.02)
+                .max((heading - 0.6 * (w * t).sin()).abs() / 0.6);
+            assert_eq!(y, 0.0);
+        }
+        assert!(worst < 2e-5, "off by {worst} of the amplitude");
+        let last = frames.last().unwrap();
+        let t = last.time + 0.5 * dt;
+        let ([x, _], heading) = pose_at(&frames, t).unwrap();
+        assert!(
+            (x - 0.01 * t - 0.02 * (w * t).sin()).abs() < 1e-3 * 0.02,
+            "x {x}"
+        );
+        assert!(
+            (heading - 0.6 * (w * t).sin()).abs() < 1e-3 * 0.6,
+            "heading {heading}"
+        );
+        assert_eq!(pose_at(&frames, 10.0), Some(([last.x, 0.0], last.heading)));
+        assert_eq!(pose_at(&frames, -1.0), Some(([0.0, 0.0], 0.0)));
+        assert_eq!(pose_at(&[], 0.0), None);
     }
 
     /// A surrogate 10% fast is 10% off in every cycle's displacement, outside a 5% tolerance; the floor's

@@ -4,9 +4,10 @@
 //! rigid-body equations ([`RigidState::advance`]), the same ones `solver/ib-lbm` uses. The step is the
 //! training data's frame interval: the clone was trained on forces averaged over that interval.
 //!
-//! Per step, as in the CFD: the body deforms to the new joint angles; a prediction moves it with the
-//! previous step's load, whose heading turns the model's body-frame forces into the world; the model's
-//! forces give the load; the body moves from the old state under that load.
+//! Per step, as in the CFD: the body deforms to the new joint angles; the model's forces give the load; its
+//! torque turns the body to the step's end heading, which turns the body-frame forces into the world (the
+//! dataset turned the CFD's interval means into the body frame at each frame's end heading); the body moves
+//! from the old state under that load.
 
 pub mod compare;
 pub mod speed;
@@ -388,9 +389,6 @@ impl Solver for SurrogateSolver {
                 }
             }
             let old = self.state;
-            let mut predicted = old;
-            let (f, torque) = self.load;
-            predicted.advance(Vector2::new(f[0], f[1]), torque, self.dt, &self.shape);
             self.model_input();
             let motion = body_motion(
                 [old.velocity.x, old.velocity.y],
@@ -413,9 +411,13 @@ impl Solver for SurrogateSolver {
                     "solver/surrogate: the model's force is not finite at t = {t} s"
                 )));
             }
-            // Into the world with the predicted heading. (Turning them once more with the corrected heading
-            // was tried: fed the CFD's own forces, the path error grew from 1.8% to 2.8%.)
-            let (sin, cos) = predicted.heading.sin_cos();
+            // Into the world with the heading at the end of the step, as the dataset turned the CFD's
+            // interval means into the body frame. The torque alone sets it (the rotation does not depend on
+            // the force). Fed the CFD's own forces, this takes the displacement error per cycle from 1.9% to
+            // 1.1% (cycle 1) against the heading predicted with the previous step's load.
+            let mut turned = old;
+            turned.advance(Vector2::zeros(), tz, self.dt, &self.shape);
+            let (sin, cos) = turned.heading.sin_cos();
             self.forces.clear();
             self.forces.extend(
                 forces
@@ -630,9 +632,12 @@ mod tests {
     }
 
     /// The surrogate's stepping (the shared rigid-body equations at the frame interval), fed the CFD's
-    /// interval-mean forces, retraces the CFD's path: what remains (1.8% of the distance over 2 cycles, 0.03
-    /// rad of heading) is the time discretisation at 40 frames per cycle, the floor under any clone's
-    /// trajectory error.
+    /// interval-mean forces at the rollout's own frame interval, retraces the CFD's path: the heading rate
+    /// to round-off (the torque's means integrate to the angular momentum exactly), and what remains (1.5%
+    /// of the distance over 2 cycles, 0.02 rad of heading, 0.8% of the speed) is the time discretisation at
+    /// 40 frames per cycle, the floor under any clone's trajectory error. (Stepped at the dataset's mean
+    /// frame interval, 0.03% off this rollout's, with the heading predicted from the previous step's load, it
+    /// was 1.8%, 0.03 rad and 6%: the recorded frames are tied to the gait's phase.)
     #[test]
     fn fed_the_cfd_forces_the_surrogate_retraces_the_cfd_path() {
         let dir =
@@ -644,7 +649,7 @@ mod tests {
         let motions = std::sync::Arc::default();
         let mut solver = SurrogateSolver::with_model(
             kinematics,
-            data.manifest.frames_per_cycle,
+            seq.frames_per_cycle(),
             Box::new(Replay {
                 forces: RecordedForces::of(seq, data.manifest.points as usize),
                 motions: std::sync::Arc::clone(&motions),
@@ -653,8 +658,13 @@ mod tests {
         let gait = entry.params.clone();
         solver.reset(&gait, &StartPose::default()).unwrap();
         let mut path = Path::default();
+        // The recorded frames span a whole number of lattice steps each, a little short of the cycles.
         solver
-            .advance(&gait, data.manifest.cycles * gait.period(), &mut path)
+            .advance(
+                &gait,
+                (seq.len() - 1) as f64 * gait.period() / seq.frames_per_cycle(),
+                &mut path,
+            )
             .unwrap();
         assert_eq!(path.0.len(), seq.len() - 1);
         let travelled = {
@@ -672,10 +682,10 @@ mod tests {
             "perfect clone: path off by at most {worst:.3e} m of {travelled:.3e} m, heading by {heading:.4} rad"
         );
         assert!(
-            worst < 0.025 * travelled,
+            worst < 0.02 * travelled,
             "path off by {worst} m of {travelled} m travelled"
         );
-        assert!(heading < 0.05, "heading off by {heading} rad");
+        assert!(heading < 0.025, "heading off by {heading} rad");
 
         // The motion a clone is told at each frame is the one training fed it for that frame (the state at
         // the start of the interval, in the body frame), up to the path error above (the heading error turns
@@ -704,11 +714,11 @@ mod tests {
              {rate_off:.3e} of RMS {rate:.3e} rad/s"
         );
         assert!(
-            velocity_off < 0.1 * speed,
+            velocity_off < 0.02 * speed,
             "velocity off by {velocity_off} m/s"
         );
         assert!(
-            rate_off < 0.1 * rate,
+            rate_off < 1e-6 * rate,
             "heading rate off by {rate_off} rad/s"
         );
     }
