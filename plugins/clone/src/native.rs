@@ -232,16 +232,20 @@ struct Recurrent {
 
 /// `e^x` in f32 without a library call, so that the gate loops vectorise: `x = n ln 2 + r` with `|r| <=
 /// ln 2 / 2` and Cephes' degree-7 polynomial for `e^r` (within 2 ulp of the correctly rounded value;
-/// tested), `x` clamped to [-87, 88], where `e^x` stays a normal float.
+/// tested), `x` clamped to [-87, 88], where `e^x` stays a normal float. Branch-free and without a float to
+/// integer conversion (Rust's `as i32` saturates, which keeps a loop from vectorising): `2^n` is built from
+/// the bits of the rounding sum.
 #[inline(always)]
 fn exp(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
-    // 1.5 x 2^23: adding and subtracting it rounds to the nearest integer without a rounding instruction.
+    // 1.5 x 2^23: adding and subtracting it rounds to the nearest integer without a rounding instruction,
+    // and the sum's low mantissa bits are that integer.
     const ROUND: f32 = 12_582_912.0;
     const LN2_HI: f32 = 0.693_359_4;
     const LN2_LO: f32 = -2.121_944_4e-4;
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
+    let rounded = x * LOG2E + ROUND;
+    let n = rounded - ROUND;
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = 1.987_569_1e-4;
     let p = p * r + 1.398_199_9e-3;
@@ -250,7 +254,8 @@ fn exp(x: f32) -> f32 {
     let p = p * r + 0.166_666_65;
     let p = p * r + 0.5;
     let e = p * r * r + r + 1.0;
-    e * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    let n_bits = rounded.to_bits().wrapping_sub(ROUND.to_bits());
+    e * f32::from_bits(n_bits.wrapping_add(127) << 23)
 }
 
 /// The LSTM cell update from the gate pre-activations `pre` (i, f, g, o blocks of `c.len()`).
