@@ -161,9 +161,10 @@ pub fn checkpoint_file(path: &Path) -> PathBuf {
     }
 }
 
-/// Loads a checkpoint onto `device`: checks the format and version, rebuilds the architecture, and checks
-/// that the weights file holds exactly its variables with their shapes before copying them in.
-pub fn load(path: &Path, device: Device) -> Result<LoadedModel, CheckpointError> {
+/// Reads a checkpoint's description without its weights (what it was trained on, its architecture and
+/// normalisation): checks the format, the version, the architecture and the normalisation's size. Returns
+/// the checkpoint file and its description.
+pub fn read_meta(path: &Path) -> Result<(PathBuf, CheckpointMeta), CheckpointError> {
     let file = checkpoint_file(path);
     let text = std::fs::read_to_string(&file).map_err(|e| error(&file, e.to_string()))?;
     let raw: serde_json::Value =
@@ -195,6 +196,14 @@ pub fn load(path: &Path, device: Device) -> Result<LoadedModel, CheckpointError>
             "normalisation.outline_mean does not have 2 x points values",
         ));
     }
+    Ok((file, meta))
+}
+
+/// Loads a checkpoint onto `device`: [`read_meta`], then rebuilds the architecture and checks that the
+/// weights file holds exactly its variables with their shapes before copying them in.
+pub fn load(path: &Path, device: Device) -> Result<LoadedModel, CheckpointError> {
+    let (file, meta) = read_meta(path)?;
+    let norm = &meta.normalisation;
     let vs_owned = nn::VarStore::new(device);
     let net = ForceNet::new(
         &vs_owned.root(),

@@ -469,11 +469,10 @@ pub struct Dataset {
     pub sequences: Vec<Sequence>,
 }
 
-impl Dataset {
-    /// Reads and checks a dataset folder: the manifest's format and version, the frames file's columns, the
-    /// point count of every frame against the manifest, finite values everywhere, contiguous frames per
-    /// gait, and a non-empty training split. Every error names the file and the gait, frame or column.
-    pub fn open(dir: &Path) -> Result<Dataset, DatasetError> {
+impl Manifest {
+    /// Reads and checks a dataset folder's manifest alone (format, version, fields), without its frames.
+    /// Returns it with its content hash.
+    pub fn read(dir: &Path) -> Result<(Manifest, String), DatasetError> {
         let manifest_path = dir.join(MANIFEST);
         let text = std::fs::read_to_string(&manifest_path).map_err(|e| io(&manifest_path, e))?;
         let raw: serde_json::Value = serde_json::from_str(&text)
@@ -499,12 +498,21 @@ impl Dataset {
                 format!("field `{}`: {}", e.path(), e.inner()),
             )
         })?;
-        let content_hash = wriggler_plugin::hash::content_hash(&raw);
-        let points = manifest.points as usize;
-        if points == 0 {
+        if manifest.points == 0 {
             return Err(invalid(&manifest_path, "field `points` is 0"));
         }
+        Ok((manifest, wriggler_plugin::hash::content_hash(&raw)))
+    }
+}
 
+impl Dataset {
+    /// Reads and checks a dataset folder: the manifest's format and version, the frames file's columns, the
+    /// point count of every frame against the manifest, finite values everywhere, contiguous frames per
+    /// gait, and a non-empty training split. Every error names the file and the gait, frame or column.
+    pub fn open(dir: &Path) -> Result<Dataset, DatasetError> {
+        let (manifest, content_hash) = Manifest::read(dir)?;
+        let manifest_path = dir.join(MANIFEST);
+        let points = manifest.points as usize;
         let path = dir.join(FRAMES);
         let file = std::fs::File::open(&path).map_err(|e| io(&path, e))?;
         let reader = ParquetRecordBatchReaderBuilder::try_new(file)

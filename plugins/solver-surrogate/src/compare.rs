@@ -254,9 +254,9 @@ impl Plugin for CloneVsCfd {
                 message: "expected a model".into(),
             });
         };
-        let model = wriggler_clone::checkpoint::load(std::path::Path::new(path), tch::Device::Cpu)
+        let (_, meta) = wriggler_clone::checkpoint::read_meta(std::path::Path::new(path))
             .map_err(|e| StepError::Other(e.to_string()))?;
-        let data = Dataset::open(std::path::Path::new(&model.meta.dataset.path))
+        let data = Dataset::open(std::path::Path::new(&meta.dataset.path))
             .map_err(|e| StepError::Other(e.to_string()))?;
         let gaits: Vec<(u32, GaitParams)> = data
             .manifest
@@ -391,7 +391,7 @@ impl Plugin for CloneVsCfd {
         }
         let md = markdown(
             config,
-            &model.meta.architecture.to_string(),
+            &meta.architecture.to_string(),
             &cfd.uses,
             &rows,
             &timing,

@@ -4,7 +4,7 @@
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
-use wriggler_dataset::{Dataset, Split};
+use wriggler_dataset::{Manifest, Split};
 use wriggler_plugin::solver::{RolloutEnd, run_rollout};
 use wriggler_plugin::{Interrupt, RolloutPlan, SolverSpec, StartPose, StepError};
 use wriggler_swimmer::GaitParams;
@@ -79,22 +79,22 @@ pub fn measure(
     repeats: usize,
     cfd_repeats: usize,
 ) -> Result<SurrogateSpeed, String> {
-    let loaded =
-        wriggler_clone::checkpoint::load(model, tch::Device::Cpu).map_err(|e| e.to_string())?;
-    let data = Dataset::open(Path::new(&loaded.meta.dataset.path)).map_err(|e| e.to_string())?;
-    let entry = data
-        .manifest
+    let (checkpoint, meta) =
+        wriggler_clone::checkpoint::read_meta(model).map_err(|e| e.to_string())?;
+    let dataset = Path::new(&meta.dataset.path);
+    let (manifest, _) = Manifest::read(dataset).map_err(|e| e.to_string())?;
+    let entry = manifest
         .gaits
         .iter()
         .find(|g| g.split == Some(Split::Test))
-        .ok_or_else(|| format!("{}: the test split is empty", data.dir.display()))?;
+        .ok_or_else(|| format!("{}: the test split is empty", dataset.display()))?;
     let plan = RolloutPlan {
         cycles,
         start: StartPose::default(),
     };
     let surrogate = SolverSpec::new(
         "solver/surrogate",
-        serde_json::json!({"model": loaded.path.display().to_string()}),
+        serde_json::json!({"model": checkpoint.display().to_string()}),
     );
     let interrupt = Interrupt::new();
     let time = |spec: &SolverSpec, n: usize| -> Result<Vec<f64>, String> {
@@ -106,12 +106,12 @@ pub fn measure(
             .collect()
     };
     Ok(SurrogateSpeed {
-        model: loaded.path.display().to_string(),
+        model: checkpoint.display().to_string(),
         gait: entry.index,
         cycles,
-        frames: (cycles * data.manifest.frames_per_cycle).round() as usize,
+        frames: (cycles * manifest.frames_per_cycle).round() as usize,
         surrogate_seconds: time(&surrogate, repeats)?,
-        cfd_seconds: time(&data.manifest.solver, cfd_repeats)?,
+        cfd_seconds: time(&manifest.solver, cfd_repeats)?,
     })
 }
 
