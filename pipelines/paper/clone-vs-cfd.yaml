@@ -1,6 +1,7 @@
 # The clone as a solver against the CFD on gaits it never saw: a 3-layer LSTM trained on the CFD dataset, then
 # solver/surrogate and solver/ib-lbm on the dataset's test gaits for 3 cycles from rest: displacement per cycle
-# and heading after 1 and 3 cycles, and the wall time of one rollout of each, side by side.
+# and heading after 1 and 3 cycles (poses interpolated at the cycle boundaries), the floor under them (the
+# surrogate's stepping fed the CFD's recorded forces), and the wall time of one rollout of each, side by side.
 #   cargo wriggler run pipelines/paper/clone-vs-cfd.yaml
 #   cargo wriggler query "SELECT gait, quantity, cycles, cfd, surrogate, error, within FROM surrogate_accuracy"
 # Larger: three Latin hypercubes of 160 gaits (480; the first 160 are the 160-gait dataset, so that one's
