@@ -11,8 +11,8 @@
 #     -s steps.lstm.config.training.learning_rate=0.002 -s steps.lstm.config.training.learning_rate_decay=0.5 \
 #     -s steps.lstm.config.training.decay_patience=8 -s steps.lstm.config.training.epochs=200 \
 #     -s steps.lstm.config.training.patience=30
-# With `-s steps.lstm.config.training.loss.drift=10` (and epochs=250) this gave the best paths measured: 3.3%
-# mean displacement error in the first cycle, 11.2% in the third (README). Add
+# With `-s steps.lstm.config.training.loss.drift=30` (and epochs=250) this gave the best paths measured: 2.6%
+# mean displacement error in the first cycle, 7.5% in the third (README). Add
 # `-s steps.lstm.config.training.weight_average=0.995` to keep the moving average of the weights; the other
 # clone options beyond the paper are `training.motion` and `training.mirror`.
 name: clone-vs-cfd
