@@ -167,17 +167,20 @@ impl Sequence {
         self.time.is_empty()
     }
 
-    /// Frames per gait cycle of this rollout (its mean frame interval over its period; NaN for fewer than 2
+    /// The mean interval between this rollout's frames (s); NaN for fewer than 2 frames.
+    pub fn frame_interval(&self) -> f64 {
+        match (self.time.first(), self.time.last()) {
+            (Some(first), Some(last)) if self.len() > 1 => (last - first) / (self.len() - 1) as f64,
+            _ => f64::NAN,
+        }
+    }
+
+    /// Frames per gait cycle of this rollout (its period over its mean frame interval; NaN for fewer than 2
     /// frames). The CFD records a whole number of lattice steps per frame, and its time step depends on the
     /// gait, so this differs from the dataset's mean rate ([`Manifest::frames_per_cycle`]) by a fraction of a
     /// percent from gait to gait.
     pub fn frames_per_cycle(&self) -> f64 {
-        match (self.time.first(), self.time.last()) {
-            (Some(first), Some(last)) if self.len() > 1 => {
-                (self.len() - 1) as f64 * self.period / (last - first)
-            }
-            _ => f64::NAN,
-        }
+        self.period / self.frame_interval()
     }
 
     /// The same rollout mirrored about the body's axis at rest (the start frame's x axis): what the CFD gives

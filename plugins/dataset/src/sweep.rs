@@ -210,9 +210,7 @@ impl Plugin for CfdSweep {
                     seq.len()
                 )));
             }
-            intervals.push(
-                (seq.time[seq.len() - 1] - seq.time[0]) / (seq.len() - 1) as f64 / seq.period,
-            );
+            intervals.push(seq.frame_interval() / seq.period);
             corrections.extend(c);
             net.extend(seq.load.iter().map(|l| l[0].hypot(l[1])));
             entry.split = Some(split);

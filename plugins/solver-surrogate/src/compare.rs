@@ -15,7 +15,6 @@ use std::sync::Arc;
 use std::time::Instant;
 use wriggler_dataset::{Dataset, Split};
 use wriggler_lake::Frame;
-use wriggler_plugin::solver::{RolloutEnd, run_rollout};
 use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget,
     RolloutPlan, RolloutRef, SlotSpec, SolverError, SolverSpec, StartPose, StepContext, StepError,
@@ -23,7 +22,7 @@ use wriggler_plugin::{
 };
 use wriggler_swimmer::{GaitParams, Kinematics};
 
-use crate::speed::{bare_rollout_seconds, median};
+use crate::speed::{bare_rollout_seconds, median, rollout_into};
 
 /// `analysis/clone-vs-cfd`.
 pub struct CloneVsCfd;
@@ -368,25 +367,15 @@ impl Plugin for CloneVsCfd {
                     )),
                 );
                 let mut replayed: Vec<Frame> = Vec::new();
-                match run_rollout(
-                    &mut solver,
-                    gait,
-                    &plan,
-                    &mut replayed,
-                    ctx.interrupt,
-                    &indicatif::ProgressBar::hidden(),
-                ) {
-                    RolloutEnd::Complete => rows.extend(floor(
-                        *index,
-                        gait.period(),
-                        config.cycles,
-                        config.tolerance,
-                        &cfd_frames,
-                        &replayed,
-                    )),
-                    RolloutEnd::Failed(e) => return Err(StepError::Solver(e)),
-                    RolloutEnd::Interrupted => return Err(StepError::Interrupted),
-                }
+                rollout_into(&mut solver, gait, &plan, &mut replayed, ctx.interrupt)?;
+                rows.extend(floor(
+                    *index,
+                    gait.period(),
+                    config.cycles,
+                    config.tolerance,
+                    &cfd_frames,
+                    &replayed,
+                ));
             }
         }
         let md = markdown(

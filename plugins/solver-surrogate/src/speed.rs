@@ -5,9 +5,27 @@ use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
 use wriggler_dataset::{Manifest, Split};
+use wriggler_lake::FrameSink;
 use wriggler_plugin::solver::{RolloutEnd, run_rollout};
-use wriggler_plugin::{Interrupt, RolloutPlan, SolverSpec, StartPose, StepError};
+use wriggler_plugin::{Interrupt, RolloutPlan, Solver, SolverSpec, StartPose, StepError};
 use wriggler_swimmer::GaitParams;
+
+/// One rollout of `gait` by `solver` into `sink`, without a progress bar, outside the lake: a failed or
+/// interrupted rollout is the step's error.
+pub fn rollout_into(
+    solver: &mut dyn Solver,
+    gait: &GaitParams,
+    plan: &RolloutPlan,
+    sink: &mut dyn FrameSink,
+    interrupt: &Interrupt,
+) -> Result<(), StepError> {
+    let hidden = indicatif::ProgressBar::hidden();
+    match run_rollout(solver, gait, plan, sink, interrupt, &hidden) {
+        RolloutEnd::Complete => Ok(()),
+        RolloutEnd::Failed(e) => Err(StepError::Solver(e)),
+        RolloutEnd::Interrupted => Err(StepError::Interrupted),
+    }
+}
 
 /// Seconds one rollout of `gait` takes in a fresh solver of `spec` (built before the clock starts), its
 /// frames discarded.
@@ -18,20 +36,15 @@ pub fn bare_rollout_seconds(
     interrupt: &Interrupt,
 ) -> Result<f64, StepError> {
     let mut solver = spec.build()?;
-    let hidden = indicatif::ProgressBar::hidden();
     let started = Instant::now();
-    match run_rollout(
+    rollout_into(
         solver.as_mut(),
         gait,
         plan,
         &mut wriggler_lake::DiscardFrames,
         interrupt,
-        &hidden,
-    ) {
-        RolloutEnd::Complete => Ok(started.elapsed().as_secs_f64()),
-        RolloutEnd::Failed(e) => Err(StepError::Solver(e)),
-        RolloutEnd::Interrupted => Err(StepError::Interrupted),
-    }
+    )?;
+    Ok(started.elapsed().as_secs_f64())
 }
 
 /// The median of `values` (the upper one of an even count); NaN for none.
