@@ -57,15 +57,15 @@ pub const TABLES: &[(&str, &str)] = &[
     ),
     (
         "training",
-        "one row per epoch of model training: step, model, kind, layers, width, epoch, train, validation and test loss, seconds",
+        "one row per epoch of model training: step, attempt (UTC start time of that attempt at the step), model, kind, layers, width, epoch, train, validation and test loss, seconds",
     ),
     (
         "models",
-        "one row per trained clone (model/*): architecture, parameters, epochs, test loss, per-point MSE, cosine similarity, net force and torque errors, checkpoint path",
+        "one row per trained clone (model/*): step, attempt, architecture, parameters, epochs, test loss, per-point MSE, cosine similarity, net force and torque errors, checkpoint path",
     ),
     (
         "surrogate_accuracy",
-        "one row per compared quantity of analysis/clone-vs-cfd: gait, quantity, cycles, CFD and surrogate values, error, within tolerance, both wall times",
+        "one row per compared quantity of analysis/clone-vs-cfd: gait, quantity, cycles, CFD and surrogate values, error and its unit (relative or rad), within tolerance, both wall times",
     ),
     (
         "episodes",
@@ -94,6 +94,17 @@ pub struct View {
     pub query: &'static str,
 }
 
+/// The rows of each (run, step)'s last attempt in the `training` table: a retried training (after an
+/// interrupt) writes its epochs again under a new attempt. Rows written before the table had an attempt
+/// column count as one attempt, older than any other.
+macro_rules! last_training_attempt {
+    () => {
+        "SELECT t.* FROM (SELECT *, COALESCE(attempt, '') AS attempt_key FROM training) t \
+         JOIN (SELECT run, step, max(COALESCE(attempt, '')) AS last FROM training GROUP BY run, step) a \
+         ON t.run = a.run AND t.step = a.step AND t.attempt_key = a.last"
+    };
+}
+
 /// The ready-made views, e.g. `SELECT * FROM run_summary`.
 pub const VIEWS: &[View] = &[
     View {
@@ -113,12 +124,26 @@ pub const VIEWS: &[View] = &[
     },
     View {
         name: "learning_curves",
-        description: "one row per epoch of a trained clone with its final metrics: run, step, kind, layers, width, epoch, train/validation/test loss, best epoch",
+        description: "one row per epoch of a trained clone's last attempt, with its final metrics: run, step, model, kind, layers, width, epoch, train/validation/test loss, best epoch",
         tables: &["training", "models"],
-        query: "SELECT t.run, t.step, t.kind, t.layers, t.width, t.epoch, t.train_loss, t.validation_loss, \
-                t.test_loss, m.best_epoch, m.test_loss AS final_test_loss \
-                FROM training t LEFT JOIN models m ON t.run = m.run AND t.step = m.step \
-                ORDER BY t.run, t.step, t.epoch",
+        query: concat!(
+            "SELECT c.run, c.step, c.model, c.kind, c.layers, c.width, c.epoch, c.train_loss, \
+             c.validation_loss, c.test_loss, m.best_epoch, m.test_loss AS final_test_loss FROM (",
+            last_training_attempt!(),
+            ") c LEFT JOIN (SELECT *, COALESCE(attempt, '') AS attempt_key FROM models) m \
+             ON c.run = m.run AND c.step = m.step AND c.attempt_key = m.attempt_key \
+             ORDER BY c.run, c.step, c.epoch"
+        ),
+    },
+    View {
+        name: "last_training",
+        description: "the training table without the epochs of interrupted earlier attempts: one row per epoch of each (run, step)'s last attempt",
+        tables: &["training"],
+        query: concat!(
+            "SELECT * FROM (",
+            last_training_attempt!(),
+            ") ORDER BY run, step, epoch"
+        ),
     },
     View {
         name: "optimiser_progress",

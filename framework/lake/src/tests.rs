@@ -1087,3 +1087,94 @@ fn bad_field_snapshots_are_clear_errors_and_leave_the_rollout_usable() {
         1
     );
 }
+
+/// `training` rows of step `lstm`: one per epoch in `epochs`, under `attempt` (no attempt column for `None`,
+/// as files written before it existed have).
+fn training_rows(attempt: Option<&str>, epochs: &[u64]) -> RecordBatch {
+    use arrow::array::{ArrayRef, StringArray, UInt64Array};
+    let n = epochs.len();
+    let mut fields = vec![Field::new("step", ArrowType::Utf8, false)];
+    let mut columns: Vec<ArrayRef> = vec![Arc::new(StringArray::from(vec!["lstm"; n]))];
+    if let Some(attempt) = attempt {
+        fields.push(Field::new("attempt", ArrowType::Utf8, false));
+        columns.push(Arc::new(StringArray::from(vec![attempt; n])));
+    }
+    for name in ["model", "kind"] {
+        fields.push(Field::new(name, ArrowType::Utf8, false));
+        columns.push(Arc::new(StringArray::from(vec!["lstm"; n])));
+    }
+    for name in ["layers", "width", "epoch"] {
+        fields.push(Field::new(name, ArrowType::UInt64, false));
+        columns.push(Arc::new(UInt64Array::from(epochs.to_vec())));
+    }
+    for name in ["train_loss", "validation_loss", "test_loss"] {
+        fields.push(Field::new(name, ArrowType::Float64, false));
+        columns.push(Arc::new(Float64Array::from(
+            epochs.iter().map(|&e| 1.0 / e as f64).collect::<Vec<_>>(),
+        )));
+    }
+    RecordBatch::try_new(Arc::new(ArrowSchema::new(fields)), columns).unwrap()
+}
+
+#[test]
+fn the_training_views_keep_only_each_steps_last_attempt() {
+    let dir = tempfile::tempdir().unwrap();
+    let lake = Lake::open(dir.path()).unwrap();
+    let write = |run: &str, name: &str, batch: &RecordBatch| {
+        lake.write_table("training", run, 0, name, batch, &[])
+            .unwrap();
+    };
+    // Run r: an interrupted attempt (3 epochs), then the one that finished (2 epochs) and saved the model.
+    write(
+        "r",
+        "a",
+        &training_rows(Some("20261217T100000000"), &[1, 2, 3]),
+    );
+    write(
+        "r",
+        "b",
+        &training_rows(Some("20261217T110000000"), &[1, 2]),
+    );
+    // Run s: written before the attempt column, one attempt.
+    write("s", "a", &training_rows(None, &[1, 2, 3, 4]));
+    let model = |attempt: &str, best: u64| {
+        use arrow::array::{ArrayRef, StringArray, UInt64Array};
+        let fields = vec![
+            Field::new("step", ArrowType::Utf8, false),
+            Field::new("attempt", ArrowType::Utf8, false),
+            Field::new("best_epoch", ArrowType::UInt64, false),
+            Field::new("test_loss", ArrowType::Float64, false),
+        ];
+        let columns: Vec<ArrayRef> = vec![
+            Arc::new(StringArray::from(vec!["lstm"])),
+            Arc::new(StringArray::from(vec![attempt])),
+            Arc::new(UInt64Array::from(vec![best])),
+            Arc::new(Float64Array::from(vec![0.5])),
+        ];
+        RecordBatch::try_new(Arc::new(ArrowSchema::new(fields)), columns).unwrap()
+    };
+    lake.write_table("models", "r", 0, "m", &model("20261217T110000000", 2), &[])
+        .unwrap();
+
+    let epochs = |query: &str| {
+        let df = sql(&lake, query).unwrap();
+        let run = strs(&df, "run");
+        let epoch = df.column("epoch").unwrap().cast(&DataType::Int64).unwrap();
+        let epoch = epoch.i64().unwrap();
+        (0..df.height())
+            .map(|i| (run[i].clone().unwrap(), epoch.get(i).unwrap()))
+            .collect::<Vec<_>>()
+    };
+    let want = [("r", 1), ("r", 2), ("s", 1), ("s", 2), ("s", 3), ("s", 4)]
+        .map(|(r, e)| (r.to_string(), e))
+        .to_vec();
+    assert_eq!(epochs("SELECT run, epoch FROM last_training"), want);
+    assert_eq!(epochs("SELECT run, epoch FROM learning_curves"), want);
+    let best = sql(
+        &lake,
+        "SELECT best_epoch FROM learning_curves WHERE run = 'r'",
+    )
+    .unwrap();
+    let best = best.column("best_epoch").unwrap().u64().unwrap().clone();
+    assert_eq!(best.iter().collect::<Vec<_>>(), [Some(2), Some(2)]);
+}

@@ -225,7 +225,8 @@ fn train_step(
     let mut last_flush = Instant::now();
     let mut flush_error = None;
     let mut files = 0usize;
-    // A retried attempt of the same run trains again: its files must not collide with the earlier ones.
+    // A retried attempt of the same run trains again: its files must not collide with the earlier ones, and
+    // its rows carry the attempt (UTC start time, sortable) so that readers can take the last one.
     let attempt = chrono::Utc::now().format("%Y%m%dT%H%M%S%3f").to_string();
     let lake = ctx.lake;
     let (run_id, step_id, shard) = (
@@ -237,7 +238,7 @@ fn train_step(
         if rows.is_empty() {
             return Ok(());
         }
-        let batch = training_batch(&step_id, architecture, rows);
+        let batch = training_batch(&step_id, &attempt, architecture, rows);
         lake.write_table(
             "training",
             &run_id,
@@ -291,7 +292,14 @@ fn train_step(
         .join(ctx.step_id);
     let file =
         checkpoint::save(&dir, &meta, &trained.vs).map_err(|e| StepError::Other(e.to_string()))?;
-    let batch = models_batch(ctx.step_id, &meta, seconds, &trained.vs.device(), &file);
+    let batch = models_batch(
+        ctx.step_id,
+        &attempt,
+        &meta,
+        seconds,
+        &trained.vs.device(),
+        &file,
+    );
     ctx.lake.write_table(
         "models",
         ctx.run_id,
@@ -323,10 +331,17 @@ fn int(name: &str) -> Field {
     Field::new(name, DataType::Int64, false)
 }
 
-fn training_batch(step: &str, architecture: &Architecture, rows: &[EpochRow]) -> RecordBatch {
+/// The `training` table's rows for `rows` of one attempt at training step `step`.
+fn training_batch(
+    step: &str,
+    attempt: &str,
+    architecture: &Architecture,
+    rows: &[EpochRow],
+) -> RecordBatch {
     let n = rows.len();
     let schema = Schema::new(vec![
         text("step"),
+        text("attempt"),
         text("model"),
         text("kind"),
         int("layers"),
@@ -339,6 +354,7 @@ fn training_batch(step: &str, architecture: &Architecture, rows: &[EpochRow]) ->
     ]);
     let columns: Vec<ArrayRef> = vec![
         Arc::new(StringArray::from(vec![step; n])),
+        Arc::new(StringArray::from(vec![attempt; n])),
         Arc::new(StringArray::from(vec![architecture.to_string(); n])),
         Arc::new(StringArray::from(vec![architecture.kind(); n])),
         Arc::new(Int64Array::from(vec![architecture.layers(); n])),
@@ -362,8 +378,10 @@ fn training_batch(step: &str, architecture: &Architecture, rows: &[EpochRow]) ->
     RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
 }
 
+/// The `models` table's row for the checkpoint `file` that attempt `attempt` at step `step` saved.
 fn models_batch(
     step: &str,
+    attempt: &str,
     meta: &CheckpointMeta,
     seconds: f64,
     device: &tch::Device,
@@ -377,6 +395,7 @@ fn models_batch(
     };
     let schema = Schema::new(vec![
         text("step"),
+        text("attempt"),
         text("model"),
         text("kind"),
         int("layers"),
@@ -398,6 +417,7 @@ fn models_batch(
     ]);
     let columns: Vec<ArrayRef> = vec![
         Arc::new(StringArray::from(vec![step])),
+        Arc::new(StringArray::from(vec![attempt])),
         Arc::new(StringArray::from(vec![a.to_string()])),
         Arc::new(StringArray::from(vec![a.kind()])),
         Arc::new(Int64Array::from(vec![a.layers()])),

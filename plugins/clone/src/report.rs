@@ -113,7 +113,7 @@ impl Plugin for CloneReport {
         let curves = sql(
             ctx.lake,
             &format!(
-                "SELECT run, step, model, epoch, test_loss FROM training WHERE {filter} ORDER BY run, step, epoch"
+                "SELECT run, step, model, epoch, test_loss FROM last_training WHERE {filter} ORDER BY run, step, epoch"
             ),
         )?;
         let mut md = String::new();

@@ -69,7 +69,7 @@ fn loss_curves(
     let Some(frame) = query_or_empty(
         lake,
         &format!(
-            "SELECT run, step, kind, layers, width, epoch, test_loss, validation_loss FROM training \
+            "SELECT run, step, kind, layers, width, epoch, test_loss, validation_loss FROM last_training \
              WHERE {} ORDER BY run, step, epoch",
             step_filter(steps, "step")
         ),
@@ -429,7 +429,8 @@ fn surrogate_accuracy(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
     let Some(frame) = query_or_empty(
         lake,
         &format!(
-            "SELECT gait, quantity, cycles, cfd, surrogate, error, within, cfd_wall_seconds, surrogate_wall_seconds \
+            "SELECT gait, quantity, cycles, cfd, surrogate, error, error_unit, within, cfd_wall_seconds, \
+             surrogate_wall_seconds \
              FROM surrogate_accuracy WHERE {} ORDER BY gait, cycles, quantity",
             step_filter(&compare, "step")
         ),
@@ -440,8 +441,9 @@ fn surrogate_accuracy(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
             .push("no analysis/clone-vs-cfd rows: no surrogate accuracy table".into());
         return Ok(section);
     };
-    let (quantities, within) = (
+    let (quantities, units, within) = (
         texts(&frame, "quantity")?,
+        texts(&frame, "error_unit")?,
         texts(&frame, "within").unwrap_or_default(),
     );
     let cols: Vec<Vec<f64>> = [
@@ -464,10 +466,9 @@ fn surrogate_accuracy(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
                 number(cols[1][i]),
                 number(cols[2][i]),
                 number(cols[3][i]),
-                if quantities[i].ends_with("(rad)") {
-                    format!("{:.3} rad", cols[4][i])
-                } else {
-                    format!("{:.1}%", 100.0 * cols[4][i])
+                match units[i].as_str() {
+                    "relative" => format!("{:.1}%", 100.0 * cols[4][i]),
+                    unit => format!("{:.3} {unit}", cols[4][i]),
                 },
                 within.get(i).cloned().unwrap_or_default(),
             ]

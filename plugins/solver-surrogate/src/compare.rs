@@ -76,6 +76,18 @@ pub struct AccuracyRow {
     pub within: Option<bool>,
 }
 
+impl AccuracyRow {
+    /// The unit of [`AccuracyRow::error`]: `relative` for displacements (a fraction of the CFD's), `rad` for
+    /// angles.
+    pub fn error_unit(&self) -> &'static str {
+        if self.within.is_some() {
+            "relative"
+        } else {
+            "rad"
+        }
+    }
+}
+
 /// The quantity of the displacement rows.
 pub const DISPLACEMENT: &str = "displacement in the cycle (m)";
 /// The quantity of the floor's displacement rows: `surrogate` is the displacement of the surrogate's
@@ -435,10 +447,9 @@ fn markdown(
     );
     let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- |");
     for r in rows {
-        let error = if r.within.is_some() {
-            format!("{:.1}%", 100.0 * r.error)
-        } else {
-            format!("{:.3} rad", r.error)
+        let error = match r.error_unit() {
+            "relative" => format!("{:.1}%", 100.0 * r.error),
+            unit => format!("{:.3} {unit}", r.error),
         };
         let _ = writeln!(
             md,
@@ -508,6 +519,7 @@ fn batch(step: &str, rows: &[AccuracyRow], timing: &Timing) -> RecordBatch {
         f("cfd", DataType::Float64),
         f("surrogate", DataType::Float64),
         f("error", DataType::Float64),
+        f("error_unit", DataType::Utf8),
         Field::new("within", DataType::Boolean, true),
         f("cfd_wall_seconds", DataType::Float64),
         f("surrogate_wall_seconds", DataType::Float64),
@@ -533,6 +545,9 @@ fn batch(step: &str, rows: &[AccuracyRow], timing: &Timing) -> RecordBatch {
         )),
         Arc::new(Float64Array::from(
             rows.iter().map(|r| r.error).collect::<Vec<_>>(),
+        )),
+        Arc::new(StringArray::from(
+            rows.iter().map(AccuracyRow::error_unit).collect::<Vec<_>>(),
         )),
         Arc::new(BooleanArray::from(
             rows.iter().map(|r| r.within).collect::<Vec<_>>(),
@@ -624,6 +639,12 @@ mod tests {
                 "{r:?}"
             );
             assert_eq!(r.within, Some(false));
+            assert_eq!(r.error_unit(), "relative");
+        }
+        // The angles' errors are absolute, in radians (a straight path: no error).
+        for r in rows.iter().filter(|r| r.quantity != DISPLACEMENT) {
+            assert_eq!((r.error_unit(), r.within), ("rad", None), "{r:?}");
+            assert!(r.error.abs() < 1e-12, "{r:?}");
         }
         let floor_rows = floor(7, 1.0, 3, 0.05, &cfd, &replayed);
         assert_eq!(floor_rows.len(), 2);
