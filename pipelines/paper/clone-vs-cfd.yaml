@@ -5,14 +5,15 @@
 #   cargo wriggler run pipelines/paper/clone-vs-cfd.yaml
 #   cargo wriggler query "SELECT gait, quantity, cycles, cfd, surrogate, error, within FROM surrogate_accuracy"
 # Larger: three Latin hypercubes of 160 gaits (480; the first 160 are the 160-gait dataset, so that one's
-# rollouts are reused; about 75 min of CFD on 2 cores from scratch), then about 30 min of training:
+# rollouts are reused; the 160 took 32 min of CFD on 2 cores, the 480 about two hours), then about 30 min of training:
 #   cargo wriggler run pipelines/paper/clone-vs-cfd.yaml -s steps.dataset.config.sampling.samples=160 \
 #     -s steps.dataset.config.sampling.batches=3 -s steps.lstm.config.training.batch_size=8 \
 #     -s steps.lstm.config.training.learning_rate=0.002 -s steps.lstm.config.training.learning_rate_decay=0.5 \
 #     -s steps.lstm.config.training.decay_patience=8 -s steps.lstm.config.training.epochs=200 \
 #     -s steps.lstm.config.training.patience=30
 # With `-s steps.lstm.config.training.loss.drift=30` (and epochs=250) this gave the best paths measured: 2.6%
-# mean displacement error in the first cycle, 7.5% in the third (README). Add
+# mean displacement error in the first cycle, 7.5% in the third (README). On 160 gaits, whole sequences
+# (`-s steps.lstm.config.training.tbptt=0`) took the third cycle from 11.0% to 8.7% (not tried on 480). Add
 # `-s steps.lstm.config.training.weight_average=0.995` to keep the moving average of the weights; the other
 # clone options beyond the paper are `training.motion` and `training.mirror`.
 name: clone-vs-cfd
