@@ -24,8 +24,8 @@ pub use error::{LakeError, Result};
 pub use frame::{DiscardFrames, FieldSnapshot, Frame, FrameSink};
 pub use layout::Lake;
 pub use query::{
-    OutputFormat, TABLES, TableInfo, VIEWS, View, f64_column, format_frame, list_tables,
-    scan_table, sql, str_column,
+    OutputFormat, RELATIVE_ERROR, TABLES, TableInfo, VIEWS, View, f64_column, format_error,
+    format_frame, list_tables, scan_table, sql, str_column,
 };
 pub use rollout::{
     RolloutMeta, RolloutStatus, RolloutSummary, RolloutWriter, recover_partial_rollouts,

@@ -15,6 +15,19 @@ use polars::sql::{SQLContext, extract_table_identifiers};
 use crate::error::{LakeError, Result};
 use crate::layout::Lake;
 
+/// The `error_unit` of `surrogate_accuracy` rows whose error is a fraction of the CFD's value.
+pub const RELATIVE_ERROR: &str = "relative";
+
+/// An error of `surrogate_accuracy` as text by its `error_unit`: a [`RELATIVE_ERROR`] in percent, any other
+/// unit (`rad`) named after the number, no unit (rows written before the column) the bare number.
+pub fn format_error(error: f64, unit: &str) -> String {
+    match unit {
+        RELATIVE_ERROR => format!("{:.1}%", 100.0 * error),
+        "" => format!("{error:.3}"),
+        unit => format!("{error:.3} {unit}"),
+    }
+}
+
 /// How [`format_frame`] renders a result.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum OutputFormat {
@@ -282,6 +295,15 @@ fn union_schema(files: &[PathBuf]) -> Result<Schema> {
     Ok(union)
 }
 
+/// Columns (all strings) that tables gained after lakes had been written without them: a scan that checks the
+/// footers declares them, so that files written before read them as null and the views and reports that name
+/// them work on any lake.
+const ADDED_COLUMNS: &[(&str, &str)] = &[
+    ("training", "attempt"),
+    ("models", "attempt"),
+    ("surrogate_accuracy", "error_unit"),
+];
+
 /// `k=v` folders above the table's own partitions: polars parses the whole path for hive
 /// partitions, so these must be declared (and are dropped again) or they would break it.
 fn foreign_hive_keys(table_root: &Path) -> Vec<String> {
@@ -299,7 +321,13 @@ fn foreign_hive_keys(table_root: &Path) -> Vec<String> {
 
 fn scan(lake: &Lake, table: &str, files: &[PathBuf], validate: bool) -> Result<LazyFrame> {
     let schema = if validate {
-        Some(Arc::new(union_schema(files)?))
+        let mut schema = union_schema(files)?;
+        for &(_, column) in ADDED_COLUMNS.iter().filter(|(t, _)| *t == table) {
+            if schema.get(column).is_none() {
+                schema.with_column(column.into(), DataType::String);
+            }
+        }
+        Some(Arc::new(schema))
     } else {
         None
     };
@@ -376,10 +404,16 @@ pub fn sql(lake: &Lake, query: &str) -> Result<DataFrame> {
         }
     };
     let mut ctx = SQLContext::new();
+    let read = |name: &str| {
+        referenced.contains(name)
+            || VIEWS
+                .iter()
+                .any(|v| referenced.contains(v.name) && v.tables.contains(&name))
+    };
     for (name, files) in &tables {
-        // Only tables the query reads pay for reading every footer; the others are
-        // registered too, so that e.g. SHOW TABLES sees them.
-        let lf = scan(lake, name, files, referenced.contains(name))?;
+        // Only tables the query reads, itself or through a view, pay for reading every footer; the others
+        // are registered too, so that e.g. SHOW TABLES sees them.
+        let lf = scan(lake, name, files, read(name))?;
         ctx.register(name, lf);
     }
     // Only the views the query names are planned: a lake whose tables lack a view's columns can still be

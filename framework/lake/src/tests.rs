@@ -1177,4 +1177,21 @@ fn the_training_views_keep_only_each_steps_last_attempt() {
     .unwrap();
     let best = best.column("best_epoch").unwrap().u64().unwrap().clone();
     assert_eq!(best.iter().collect::<Vec<_>>(), [Some(2), Some(2)]);
+
+    // A lake written wholly before the attempt column: its one attempt, and no "column not found".
+    let old = tempfile::tempdir().unwrap();
+    let old = Lake::open(old.path()).unwrap();
+    old.write_table("training", "s", 0, "a", &training_rows(None, &[1, 2]), &[])
+        .unwrap();
+    let df = sql(&old, "SELECT run, epoch, attempt FROM last_training").unwrap();
+    assert_eq!(df.height(), 2);
+    assert_eq!(df.column("attempt").unwrap().null_count(), 2);
+}
+
+#[test]
+fn errors_are_formatted_by_their_unit() {
+    assert_eq!(crate::format_error(0.0523, crate::RELATIVE_ERROR), "5.2%");
+    assert_eq!(crate::format_error(0.1234, "rad"), "0.123 rad");
+    // Rows written before the error_unit column read it as null: the bare number.
+    assert_eq!(crate::format_error(0.1234, ""), "0.123");
 }

@@ -32,7 +32,12 @@ fn main() -> ExitCode {
 
 fn run() -> Result<ExitCode, String> {
     let args: Vec<String> = env::args().skip(1).collect();
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    // `cargo run` names the package's folder at run time too; the path compiled in is that of whichever
+    // checkout built this binary first, and checkouts sharing one target folder would run each other's.
+    let manifest_dir = env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    let repo = manifest_dir.join("../..");
     let repo = repo
         .canonicalize()
         .map_err(|e| format!("cannot find the repository at {}: {e}", repo.display()))?;

@@ -466,10 +466,7 @@ fn surrogate_accuracy(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
                 number(cols[1][i]),
                 number(cols[2][i]),
                 number(cols[3][i]),
-                match units[i].as_str() {
-                    "relative" => format!("{:.1}%", 100.0 * cols[4][i]),
-                    unit => format!("{:.3} {unit}", cols[4][i]),
-                },
+                wriggler_lake::format_error(cols[4][i], &units[i]),
                 within.get(i).cloned().unwrap_or_default(),
             ]
         })

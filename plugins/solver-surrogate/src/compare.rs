@@ -81,7 +81,7 @@ impl AccuracyRow {
     /// angles.
     pub fn error_unit(&self) -> &'static str {
         if self.within.is_some() {
-            "relative"
+            wriggler_lake::RELATIVE_ERROR
         } else {
             "rad"
         }
@@ -144,14 +144,61 @@ pub fn floor(
     cfd: &[Frame],
     replayed: &[Frame],
 ) -> Vec<AccuracyRow> {
-    compare(gait, period, cycles, tolerance, cfd, replayed)
-        .into_iter()
-        .filter(|r| r.quantity == DISPLACEMENT)
-        .map(|r| AccuracyRow {
-            quantity: REPLAYED_DISPLACEMENT.into(),
-            ..r
-        })
+    cycle_ends(period, cycles, cfd, replayed)
+        .map(|ends| ends.displacement_row(gait, REPLAYED_DISPLACEMENT, tolerance))
         .collect()
+}
+
+/// Both rollouts' displacements over cycle `k` and their headings at its end.
+struct CycleEnds {
+    k: u32,
+    cfd_displacement: [f64; 2],
+    surrogate_displacement: [f64; 2],
+    cfd_heading: f64,
+    surrogate_heading: f64,
+}
+
+impl CycleEnds {
+    fn displacement_row(&self, gait: u32, quantity: &str, tolerance: f64) -> AccuracyRow {
+        let length = |d: [f64; 2]| d[0].hypot(d[1]);
+        let (lc, ls) = (
+            length(self.cfd_displacement),
+            length(self.surrogate_displacement),
+        );
+        let error = (ls - lc).abs() / lc.max(f64::MIN_POSITIVE);
+        AccuracyRow {
+            gait,
+            quantity: quantity.into(),
+            cycles: self.k,
+            cfd: lc,
+            surrogate: ls,
+            error,
+            within: Some(error <= tolerance),
+        }
+    }
+}
+
+/// [`CycleEnds`] after cycle 1 and after cycle `cycles`, where both rollouts reach them.
+fn cycle_ends<'a>(
+    period: f64,
+    cycles: u32,
+    cfd: &'a [Frame],
+    surrogate: &'a [Frame],
+) -> impl Iterator<Item = CycleEnds> + 'a {
+    let checkpoints: Vec<u32> = if cycles > 1 { vec![1, cycles] } else { vec![1] };
+    checkpoints.into_iter().filter_map(move |k| {
+        let (c0, _) = pose_at(cfd, (k - 1) as f64 * period)?;
+        let (c1, cfd_heading) = pose_at(cfd, k as f64 * period)?;
+        let (s0, _) = pose_at(surrogate, (k - 1) as f64 * period)?;
+        let (s1, surrogate_heading) = pose_at(surrogate, k as f64 * period)?;
+        Some(CycleEnds {
+            k,
+            cfd_displacement: [c1[0] - c0[0], c1[1] - c0[1]],
+            surrogate_displacement: [s1[0] - s0[0], s1[1] - s0[1]],
+            cfd_heading,
+            surrogate_heading,
+        })
+    })
 }
 
 /// Displacement-per-cycle and heading comparisons of two rollouts of one gait.
@@ -163,51 +210,35 @@ pub fn compare(
     cfd: &[Frame],
     surrogate: &[Frame],
 ) -> Vec<AccuracyRow> {
-    let mut rows = Vec::new();
-    let checkpoints: Vec<u32> = if cycles > 1 { vec![1, cycles] } else { vec![1] };
-    for &k in &checkpoints {
-        let (Some((c0, _)), Some((c1, ch)), Some((s0, _)), Some((s1, sh))) = (
-            pose_at(cfd, (k - 1) as f64 * period),
-            pose_at(cfd, k as f64 * period),
-            pose_at(surrogate, (k - 1) as f64 * period),
-            pose_at(surrogate, k as f64 * period),
-        ) else {
-            continue;
-        };
-        let dc = [c1[0] - c0[0], c1[1] - c0[1]];
-        let ds = [s1[0] - s0[0], s1[1] - s0[1]];
-        let (lc, ls) = (dc[0].hypot(dc[1]), ds[0].hypot(ds[1]));
-        let error = (ls - lc).abs() / lc.max(f64::MIN_POSITIVE);
-        rows.push(AccuracyRow {
-            gait,
-            quantity: DISPLACEMENT.into(),
-            cycles: k,
-            cfd: lc,
-            surrogate: ls,
-            error,
-            within: Some(error <= tolerance),
-        });
-        let direction = |d: [f64; 2]| d[1].atan2(d[0]);
-        rows.push(AccuracyRow {
-            gait,
-            quantity: "direction of the cycle's displacement (rad)".into(),
-            cycles: k,
-            cfd: direction(dc),
-            surrogate: direction(ds),
-            error: wrap(direction(ds) - direction(dc)).abs(),
-            within: None,
-        });
-        rows.push(AccuracyRow {
-            gait,
-            quantity: "heading at the end of the cycle (rad)".into(),
-            cycles: k,
-            cfd: ch,
-            surrogate: sh,
-            error: wrap(sh - ch).abs(),
-            within: None,
-        });
-    }
-    rows
+    let direction = |d: [f64; 2]| d[1].atan2(d[0]);
+    let angle_row = |k: u32, quantity: &str, cfd: f64, surrogate: f64| AccuracyRow {
+        gait,
+        quantity: quantity.into(),
+        cycles: k,
+        cfd,
+        surrogate,
+        error: wrap(surrogate - cfd).abs(),
+        within: None,
+    };
+    cycle_ends(period, cycles, cfd, surrogate)
+        .flat_map(|ends| {
+            [
+                ends.displacement_row(gait, DISPLACEMENT, tolerance),
+                angle_row(
+                    ends.k,
+                    "direction of the cycle's displacement (rad)",
+                    direction(ends.cfd_displacement),
+                    direction(ends.surrogate_displacement),
+                ),
+                angle_row(
+                    ends.k,
+                    "heading at the end of the cycle (rad)",
+                    ends.cfd_heading,
+                    ends.surrogate_heading,
+                ),
+            ]
+        })
+        .collect()
 }
 
 impl Plugin for CloneVsCfd {
@@ -447,10 +478,7 @@ fn markdown(
     );
     let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- |");
     for r in rows {
-        let error = match r.error_unit() {
-            "relative" => format!("{:.1}%", 100.0 * r.error),
-            unit => format!("{:.3} {unit}", r.error),
-        };
+        let error = wriggler_lake::format_error(r.error, r.error_unit());
         let _ = writeln!(
             md,
             "| {} | {} | {} | {:.5} | {:.5} | {} |",
