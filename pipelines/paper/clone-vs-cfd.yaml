@@ -12,8 +12,10 @@
 #     -s steps.lstm.config.training.decay_patience=8 -s steps.lstm.config.training.epochs=200 \
 #     -s steps.lstm.config.training.patience=30
 # With `-s steps.lstm.config.training.loss.drift=30` (and epochs=250) this gave the best paths measured: 2.6%
-# mean displacement error in the first cycle, 7.5% in the third (README). On 160 gaits, whole sequences
-# (`-s steps.lstm.config.training.tbptt=0`) took the third cycle from 11.0% to 8.7% (not tried on 480). Add
+# mean displacement error in the first cycle, 7.5% in the third (README). Whole sequences
+# (`-s steps.lstm.config.training.tbptt=0`) took the third cycle from 11.0% to 8.7% on 160 gaits and from 7.5%
+# to 7.0% on 480; with `-s steps.lstm.config.training.mirror=true` as well (epochs=150, about 37 min of training)
+# 6.6% (median 4.7%) and 0.10 rad of heading after 3 cycles, the best measured. Add
 # `-s steps.lstm.config.training.weight_average=0.995` to keep the moving average of the weights; the other
 # clone options beyond the paper are `training.motion` and `training.mirror`.
 name: clone-vs-cfd
