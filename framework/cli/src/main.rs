@@ -143,9 +143,10 @@ enum BenchTarget {
     /// Bare rollouts of a trained clone as `solver/surrogate` (frames dropped): time per rollout and per
     /// frame, and against the CFD that made its dataset, on the dataset's first test gait.
     Surrogate {
-        /// The checkpoint folder or its checkpoint.json.
-        #[arg(long)]
-        model: PathBuf,
+        /// The checkpoint folder or its checkpoint.json; repeated, an ensemble of the models (their forces
+        /// averaged each frame).
+        #[arg(long, required = true)]
+        model: Vec<PathBuf>,
         /// Rollout length, gait cycles from rest.
         #[arg(long, default_value_t = 3.0)]
         cycles: f64,
@@ -581,9 +582,12 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                     error: anyhow::anyhow!("--repeats must be at least 1 and --cycles positive"),
                 });
             }
-            let file = wriggler_plugins::clone::checkpoint::checkpoint_file(&model);
-            let measured = speed::measure(&file, cycles, repeats, cfd_repeats)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            let files: Vec<PathBuf> = model
+                .iter()
+                .map(|m| wriggler_plugins::clone::checkpoint::checkpoint_file(m))
+                .collect();
+            let measured = speed::measure(&files, cycles, repeats, cfd_repeats)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", files[0].display()))?;
             print_report(json, &measured, || speed::format_report(&measured))
         }
         Command::Bench {

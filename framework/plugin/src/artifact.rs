@@ -148,6 +148,21 @@ impl SlotSpec {
         }
     }
 
+    /// An optional slot that takes one or more references.
+    pub const fn optional_many(
+        name: &'static str,
+        ty: ArtifactType,
+        description: &'static str,
+    ) -> Self {
+        Self {
+            name,
+            ty,
+            required: false,
+            many: true,
+            description,
+        }
+    }
+
     /// A required slot that takes one or more references.
     pub const fn many(name: &'static str, ty: ArtifactType, description: &'static str) -> Self {
         Self {

@@ -93,13 +93,13 @@ fn gait_outputs(
     out
 }
 
-/// The optional `model` input of an optimiser: the trained clone of a `solver/surrogate` named in
-/// `solver:` or `verify:` without a `model:` path.
+/// The optional `model` input of an optimiser: the trained clone (or several, an ensemble) of a
+/// `solver/surrogate` named in `solver:` or `verify:` without a `model:` path.
 pub fn model_slot() -> SlotSpec {
-    SlotSpec::optional(
+    SlotSpec::optional_many(
         "model",
         ArtifactType::Model,
-        "a trained model for a solver/surrogate in `solver` or `verify`",
+        "a trained model (or several: an ensemble) for a solver/surrogate in `solver` or `verify`",
     )
 }
 

@@ -248,10 +248,10 @@ impl Plugin for CloneVsCfd {
     const DESCRIPTION: &'static str = "surrogate vs CFD on held-out gaits: displacement per cycle, heading, and wall-time speed-up";
 
     fn inputs() -> Vec<SlotSpec> {
-        vec![SlotSpec::required(
+        vec![SlotSpec::many(
             "model",
             ArtifactType::Model,
-            "the trained clone",
+            "the trained clone, or several of one body (an ensemble: their forces averaged each frame)",
         )]
     }
 
@@ -290,7 +290,8 @@ impl Plugin for CloneVsCfd {
         inputs: &Inputs,
         ctx: &mut StepContext<'_>,
     ) -> Result<Outputs, StepError> {
-        let Some(Artifact::Model { path, .. }) = inputs.get("model") else {
+        let models = crate::model_paths(inputs, "model")?;
+        let Some((path, ensemble)) = models.split_first() else {
             return Err(StepError::Input {
                 slot: "model".into(),
                 message: "expected a model".into(),
@@ -318,9 +319,12 @@ impl Plugin for CloneVsCfd {
             Some(spec) => spec.checked().map_err(StepError::Config)?,
             None => data.manifest.solver.clone(),
         };
-        let surrogate = SolverSpec::new("solver/surrogate", serde_json::json!({"model": path}))
-            .checked()
-            .map_err(StepError::Config)?;
+        let surrogate = SolverSpec::new(
+            "solver/surrogate",
+            serde_json::json!({"model": path, "ensemble": ensemble}),
+        )
+        .checked()
+        .map_err(StepError::Config)?;
         let plan = RolloutPlan {
             cycles: config.cycles as f64,
             start: StartPose::default(),
@@ -421,14 +425,15 @@ impl Plugin for CloneVsCfd {
                 ));
             }
         }
-        let md = markdown(
-            config,
-            &meta.architecture.to_string(),
-            &cfd.uses,
-            &rows,
-            &timing,
-            &gaits,
-        );
+        let clone = match ensemble.len() {
+            0 => meta.architecture.to_string(),
+            n => format!(
+                "ensemble of {} clones, the first {}",
+                n + 1,
+                meta.architecture
+            ),
+        };
+        let md = markdown(config, &clone, &cfd.uses, &rows, &timing, &gaits);
         let report = ctx.lake.write_report(ctx.run_id, ctx.step_id, &md)?;
         ctx.lake.write_table(
             "surrogate_accuracy",

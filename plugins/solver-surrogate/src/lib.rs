@@ -20,7 +20,7 @@ use wriggler_clone::norm::body_motion;
 use wriggler_lake::{Frame, FrameSink};
 use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, SlotSpec, Solver, SolverError, SolverPlugin,
-    StartPose, StepError, body_frame, register_solver,
+    StartPose, StepError, body_frame, many_inputs, register_solver,
 };
 use wriggler_swimmer::{BodyConfig, Gait, Kinematics, RigidState, Shape, Vector2};
 
@@ -34,6 +34,12 @@ pub struct SurrogateConfig {
     /// The trained model: a checkpoint folder or its `checkpoint.json`. In a pipeline step it can come
     /// from the `model` input instead.
     pub model: String,
+    /// Further trained models of the same body and frame interval (say, the same clone trained with other
+    /// seeds): each frame's forces are then the mean of all the models' (a deep ensemble), which averages
+    /// out what each one's training seed made of the gaits it never saw, at the cost of one network
+    /// evaluation per model. Default none. In a pipeline step, the second and later references of the
+    /// `model` input.
+    pub ensemble: Vec<String>,
     /// CPU, CUDA, or CUDA when available. Default CPU: one frame at a time is faster there.
     pub device: wriggler_clone::train::DeviceChoice,
 }
@@ -44,14 +50,17 @@ impl SolverPlugin for SurrogatePlugin {
     const DESCRIPTION: &'static str = "CFD clone: surface forces from a trained model, body moved by the shared rigid-body equations";
 
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
-        if !config.model.is_empty() && !checkpoint_path(&config.model).exists() {
-            return Err(ConfigIssue::at(
-                "model",
-                format!(
-                    "no checkpoint at {}",
-                    checkpoint_path(&config.model).display()
-                ),
-            ));
+        let missing = |model: &str| {
+            (!model.is_empty() && !checkpoint_path(model).exists())
+                .then(|| format!("no checkpoint at {}", checkpoint_path(model).display()))
+        };
+        if let Some(message) = missing(&config.model) {
+            return Err(ConfigIssue::at("model", message));
+        }
+        for (i, model) in config.ensemble.iter().enumerate() {
+            if let Some(message) = missing(model) {
+                return Err(ConfigIssue::at(&format!("ensemble[{i}]"), message));
+            }
         }
         Ok(())
     }
@@ -61,25 +70,20 @@ impl SolverPlugin for SurrogatePlugin {
     }
 
     fn extra_inputs() -> Vec<SlotSpec> {
-        vec![SlotSpec::optional(
+        vec![SlotSpec::optional_many(
             "model",
             ArtifactType::Model,
-            "the trained model (or `model:` in the solver settings)",
+            "the trained model (or `model:` in the solver settings); several make an ensemble",
         )]
     }
 
     fn bind(config: &mut Self::Config, inputs: &Inputs) -> Result<(), StepError> {
-        match inputs.get("model") {
-            None => Ok(()),
-            Some(Artifact::Model { path, .. }) => {
-                config.model = path.clone();
-                Ok(())
-            }
-            Some(other) => Err(StepError::Input {
-                slot: "model".into(),
-                message: format!("expected a model, got {}", other.ty()),
-            }),
+        let models = model_paths(inputs, "model")?;
+        if let Some((first, rest)) = models.split_first() {
+            config.model = first.clone();
+            config.ensemble = rest.to_vec();
         }
+        Ok(())
     }
 }
 
@@ -87,6 +91,22 @@ register_solver!(SurrogatePlugin);
 
 fn checkpoint_path(model: &str) -> std::path::PathBuf {
     checkpoint::checkpoint_file(Path::new(model))
+}
+
+/// The checkpoint paths of the models connected to the input `slot` (one, or a list in the pipeline's order).
+pub fn model_paths(inputs: &Inputs, slot: &str) -> Result<Vec<String>, StepError> {
+    inputs
+        .get(slot)
+        .into_iter()
+        .chain(many_inputs(inputs, slot))
+        .map(|artifact| match artifact {
+            Artifact::Model { path, .. } => Ok(path.clone()),
+            other => Err(StepError::Input {
+                slot: slot.into(),
+                message: format!("expected a model, got {}", other.ty()),
+            }),
+        })
+        .collect()
 }
 
 /// Where the surrogate's per-point forces come from: a trained clone, or the CFD's recorded forces
@@ -212,6 +232,48 @@ impl ForceModel for ForceClone {
     }
 }
 
+/// Several clones of one body stepped together: each frame's force on a point is the mean of theirs (so
+/// are the net force and torque, since each clone's forces add up to its own net-load head).
+pub struct Ensemble {
+    members: Vec<ForceClone>,
+}
+
+impl ForceModel for Ensemble {
+    fn reset(&mut self) {
+        self.members.iter_mut().for_each(ForceClone::reset);
+    }
+
+    fn forces(&mut self, outline: &[[f64; 2]], interval: f64, motion: [f64; 3]) -> Vec<[f64; 2]> {
+        let mut sum = vec![[0.0; 2]; outline.len()];
+        for member in &mut self.members {
+            for (s, f) in sum.iter_mut().zip(member.step(outline, interval, motion)) {
+                s[0] += f[0];
+                s[1] += f[1];
+            }
+        }
+        let n = self.members.len() as f64;
+        sum.iter_mut().for_each(|s| *s = [s[0] / n, s[1] / n]);
+        sum
+    }
+
+    fn prepared(&self) -> Option<usize> {
+        // All members are handed the same frames, so they have as many waiting.
+        self.members.first().and_then(ForceClone::prepared)
+    }
+
+    fn prepare(&mut self, outlines: &[Vec<[f64; 2]>], interval: f64) {
+        for member in &mut self.members {
+            member.prepare(outlines, interval);
+        }
+    }
+
+    fn describe(&self) -> serde_json::Value {
+        serde_json::json!({
+            "ensemble": self.members.iter().map(ForceModel::describe).collect::<Vec<_>>(),
+        })
+    }
+}
+
 /// The surrogate solver.
 pub struct SurrogateSolver {
     clone: Box<dyn ForceModel>,
@@ -242,8 +304,11 @@ impl SurrogateSolver {
             ));
         }
         let device = config.device.device().map_err(SolverError::Invalid)?;
-        let model = checkpoint::load(&checkpoint_path(&config.model), device)
-            .map_err(|e| SolverError::Invalid(format!("solver/surrogate: {e}")))?;
+        let load = |model: &str| {
+            checkpoint::load(&checkpoint_path(model), device)
+                .map_err(|e| SolverError::Invalid(format!("solver/surrogate: {e}")))
+        };
+        let model = load(&config.model)?;
         let body = dataset_body(&model.meta.dataset.solver.config, &model.path)?;
         let kinematics = Kinematics::new(&body)?;
         let points = model.meta.normalisation.points;
@@ -255,11 +320,35 @@ impl SurrogateSolver {
             )));
         }
         let frames_per_cycle = model.meta.dataset.frames_per_cycle;
-        Ok(Self::with_model(
-            kinematics,
-            frames_per_cycle,
-            Box::new(ForceClone::new(model)),
-        ))
+        let mut members = vec![ForceClone::new(model)];
+        for other in &config.ensemble {
+            let other = load(other)?;
+            let other_body = dataset_body(&other.meta.dataset.solver.config, &other.path)?;
+            let mismatch = if other_body != body {
+                Some("another body".to_string())
+            } else if other.meta.dataset.frames_per_cycle != frames_per_cycle {
+                Some(format!(
+                    "{} frames per cycle, not {frames_per_cycle}",
+                    other.meta.dataset.frames_per_cycle
+                ))
+            } else {
+                None
+            };
+            if let Some(mismatch) = mismatch {
+                return Err(SolverError::Invalid(format!(
+                    "solver/surrogate: ensemble: {} was trained on {mismatch} (the first model: {})",
+                    other.path.display(),
+                    members[0].meta().dataset.path
+                )));
+            }
+            members.push(ForceClone::new(other));
+        }
+        let model: Box<dyn ForceModel> = if members.len() == 1 {
+            Box::new(members.remove(0))
+        } else {
+            Box::new(Ensemble { members })
+        };
+        Ok(Self::with_model(kinematics, frames_per_cycle, model))
     }
 
     /// A surrogate of `kinematics` stepping `frames_per_cycle` frames per gait cycle with forces from `model`.
@@ -618,6 +707,92 @@ mod tests {
         same(
             &controlled(Box::new(clone())),
             &controlled(Box::new(Unprepared(clone()))),
+        );
+    }
+
+    /// An ensemble's force on each point is the mean of its members' on the same outline and motion, frame
+    /// by frame, with frames prepared ahead or not; as a solver, an ensemble of one clone twice retraces that
+    /// clone exactly; and a missing member is a configuration error at its place in `ensemble`.
+    #[test]
+    fn an_ensemble_steps_with_the_mean_of_its_members_forces() {
+        let (a, data) = tiny_clone(false);
+        let (b, _) = tiny_clone(true);
+        let load = |dir: &tempfile::TempDir| {
+            ForceClone::new(checkpoint::load(dir.path(), tch::Device::Cpu).unwrap())
+        };
+        let seq = data.split(Split::Test)[0];
+        let points = data.manifest.points as usize;
+        let interval = wriggler_clone::norm::frame_interval(seq);
+        let outlines: Vec<Vec<[f64; 2]>> = seq
+            .outline
+            .chunks(2 * points)
+            .map(|row| row.chunks(2).map(|p| [p[0] as f64, p[1] as f64]).collect())
+            .collect();
+        let (mut first, mut second) = (load(&a), load(&b));
+        let mut ensemble = Ensemble {
+            members: vec![load(&a), load(&b)],
+        };
+        ensemble.prepare(&outlines[..outlines.len() / 2], interval);
+        for (k, outline) in outlines.iter().enumerate() {
+            let motion = wriggler_clone::norm::motion_before(seq, k);
+            let (fa, fb) = (
+                first.step(outline, interval, motion),
+                second.step(outline, interval, motion),
+            );
+            let mean = ensemble.forces(outline, interval, motion);
+            assert_ne!(fa, fb, "the members differ");
+            for ((m, x), y) in mean.iter().zip(&fa).zip(&fb) {
+                for i in 0..2 {
+                    let expected = 0.5 * (x[i] + y[i]);
+                    assert!(
+                        (m[i] - expected).abs() <= 1e-12 * expected.abs().max(1e-9),
+                        "frame {k}: {} against the members' mean {expected}",
+                        m[i]
+                    );
+                }
+            }
+        }
+
+        let config = |ensemble: Vec<String>| SurrogateConfig {
+            model: a.path().display().to_string(),
+            ensemble,
+            ..SurrogateConfig::default()
+        };
+        let plan = wriggler_plugin::RolloutPlan {
+            cycles: 1.0,
+            start: StartPose::default(),
+        };
+        let rollout = |config: &SurrogateConfig| {
+            let mut solver = SurrogateSolver::new(config).unwrap();
+            let mut frames: Vec<Frame> = Vec::new();
+            crate::speed::rollout_into(
+                &mut solver,
+                &data.manifest.centre,
+                &plan,
+                &mut frames,
+                &wriggler_plugin::Interrupt::new(),
+            )
+            .unwrap();
+            frames
+        };
+        let single = rollout(&config(Vec::new()));
+        let twice = rollout(&config(vec![a.path().display().to_string()]));
+        assert_eq!(single.len(), twice.len());
+        for (x, y) in single.iter().zip(&twice) {
+            assert_eq!(
+                (x.x, x.y, x.heading, &x.forces),
+                (y.x, y.y, y.heading, &y.forces)
+            );
+        }
+
+        let missing = config(vec![
+            a.path().display().to_string(),
+            "no/such/model".to_string(),
+        ]);
+        let issue = SurrogatePlugin::check(&missing).unwrap_err().to_string();
+        assert!(
+            issue.contains("ensemble[1]") && issue.contains("no/such/model"),
+            "{issue}"
         );
     }
 

@@ -2,7 +2,7 @@
 //! side by side with the recorded rollouts, and what `wriggler bench surrogate` measures on its own.
 
 use serde::Serialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 use wriggler_dataset::{Manifest, Split};
 use wriggler_lake::FrameSink;
@@ -57,8 +57,8 @@ pub fn median(values: &[f64]) -> f64 {
 /// What `wriggler bench surrogate` measured.
 #[derive(Clone, Debug, Serialize)]
 pub struct SurrogateSpeed {
-    /// The checkpoint.
-    pub model: String,
+    /// The checkpoints: one clone, or the members of an ensemble.
+    pub models: Vec<String>,
     /// The gait (dataset index): the first of the model's test split, as in `analysis/clone-vs-cfd`.
     pub gait: u32,
     /// Rollout length (cycles, from rest).
@@ -84,16 +84,20 @@ impl SurrogateSpeed {
     }
 }
 
-/// Bare rollouts of the first test gait of `model`'s dataset: `repeats` through the surrogate, then
-/// `cfd_repeats` through the CFD that made the dataset.
+/// Bare rollouts of the first test gait of the first model's dataset: `repeats` through the surrogate of
+/// `models` (one clone, or an ensemble of them), then `cfd_repeats` through the CFD that made the dataset.
 pub fn measure(
-    model: &Path,
+    models: &[PathBuf],
     cycles: f64,
     repeats: usize,
     cfd_repeats: usize,
 ) -> Result<SurrogateSpeed, String> {
+    let first = models.first().ok_or("no model to measure")?;
     let (checkpoint, meta) =
-        wriggler_clone::checkpoint::read_meta(model).map_err(|e| e.to_string())?;
+        wriggler_clone::checkpoint::read_meta(first).map_err(|e| e.to_string())?;
+    let models: Vec<String> = std::iter::once(checkpoint.display().to_string())
+        .chain(models[1..].iter().map(|m| m.display().to_string()))
+        .collect();
     let dataset = Path::new(&meta.dataset.path);
     let (manifest, _) = Manifest::read(dataset).map_err(|e| e.to_string())?;
     let entry = manifest
@@ -107,7 +111,7 @@ pub fn measure(
     };
     let surrogate = SolverSpec::new(
         "solver/surrogate",
-        serde_json::json!({"model": checkpoint.display().to_string()}),
+        serde_json::json!({"model": models[0], "ensemble": models[1..]}),
     );
     let interrupt = Interrupt::new();
     let time = |spec: &SolverSpec, n: usize| -> Result<Vec<f64>, String> {
@@ -119,7 +123,7 @@ pub fn measure(
             .collect()
     };
     Ok(SurrogateSpeed {
-        model: checkpoint.display().to_string(),
+        models,
         gait: entry.index,
         cycles,
         frames: (cycles * manifest.frames_per_cycle).round() as usize,
@@ -139,7 +143,7 @@ pub fn format_report(speed: &SurrogateSpeed) -> String {
     let mut out = format!(
         "{}\ngait {} of the test split, {} cycles from rest, {} frames, solvers alone (frames dropped)\n\
          surrogate: median {:.2} ms, fastest {:.2} ms per rollout of {} ({:.1} us per frame)\n",
-        speed.model,
+        speed.models.join("\n"),
         speed.gait,
         speed.cycles,
         speed.frames,
@@ -168,7 +172,7 @@ mod tests {
     fn measures_the_first_test_gait_per_repetition() {
         let (saved, data) = crate::tests::tiny_clone(false);
         let file = saved.path().join(wriggler_clone::checkpoint::CHECKPOINT);
-        let speed = measure(&file, 0.5, 3, 0).unwrap();
+        let speed = measure(&[file], 0.5, 3, 0).unwrap();
         let first_test = data
             .manifest
             .gaits

@@ -1,0 +1,75 @@
+# The clone-vs-cfd comparison for an ensemble: the same LSTM clone trained with three seeds, stepped as one
+# solver/surrogate whose forces are the mean of the three networks' each frame. The training seed alone moves
+# a single clone's third-cycle error by more than the settings compared (README); averaging the members
+# averages that out, at three network evaluations per frame.
+#   cargo wriggler run pipelines/paper/clone-ensemble.yaml
+# The members share one training block (a YAML anchor): an override of `steps.lstm.config.training...`
+# changes the first member only, so give each member's. At the 480-gait size of clone-vs-cfd.yaml (its header;
+# the members' settings below are the ones measured best there), the first member is that pipeline's clone:
+#   cargo wriggler run pipelines/paper/clone-ensemble.yaml -s steps.dataset.config.sampling.samples=160 \
+#     -s steps.dataset.config.sampling.batches=3
+name: clone-ensemble
+description: an ensemble of three seeds of the LSTM clone as solver/surrogate vs solver/ib-lbm on held-out gaits
+seed: 0
+steps:
+  gait:
+    uses: gait/parametric
+  dataset:
+    uses: dataset/cfd-sweep
+    description: 32 gaits within +-5% of the larva gait (Latin hypercube, omega fixed), 3 cycles each in the IB-LBM at 48 cells/L
+    inputs:
+      gait: gait.gait
+    config:
+      sampling:
+        method: latin_hypercube
+        samples: 32
+        relative_range: 0.05
+      split:
+        validation: 0.2
+        test: 0.2
+      cycles: 3
+      solver:
+        uses: solver/ib-lbm
+        config:
+          grid:
+            cells_per_length: 48
+          record:
+            frames_per_cycle: 40
+            vorticity_per_cycle: 0
+  lstm:
+    uses: model/lstm
+    inputs:
+      dataset: dataset.dataset
+    config: &member
+      layers: 3
+      hidden: 128
+      training:
+        epochs: 150
+        batch_size: 8
+        learning_rate: 0.002
+        learning_rate_decay: 0.5
+        decay_patience: 8
+        patience: 40
+        tbptt: 0
+        mirror: true
+        loss:
+          drift: 30
+  lstm_seed1:
+    uses: model/lstm
+    seed: 1
+    inputs:
+      dataset: dataset.dataset
+    config: *member
+  lstm_seed2:
+    uses: model/lstm
+    seed: 2
+    inputs:
+      dataset: dataset.dataset
+    config: *member
+  compare:
+    uses: analysis/clone-vs-cfd
+    inputs:
+      model: [lstm.model, lstm_seed1.model, lstm_seed2.model]
+    config:
+      cycles: 3
+      tolerance: 0.05
