@@ -15,7 +15,8 @@
 # mean displacement error in the first cycle, 7.5% in the third (README). Whole sequences
 # (`-s steps.lstm.config.training.tbptt=0`) took the third cycle from 11.0% to 8.7% on 160 gaits and from 7.5%
 # to 7.0% on 480; with `-s steps.lstm.config.training.mirror=true` as well (epochs=150, about 37 min of training)
-# 6.6% (median 4.7%) and 0.10 rad of heading after 3 cycles, the best measured. Add
+# 6.6% (median 4.7%) and 0.10 rad of heading after 3 cycles; with `-s steps.lstm.seed=1` to `4` instead,
+# 5.1% to 7.3%, and the five as an ensemble (pipelines/paper/clone-ensemble.yaml) 4.2%. Add
 # `-s steps.lstm.config.training.weight_average=0.995` to keep the moving average of the weights; the other
 # clone options beyond the paper are `training.motion` and `training.mirror`.
 name: clone-vs-cfd

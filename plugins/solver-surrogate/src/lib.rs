@@ -796,6 +796,45 @@ mod tests {
         );
     }
 
+    /// A list on the `model` input binds its first model as `model` and the rest as the `ensemble`; a
+    /// single reference (an optimiser's input, which passes it on as `model`) binds `model` alone.
+    #[test]
+    fn the_model_input_binds_one_model_or_an_ensemble() {
+        let model = |path: &str| Artifact::Model {
+            path: path.into(),
+            content_hash: String::new(),
+        };
+        let mut listed = Inputs::new();
+        for (i, path) in ["a", "b", "c"].iter().enumerate() {
+            listed.insert(wriggler_plugin::many_key("model", i), model(path));
+        }
+        let mut config = SurrogateConfig::default();
+        SurrogatePlugin::bind(&mut config, &listed).unwrap();
+        assert_eq!(
+            (config.model.as_str(), &config.ensemble[..]),
+            ("a", &["b".to_string(), "c".to_string()][..])
+        );
+
+        let single = Inputs::from([("model".to_string(), model("d"))]);
+        let mut config = SurrogateConfig::default();
+        SurrogatePlugin::bind(&mut config, &single).unwrap();
+        assert_eq!((config.model.as_str(), config.ensemble.len()), ("d", 0));
+
+        let wrong = Inputs::from([(
+            "model".to_string(),
+            Artifact::Report {
+                path: "r.md".into(),
+            },
+        )]);
+        let error = SurrogatePlugin::bind(&mut config, &wrong)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains("model") && error.contains("expected a model"),
+            "{error}"
+        );
+    }
+
     #[derive(Default)]
     struct Path(Vec<[f64; 3]>);
 
