@@ -52,6 +52,11 @@ fn run() -> Result<ExitCode, String> {
     };
     let cargo_cmd = |cargo_args: &[&str], extra: &[String]| {
         let mut cmd = Command::new(&cargo);
+        for (name, _) in env::vars_os() {
+            if name.to_str().is_some_and(set_by_cargo_run) {
+                cmd.env_remove(name);
+            }
+        }
         cmd.current_dir(&repo)
             .args(cargo_args)
             .args(extra)
@@ -110,6 +115,20 @@ fn run() -> Result<ExitCode, String> {
     } else {
         ExitCode::FAILURE
     })
+}
+
+/// Whether `cargo run` set the variable `name` for this binary (its package's manifest path and metadata).
+/// They must not reach the cargo this runs: cargo compares the variables that build scripts watch
+/// (`rerun-if-env-changed`) with its own environment, and `ring`'s build script watches
+/// `CARGO_MANIFEST_DIR`, so the checkout's path leaking through made every checkout sharing the target folder
+/// rebuild `ring` and all that depends on it (`polars` among them) for itself.
+fn set_by_cargo_run(name: &str) -> bool {
+    name.starts_with("CARGO_MANIFEST_")
+        || name.starts_with("CARGO_PKG_")
+        || matches!(
+            name,
+            "CARGO_CRATE_NAME" | "CARGO_BIN_NAME" | "CARGO_PRIMARY_PACKAGE"
+        )
 }
 
 fn cache_root() -> Result<PathBuf, String> {
@@ -222,4 +241,31 @@ fn link_libtorch(repo: &Path, torch: &Path) -> Result<(), String> {
     let _ = std::fs::remove_file(&link);
     std::os::unix::fs::symlink(torch, &link)
         .map_err(|e| format!("cannot link {}: {e}", link.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::set_by_cargo_run;
+
+    /// The package's own variables are dropped; the user's cargo settings and cargo's path are kept.
+    #[test]
+    fn only_the_variables_of_the_run_package_are_dropped() {
+        for name in [
+            "CARGO_MANIFEST_DIR",
+            "CARGO_MANIFEST_PATH",
+            "CARGO_PKG_NAME",
+            "CARGO_CRATE_NAME",
+        ] {
+            assert!(set_by_cargo_run(name), "{name}");
+        }
+        for name in [
+            "CARGO",
+            "CARGO_HOME",
+            "CARGO_TARGET_DIR",
+            "CARGO_TERM_COLOR",
+            "LIBTORCH",
+        ] {
+            assert!(!set_by_cargo_run(name), "{name}");
+        }
+    }
 }
