@@ -299,6 +299,7 @@ impl Plugin for CloneVsCfd {
         };
         let (_, meta) = wriggler_clone::checkpoint::read_meta(std::path::Path::new(path))
             .map_err(|e| StepError::Other(e.to_string()))?;
+        members_share_the_dataset(&meta, ensemble, config.split)?;
         let data = Dataset::open(std::path::Path::new(&meta.dataset.path))
             .map_err(|e| StepError::Other(e.to_string()))?;
         let gaits: Vec<(u32, GaitParams)> = data
@@ -450,6 +451,32 @@ impl Plugin for CloneVsCfd {
 
 register_plugin!(CloneVsCfd);
 
+/// Whether every checkpoint in `members` was trained on the dataset of `first` (the first model's): the
+/// gaits compared are that dataset's `split`, and a member trained on another dataset may have trained on them.
+fn members_share_the_dataset(
+    first: &wriggler_clone::checkpoint::CheckpointMeta,
+    members: &[String],
+    split: Split,
+) -> Result<(), StepError> {
+    for member in members {
+        let (file, other) = wriggler_clone::checkpoint::read_meta(std::path::Path::new(member))
+            .map_err(|e| StepError::Other(e.to_string()))?;
+        if other.dataset.content_hash != first.dataset.content_hash {
+            return Err(StepError::Input {
+                slot: "model".into(),
+                message: format!(
+                    "{}: trained on the dataset {}, not on the first model's {}; the comparison runs on the \
+                     first model's {split} split, which another dataset may have trained on",
+                    file.display(),
+                    other.dataset.path,
+                    first.dataset.path,
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Wall times (s) of one rollout of the same gait by each solver.
 struct Timing {
     cfd_wall: f64,
@@ -596,6 +623,35 @@ fn batch(step: &str, rows: &[AccuracyRow], timing: &Timing) -> RecordBatch {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Members trained on the first model's dataset pass; one trained on another is an input error that
+    /// names its file and both datasets.
+    #[test]
+    fn an_ensemble_is_compared_only_on_its_common_dataset() {
+        let (saved, _) = crate::tests::tiny_clone(false);
+        let (_, first) = wriggler_clone::checkpoint::read_meta(saved.path()).unwrap();
+        let same = saved.path().display().to_string();
+        members_share_the_dataset(&first, &[same.clone(), same], Split::Test).unwrap();
+
+        let other = tempfile::tempdir().unwrap();
+        let file = |dir: &std::path::Path| dir.join(wriggler_clone::checkpoint::CHECKPOINT);
+        let mut meta: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(file(saved.path())).unwrap()).unwrap();
+        meta["dataset"]["content_hash"] = "another".into();
+        meta["dataset"]["path"] = "datasets/another".into();
+        std::fs::write(file(other.path()), meta.to_string()).unwrap();
+        let error =
+            members_share_the_dataset(&first, &[other.path().display().to_string()], Split::Test)
+                .unwrap_err()
+                .to_string();
+        assert!(
+            error.contains(&other.path().display().to_string())
+                && error.contains("datasets/another")
+                && error.contains(&first.dataset.path)
+                && error.contains("test split"),
+            "{error}"
+        );
+    }
 
     /// Frames of a body moving along x at `speed` m/s, heading 0, every 0.1 s for 3 s.
     fn straight(speed: f64) -> Vec<Frame> {
