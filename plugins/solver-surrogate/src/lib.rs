@@ -311,14 +311,20 @@ impl SurrogateSolver {
         let model = load(&config.model)?;
         let body = dataset_body(&model.meta.dataset.solver.config, &model.path)?;
         let kinematics = Kinematics::new(&body)?;
-        let points = model.meta.normalisation.points;
-        if kinematics.straight_shape().outline.len() != points {
-            return Err(SolverError::Invalid(format!(
-                "solver/surrogate: {}: the model was trained on {points} outline points, the body has {}",
+        let outline_points = kinematics.straight_shape().outline.len();
+        // Every model, the first and the ensemble's, must see the body's outline.
+        let fits_the_outline = |model: &checkpoint::LoadedModel| {
+            let points = model.meta.normalisation.points;
+            if points == outline_points {
+                return Ok(());
+            }
+            Err(SolverError::Invalid(format!(
+                "solver/surrogate: {}: the model was trained on {points} outline points, the body has \
+                 {outline_points}",
                 model.path.display(),
-                kinematics.straight_shape().outline.len()
-            )));
-        }
+            )))
+        };
+        fits_the_outline(&model)?;
         let frames_per_cycle = model.meta.dataset.frames_per_cycle;
         let mut members = vec![ForceClone::new(model)];
         for other in &config.ensemble {
@@ -341,6 +347,7 @@ impl SurrogateSolver {
                     members[0].meta().dataset.path
                 )));
             }
+            fits_the_outline(&other)?;
             members.push(ForceClone::new(other));
         }
         let model: Box<dyn ForceModel> = if members.len() == 1 {
