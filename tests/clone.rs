@@ -104,3 +104,65 @@ fn a_clone_trained_in_a_pipeline_drives_the_surrogate_solver() {
             && (sum[1] - last.net_force[1]).abs() < 1e-9 * scale
     );
 }
+
+/// The sweep binds the surrogate's model from its `model` input, and the student's checkpoint names the
+/// sweep's dataset as further training data beside its own dataset.
+#[test]
+fn a_surrogates_answers_to_new_gaits_train_a_second_clone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path().join("lake")).unwrap();
+    let small = repo("datasets/larva-small");
+    let options = LoadOptions {
+        overrides: vec![
+            format!("teacher.dataset={small}"),
+            format!("student.dataset={small}"),
+        ],
+        multirun: false,
+    };
+    let resolved = load(
+        Path::new(&repo("pipelines/examples/distil-quick.yaml")),
+        registry(),
+        &options,
+    )
+    .unwrap()
+    .remove(0);
+    run(&resolved, &lake, registry(), &quiet()).unwrap();
+
+    let models = sql(&lake, "SELECT step, checkpoint FROM models ORDER BY step").unwrap();
+    let checkpoint = |row: usize| {
+        let text = std::fs::read_to_string(
+            models
+                .column("checkpoint")
+                .unwrap()
+                .str()
+                .unwrap()
+                .get(row)
+                .unwrap(),
+        )
+        .unwrap();
+        serde_json::from_str::<serde_json::Value>(&text).unwrap()
+    };
+    let step = |row: usize| models.column("step").unwrap().str().unwrap().get(row);
+    let steps = [step(0), step(1)];
+    assert_eq!(steps, [Some("student"), Some("teacher")]);
+    let (student, teacher) = (checkpoint(0), checkpoint(1));
+    assert!(teacher.get("more_training").is_none(), "{teacher}");
+    assert_eq!(student["dataset"]["path"], small);
+    let more = student["more_training"].as_array().unwrap();
+    assert_eq!(more.len(), 1);
+
+    // The answers: three new gaits, all for training, from the teacher as a surrogate.
+    let answers = Path::new(more[0]["path"].as_str().unwrap());
+    let (manifest, hash) = wriggler_dataset::Manifest::read(answers).unwrap();
+    assert_eq!(more[0]["content_hash"], hash);
+    assert_eq!(manifest.solver.uses, "solver/surrogate");
+    let teacher_file = models.column("checkpoint").unwrap().str().unwrap().get(1);
+    assert_eq!(manifest.solver.config["model"].as_str(), teacher_file);
+    assert_eq!(manifest.gaits.len(), 3);
+    assert!(
+        manifest
+            .gaits
+            .iter()
+            .all(|g| g.status == "complete" && g.split == Some(wriggler_dataset::Split::Train))
+    );
+}

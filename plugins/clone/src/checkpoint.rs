@@ -54,6 +54,19 @@ pub struct DatasetRef {
     pub centre: wriggler_swimmer::GaitParams,
 }
 
+impl DatasetRef {
+    /// The reference to `data`, found at `path`.
+    pub fn of(data: &Dataset, path: &str) -> Self {
+        Self {
+            path: path.into(),
+            content_hash: data.content_hash.clone(),
+            solver: data.manifest.solver.clone(),
+            frames_per_cycle: data.manifest.frames_per_cycle,
+            centre: data.manifest.centre.clone(),
+        }
+    }
+}
+
 /// Everything about a trained model except its weights.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {
@@ -67,6 +80,9 @@ pub struct CheckpointMeta {
     pub normalisation: Normalisation,
     /// The training data.
     pub dataset: DatasetRef,
+    /// Further training datasets, all of whose sequences trained (the `more_training` input).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub more_training: Vec<DatasetRef>,
     /// How it was trained.
     pub training: TrainConfig,
     /// The seed.
@@ -99,13 +115,8 @@ impl CheckpointMeta {
             version: FORMAT_VERSION,
             architecture: architecture.clone(),
             normalisation: trained.norm.clone(),
-            dataset: DatasetRef {
-                path: dataset_path.into(),
-                content_hash: data.content_hash.clone(),
-                solver: data.manifest.solver.clone(),
-                frames_per_cycle: data.manifest.frames_per_cycle,
-                centre: data.manifest.centre.clone(),
-            },
+            dataset: DatasetRef::of(data, dataset_path),
+            more_training: Vec::new(),
             training: training.clone(),
             seed,
             epochs: trained.history.len(),

@@ -2,7 +2,7 @@
 //! checkpoint under the lake's `models/` folder, one row per epoch to the `training` table (flushed at
 //! least every few seconds) and one row per model to the `models` table.
 
-use crate::checkpoint::{self, CheckpointMeta};
+use crate::checkpoint::{self, CheckpointMeta, DatasetRef};
 use crate::model::Architecture;
 use crate::train::{EpochRow, TrainConfig, Trained, train};
 use arrow::array::{ArrayRef, Float64Array, Int64Array, RecordBatch, StringArray, UInt64Array};
@@ -83,11 +83,38 @@ impl Default for ResnetConfig {
 }
 
 fn slots_in() -> Vec<SlotSpec> {
-    vec![SlotSpec::optional(
-        "dataset",
-        ArtifactType::Dataset,
-        "the training data (or `dataset:` in the config)",
-    )]
+    vec![
+        SlotSpec::optional(
+            "dataset",
+            ArtifactType::Dataset,
+            "the training data (or `dataset:` in the config)",
+        ),
+        SlotSpec::optional_many(
+            MORE_TRAINING,
+            ArtifactType::Dataset,
+            "more training gaits: every sequence of these datasets trains (e.g. a sweep of a trained \
+             surrogate over new gaits, distilling it); validation and test stay the `dataset`'s",
+        ),
+    ]
+}
+
+/// The input of further training datasets.
+const MORE_TRAINING: &str = "more_training";
+
+/// The dataset folders connected to `more_training`, in the pipeline's order.
+fn more_training_paths(inputs: &Inputs) -> Result<Vec<String>, StepError> {
+    inputs
+        .get(MORE_TRAINING)
+        .into_iter()
+        .chain(wriggler_plugin::many_inputs(inputs, MORE_TRAINING))
+        .map(|artifact| match artifact {
+            Artifact::Dataset { path, .. } => Ok(path.clone()),
+            other => Err(StepError::Input {
+                slot: MORE_TRAINING.into(),
+                message: format!("expected a dataset, got {}", other.ty()),
+            }),
+        })
+        .collect()
 }
 
 fn slots_out() -> Vec<SlotSpec> {
@@ -210,8 +237,15 @@ fn train_step(
     ctx: &mut StepContext<'_>,
 ) -> Result<Outputs, StepError> {
     let path = dataset_path(inputs, dataset)?;
-    let data =
-        Dataset::open(std::path::Path::new(&path)).map_err(|e| StepError::Other(e.to_string()))?;
+    let open = |path: &str| {
+        Dataset::open(std::path::Path::new(path)).map_err(|e| StepError::Other(e.to_string()))
+    };
+    let data = open(&path)?;
+    let more_paths = more_training_paths(inputs)?;
+    let more = more_paths
+        .iter()
+        .map(|p| open(p))
+        .collect::<Result<Vec<_>, _>>()?;
     let bar = ctx.progress.add(ProgressBar::new(training.epochs as u64));
     bar.set_style(
         ProgressStyle::with_template(
@@ -254,6 +288,7 @@ fn train_step(
     let interrupt = ctx.interrupt;
     let trained: Trained = train(
         &data,
+        &more,
         architecture,
         training,
         ctx.seed,
@@ -283,7 +318,12 @@ fn train_step(
         return Err(StepError::Interrupted);
     }
     let seconds = trained.history.last().map_or(0.0, |r| r.seconds);
-    let meta = CheckpointMeta::of(&trained, architecture, &data, &path, training, ctx.seed);
+    let mut meta = CheckpointMeta::of(&trained, architecture, &data, &path, training, ctx.seed);
+    meta.more_training = more
+        .iter()
+        .zip(&more_paths)
+        .map(|(d, p)| DatasetRef::of(d, p))
+        .collect();
     let dir = ctx
         .lake
         .root()

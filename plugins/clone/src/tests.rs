@@ -200,7 +200,7 @@ fn every_architecture_overfits_a_tiny_dataset() {
             batch_size: 1,
             ..quick(epochs)
         };
-        let trained = train(&data, &architecture, &config, 7, |_| {}, || false).unwrap();
+        let trained = train(&data, &[], &architecture, &config, 7, |_| {}, || false).unwrap();
         let train_set = data.split(Split::Train);
         let batch = Batch::new(&train_set, &trained.norm, Device::Cpu);
         let (fit, _) = evaluate(&trained.net, &batch, &trained.norm, &config.loss);
@@ -230,7 +230,7 @@ fn checkpoints_round_trip_and_refuse_other_architectures_and_versions() {
         mirror: true,
         ..quick(3)
     };
-    let trained = train(&data, &architecture, &config, 1, |_| {}, || false).unwrap();
+    let trained = train(&data, &[], &architecture, &config, 1, |_| {}, || false).unwrap();
     assert_eq!(
         trained.norm.input_width(),
         2 * trained.norm.points + 4,
@@ -333,7 +333,7 @@ fn training_is_reproducible_for_a_seed() {
         history: 3,
     };
     let run = |seed| {
-        train(&data, &architecture, &quick(4), seed, |_| {}, || false)
+        train(&data, &[], &architecture, &quick(4), seed, |_| {}, || false)
             .unwrap()
             .history
     };
@@ -401,7 +401,7 @@ fn training_with_a_weight_average_is_seeded_and_validates_the_average() {
             weight_average,
             ..quick(3)
         };
-        train(&data, &architecture, &config, 2, |_| {}, || false)
+        train(&data, &[], &architecture, &config, 2, |_| {}, || false)
             .unwrap()
             .history
             .iter()
@@ -419,5 +419,60 @@ fn training_with_a_weight_average_is_seeded_and_validates_the_average() {
     assert!(
         plain.iter().zip(&averaged).all(|(a, b)| a[1] != b[1]),
         "{plain:?} {averaged:?}"
+    );
+}
+
+#[test]
+fn more_training_gaits_train_whatever_their_split_and_only_the_dataset_is_mirrored() {
+    let data = tiny_split(3, 1, 8);
+    // Other gaits of the committed dataset, in a "dataset" of its own, marked validation: they train anyway.
+    let mut more = committed();
+    more.sequences = committed()
+        .split(Split::Train)
+        .into_iter()
+        .skip(3)
+        .take(2)
+        .cloned()
+        .map(|mut s| {
+            s.split = Split::Validation;
+            s
+        })
+        .collect();
+    assert_eq!(more.sequences.len(), 2);
+    let architecture = Architecture::Lstm {
+        layers: 1,
+        hidden: 8,
+    };
+    let config = TrainConfig {
+        mirror: true,
+        ..quick(1)
+    };
+    let trained = train(
+        &data,
+        std::slice::from_ref(&more),
+        &architecture,
+        &config,
+        0,
+        |_| {},
+        || false,
+    )
+    .unwrap();
+    let own = data.split(Split::Train);
+    let mirrored: Vec<_> = own.iter().map(|s| s.mirrored()).collect();
+    let expected: Vec<_> = own
+        .into_iter()
+        .chain(&mirrored)
+        .chain(&more.sequences)
+        .collect();
+    assert_eq!(trained.norm, Normalisation::fit(&expected, false));
+
+    // A dataset of another outline cannot train the same network: the error names its manifest.
+    more.manifest.points = 200;
+    let err = train(&data, &[more], &architecture, &config, 0, |_| {}, || false)
+        .err()
+        .expect("a dataset of 200 points is refused");
+    assert!(
+        err.contains("manifest.json") && err.contains("200 outline points"),
+        "{err}"
     );
 }

@@ -461,10 +461,13 @@ fn restore(vs: &nn::VarStore, saved: &[(String, Tensor)]) {
     });
 }
 
-/// Trains `architecture` on `dataset`. `on_epoch` sees every epoch's losses as they come; training stops
-/// early when `stop()` turns true (the interrupt), keeping the best weights so far.
+/// Trains `architecture` on `dataset`'s training split and every sequence of `more` (further training
+/// gaits, e.g. a trained surrogate's answers to gaits no CFD ran: distillation), validated and tested on
+/// `dataset`'s other splits. `on_epoch` sees every epoch's losses as they come; training stops early when
+/// `stop()` turns true (the interrupt), keeping the best weights so far.
 pub fn train(
     dataset: &Dataset,
+    more: &[Dataset],
     architecture: &Architecture,
     config: &TrainConfig,
     seed: u64,
@@ -481,7 +484,22 @@ pub fn train(
     } else {
         Vec::new()
     };
-    let train_set: Vec<&Sequence> = train_set.into_iter().chain(&mirrored).collect();
+    let points = dataset.manifest.points;
+    if let Some(other) = more.iter().find(|d| d.manifest.points != points) {
+        return Err(format!(
+            "{}: {} outline points per frame, the dataset {} has {points}",
+            other.dir.join(wriggler_dataset::store::MANIFEST).display(),
+            other.manifest.points,
+            dataset.dir.display()
+        ));
+    }
+    // Only the dataset's own gaits are mirrored: `more` is meant to cover the sampled range itself, and a
+    // mirror image of one of its gaits lies outside that range.
+    let train_set: Vec<&Sequence> = train_set
+        .into_iter()
+        .chain(&mirrored)
+        .chain(more.iter().flat_map(|d| &d.sequences))
+        .collect();
     let validation = dataset.split(Split::Validation);
     let test = dataset.split(Split::Test);
     let norm = Normalisation::fit(&train_set, config.motion);

@@ -60,11 +60,19 @@ impl Plugin for CfdSweep {
     const DESCRIPTION: &'static str = "gaits sampled around a centre gait, run through a solver in parallel, assembled into a force dataset";
 
     fn inputs() -> Vec<SlotSpec> {
-        vec![SlotSpec::optional(
-            "gait",
-            ArtifactType::Gait,
-            "the centre gait (default: the larva gait)",
-        )]
+        vec![
+            SlotSpec::optional(
+                "gait",
+                ArtifactType::Gait,
+                "the centre gait (default: the larva gait)",
+            ),
+            SlotSpec::optional_many(
+                "model",
+                ArtifactType::Model,
+                "a trained model (or several: an ensemble) for a solver/surrogate in `solver` without a \
+                 `model:` path (a dataset of the surrogate's forces, e.g. to distil an ensemble)",
+            ),
+        ]
     }
 
     fn outputs() -> Vec<SlotSpec> {
@@ -94,10 +102,7 @@ impl Plugin for CfdSweep {
         ctx: &mut StepContext<'_>,
     ) -> Result<Outputs, StepError> {
         let centre = input_gait(inputs)?;
-        let solver = config
-            .solver
-            .checked()
-            .map_err(|i| StepError::Config(i.under("solver")))?;
+        let solver = config.solver.bound("solver", inputs)?;
         let gaits = config.sampling.sample(&centre, ctx.seed);
         let plan = RolloutPlan {
             cycles: config.cycles,

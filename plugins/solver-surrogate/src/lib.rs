@@ -639,7 +639,7 @@ mod tests {
             device: DeviceChoice::Cpu,
             ..TrainConfig::default()
         };
-        let trained = train(&data, &architecture, &training, 4, |_| {}, || false).unwrap();
+        let trained = train(&data, &[], &architecture, &training, 4, |_| {}, || false).unwrap();
         let saved = tempfile::tempdir().unwrap();
         let path = dir.display().to_string();
         let meta = CheckpointMeta::of(&trained, &architecture, &data, &path, &training, 4);
