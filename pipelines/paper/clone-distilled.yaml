@@ -9,6 +9,10 @@
 #   cargo wriggler run pipelines/paper/clone-distilled.yaml -s steps.dataset.config.sampling.samples=160 \
 #     -s steps.dataset.config.sampling.batches=3 -s steps.teacher.config.sampling.samples=160 \
 #     -s steps.teacher.config.sampling.batches=3
+# Measured there (93 held-out gaits): displacement error 2.6% in the first cycle and 4.8% in the third (64 of
+# 93 within 5%); with `-s steps.student.seed=1` 2.7% and 4.3% (66 of 93); the members trained on the CFD data
+# alone with the same two seeds: 6.6% and 7.3%. One rollout 1619x (1601x) faster than the CFD. The teacher's
+# 480 rollouts took 135 s, the student about 50 min of training (18 s per epoch).
 name: clone-distilled
 description: one LSTM clone trained on the CFD dataset and an ensemble's answers to new gaits, vs solver/ib-lbm on held-out gaits
 seed: 0

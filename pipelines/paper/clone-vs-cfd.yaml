@@ -4,21 +4,19 @@
 # surrogate's stepping fed the CFD's recorded forces), and the wall time of one rollout of each, side by side.
 #   cargo wriggler run pipelines/paper/clone-vs-cfd.yaml
 #   cargo wriggler query "SELECT gait, quantity, cycles, cfd, surrogate, error, within FROM surrogate_accuracy"
-# Larger: three Latin hypercubes of 160 gaits (480; the first 160 are the 160-gait dataset, so that one's
-# rollouts are reused; the 160 took 32 min of CFD on 2 cores, the 480 about two hours), then about 30 min of training:
+# The clone's training settings are the best measured (README): whole sequences with the drift term at weight
+# 30, the mirrored training gaits, batch 8, rate 2e-3 halved after 8 epochs without a better validation loss,
+# 150 epochs. Without them (the paper's loss on 40-frame windows, `model/lstm`'s defaults) the paths were 2 to
+# 3 times worse. Larger: three Latin hypercubes of 160 gaits (480; the first 160 are the 160-gait dataset, so
+# that one's rollouts are reused; the 160 took 32 min of CFD on 2 cores, the 480 about two hours), then about
+# 37 min of training:
 #   cargo wriggler run pipelines/paper/clone-vs-cfd.yaml -s steps.dataset.config.sampling.samples=160 \
-#     -s steps.dataset.config.sampling.batches=3 -s steps.lstm.config.training.batch_size=8 \
-#     -s steps.lstm.config.training.learning_rate=0.002 -s steps.lstm.config.training.learning_rate_decay=0.5 \
-#     -s steps.lstm.config.training.decay_patience=8 -s steps.lstm.config.training.epochs=200 \
-#     -s steps.lstm.config.training.patience=30
-# With `-s steps.lstm.config.training.loss.drift=30` (and epochs=250) this gave the best paths measured: 2.6%
-# mean displacement error in the first cycle, 7.5% in the third (README). Whole sequences
-# (`-s steps.lstm.config.training.tbptt=0`) took the third cycle from 11.0% to 8.7% on 160 gaits and from 7.5%
-# to 7.0% on 480; with `-s steps.lstm.config.training.mirror=true` as well (epochs=150, about 37 min of training)
-# 6.6% (median 4.7%) and 0.10 rad of heading after 3 cycles; with `-s steps.lstm.seed=1` to `4` instead,
-# 5.1% to 7.3%, and the five as an ensemble (pipelines/paper/clone-ensemble.yaml) 4.2%. Add
-# `-s steps.lstm.config.training.weight_average=0.995` to keep the moving average of the weights; the other
-# clone options beyond the paper are `training.motion` and `training.mirror`.
+#     -s steps.dataset.config.sampling.batches=3
+# That gave 3.1% mean displacement error in the first cycle and 6.6% (median 4.7%) in the third; with
+# `-s steps.lstm.seed=1` to `4` instead, 5.1% to 7.3%; the five as an ensemble
+# (pipelines/paper/clone-ensemble.yaml) 4.2%, and one clone distilled from them
+# (pipelines/paper/clone-distilled.yaml) 4.3% and 4.8% for two seeds. Other options: `training.motion`,
+# `training.weight_average`, `training.tbptt` (README).
 name: clone-vs-cfd
 description: solver/surrogate (LSTM clone) vs solver/ib-lbm on held-out gaits
 seed: 0
@@ -54,6 +52,17 @@ steps:
     config:
       layers: 3
       hidden: 128
+      training:
+        epochs: 150
+        batch_size: 8
+        learning_rate: 0.002
+        learning_rate_decay: 0.5
+        decay_patience: 8
+        patience: 40
+        tbptt: 0
+        mirror: true
+        loss:
+          drift: 30
   compare:
     uses: analysis/clone-vs-cfd
     inputs:
