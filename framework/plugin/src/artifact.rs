@@ -196,7 +196,71 @@ pub fn many_inputs<'a>(inputs: &'a Inputs, slot: &str) -> Vec<&'a Artifact> {
     found.into_iter().map(|(_, a)| a).collect()
 }
 
+/// The files or folders of the artifacts connected to input `slot` (one, or a list in the pipeline's order),
+/// each of which must be of type `ty` (a dataset, model or report): an input error at `slot` otherwise.
+pub fn input_paths(
+    inputs: &Inputs,
+    slot: &str,
+    ty: ArtifactType,
+) -> Result<Vec<String>, crate::StepError> {
+    inputs
+        .get(slot)
+        .into_iter()
+        .chain(many_inputs(inputs, slot))
+        .map(|artifact| match artifact {
+            Artifact::Dataset { path, .. }
+            | Artifact::Model { path, .. }
+            | Artifact::Report { path }
+                if artifact.ty() == ty =>
+            {
+                Ok(path.clone())
+            }
+            other => Err(crate::StepError::Input {
+                slot: slot.into(),
+                message: format!("expected a {ty}, got {}", other.ty()),
+            }),
+        })
+        .collect()
+}
+
 /// The artifacts a step receives, by input slot name.
 pub type Inputs = BTreeMap<String, Artifact>;
 /// The artifacts a step produces, by output slot name.
 pub type Outputs = BTreeMap<String, Artifact>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn input_paths_take_one_artifact_or_a_list_in_order_and_name_a_wrong_type() {
+        let dataset = |path: &str| Artifact::Dataset {
+            path: path.into(),
+            content_hash: String::new(),
+        };
+        let mut inputs = Inputs::new();
+        inputs.insert(many_key("data", 1), dataset("b"));
+        inputs.insert(many_key("data", 0), dataset("a"));
+        inputs.insert("one".into(), dataset("c"));
+        assert_eq!(
+            input_paths(&inputs, "data", ArtifactType::Dataset).unwrap(),
+            ["a", "b"]
+        );
+        assert_eq!(
+            input_paths(&inputs, "one", ArtifactType::Dataset).unwrap(),
+            ["c"]
+        );
+        assert!(
+            input_paths(&inputs, "none", ArtifactType::Dataset)
+                .unwrap()
+                .is_empty()
+        );
+        match input_paths(&inputs, "data", ArtifactType::Model) {
+            Err(crate::StepError::Input { slot, message }) => {
+                assert_eq!(slot, "data");
+                assert_eq!(message, "expected a model, got dataset");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+}

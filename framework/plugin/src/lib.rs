@@ -19,7 +19,8 @@ pub mod solver;
 mod solver_spec;
 
 pub use artifact::{
-    Artifact, ArtifactType, Inputs, Outputs, RolloutRef, SlotSpec, many_inputs, many_key,
+    Artifact, ArtifactType, Inputs, Outputs, RolloutRef, SlotSpec, input_paths, many_inputs,
+    many_key,
 };
 pub use context::{Interrupt, Shard, StepContext};
 pub use error::{ConfigIssue, SolverError, StepError};

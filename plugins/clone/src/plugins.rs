@@ -101,22 +101,6 @@ fn slots_in() -> Vec<SlotSpec> {
 /// The input of further training datasets.
 const MORE_TRAINING: &str = "more_training";
 
-/// The dataset folders connected to `more_training`, in the pipeline's order.
-fn more_training_paths(inputs: &Inputs) -> Result<Vec<String>, StepError> {
-    inputs
-        .get(MORE_TRAINING)
-        .into_iter()
-        .chain(wriggler_plugin::many_inputs(inputs, MORE_TRAINING))
-        .map(|artifact| match artifact {
-            Artifact::Dataset { path, .. } => Ok(path.clone()),
-            other => Err(StepError::Input {
-                slot: MORE_TRAINING.into(),
-                message: format!("expected a dataset, got {}", other.ty()),
-            }),
-        })
-        .collect()
-}
-
 fn slots_out() -> Vec<SlotSpec> {
     vec![SlotSpec::required(
         "model",
@@ -241,7 +225,7 @@ fn train_step(
         Dataset::open(std::path::Path::new(path)).map_err(|e| StepError::Other(e.to_string()))
     };
     let data = open(&path)?;
-    let more_paths = more_training_paths(inputs)?;
+    let more_paths = wriggler_plugin::input_paths(inputs, MORE_TRAINING, ArtifactType::Dataset)?;
     let more = more_paths
         .iter()
         .map(|p| open(p))

@@ -19,8 +19,8 @@ use wriggler_clone::checkpoint::{self, Clone as ForceClone};
 use wriggler_clone::norm::body_motion;
 use wriggler_lake::{Frame, FrameSink};
 use wriggler_plugin::{
-    Artifact, ArtifactType, ConfigIssue, Inputs, SlotSpec, Solver, SolverError, SolverPlugin,
-    StartPose, StepError, body_frame, many_inputs, register_solver,
+    ArtifactType, ConfigIssue, Inputs, SlotSpec, Solver, SolverError, SolverPlugin, StartPose,
+    StepError, body_frame, register_solver,
 };
 use wriggler_swimmer::{BodyConfig, Gait, Kinematics, RigidState, Shape, Vector2};
 
@@ -95,18 +95,7 @@ fn checkpoint_path(model: &str) -> std::path::PathBuf {
 
 /// The checkpoint paths of the models connected to the input `slot` (one, or a list in the pipeline's order).
 pub fn model_paths(inputs: &Inputs, slot: &str) -> Result<Vec<String>, StepError> {
-    inputs
-        .get(slot)
-        .into_iter()
-        .chain(many_inputs(inputs, slot))
-        .map(|artifact| match artifact {
-            Artifact::Model { path, .. } => Ok(path.clone()),
-            other => Err(StepError::Input {
-                slot: slot.into(),
-                message: format!("expected a model, got {}", other.ty()),
-            }),
-        })
-        .collect()
+    wriggler_plugin::input_paths(inputs, slot, ArtifactType::Model)
 }
 
 /// Where the surrogate's per-point forces come from: a trained clone, or the CFD's recorded forces
@@ -565,6 +554,7 @@ mod tests {
     use super::*;
     use wriggler_dataset::{Dataset, Split};
     use wriggler_lake::FrameSink;
+    use wriggler_plugin::Artifact;
 
     /// Recorded forces that also log the motion the surrogate reported with each call.
     struct Replay {
