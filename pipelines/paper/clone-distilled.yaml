@@ -12,7 +12,9 @@
 # Measured there (93 held-out gaits): displacement error 2.6% in the first cycle and 4.8% in the third (64 of
 # 93 within 5%); with `-s steps.student.seed=1` 2.7% and 4.3% (66 of 93); the members trained on the CFD data
 # alone with the same two seeds: 6.6% and 7.3%. One rollout 1619x (1601x) faster than the CFD. The teacher's
-# 480 rollouts took 135 s, the student about 50 min of training (18 s per epoch).
+# 480 rollouts took 135 s, the student about 50 min of training (18 s per epoch). At the default size (32
+# CFD gaits) the teacher is poor (the ensemble's third cycle 16.4% on 6 held-out gaits) and the student worse
+# (34.4%): distillation passes on the teacher's errors too.
 name: clone-distilled
 description: one LSTM clone trained on the CFD dataset and an ensemble's answers to new gaits, vs solver/ib-lbm on held-out gaits
 seed: 0
