@@ -112,21 +112,15 @@ fn a_surrogates_answers_to_new_gaits_train_a_second_clone() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = Lake::open(tmp.path().join("lake")).unwrap();
     let small = repo("datasets/larva-small");
-    let options = LoadOptions {
-        overrides: vec![
-            format!("teacher.dataset={small}"),
-            format!("student.dataset={small}"),
+    wriggler_tests::run_pipeline(
+        &lake,
+        "pipelines/examples/distil-quick.yaml",
+        &[
+            &format!("teacher.dataset={small}"),
+            &format!("student.dataset={small}"),
         ],
-        multirun: false,
-    };
-    let resolved = load(
-        Path::new(&repo("pipelines/examples/distil-quick.yaml")),
-        registry(),
-        &options,
     )
-    .unwrap()
-    .remove(0);
-    run(&resolved, &lake, registry(), &quiet()).unwrap();
+    .unwrap();
 
     let models = sql(&lake, "SELECT step, checkpoint FROM models ORDER BY step").unwrap();
     let checkpoint = |row: usize| {
