@@ -160,3 +160,28 @@ fn a_surrogates_answers_to_new_gaits_train_a_second_clone() {
             .all(|g| g.status == "complete" && g.split == Some(wriggler_dataset::Split::Train))
     );
 }
+
+/// A model connected to a sweep whose solver runs none is an input error, not ignored.
+#[test]
+fn a_model_for_a_solver_that_takes_none_is_an_input_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path().join("lake")).unwrap();
+    let small = repo("datasets/larva-small");
+    let (_, err) = wriggler_tests::run_pipeline(
+        &lake,
+        "pipelines/examples/distil-quick.yaml",
+        &[
+            &format!("teacher.dataset={small}"),
+            &format!("student.dataset={small}"),
+            "teacher.training.epochs=1",
+            "answers.solver.uses=solver/kinematic",
+        ],
+    )
+    .unwrap_err();
+    assert!(
+        err.contains("model")
+            && err.contains("no solver of this step takes it")
+            && err.contains("`solver` is solver/kinematic"),
+        "{err}"
+    );
+}

@@ -205,10 +205,24 @@ fn main() -> ExitCode {
     match execute(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(failure) => {
-            eprintln!("wriggler: {:#}", failure.error);
+            eprintln!("wriggler: {}", describe(&failure.error));
             ExitCode::from(failure.code)
         }
     }
+}
+
+/// The error and its causes, each cause left out where the text so far already quotes it (the project's
+/// errors end with their source's message, so the chain alone would print it twice).
+fn describe(error: &anyhow::Error) -> String {
+    let mut text = error.to_string();
+    for cause in error.chain().skip(1) {
+        let cause = cause.to_string();
+        if !text.contains(&cause) {
+            text.push_str(": ");
+            text.push_str(&cause);
+        }
+    }
+    text
 }
 
 /// A run id or pattern as a file name: `*` and `/` become `_`.
@@ -615,4 +629,33 @@ fn print_report<T: serde::Serialize>(
         print!("{}", report());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cause_the_message_quotes_is_printed_once_and_a_context_gets_its_cause() {
+        #[derive(Debug)]
+        struct Quoting {
+            source: std::io::Error,
+        }
+        impl std::fmt::Display for Quoting {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                write!(f, "step failed: {}", self.source)
+            }
+        }
+        impl std::error::Error for Quoting {
+            fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+                Some(&self.source)
+            }
+        }
+        let quoted = anyhow::Error::new(Quoting {
+            source: std::io::Error::other("disk full"),
+        });
+        assert_eq!(describe(&quoted), "step failed: disk full");
+        let context = anyhow::Error::new(std::io::Error::other("disk full")).context("serialising");
+        assert_eq!(describe(&context), "serialising: disk full");
+    }
 }

@@ -34,7 +34,7 @@ pub use solver::{
     RecordTarget, RolloutPlan, Solver, SolverStepConfig, StartPose, body_frame, input_gait,
     record_rollout, run_rollout,
 };
-pub use solver_spec::SolverSpec;
+pub use solver_spec::{SolverSpec, check_input_used};
 
 #[doc(hidden)]
 pub use inventory;

@@ -79,10 +79,43 @@ impl SolverSpec {
         Ok(Self::new(self.uses.clone(), config))
     }
 
+    /// Whether this solver's pipeline step takes the input `slot` (e.g. a surrogate's `model`); false for a
+    /// solver the registry does not have.
+    pub fn takes_input(&self, slot: &str) -> bool {
+        Registry::global()
+            .ok()
+            .and_then(|registry| registry.get(&self.uses))
+            .is_some_and(|plugin| plugin.inputs().iter().any(|s| s.name == slot))
+    }
+
     /// A new solver instance.
     pub fn build(&self) -> Result<Box<dyn Solver>, StepError> {
         self.factory()
             .map_err(StepError::Config)?
             .build_solver(&self.config)
     }
+}
+
+/// An input error at `slot` when the step's `inputs` connect it but none of the step's `solvers` (each with
+/// its key in the step's config) takes it: a model connected for solvers that run none would be ignored.
+pub fn check_input_used(
+    inputs: &Inputs,
+    slot: &str,
+    solvers: &[(&str, &SolverSpec)],
+) -> Result<(), StepError> {
+    let connected = inputs.contains_key(slot) || !crate::many_inputs(inputs, slot).is_empty();
+    if !connected || solvers.iter().any(|(_, solver)| solver.takes_input(slot)) {
+        return Ok(());
+    }
+    let named: Vec<String> = solvers
+        .iter()
+        .map(|(key, solver)| format!("`{key}` is {}", solver.uses))
+        .collect();
+    Err(StepError::Input {
+        slot: slot.into(),
+        message: format!(
+            "connected, but no solver of this step takes it ({})",
+            named.join(", ")
+        ),
+    })
 }

@@ -103,6 +103,7 @@ impl Plugin for CfdSweep {
     ) -> Result<Outputs, StepError> {
         let centre = input_gait(inputs)?;
         let solver = config.solver.bound("solver", inputs)?;
+        wriggler_plugin::check_input_used(inputs, "model", &[("solver", &solver)])?;
         let gaits = config.sampling.sample(&centre, ctx.seed);
         let plan = RolloutPlan {
             cycles: config.cycles,

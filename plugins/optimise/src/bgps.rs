@@ -257,11 +257,8 @@ impl Plugin for BgpsPlugin {
         ctx: &mut StepContext<'_>,
     ) -> Result<Outputs, StepError> {
         let mut baseline = input_gait(inputs)?;
-        let solver = config.solver.bound("solver", inputs)?;
-        let verify = match &config.verify {
-            Some(v) => Some(v.bound("verify", inputs)?),
-            None => None,
-        };
+        let (solver, verify) =
+            crate::plugins::bind_solvers(&config.solver, config.verify.as_ref(), inputs)?;
         let target = RecordTarget::of(ctx);
         let started = Instant::now();
         let mut evaluator = Evaluator::new(

@@ -103,6 +103,21 @@ pub fn model_slot() -> SlotSpec {
     )
 }
 
+/// An optimiser's `solver` and `verify` completed from its inputs (the `model` of a surrogate); a `model`
+/// connected while neither takes one is an input error.
+pub fn bind_solvers(
+    solver: &SolverSpec,
+    verify: Option<&SolverSpec>,
+    inputs: &Inputs,
+) -> Result<(SolverSpec, Option<SolverSpec>), StepError> {
+    let solver = solver.bound("solver", inputs)?;
+    let verify = verify.map(|v| v.bound("verify", inputs)).transpose()?;
+    let mut used = vec![("solver", &solver)];
+    used.extend(verify.as_ref().map(|v| ("verify", v)));
+    wriggler_plugin::check_input_used(inputs, "model", &used)?;
+    Ok((solver, verify))
+}
+
 fn optimiser_slots() -> (Vec<SlotSpec>, Vec<SlotSpec>) {
     (
         vec![
@@ -139,11 +154,7 @@ fn run_black_box<A>(
     ) -> Result<SearchOutcome, StepError>,
 ) -> Result<Outputs, StepError> {
     let start = input_gait(inputs)?;
-    let solver = config.solver.bound("solver", inputs)?;
-    let verify = match &config.verify {
-        Some(v) => Some(v.bound("verify", inputs)?),
-        None => None,
-    };
+    let (solver, verify) = bind_solvers(&config.solver, config.verify.as_ref(), inputs)?;
     let space = GaitSpace::new(&start, &config.search)
         .map_err(|e| StepError::Config(ConfigIssue::at("search.vary", e)))?;
     let started = std::time::Instant::now();
