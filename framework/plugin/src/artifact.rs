@@ -196,17 +196,24 @@ pub fn many_inputs<'a>(inputs: &'a Inputs, slot: &str) -> Vec<&'a Artifact> {
     found.into_iter().map(|(_, a)| a).collect()
 }
 
-/// The files or folders of the artifacts connected to input `slot` (one, or a list in the pipeline's order),
-/// each of which must be of type `ty` (a dataset, model or report): an input error at `slot` otherwise.
+/// The artifacts connected to input `slot`: the one reference, or the list in the pipeline's order.
+pub fn slot_inputs<'a>(inputs: &'a Inputs, slot: &str) -> Vec<&'a Artifact> {
+    inputs
+        .get(slot)
+        .into_iter()
+        .chain(many_inputs(inputs, slot))
+        .collect()
+}
+
+/// The files or folders of the artifacts connected to input `slot` ([`slot_inputs`]), each of which must be
+/// of type `ty` (a dataset, model or report): an input error at `slot` otherwise.
 pub fn input_paths(
     inputs: &Inputs,
     slot: &str,
     ty: ArtifactType,
 ) -> Result<Vec<String>, crate::StepError> {
-    inputs
-        .get(slot)
+    slot_inputs(inputs, slot)
         .into_iter()
-        .chain(many_inputs(inputs, slot))
         .map(|artifact| match artifact {
             Artifact::Dataset { path, .. }
             | Artifact::Model { path, .. }

@@ -20,7 +20,7 @@ mod solver_spec;
 
 pub use artifact::{
     Artifact, ArtifactType, Inputs, Outputs, RolloutRef, SlotSpec, input_paths, many_inputs,
-    many_key,
+    many_key, slot_inputs,
 };
 pub use context::{Interrupt, Shard, StepContext};
 pub use error::{ConfigIssue, SolverError, StepError};

@@ -103,8 +103,9 @@ pub fn check_input_used(
     slot: &str,
     solvers: &[(&str, &SolverSpec)],
 ) -> Result<(), StepError> {
-    let connected = inputs.contains_key(slot) || !crate::many_inputs(inputs, slot).is_empty();
-    if !connected || solvers.iter().any(|(_, solver)| solver.takes_input(slot)) {
+    if crate::artifact::slot_inputs(inputs, slot).is_empty()
+        || solvers.iter().any(|(_, solver)| solver.takes_input(slot))
+    {
         return Ok(());
     }
     let named: Vec<String> = solvers
