@@ -71,7 +71,7 @@ fn optimisers_improve_on_the_surrogate_and_record_their_progress() {
     // BGPS: PPO episodes in `episodes`, the starting baseline accepted, rollouts counted with the episodes.
     let episodes = sql(
         &lake,
-        "SELECT kind, count(*) AS n FROM episodes GROUP BY kind ORDER BY kind",
+        "SELECT kind, count(*) AS n FROM episodes WHERE step = 'bgps' GROUP BY kind ORDER BY kind",
     )
     .unwrap();
     let kinds = str_column(&episodes, "kind").unwrap();
@@ -89,7 +89,7 @@ fn optimisers_improve_on_the_surrogate_and_record_their_progress() {
     .unwrap();
     // The baseline's return in the RL environment is the displacement of the baseline rollout, the same
     // objective every optimiser records.
-    let base = sql(&lake, "SELECT max(baseline_return) AS b, min(baseline_return) AS a FROM episodes WHERE iteration = 1").unwrap();
+    let base = sql(&lake, "SELECT max(baseline_return) AS b, min(baseline_return) AS a FROM episodes WHERE step = 'bgps' AND iteration = 1").unwrap();
     let start = sql(
         &lake,
         "SELECT objective FROM optimiser WHERE step = 'bgps' AND evaluation = 1",
@@ -128,11 +128,46 @@ fn optimisers_improve_on_the_surrogate_and_record_their_progress() {
         .path()
         .join("reports/compare.md");
     let text = std::fs::read_to_string(&report).unwrap();
-    for name in ["hill-climb", "cmaes", "bgps"] {
+    for name in ["hill-climb", "cmaes", "bgps", "bgps-tangent"] {
         assert!(text.contains(&format!("| {name} |")), "{text}");
     }
-    // The policy is checkpointed with its observation layout.
+    // The policy is checkpointed with its observation layout: time (6), joints (5), heading, velocity (2).
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&policy).unwrap()).unwrap();
-    assert_eq!(meta["observation"].as_array().unwrap().len(), 6 + 5 + 5);
+    assert_eq!(meta["observation"].as_array().unwrap().len(), 6 + 5 + 3);
+
+    // Every PPO update is in `ppo_updates`; every candidate in `bgps_candidates`, where the tangent agent's
+    // fit back is exact and the joint agent's is not.
+    let updates = sql(
+        &lake,
+        "SELECT step, count(*) AS n, min(action_std) AS s FROM ppo_updates GROUP BY step ORDER BY step",
+    )
+    .unwrap();
+    assert_eq!(
+        str_column(&updates, "step").unwrap(),
+        vec![Some("bgps".to_string()), Some("bgps-tangent".to_string())]
+    );
+    let n = f64_column(&updates, "n").unwrap();
+    assert_eq!(n[1], Some(6.0), "2 iterations of 3 updates");
+    let candidates = sql(
+        &lake,
+        "SELECT step, iteration, tangent_fit_error, fit_rmse, residual_rmse, fitted_objective, opposite_objective          FROM bgps_candidates ORDER BY step, iteration",
+    )
+    .unwrap();
+    let steps = str_column(&candidates, "step").unwrap();
+    let exact = f64_column(&candidates, "tangent_fit_error").unwrap();
+    let rmse = f64_column(&candidates, "fit_rmse").unwrap();
+    let residual = f64_column(&candidates, "residual_rmse").unwrap();
+    let fitted = f64_column(&candidates, "fitted_objective").unwrap();
+    let opposite = f64_column(&candidates, "opposite_objective").unwrap();
+    let tangent: Vec<usize> = (0..candidates.height())
+        .filter(|&i| steps[i].as_deref() == Some("bgps-tangent"))
+        .collect();
+    assert_eq!(tangent.len(), 2);
+    for i in tangent {
+        assert!(exact[i].unwrap() < 1e-4, "tangent fit error {:?}", exact[i]);
+        assert!(rmse[i].unwrap() < 1e-6, "tangent fit RMS {:?}", rmse[i]);
+        assert!(residual[i].unwrap() > 0.0);
+        assert!(fitted[i].is_some() && opposite[i].is_some());
+    }
 }

@@ -23,6 +23,13 @@ fn the_report_draws_every_figure_and_notes_what_is_missing() {
     // The committed dataset by absolute path: tests run in the `tests` folder.
     let dataset = format!("lstm.dataset={}", repo("datasets/larva-small"));
     run_pipeline(&lake, "pipelines/examples/optimise-quick.yaml", &[&dataset]).unwrap();
+    // A second seed of the optimisers on the same clone (the seed run 0 derives for `lstm`): a seed sweep.
+    run_pipeline(
+        &lake,
+        "pipelines/examples/optimise-quick.yaml",
+        &[&dataset, "seed=1", "steps.lstm.seed=8636995840535830271"],
+    )
+    .unwrap();
     run_pipeline(
         &lake,
         "pipelines/examples/clone-quick.yaml",
@@ -50,7 +57,7 @@ fn the_report_draws_every_figure_and_notes_what_is_missing() {
     .map(String::from)
     .to_vec();
     let report = build_report(&lake, &patterns, &out).unwrap();
-    assert_eq!(report.runs.len(), 5, "{:?}", report.runs);
+    assert_eq!(report.runs.len(), 6, "{:?}", report.runs);
     let names: Vec<&str> = report.figures.iter().map(|f| f.name.as_str()).collect();
     for expected in [
         "clone-loss-by-model",
@@ -58,6 +65,7 @@ fn the_report_draws_every_figure_and_notes_what_is_missing() {
         "clone-depth",
         "bgps-episodes-bgps",
         "optimiser-progress",
+        "optimiser-seeds-clone",
         "trajectories",
         "outline-strip",
     ] {
@@ -88,6 +96,11 @@ fn the_report_draws_every_figure_and_notes_what_is_missing() {
     assert!(md.contains("| towed-cylinder |"), "{md}");
     assert!(md.contains("## Optimisers"));
     assert!(md.contains("| hill-climb | optimiser/hill-climb |"), "{md}");
+    // The seed sweep: every optimiser over both runs, and BGPS's candidates with the exact tangent fit.
+    let seeds = &md[md.find("## Optimisers over seeds").expect("seeds section")..];
+    assert!(seeds.contains("| hill-climb | optimiser/hill-climb | 2 |"), "{seeds}");
+    let diagnostics = &md[md.find("## BGPS diagnostics").expect("BGPS diagnostics")..];
+    assert!(diagnostics.contains("| bgps-tangent | 4 |"), "{diagnostics}");
     // Two LSTM depths (1 and 2): the depth table has both, and says the paper's comparison needs 3+.
     let depth = &md[md.find("## Clone: LSTM depth").expect("depth section")..];
     assert!(

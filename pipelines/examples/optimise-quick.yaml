@@ -1,5 +1,6 @@
 # Every optimiser in under a minute: a small LSTM clone trained on the committed dataset (as in clone-quick),
-# then hill climbing, CMA-ES and BGPS-PPO improving the larva gait on solver/surrogate, and the comparison.
+# then hill climbing, CMA-ES and BGPS-PPO (joint residuals, and steps in gait coordinates) improving the
+# larva gait on solver/surrogate, and the comparison.
 # Too small to mean much (see pipelines/paper/compare-optimisers.yaml); this shows the plumbing and serves
 # the tests.
 #   cargo wriggler run pipelines/examples/optimise-quick.yaml
@@ -52,6 +53,7 @@ steps:
       solver:
         uses: solver/surrogate
       env:
+        action: joints
         cycles: 1
         control_steps_per_cycle: 10
       ppo:
@@ -62,8 +64,37 @@ steps:
       updates_per_iteration: 3
       min_updates: 1
       fitter:
+        fit: [p01, p02, p03, p04, p05, p06, p07, p08, p09, p10, p11]
+        iterations: 300
+  bgps-tangent:
+    uses: optimiser/bgps-ppo
+    inputs:
+      gait: gait.gait
+      model: lstm.model
+    config:
+      solver:
+        uses: solver/surrogate
+      env:
+        action: tangent
+        cycles: 1
+        decisions_per_cycle: 2
+      search:
+        vary: [p01, p02, p07, p08]
+      ppo:
+        n_steps: 8
+        n_envs: 2
+        n_epochs: 2
+        batch_size: 8
+        gamma: 1.0
+        log_std_init: -1.0
+        normalize_reward: true
+      iterations: 2
+      updates_per_iteration: 3
+      min_updates: 3
+      fitter:
+        fit: [p01, p02, p07, p08]
         iterations: 300
   compare:
     uses: analysis/optimiser-comparison
     inputs:
-      results: [hill-climb.gait, cmaes.gait, bgps.gait]
+      results: [hill-climb.gait, cmaes.gait, bgps.gait, bgps-tangent.gait]

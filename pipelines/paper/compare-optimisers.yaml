@@ -1,22 +1,36 @@
-# The paper's hypothesis, tested: does RL-guided search (BGPS-PPO) need fewer simulations per improvement
-# than hill climbing? BGPS, finite-difference hill climbing and CMA-ES start from the larva gait on the CFD
-# clone (the LSTM of clone-models, on the shared CFD dataset); each reports the displacement reached against
-# the rollouts it spent and the wall time, and each one's final gait is checked in the IB-LBM at 48 cells/L
-# (hill climbing and CMA-ES check their best gait at the end; BGPS checks every improvement before accepting
-# it). Every search stays within the clone's training range (+-5% of each parameter's scale; BGPS residuals of
-# at most 0.04 rad, about 5% of the peak angle): outside it the clone's errors are what gets optimised.
-# Small by default (150 rollouts for the black-box searches, 5 BGPS iterations); full size with e.g.
-#   -s steps.hill-climb.config.budget=600 -s steps.cmaes.config.budget=600 -s steps.bgps.config.iterations=20
-#   cargo wriggler run pipelines/paper/compare-optimisers.yaml
-#   cargo wriggler query "SELECT step, max(evaluation) AS rollouts, max(best) AS best FROM optimiser WHERE role = 'candidate' GROUP BY step"
+# The paper's hypothesis, tested fairly: does RL-guided search (BGPS-PPO) need fewer simulations than hill
+# climbing? Four optimisers start from the larva gait on the CFD clone (the 3x128 LSTM of clone-models, on the
+# shared 32-gait CFD dataset) within one search box (+-5% of each parameter's scale, the clone's training
+# range) and maximise one objective, the steady-state displacement over cycles 2-3 of a 3-cycle rollout from
+# rest. All four confirm gains by one rule: the IB-LBM at 48 cells/L runs the start, then each new best as
+# it is found, at most 5 CFD rollouts per run (the start's included); a search's result is the best gait the
+# CFD confirmed.
+#   - bgps-joints: the paper's BGPS, PPO adding joint-angle residuals (0.04 rad at most) 10 times a cycle,
+#     fitted back to the gait parameters over the last cycle;
+#   - bgps-tangent: PPO acting on the gait parameters themselves, once per cycle, in the search box's
+#     coordinates (a unit action is one hill-climbing step), so the fit back is exact;
+#   - hill-climb: one-sided finite differences, the best neighbour (the paper's baseline);
+#   - cmaes: CMA-ES.
+# Both BGPS modes share everything else: rewards in percent of the baseline's displacement per cycle,
+# terminated episodes with gamma 1, a periodic observation, a line search along the fitted step
+# (alpha 1, 0.5, 2, -1) before the CFD check, and the agent re-centred after an acceptance.
+# One run per seed (the dataset and the clone are shared: their seeds are fixed):
+#   cargo wriggler run pipelines/paper/compare-optimisers.yaml --multirun
+#   cargo wriggler report 'compare-optimisers-*' -o pipelines/paper/figures/compare-optimisers
+#   cargo wriggler query "SELECT run, step, max(evaluation) AS rollouts, max(best) AS best FROM optimiser WHERE role = 'candidate' GROUP BY run, step ORDER BY step, run"
 name: compare-optimisers
-description: BGPS-PPO vs hill climbing vs CMA-ES from the larva gait, on the clone, verified in the IB-LBM
+description: BGPS (joint residuals, gait coordinates) vs hill climbing vs CMA-ES from the larva gait, on the clone, gains confirmed in the IB-LBM, over seeds
 seed: 0
+sweep:
+  seed: "range(0, 5)"
 steps:
   gait:
     uses: gait/parametric
   dataset:
     uses: dataset/cfd-sweep
+    # The seeds a run with seed 0 derives for `dataset` and `lstm`: every run of the sweep shares the dataset
+    # and the clone of the other paper pipelines.
+    seed: 5053108074922798430
     description: 32 gaits within +-5% of the larva gait (Latin hypercube, omega fixed), 3 cycles each in the IB-LBM at 48 cells/L
     inputs:
       gait: gait.gait
@@ -31,7 +45,7 @@ steps:
       cycles: 3
       solver:
         uses: solver/ib-lbm
-        config:
+        config: &cfd
           grid:
             cells_per_length: 48
           record:
@@ -39,6 +53,7 @@ steps:
             vorticity_per_cycle: 0
   lstm:
     uses: model/lstm
+    seed: 8636995840535830271
     inputs:
       dataset: dataset.dataset
     config:
@@ -52,17 +67,14 @@ steps:
     config:
       solver:
         uses: solver/surrogate
-      verify:
+      verify: &verify
         uses: solver/ib-lbm
-        config:
-          grid:
-            cells_per_length: 48
-          record:
-            frames_per_cycle: 40
-            vorticity_per_cycle: 0
-      cycles: 2
+        config: *cfd
+      verify_budget: 5
+      cycles: 3
+      transient_cycles: 1
       budget: 150
-      search:
+      search: &box
         bound: 0.05
   cmaes:
     uses: optimiser/cmaes
@@ -72,19 +84,13 @@ steps:
     config:
       solver:
         uses: solver/surrogate
-      verify:
-        uses: solver/ib-lbm
-        config:
-          grid:
-            cells_per_length: 48
-          record:
-            frames_per_cycle: 40
-            vorticity_per_cycle: 0
-      cycles: 2
+      verify: *verify
+      verify_budget: 5
+      cycles: 3
+      transient_cycles: 1
       budget: 150
-      search:
-        bound: 0.05
-  bgps:
+      search: *box
+  bgps-tangent:
     uses: optimiser/bgps-ppo
     inputs:
       gait: gait.gait
@@ -92,22 +98,57 @@ steps:
     config:
       solver:
         uses: solver/surrogate
-      verify:
-        uses: solver/ib-lbm
-        config:
-          grid:
-            cells_per_length: 48
-          record:
-            frames_per_cycle: 40
-            vorticity_per_cycle: 0
+      verify: *verify
+      verify_budget: 5
+      search: *box
       env:
-        cycles: 2
-        control_steps_per_cycle: 20
+        action: tangent
+        cycles: 3
+        transient_cycles: 1
+        decisions_per_cycle: 1
+        tangent_step: 0.25
+      ppo:
+        n_steps: 6
+        n_envs: 2
+        batch_size: 12
+        n_epochs: 10
+        learning_rate: 0.001
+        gamma: 1.0
+        gae_lambda: 1.0
+        log_std_init: -0.5
+      iterations: 8
+      updates_per_iteration: 4
+      min_updates: 4
+  bgps-joints:
+    uses: optimiser/bgps-ppo
+    inputs:
+      gait: gait.gait
+      model: lstm.model
+    config:
+      solver:
+        uses: solver/surrogate
+      verify: *verify
+      verify_budget: 5
+      search: *box
+      env:
+        action: joints
+        cycles: 3
+        transient_cycles: 1
+        control_steps_per_cycle: 10
         residual_scale: 0.04
-      iterations: 5
-      updates_per_iteration: 20
-      min_updates: 5
+      ppo:
+        n_steps: 60
+        n_envs: 2
+        batch_size: 120
+        n_epochs: 10
+        learning_rate: 0.001
+        gamma: 1.0
+        gae_lambda: 1.0
+        log_std_init: -0.5
+      iterations: 8
+      updates_per_iteration: 4
+      min_updates: 4
   compare:
     uses: analysis/optimiser-comparison
     inputs:
-      results: [hill-climb.gait, cmaes.gait, bgps.gait]
+      results: [hill-climb.gait, cmaes.gait, bgps-tangent.gait, bgps-joints.gait]

@@ -85,6 +85,14 @@ pub const TABLES: &[(&str, &str)] = &[
         "one row per RL episode of optimiser/bgps-ppo: step, iteration, kind (training or deterministic), episode, env, total steps, return (= displacement along the baseline's direction), length, baseline return, status and reason, seconds",
     ),
     (
+        "ppo_updates",
+        "one row per PPO update of optimiser/bgps-ppo: step, iteration, update, total steps, policy and value loss, entropy, approximate KL, clip fraction, explained variance, action std, reward normaliser std, seconds",
+    ),
+    (
+        "bgps_candidates",
+        "one row per BGPS candidate: step, iteration, the mean-action episode's objective against the baseline's, its last step repeated from rest, the fit (RMS and residual RMS), the line-search points' objectives on the training solver, the chosen point, its verification and acceptance",
+    ),
+    (
         "optimiser",
         "one row per gait an optimiser evaluated: step, optimiser, iteration, evaluation (rollouts spent so far), role (candidate or verify), solver, objective (displacement), best so far, accepted, status and reason, rollout, seconds, p01..p12",
     ),

@@ -425,6 +425,136 @@ impl Gait for ControlledGait {
     }
 }
 
+/// A gait whose parameters switch at chosen times, each switch blended in smoothly: after a switch at `t0`
+/// to parameters `p` the joint angles are those of the parameters `p_prev + w(t) (p - p_prev)`, with `w`
+/// rising from 0 to 1 over `[t0, t0 + blend]` as a smoothstep (zero slope at both ends, so the angles and
+/// their rates stay continuous). Every parameter set in one schedule shares one omega: a change of omega would
+/// move the phase `omega t` by an amount that grows with t.
+///
+/// This is the gait of an agent that acts on the gait parameters themselves (one decision per cycle or half
+/// cycle): once a blend has ended, the motion is exactly a member of the 12-parameter family.
+#[derive(Clone, Debug)]
+pub struct ScheduledGait {
+    previous: GaitParams,
+    current: GaitParams,
+    t0: f64,
+    blend: f64,
+}
+
+impl ScheduledGait {
+    /// A schedule that starts with `start` (validated) and blends each switch over `blend` seconds (finite,
+    /// > 0).
+    pub fn new(start: GaitParams, blend: f64) -> Result<Self> {
+        start.validate()?;
+        if !(blend.is_finite() && blend > 0.0) {
+            return Err(SwimmerError::invalid(
+                "blend",
+                blend,
+                "must be finite and > 0 (s)",
+            ));
+        }
+        Ok(Self {
+            previous: start.clone(),
+            current: start,
+            t0: f64::NEG_INFINITY,
+            blend,
+        })
+    }
+
+    /// Switches to `params` from time `t_start` (s). A switch during the previous blend starts from the
+    /// parameters blended so far. Errors for an invalid gait, another omega, or a time before the last switch.
+    pub fn switch(&mut self, t_start: f64, params: GaitParams) -> Result<()> {
+        params.validate()?;
+        if params.omega != self.current.omega {
+            return Err(SwimmerError::invalid(
+                "omega",
+                params.omega,
+                format!(
+                    "must stay {} rad/s within one schedule (a new omega would jump the phase)",
+                    self.current.omega
+                ),
+            ));
+        }
+        if !t_start.is_finite() || t_start < self.t0 {
+            return Err(SwimmerError::invalid(
+                "t_start",
+                t_start,
+                format!(
+                    "must be finite and not before the last switch at {} s",
+                    self.t0
+                ),
+            ));
+        }
+        self.previous = self.params_at(t_start);
+        self.current = params;
+        self.t0 = t_start;
+        Ok(())
+    }
+
+    /// Back to `start` with no switch pending (a new episode).
+    pub fn restart(&mut self, start: GaitParams) -> Result<()> {
+        *self = Self::new(start, self.blend)?;
+        Ok(())
+    }
+
+    /// The parameters switched to last: the motion once the blend has ended.
+    pub fn current(&self) -> &GaitParams {
+        &self.current
+    }
+
+    /// Blend time of a switch (s).
+    pub fn blend(&self) -> f64 {
+        self.blend
+    }
+
+    /// The blend weight w and its rate dw/dt at time t.
+    fn weight(&self, t: f64) -> (f64, f64) {
+        let u = (t - self.t0) / self.blend;
+        if u >= 1.0 {
+            (1.0, 0.0)
+        } else if u <= 0.0 {
+            (0.0, 0.0)
+        } else {
+            (u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u) / self.blend)
+        }
+    }
+
+    /// The blended parameters at time t (s).
+    pub fn params_at(&self, t: f64) -> GaitParams {
+        let (w, _) = self.weight(t);
+        let (a, b) = (self.previous.to_vector(), self.current.to_vector());
+        GaitParams::from_vector(&std::array::from_fn(|i| a[i] + w * (b[i] - a[i])))
+    }
+}
+
+impl Gait for ScheduledGait {
+    fn joint_angles(&self, t: f64, joints: &[f64], angles: &mut [f64], rates: &mut [f64]) {
+        let (w, dw) = self.weight(t);
+        if dw == 0.0 {
+            let p = if w >= 1.0 {
+                &self.current
+            } else {
+                &self.previous
+            };
+            return p.joint_angles(t, joints, angles, rates);
+        }
+        let blended = self.params_at(t);
+        let omega = self.current.omega;
+        for ((&s, angle), rate) in joints.iter().zip(angles.iter_mut()).zip(rates.iter_mut()) {
+            let a = blended.amplitude_at(s);
+            let da = self.current.amplitude_at(s) - self.previous.amplitude_at(s);
+            let dphi = self.current.phase_at(s) - self.previous.phase_at(s);
+            let (sin, cos) = (omega * t + blended.phase_at(s)).sin_cos();
+            *angle = a * sin;
+            *rate = dw * da * sin + a * cos * (omega + dw * dphi);
+        }
+    }
+
+    fn period(&self) -> f64 {
+        self.current.period()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -689,5 +819,54 @@ mod tests {
         );
         g.clear_residuals();
         assert!(g.push_residual(0.4, &[0.0; 3]).is_ok());
+    }
+    #[test]
+    fn scheduled_gait_blends_parameters_smoothly_and_ends_in_the_family() {
+        let start = GaitParams::larva_default();
+        let mut next = start.clone();
+        next.amplitude[0] *= 1.1;
+        next.phase[1] -= 0.3;
+        let mut gait = ScheduledGait::new(start.clone(), 0.02).unwrap();
+        let joints: Vec<f64> = (1..=11).map(|j| j as f64 / 12.0).collect();
+        let (mut a, mut r) = (vec![0.0; 11], vec![0.0; 11]);
+        gait.switch(0.2, next.clone()).unwrap();
+        // Before the switch the start gait, after the blend exactly the new one.
+        for (t, want) in [(0.19, &start), (0.2201, &next), (0.5, &next)] {
+            gait.joint_angles(t, &joints, &mut a, &mut r);
+            for (j, &s) in joints.iter().enumerate() {
+                assert!((a[j] - want.theta(s, t)).abs() < 1e-14);
+                assert!((r[j] - want.theta_rate(s, t)).abs() < 1e-12);
+            }
+        }
+        // Inside the blend the rate is the time derivative of the angle (central differences).
+        let h = 1e-7;
+        let (mut ap, mut am) = (vec![0.0; 11], vec![0.0; 11]);
+        for t in [0.203, 0.21, 0.217] {
+            gait.joint_angles(t, &joints, &mut a, &mut r);
+            gait.joint_angles(t + h, &joints, &mut ap, &mut vec![0.0; 11]);
+            gait.joint_angles(t - h, &joints, &mut am, &mut vec![0.0; 11]);
+            for j in 0..11 {
+                let fd = (ap[j] - am[j]) / (2.0 * h);
+                assert!(
+                    (fd - r[j]).abs() < 1e-5 * r[j].abs().max(1.0),
+                    "{fd} vs {}",
+                    r[j]
+                );
+            }
+        }
+        let mut other_omega = next.clone();
+        other_omega.omega *= 1.1;
+        assert!(
+            gait.switch(0.3, other_omega)
+                .unwrap_err()
+                .to_string()
+                .contains("omega")
+        );
+        assert!(
+            gait.switch(0.1, next)
+                .unwrap_err()
+                .to_string()
+                .contains("t_start")
+        );
     }
 }

@@ -17,7 +17,7 @@ pub mod rigid;
 
 pub use body::{BodyConfig, WidthProfile};
 pub use error::SwimmerError;
-pub use gait::{ControlledGait, Gait, GaitParams};
+pub use gait::{ControlledGait, Gait, GaitParams, ScheduledGait};
 pub use intersect::{check_gait, self_intersection};
 pub use kinematics::{Kinematics, Shape};
 pub use nalgebra::Vector2;

@@ -1,9 +1,11 @@
 //! Gaits evaluated as lake rollouts, several at once (rayon, one rollout per core), with a record of every
 //! evaluation in the `optimiser` table: the optimiser's progress against the rollouts it has spent.
 //!
-//! The objective of every optimiser is the same number: the displacement of the centre of mass over a
-//! rollout of `cycles` periods from rest (the lake's `displacement`). A rollout that fails (a gait that
-//! folds the body onto itself, a flow that diverges) is recorded as failed and gives no objective; the
+//! The objective of every optimiser is the same number ([`Objective`]): the displacement of the centre of
+//! mass over a rollout of `cycles` periods from rest (the lake's `displacement`), or, with
+//! `transient_cycles`, over the periods after the start-up (from the frame at `transient_cycles` periods to
+//! the last), since from rest the start-up transient dominates short rollouts. A rollout that fails (a gait
+//! that folds the body onto itself, a flow that diverges) is recorded as failed and gives no objective; the
 //! optimisers never accept it.
 
 use indicatif::{ProgressBar, ProgressStyle};
@@ -14,6 +16,58 @@ use wriggler_plugin::{
     RecordTarget, RolloutPlan, RolloutRef, SolverSpec, StartPose, StepError, record_rollout,
 };
 use wriggler_swimmer::GaitParams;
+
+/// What every optimiser maximises.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Objective {
+    /// Rollout length in periods, from rest.
+    pub cycles: f64,
+    /// Periods at the start left out of the displacement.
+    pub transient_cycles: f64,
+}
+
+impl Objective {
+    /// Checks `transient_cycles` against `cycles`; the issue names `field`.
+    pub fn check(&self, field: &str) -> Result<(), wriggler_plugin::ConfigIssue> {
+        if !(self.transient_cycles.is_finite()
+            && self.transient_cycles >= 0.0
+            && self.transient_cycles < self.cycles)
+        {
+            return Err(wriggler_plugin::ConfigIssue::at(
+                field,
+                format!(
+                    "must be in [0, cycles = {}), got {}",
+                    self.cycles, self.transient_cycles
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The objective of a complete rollout of `gait` (its displacement after the transient).
+    fn of(
+        &self,
+        lake: &wriggler_lake::Lake,
+        r: &RolloutRef,
+        gait: &GaitParams,
+    ) -> Result<f64, StepError> {
+        if self.transient_cycles == 0.0 {
+            return Ok(r.displacement);
+        }
+        let path = lake.mcap_path(&r.run_id, &r.rollout_id);
+        let (frames, _) = wriggler_lake::mcap_rec::read_frames(&path)?;
+        let from = self.transient_cycles * gait.period();
+        let (Some(first), Some(last)) = (
+            frames
+                .iter()
+                .min_by(|a, b| (a.time - from).abs().total_cmp(&(b.time - from).abs())),
+            frames.last(),
+        ) else {
+            return Err(StepError::Other(format!("{}: no frames", path.display())));
+        };
+        Ok((last.x - first.x).hypot(last.y - first.y))
+    }
+}
 
 /// One evaluated gait.
 #[derive(Clone, Debug)]
@@ -49,6 +103,8 @@ pub struct Evaluator<'a> {
     target: RecordTarget<'a>,
     optimiser: String,
     plan: RolloutPlan,
+    objective: Objective,
+    verified: usize,
     pool: rayon::ThreadPool,
     auto_accept: bool,
     spent: u64,
@@ -63,14 +119,14 @@ pub struct Evaluator<'a> {
 }
 
 impl<'a> Evaluator<'a> {
-    /// An evaluator for the optimiser `optimiser` (its plugin id) recording into `target`, rollouts of
-    /// `cycles` periods, `parallel` at once (0: one per core). With `auto_accept` every candidate that
+    /// An evaluator for the optimiser `optimiser` (its plugin id) recording into `target`, rollouts for
+    /// `objective`, `parallel` at once (0: one per core). With `auto_accept` every candidate that
     /// beats the best so far becomes the best (black-box searches); without, only [`Evaluator::accept`]
     /// moves it (BGPS, where an improvement must also pass verification).
     pub fn new(
         target: RecordTarget<'a>,
         optimiser: &str,
-        cycles: f64,
+        objective: Objective,
         parallel: usize,
         auto_accept: bool,
     ) -> Result<Self, StepError> {
@@ -92,9 +148,11 @@ impl<'a> Evaluator<'a> {
             target,
             optimiser: optimiser.to_string(),
             plan: RolloutPlan {
-                cycles,
+                cycles: objective.cycles,
                 start: StartPose::default(),
             },
+            objective,
+            verified: 0,
             pool,
             auto_accept,
             spent: 0,
@@ -118,6 +176,11 @@ impl<'a> Evaluator<'a> {
     /// The best objective among candidates so far.
     pub fn best(&self) -> Option<f64> {
         self.best
+    }
+
+    /// Rollouts run as `verify` so far (checks on the second solver).
+    pub fn verified(&self) -> usize {
+        self.verified
     }
 
     /// Counts rollouts spent outside [`Evaluator::evaluate`] (RL episodes).
@@ -157,7 +220,7 @@ impl<'a> Evaluator<'a> {
             let evaluation = match outcome {
                 Ok(r) if r.displacement.is_finite() => Evaluation {
                     gait: gait.clone(),
-                    objective: Some(r.displacement),
+                    objective: Some(self.objective.of(target.lake, &r, gait)?),
                     reason: None,
                     rollout_id: Some(r.rollout_id.clone()),
                     rollout: Some(r),
@@ -183,6 +246,9 @@ impl<'a> Evaluator<'a> {
                 }
             };
             self.spent += 1;
+            if role == "verify" {
+                self.verified += 1;
+            }
             let accepted = self.auto_accept
                 && role == "candidate"
                 && evaluation
@@ -219,7 +285,22 @@ impl<'a> Evaluator<'a> {
 
     /// Accepts the most recent candidate (its objective becomes the best).
     pub fn accept(&mut self) {
-        if let Some(row) = self.rows.iter_mut().rev().find(|r| r.role == "candidate") {
+        self.accept_where(|_| true);
+    }
+
+    /// Accepts the most recent candidate of `gait` among the rows not yet flushed.
+    pub fn accept_gait(&mut self, gait: &GaitParams) {
+        let p = gait.to_vector();
+        self.accept_where(|params| *params == p);
+    }
+
+    fn accept_where(&mut self, matches: impl Fn(&[f64; 12]) -> bool) {
+        if let Some(row) = self
+            .rows
+            .iter_mut()
+            .rev()
+            .find(|r| r.role == "candidate" && matches(&r.params))
+        {
             row.accepted = true;
             row.best = row.objective;
             self.best = row.objective;
@@ -295,5 +376,89 @@ impl<'a> Evaluator<'a> {
         self.flush()?;
         self.bar.finish_and_clear();
         Ok(self.spent)
+    }
+}
+
+/// The rule by which every optimiser confirms its gains on a second solver (the CFD behind a clone): the start
+/// gait is checked first, then new bests as the optimiser finds them, at most `budget` checks per run (the
+/// start's included). A gait is confirmed when the verifying solver finds it better than the start and than
+/// every gait confirmed before it; the optimiser's result is the last confirmed gait (or the start).
+pub struct Verification {
+    solver: SolverSpec,
+    budget: usize,
+    start: Option<f64>,
+    best: Option<Evaluation>,
+}
+
+impl Verification {
+    /// Checks on `solver`, at most `budget` of them.
+    pub fn new(solver: SolverSpec, budget: usize) -> Self {
+        Self {
+            solver,
+            budget,
+            start: None,
+            best: None,
+        }
+    }
+
+    /// The verifying solver's plugin id.
+    pub fn uses(&self) -> &str {
+        &self.solver.uses
+    }
+
+    /// Checks left.
+    pub fn remaining(&self, evaluator: &Evaluator<'_>) -> usize {
+        self.budget.saturating_sub(evaluator.verified())
+    }
+
+    /// Runs the start gait on the verifying solver; its objective is what later gaits must beat.
+    pub fn check_start(
+        &mut self,
+        evaluator: &mut Evaluator<'_>,
+        start: &GaitParams,
+    ) -> Result<Option<f64>, StepError> {
+        let e = evaluator.evaluate(&self.solver, std::slice::from_ref(start), 0, "verify")?;
+        self.start = e[0].objective;
+        Ok(self.start)
+    }
+
+    /// The objective a gait must beat to be confirmed: the best confirmed one's, or the start's.
+    pub fn to_beat(&self) -> Option<f64> {
+        self.best.as_ref().and_then(|b| b.objective).or(self.start)
+    }
+
+    /// Checks `gait` if a check is left; returns its objective on the verifying solver and whether that
+    /// confirms it (it then becomes the best confirmed gait). None when no check is left.
+    pub fn check(
+        &mut self,
+        evaluator: &mut Evaluator<'_>,
+        gait: &GaitParams,
+        iteration: usize,
+    ) -> Result<Option<(Option<f64>, bool)>, StepError> {
+        if self.remaining(evaluator) == 0 {
+            return Ok(None);
+        }
+        let e = evaluator.evaluate(
+            &self.solver,
+            std::slice::from_ref(gait),
+            iteration,
+            "verify",
+        )?;
+        let value = e[0].objective;
+        let confirmed = matches!((value, self.to_beat()), (Some(v), Some(b)) if v > b);
+        if confirmed {
+            self.best = Some(e[0].clone());
+        }
+        Ok(Some((value, confirmed)))
+    }
+
+    /// The start's objective on the verifying solver.
+    pub fn start(&self) -> Option<f64> {
+        self.start
+    }
+
+    /// The best confirmed gait, if any was.
+    pub fn best(&self) -> Option<&Evaluation> {
+        self.best.as_ref()
     }
 }

@@ -2,7 +2,7 @@
 //! (`fitter/gait`) and the comparison report (`analysis/optimiser-comparison`).
 
 use crate::cmaes::{CmaesConfig, cmaes};
-use crate::evaluate::{Evaluation, Evaluator};
+use crate::evaluate::{Evaluation, Evaluator, Objective, Verification};
 use crate::fitter::{AngleSamples, FitterConfig, fit_gait};
 use crate::hill_climb::{HillClimbConfig, SearchOutcome, hill_climb};
 use crate::space::{GaitSpace, SearchConfig};
@@ -29,12 +29,19 @@ use wriggler_swimmer::{BodyConfig, GaitParams};
 pub struct BlackBoxConfig<A> {
     /// The solver that evaluates gaits. Default `solver/ib-lbm`.
     pub solver: SolverSpec,
-    /// A second solver that evaluates the start and the best gait at the end (multi-fidelity: search on
-    /// `solver/surrogate`, confirm on `solver/ib-lbm`); the step outputs the best gait only if it confirms
-    /// the improvement there. Default none.
+    /// A second solver that confirms gains (multi-fidelity: search on `solver/surrogate`, confirm on
+    /// `solver/ib-lbm`): it runs the start, then each new best as the search finds it while more than one of
+    /// `verify_budget` checks is left, and the final best with the last; the step outputs the best gait it
+    /// confirmed (better than the start and every gait confirmed before), or the start. Default none.
     pub verify: Option<SolverSpec>,
-    /// Rollout length in gait periods, from rest: the objective is the displacement over it. Default 2.
+    /// Most rollouts on `verify` per run, the start's included (at least 2). Default 2: the start and the
+    /// final best.
+    pub verify_budget: usize,
+    /// Rollout length in gait periods, from rest. Default 2.
     pub cycles: f64,
+    /// Periods at the start of a rollout left out of the objective (the start-up from rest): the objective
+    /// is the displacement over the remaining `cycles - transient_cycles`. Default 0.
+    pub transient_cycles: f64,
     /// Which parameters move, and how far.
     pub search: SearchConfig,
     /// Largest number of rollouts the search may spend. Default 60.
@@ -50,7 +57,9 @@ impl<A: Default> Default for BlackBoxConfig<A> {
         Self {
             solver: SolverSpec::new("solver/ib-lbm", json!({})),
             verify: None,
+            verify_budget: 2,
             cycles: 2.0,
+            transient_cycles: 0.0,
             search: SearchConfig::default(),
             budget: 60,
             parallel: 0,
@@ -60,6 +69,13 @@ impl<A: Default> Default for BlackBoxConfig<A> {
 }
 
 impl<A> BlackBoxConfig<A> {
+    fn objective(&self) -> Objective {
+        Objective {
+            cycles: self.cycles,
+            transient_cycles: self.transient_cycles,
+        }
+    }
+
     fn check(&self) -> Result<(), ConfigIssue> {
         self.solver.checked().map_err(|i| i.under("solver"))?;
         if let Some(v) = &self.verify {
@@ -67,6 +83,16 @@ impl<A> BlackBoxConfig<A> {
         }
         if !(self.cycles.is_finite() && self.cycles > 0.0 && self.cycles <= 100.0) {
             return Err(ConfigIssue::at("cycles", "must be in (0, 100]"));
+        }
+        self.objective().check("transient_cycles")?;
+        if self.verify_budget < 2 {
+            return Err(ConfigIssue::at(
+                "verify_budget",
+                format!(
+                    "must be at least 2 (the start and one gait), got {}",
+                    self.verify_budget
+                ),
+            ));
         }
         self.search.check().map_err(|i| i.under("search"))?;
         if self.budget < 2 {
@@ -139,6 +165,13 @@ fn optimiser_slots() -> (Vec<SlotSpec>, Vec<SlotSpec>) {
     )
 }
 
+/// The evaluation with the largest objective.
+fn best_of(all: &[Evaluation]) -> Option<&Evaluation> {
+    all.iter()
+        .filter(|e| e.objective.is_some())
+        .max_by(|a, b| a.objective.unwrap().total_cmp(&b.objective.unwrap()))
+}
+
 /// Runs a black-box search over the normalised gait space and records it; `search` gets the start point,
 /// the box half-width, the budget and the batch objective.
 fn run_black_box<A>(
@@ -161,12 +194,20 @@ fn run_black_box<A>(
     let mut evaluator = Evaluator::new(
         RecordTarget::of(ctx),
         id,
-        config.cycles,
+        config.objective(),
         config.parallel,
         true,
     )?;
+    let mut verification = verify
+        .clone()
+        .map(|v| Verification::new(v, config.verify_budget));
+    if let Some(v) = &mut verification {
+        v.check_start(&mut evaluator, &space.gait(&vec![0.0; space.dim()]))?;
+    }
     let mut all: Vec<Evaluation> = Vec::new();
     let mut iteration = 0;
+    // The training solver's objective of the last gait sent to the verifying solver.
+    let mut last_checked = f64::NEG_INFINITY;
     let interrupt = ctx.interrupt;
     let outcome = search(
         &vec![0.0; space.dim()],
@@ -178,10 +219,21 @@ fn run_black_box<A>(
             }
             let gaits: Vec<GaitParams> = points.iter().map(|x| space.gait(x)).collect();
             let evals = evaluator.evaluate(&solver, &gaits, iteration, "candidate")?;
-            evaluator.flush()?;
-            iteration += 1;
             let scores = evals.iter().map(|e| e.objective).collect();
             all.extend(evals);
+            // A new best is checked while more than the check reserved for the final best is left.
+            if let Some(v) = &mut verification
+                && let Some(best) = best_of(&all)
+                && best.objective.is_some_and(|b| b > last_checked)
+                && v.remaining(&evaluator) > 1
+                && iteration > 0
+            {
+                last_checked = best.objective.unwrap_or(f64::NEG_INFINITY);
+                let gait = best.gait.clone();
+                v.check(&mut evaluator, &gait, iteration)?;
+            }
+            evaluator.flush()?;
+            iteration += 1;
             Ok(scores)
         },
     );
@@ -193,11 +245,7 @@ fn run_black_box<A>(
         }
     };
     let start_eval = all.first().cloned();
-    let best_eval = all
-        .iter()
-        .filter(|e| e.objective.is_some())
-        .max_by(|a, b| a.objective.unwrap().total_cmp(&b.objective.unwrap()))
-        .cloned();
+    let best_eval = best_of(&all).cloned();
     let (Some(start_eval), Some(best_eval)) = (start_eval, best_eval) else {
         evaluator.finish()?;
         return Err(StepError::Other(format!(
@@ -207,31 +255,23 @@ fn run_black_box<A>(
     };
     let mut chosen = best_eval.clone();
     let mut verified = String::new();
-    if let Some(v) = &verify {
-        let checks = evaluator.evaluate(
-            v,
-            &[start_eval.gait.clone(), best_eval.gait.clone()],
-            iteration,
-            "verify",
-        )?;
-        let (s, b) = (checks[0].objective, checks[1].objective);
-        let confirmed = matches!((s, b), (Some(s), Some(b)) if b > s);
+    if let Some(v) = &mut verification {
+        if best_eval.objective.is_some_and(|b| b > last_checked) {
+            v.check(&mut evaluator, &best_eval.gait, iteration)?;
+        }
         let mm = |v: Option<f64>| v.map_or("failed".to_string(), |v| format!("{:.4} mm", v * 1e3));
         let _ = write!(
             verified,
-            "; on {}: start {}, best {} ({})",
-            v.uses,
-            mm(s),
-            mm(b),
-            if confirmed {
-                "confirmed"
-            } else {
-                "not confirmed: output is the start gait"
-            }
+            "; on {}: start {}, best confirmed {} ({} checks)",
+            v.uses(),
+            mm(v.start()),
+            v.best()
+                .map_or("none: output is the start gait".to_string(), |b| mm(
+                    b.objective
+                )),
+            evaluator.verified()
         );
-        if !confirmed {
-            chosen = start_eval.clone();
-        }
+        chosen = v.best().cloned().unwrap_or_else(|| start_eval.clone());
     }
     let spent = evaluator.finish()?;
     let start_value = start_eval.objective.unwrap_or(f64::NAN);
@@ -540,9 +580,9 @@ impl Plugin for OptimiserComparison {
             md,
             "Objective: displacement of the centre of mass over a rollout from rest. Rollouts spent count every \
              simulation an optimiser asked for (for BGPS, every PPO episode too); an improvement counts as reached \
-             once the whole batch (iteration) it came from has been spent. Verify rollouts: hill climbing and \
-             CMA-ES check the start and the best gait at the end, BGPS the start and every candidate that \
-             improved on the first solver.\n"
+             once the whole batch (iteration) it came from has been spent. Verify rollouts: every optimiser \
+             checks the start, then new bests as it finds them (BGPS: the line-search points that beat its \
+             baseline), at most `verify_budget` per run.\n"
         );
         let mut header =
             "| step | optimiser | solver | start (mm) | best (mm) | improvement | rollouts |"

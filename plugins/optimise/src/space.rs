@@ -103,6 +103,16 @@ impl GaitSpace {
         self.indices.len()
     }
 
+    /// Whether p12 (omega) is among the varied parameters.
+    pub fn varies_omega(&self) -> bool {
+        self.indices.contains(&11)
+    }
+
+    /// The varied parameters' indices into the 12 (paper order).
+    pub fn indices(&self) -> &[usize] {
+        &self.indices
+    }
+
     /// The box half-width.
     pub fn bound(&self) -> f64 {
         self.bound

@@ -22,6 +22,8 @@ pub fn all(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Vec<(&'static str, Re
         ("surrogate accuracy", surrogate_accuracy(lake, steps)),
         ("BGPS episodes", bgps_episodes(lake, steps, dir)),
         ("optimiser progress", optimiser_progress(lake, steps, dir)),
+        ("BGPS diagnostics", bgps_diagnostics(lake, steps)),
+        ("optimisers over seeds", optimiser_seeds(lake, steps, dir)),
         ("trajectories and outlines", trajectories(lake, steps, dir)),
         ("validation", validation(lake, steps)),
     ]
@@ -513,7 +515,7 @@ fn bgps_episodes(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Section>
         let Some(frame) = query_or_empty(
             lake,
             &format!(
-                "SELECT iteration, kind, total_steps, env, episode, return, baseline_return FROM episodes \
+                "SELECT iteration, kind, total_steps, env, episode, displacement, baseline_return FROM episodes \
                  WHERE {} ORDER BY total_steps, kind, env, episode",
                 step_filter(&[step], "step")
             ),
@@ -525,8 +527,9 @@ fn bgps_episodes(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Section>
             continue;
         };
         let kinds = texts(&frame, "kind")?;
+        // The displacement each episode reached (its return in metres, or derived from a relative return).
         let (returns, baselines) = (
-            numbers(&frame, "return")?,
+            numbers(&frame, "displacement")?,
             numbers(&frame, "baseline_return")?,
         );
         let mut series = vec![
@@ -552,7 +555,9 @@ fn bgps_episodes(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Section>
         for i in 0..kinds.len() {
             let x = (i + 1) as f64;
             let k = usize::from(kinds[i] != "training");
-            series[k].points.push((x, 1e3 * returns[i]));
+            if returns[i].is_finite() {
+                series[k].points.push((x, 1e3 * returns[i]));
+            }
             series[2].points.push((x, 1e3 * baselines[i]));
         }
         let best = series[1]
@@ -1105,4 +1110,488 @@ fn validation(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
         &rows,
     ));
     Ok(section)
+}
+
+/// The median of `values` (NaN for none).
+fn median(values: &[f64]) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// `median [min, max]` of `values`, formatted by `f`.
+fn spread(values: &[f64], f: impl Fn(f64) -> String) -> String {
+    let finite: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if finite.is_empty() {
+        return "-".into();
+    }
+    let lo = finite.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    format!("{} [{}, {}]", f(median(&finite)), f(lo), f(hi))
+}
+
+fn percent(v: f64) -> String {
+    format!("{v:+.1}%")
+}
+
+/// The value at `x` of a step function given by its (sorted) jump points; `before` left of the first.
+fn step_value(points: &[(f64, f64)], x: f64, before: f64) -> f64 {
+    points
+        .iter()
+        .take_while(|p| p.0 <= x)
+        .last()
+        .map_or(before, |p| p.1)
+}
+
+/// One optimiser step of one run, as gains over its start.
+#[derive(Default)]
+struct GainTrace {
+    optimiser: String,
+    /// (solver rollouts spent, best gain so far in %) on the training solver.
+    solver: Vec<(f64, f64)>,
+    /// (verify rollouts so far, best confirmed gain so far in %) on the verifying solver.
+    verified: Vec<(f64, f64)>,
+    start: f64,
+    verify_start: f64,
+}
+
+impl GainTrace {
+    fn final_solver(&self) -> f64 {
+        self.solver.last().map_or(f64::NAN, |p| p.1)
+    }
+
+    fn final_verified(&self) -> f64 {
+        self.verified.last().map_or(f64::NAN, |p| p.1)
+    }
+
+    /// Solver rollouts until the best gain reached `gain` (%), if it did.
+    fn rollouts_to(&self, gain: f64) -> f64 {
+        self.solver
+            .iter()
+            .find(|p| p.1 >= gain - 1e-12)
+            .map_or(f64::NAN, |p| p.0)
+    }
+}
+
+/// Median and range over runs of step functions, sampled at every x where one of them jumps.
+fn median_band(traces: &[&Vec<(f64, f64)>], offset: f64) -> [Vec<(f64, f64)>; 3] {
+    let mut xs: Vec<f64> = traces.iter().flat_map(|t| t.iter().map(|p| p.0)).collect();
+    xs.sort_by(f64::total_cmp);
+    xs.dedup();
+    let mut out = [Vec::new(), Vec::new(), Vec::new()];
+    for x in xs {
+        let values: Vec<f64> = traces.iter().map(|t| step_value(t, x, 0.0)).collect();
+        let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        out[0].push((x + offset, median(&values)));
+        out[1].push((x + offset, lo));
+        out[2].push((x + offset, hi));
+    }
+    out
+}
+
+/// The optimisers over several runs (a seed sweep of one pipeline): gains on the training solver and
+/// confirmed on the verifying solver against the rollouts each cost, median and range over the runs, and
+/// the table of the comparison.
+pub fn optimiser_seeds(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Section> {
+    let optimisers = with_plugin(steps, "optimiser/");
+    let mut section = Section::default();
+    let mut runs_per_step: BTreeMap<&str, usize> = BTreeMap::new();
+    for s in &optimisers {
+        *runs_per_step.entry(s.step.as_str()).or_default() += 1;
+    }
+    if runs_per_step.values().all(|&n| n < 2) {
+        section.notes.push(
+            "no optimiser step in two or more runs: no comparison over seeds (run a seed sweep)"
+                .into(),
+        );
+        return Ok(section);
+    }
+    let Some(frame) = query_or_empty(
+        lake,
+        &format!(
+            "SELECT run, step, optimiser, evaluation, role, objective FROM optimiser \
+             WHERE {} ORDER BY run, step, evaluation",
+            step_filter(&optimisers, "step")
+        ),
+    )?
+    else {
+        section
+            .notes
+            .push("no optimiser rows: no comparison over seeds".into());
+        return Ok(section);
+    };
+    // The CFD rollouts of the datasets the clones learnt from, a cost every clone-based search shares.
+    let datasets = with_plugin(steps, "dataset/");
+    let offset = query_or_empty(
+        lake,
+        &format!(
+            "SELECT count(DISTINCT rollout_id) AS n FROM rollouts WHERE status = 'complete' AND ({})",
+            step_filter(&datasets, "step_id")
+        ),
+    )?
+    .map_or(Ok(vec![0.0]), |f| numbers(&f, "n"))?
+    .first()
+    .copied()
+    .unwrap_or(0.0);
+    let (runs, ids, names, roles) = (
+        texts(&frame, "run")?,
+        texts(&frame, "step")?,
+        texts(&frame, "optimiser")?,
+        texts(&frame, "role")?,
+    );
+    let (evaluations, objectives) = (
+        numbers(&frame, "evaluation")?,
+        numbers(&frame, "objective")?,
+    );
+    // Step id -> run -> trace. A step served from another run's cache is that run's data.
+    let data_runs: BTreeMap<(&str, &str), &str> = optimisers
+        .iter()
+        .map(|s| ((s.data_run.as_str(), s.data_step.as_str()), s.step.as_str()))
+        .collect();
+    let mut traces: BTreeMap<String, BTreeMap<String, GainTrace>> = BTreeMap::new();
+    for i in 0..ids.len() {
+        let Some(step) = data_runs.get(&(runs[i].as_str(), ids[i].as_str())) else {
+            continue;
+        };
+        let t = traces
+            .entry(step.to_string())
+            .or_default()
+            .entry(runs[i].clone())
+            .or_insert_with(|| GainTrace {
+                optimiser: names[i].clone(),
+                start: f64::NAN,
+                verify_start: f64::NAN,
+                ..GainTrace::default()
+            });
+        if !objectives[i].is_finite() {
+            continue;
+        }
+        match roles[i].as_str() {
+            "candidate" => {
+                if t.start.is_nan() {
+                    t.start = objectives[i];
+                }
+                let gain = 100.0 * (objectives[i] / t.start - 1.0);
+                let best = t.final_solver().max(gain);
+                t.solver
+                    .push((evaluations[i], if best.is_nan() { gain } else { best }));
+            }
+            "verify" => {
+                if t.verify_start.is_nan() {
+                    t.verify_start = objectives[i];
+                }
+                let gain = 100.0 * (objectives[i] / t.verify_start - 1.0);
+                let best = t.final_verified().max(gain).max(0.0);
+                let k = t.verified.len() as f64 + 1.0;
+                t.verified.push((k, best));
+            }
+            _ => {}
+        }
+    }
+    let _ = writeln!(
+        section.markdown,
+        "## Optimisers over seeds: gains confirmed on the verifying solver\n\n\
+         Each optimiser step over {} runs: median (thick) and range (thin) of the best gain over the start \
+         gait. The verifying solver's rollouts are counted from the {} CFD rollouts of the clone's dataset, a \
+         cost the clone-based searches share; a gain there is the best the verifying solver confirmed (better \
+         than the start and every gait confirmed before).\n",
+        traces.values().map(|r| r.len()).max().unwrap_or(0),
+        number(offset)
+    );
+    for (name, title, x_label, verified) in [
+        (
+            "optimiser-seeds-cfd",
+            "Gain confirmed on the verifying solver",
+            "verifying-solver rollouts, the dataset's included",
+            true,
+        ),
+        (
+            "optimiser-seeds-clone",
+            "Gain on the training solver",
+            "training-solver rollouts",
+            false,
+        ),
+    ] {
+        let mut series = Vec::new();
+        for (k, (step, by_run)) in traces.iter().enumerate() {
+            let curves: Vec<&Vec<(f64, f64)>> = by_run
+                .values()
+                .map(|t| if verified { &t.verified } else { &t.solver })
+                .filter(|c| !c.is_empty())
+                .collect();
+            if curves.is_empty() {
+                continue;
+            }
+            let [mid, lo, hi] = median_band(&curves, if verified { offset } else { 0.0 });
+            series.push(Series {
+                label: format!("{step} (median of {})", curves.len()),
+                points: mid,
+                mark: Mark::Line,
+                colour: k,
+            });
+            for band in [lo, hi] {
+                series.push(Series {
+                    label: String::new(),
+                    points: band,
+                    mark: Mark::Reference,
+                    colour: k,
+                });
+            }
+        }
+        if series.is_empty() {
+            section.notes.push(format!("{title}: no rows"));
+            continue;
+        }
+        let chart = Chart {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: "best gain over the start gait (%)".into(),
+            log_y: false,
+            equal_aspect: false,
+            series,
+        };
+        let figure = save(dir, name, title, &Drawing::Chart(chart))?;
+        section.markdown.push_str(&embed(&figure));
+        section.figures.push(figure);
+    }
+    // Hill climbing's final gain in the same run, the paper's yardstick.
+    let hill: BTreeMap<&str, (f64, f64)> = traces
+        .values()
+        .flat_map(|r| r.iter())
+        .filter(|(_, t)| t.optimiser.contains("hill-climb"))
+        .map(|(run, t)| {
+            (
+                run.as_str(),
+                (t.final_solver(), t.solver.last().map_or(f64::NAN, |p| p.0)),
+            )
+        })
+        .collect();
+    let mut rows = Vec::new();
+    for (step, by_run) in &traces {
+        let pick = |f: &dyn Fn(&GainTrace) -> f64| by_run.values().map(f).collect::<Vec<f64>>();
+        let first = by_run.values().next().map_or("", |t| t.optimiser.as_str());
+        let to_hill: Vec<f64> = by_run
+            .iter()
+            .map(|(run, t)| {
+                hill.get(run.as_str())
+                    .map_or(f64::NAN, |(gain, _)| t.rollouts_to(*gain))
+            })
+            .collect();
+        let reached = to_hill.iter().filter(|x| x.is_finite()).count();
+        rows.push(vec![
+            step.clone(),
+            first.to_string(),
+            by_run.len().to_string(),
+            spread(&pick(&|t| t.final_solver()), percent),
+            spread(&pick(&|t| t.final_verified()), percent),
+            spread(&pick(&|t| t.rollouts_to(0.5 * t.final_solver())), number),
+            spread(&pick(&|t| t.rollouts_to(0.9 * t.final_solver())), number),
+            spread(
+                &pick(&|t| t.solver.last().map_or(f64::NAN, |p| p.0)),
+                number,
+            ),
+            if hill.is_empty() {
+                "-".into()
+            } else {
+                format!(
+                    "{} ({reached} of {})",
+                    spread(&to_hill, number),
+                    by_run.len()
+                )
+            },
+            spread(&pick(&|t| t.verified.len() as f64), number),
+            spread(
+                &pick(&|t| t.final_verified() / t.verified.len().max(1) as f64),
+                |v| format!("{v:+.2}%"),
+            ),
+        ]);
+    }
+    section.markdown.push_str(&md_table(
+        &[
+            "step",
+            "optimiser",
+            "runs",
+            "training-solver gain",
+            "confirmed gain",
+            "rollouts to 50%",
+            "rollouts to 90%",
+            "rollouts",
+            "rollouts to hill climbing's final gain",
+            "verify rollouts",
+            "confirmed gain per verify rollout",
+        ],
+        &rows,
+    ));
+    let _ = writeln!(
+        section.markdown,
+        "Cells: median [min, max] over the runs. Rollouts to 50% / 90%: training-solver rollouts until the \
+         best gain reached that fraction of the run's final gain; rollouts to hill climbing's final gain: until \
+         the gain of hill climbing's last gait in the same run (runs that never reached it are left out of the \
+         median, their count is given).\n"
+    );
+    Ok(section)
+}
+
+/// BGPS's candidates: where the agent's gain goes between its episode, its last cycle repeated from rest,
+/// the fitted gait and the line search; how PPO's value function did.
+pub fn bgps_diagnostics(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
+    let bgps = with_plugin(steps, "optimiser/bgps");
+    let mut section = Section::default();
+    let Some(frame) = query_or_empty(
+        lake,
+        &format!(
+            "SELECT run, step, iteration, baseline_objective, episode_objective, repeated_objective, \
+             fit_rmse, residual_rmse, solver_baseline, fitted_objective, opposite_objective, accepted \
+             FROM bgps_candidates WHERE {} ORDER BY run, step, iteration",
+            step_filter(&bgps, "step")
+        ),
+    )?
+    else {
+        section
+            .notes
+            .push("no bgps_candidates rows: no BGPS diagnostics".into());
+        return Ok(section);
+    };
+    let data_steps: BTreeMap<(&str, &str), &str> = bgps
+        .iter()
+        .map(|s| ((s.data_run.as_str(), s.data_step.as_str()), s.step.as_str()))
+        .collect();
+    let (runs, ids) = (texts(&frame, "run")?, texts(&frame, "step")?);
+    let col = |name: &str| numbers(&frame, name);
+    let (base, episode, repeated) = (
+        col("baseline_objective")?,
+        col("episode_objective")?,
+        col("repeated_objective")?,
+    );
+    let (fit, residual, solver_base, fitted, opposite) = (
+        col("fit_rmse")?,
+        col("residual_rmse")?,
+        col("solver_baseline")?,
+        col("fitted_objective")?,
+        col("opposite_objective")?,
+    );
+    let accepted = texts(&frame, "accepted")?;
+    let mut groups: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
+    for i in 0..ids.len() {
+        if let Some(step) = data_steps.get(&(runs[i].as_str(), ids[i].as_str())) {
+            groups.entry(step).or_default().push(i);
+        }
+    }
+    let late_ev = query_or_empty(
+        lake,
+        &format!(
+            "SELECT run, step, update, iteration, explained_variance FROM ppo_updates WHERE {} \
+             ORDER BY run, step, iteration, update",
+            step_filter(&bgps, "step")
+        ),
+    )?;
+    let mut explained: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    if let Some(f) = &late_ev {
+        let (r, s, ev) = (
+            texts(f, "run")?,
+            texts(f, "step")?,
+            numbers(f, "explained_variance")?,
+        );
+        let mut per_run: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
+        for i in 0..r.len() {
+            per_run
+                .entry((r[i].clone(), s[i].clone()))
+                .or_default()
+                .push(ev[i]);
+        }
+        // The last quarter of each run's updates: the value function late in training.
+        for ((run, step), values) in &per_run {
+            if let Some(name) = data_steps.get(&(run.as_str(), step.as_str())) {
+                let from = values.len() - values.len().div_ceil(4);
+                explained.entry(name).or_default().extend(&values[from..]);
+            }
+        }
+    }
+    let gain = |a: f64, b: f64| 100.0 * (a / b - 1.0);
+    let rows: Vec<Vec<String>> = groups
+        .iter()
+        .map(|(step, rows)| {
+            let pick = |f: &dyn Fn(usize) -> f64| rows.iter().map(|&i| f(i)).collect::<Vec<_>>();
+            vec![
+                step.to_string(),
+                rows.len().to_string(),
+                spread(&pick(&|i| gain(episode[i], base[i])), percent),
+                spread(&pick(&|i| gain(repeated[i], base[i])), percent),
+                spread(&pick(&|i| gain(fitted[i], solver_base[i])), percent),
+                spread(&pick(&|i| gain(opposite[i], solver_base[i])), percent),
+                spread(&pick(&|i| 100.0 * fit[i] / residual[i]), |v| {
+                    format!("{v:.2}%")
+                }),
+                format!(
+                    "{} of {}",
+                    rows.iter().filter(|&&i| accepted[i] == "true").count(),
+                    rows.len()
+                ),
+                explained
+                    .get(step)
+                    .map_or("-".into(), |v| spread(v, |x| format!("{x:.2}"))),
+            ]
+        })
+        .collect();
+    let _ = writeln!(
+        section.markdown,
+        "## BGPS diagnostics: where the agent's gain goes\n\n\
+         Per candidate (one per iteration), gains over the baseline: the agent's mean-action episode and its \
+         last cycle repeated from rest (in the RL environment), then the fitted gait p + dp and p - dp as \
+         rollouts on the training solver; the fit's RMS error in percent of the residual it fits (theta* minus \
+         the baseline); PPO's explained variance over the last quarter of its updates.\n"
+    );
+    section.markdown.push_str(&md_table(
+        &[
+            "step",
+            "candidates",
+            "episode",
+            "last cycle repeated",
+            "p + dp",
+            "p - dp",
+            "fit RMS / residual",
+            "accepted",
+            "explained variance, late",
+        ],
+        &rows,
+    ));
+    Ok(section)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_median_band_of_step_functions_is_sampled_where_any_jumps() {
+        // Three runs' best-gain curves: jumps at different rollout counts.
+        let a = vec![(1.0, 0.0), (3.0, 5.0)];
+        let b = vec![(1.0, 0.0), (2.0, 2.0), (4.0, 8.0)];
+        let c = vec![(1.0, 0.0), (5.0, 1.0)];
+        let [mid, lo, hi] = median_band(&[&a, &b, &c], 10.0);
+        let xs: Vec<f64> = mid.iter().map(|p| p.0).collect();
+        assert_eq!(xs, vec![11.0, 12.0, 13.0, 14.0, 15.0]);
+        // At x = 4: a = 5, b = 8, c = 0.
+        assert_eq!((mid[3].1, lo[3].1, hi[3].1), (5.0, 0.0, 8.0));
+        // At x = 2: a = 0, b = 2, c = 0.
+        assert_eq!((mid[1].1, lo[1].1, hi[1].1), (0.0, 0.0, 2.0));
+        assert_eq!(median(&[3.0, f64::NAN, 1.0, 2.0, 10.0]), 2.5);
+        assert_eq!(spread(&[1.0, 3.0, 2.0], |v| format!("{v}")), "2 [1, 3]");
+        let trace = GainTrace {
+            solver: vec![(1.0, 0.0), (13.0, 4.0), (25.0, 9.0)],
+            ..GainTrace::default()
+        };
+        assert_eq!(trace.rollouts_to(4.5), 25.0);
+        assert_eq!(trace.rollouts_to(4.0), 13.0);
+        assert!(trace.rollouts_to(9.5).is_nan());
+    }
 }

@@ -1,7 +1,9 @@
 //! Proximal policy optimisation as stable-baselines3 implements it (`stable_baselines3/ppo/ppo.py`): its
 //! defaults, its `MlpPolicy`, GAE, the clipped surrogate objective without value clipping, advantages
 //! normalised per minibatch, a global gradient-norm clip, truncated episodes bootstrapped with the value of
-//! their final observation, and Adam with eps 1e-5.
+//! their final observation, and Adam with eps 1e-5. Optionally rewards are scaled by the running standard
+//! deviation of the discounted return, as stable-baselines3's `VecNormalize(norm_reward=True)` does.
+//! Seeded by the learner's own generator (see [`policy`]): concurrent learners do not interact.
 
 pub mod buffer;
 pub mod env;
@@ -52,6 +54,9 @@ pub struct PpoConfig {
     pub log_std_init: f64,
     /// Environments stepped in parallel. Default 1.
     pub n_envs: usize,
+    /// Divide rewards by the running standard deviation of the discounted return (clipped to +-10), as
+    /// stable-baselines3's `VecNormalize` does with `norm_reward`. Default false.
+    pub normalize_reward: bool,
 }
 
 impl Default for PpoConfig {
@@ -71,6 +76,7 @@ impl Default for PpoConfig {
             hidden: vec![64, 64],
             log_std_init: 0.0,
             n_envs: 1,
+            normalize_reward: false,
         }
     }
 }
@@ -180,6 +186,91 @@ pub struct Ppo<E: Env> {
     episode_starts: Vec<bool>,
     rng: ChaCha8Rng,
     total_steps: usize,
+    reward_scale: Option<RewardNormaliser>,
+}
+
+/// Running mean and variance of a stream of numbers (Chan et al.'s parallel update), as stable-baselines3's
+/// `RunningMeanStd`: it starts at mean 0, variance 1 with a count of 1e-4.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunningMeanStd {
+    /// Mean so far.
+    pub mean: f64,
+    /// Variance so far.
+    pub var: f64,
+    count: f64,
+}
+
+impl Default for RunningMeanStd {
+    fn default() -> Self {
+        Self {
+            mean: 0.0,
+            var: 1.0,
+            count: 1e-4,
+        }
+    }
+}
+
+impl RunningMeanStd {
+    /// Adds a batch of values.
+    pub fn update(&mut self, batch: &[f64]) {
+        if batch.is_empty() {
+            return;
+        }
+        let n = batch.len() as f64;
+        let mean = batch.iter().sum::<f64>() / n;
+        let var = batch.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+        let delta = mean - self.mean;
+        let total = self.count + n;
+        let m2 = self.var * self.count + var * n + delta * delta * self.count * n / total;
+        self.mean += delta * n / total;
+        self.var = m2 / total;
+        self.count = total;
+    }
+}
+
+/// Rewards divided by the running standard deviation of the discounted return of each environment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RewardNormaliser {
+    returns: Vec<f64>,
+    stats: RunningMeanStd,
+    gamma: f64,
+}
+
+impl RewardNormaliser {
+    /// Clip of the scaled rewards (stable-baselines3's `clip_reward`).
+    pub const CLIP: f64 = 10.0;
+
+    /// For `envs` environments discounting by `gamma`.
+    pub fn new(envs: usize, gamma: f64) -> Self {
+        Self {
+            returns: vec![0.0; envs],
+            stats: RunningMeanStd::default(),
+            gamma,
+        }
+    }
+
+    /// Scales one step's rewards of all environments; `dones` ends their discounted returns.
+    pub fn scale(&mut self, rewards: &[f64], dones: &[bool]) -> Vec<f64> {
+        for (r, x) in self.returns.iter_mut().zip(rewards) {
+            *r = *r * self.gamma + x;
+        }
+        self.stats.update(&self.returns);
+        let std = (self.stats.var + 1e-8).sqrt();
+        for (r, &d) in self.returns.iter_mut().zip(dones) {
+            if d {
+                *r = 0.0;
+            }
+        }
+        rewards
+            .iter()
+            .map(|x| (x / std).clamp(-Self::CLIP, Self::CLIP))
+            .collect()
+    }
+
+    /// The running statistics of the discounted return.
+    pub fn stats(&self) -> &RunningMeanStd {
+        &self.stats
+    }
 }
 
 fn batch(rows: &[Vec<f32>]) -> Tensor {
@@ -194,7 +285,7 @@ fn to_f64(t: &Tensor) -> Vec<f64> {
 impl<E: Env> Ppo<E> {
     /// A fresh policy (seeded) on `envs`, which are reset.
     pub fn new(config: &PpoConfig, envs: VecEnv<E>, seed: u64) -> Result<Self, String> {
-        tch::manual_seed(seed as i64);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let vs = nn::VarStore::new(Device::Cpu);
         let policy = ActorCritic::new(
             &vs.root(),
@@ -202,7 +293,11 @@ impl<E: Env> Ppo<E> {
             envs.action_size() as i64,
             &config.hidden,
             config.log_std_init,
+            &mut rng,
         );
+        let reward_scale = config
+            .normalize_reward
+            .then(|| RewardNormaliser::new(envs.len(), config.gamma));
         let optimiser = nn::Adam {
             eps: 1e-5,
             ..nn::Adam::default()
@@ -217,8 +312,9 @@ impl<E: Env> Ppo<E> {
             envs,
             observations: Vec::new(),
             episode_starts: Vec::new(),
-            rng: ChaCha8Rng::seed_from_u64(seed),
+            rng,
             total_steps: 0,
+            reward_scale,
         };
         ppo.reset_envs()?;
         Ok(ppo)
@@ -246,6 +342,32 @@ impl<E: Env> Ppo<E> {
         tch::no_grad(|| to_f64(&self.policy.mean(&batch(&[observation.to_vec()]))))
     }
 
+    /// Moves the mean action by `-shift` for every observation (the action head's bias): after the task
+    /// moved by what the agent did (a new baseline that contains its step), the agent is re-centred on it.
+    pub fn shift_action_mean(&mut self, shift: &[f64]) -> Result<(), String> {
+        if shift.len() != self.envs.action_size() {
+            return Err(format!(
+                "a shift of {} components for {} actions",
+                shift.len(),
+                self.envs.action_size()
+            ));
+        }
+        let vars = self.vs.variables();
+        let bias = vars
+            .get("pi.head.bias")
+            .ok_or("the policy has no action head bias")?;
+        let delta = Tensor::from_slice(&shift.iter().map(|&v| v as f32).collect::<Vec<_>>());
+        tch::no_grad(|| {
+            let _ = bias.shallow_clone().g_sub_(&delta);
+        });
+        Ok(())
+    }
+
+    /// The reward normaliser, when `normalize_reward` is on.
+    pub fn reward_normaliser(&self) -> Option<&RewardNormaliser> {
+        self.reward_scale.as_ref()
+    }
+
     /// One PPO iteration: `n_steps` per environment collected with the current policy (finished episodes
     /// reported to `on_episode`), then `n_epochs` of minibatch updates.
     pub fn iterate(&mut self, on_episode: &mut dyn FnMut(&Episode)) -> Result<UpdateStats, String> {
@@ -254,14 +376,17 @@ impl<E: Env> Ppo<E> {
         for _ in 0..n_steps {
             let obs = batch(&self.observations);
             let (actions, logp, values) = tch::no_grad(|| {
-                let (a, lp) = self.policy.sample(&obs);
+                let (a, lp) = self.policy.sample(&obs, &mut self.rng);
                 (a, lp, self.policy.value(&obs))
             });
             let act_rows: Vec<Vec<f64>> = (0..n_envs as i64)
                 .map(|i| to_f64(&actions.get(i)))
                 .collect();
             let step = self.envs.step(&act_rows)?;
-            let mut rewards = step.rewards.clone();
+            let mut rewards = match &mut self.reward_scale {
+                Some(n) => n.scale(&step.rewards, &step.dones),
+                None => step.rewards.clone(),
+            };
             for (i, terminal) in step.truncated_observations.iter().enumerate() {
                 if let Some(o) = terminal {
                     let v = tch::no_grad(|| self.policy.value(&batch(std::slice::from_ref(o))));

@@ -37,9 +37,15 @@ fn gaussian_log_prob_and_entropy_match_the_closed_form() {
 
 #[test]
 fn policy_starts_as_stable_baselines3_initialises_it() {
-    tch::manual_seed(0);
     let vs = nn::VarStore::new(Device::Cpu);
-    let policy = ActorCritic::new(&vs.root(), 5, 3, &[64, 64], 0.0);
+    let policy = ActorCritic::new(
+        &vs.root(),
+        5,
+        3,
+        &[64, 64],
+        0.0,
+        &mut ChaCha8Rng::seed_from_u64(0),
+    );
     let vars = vs.variables();
     // Zero biases, zero log-std, orthogonal weights with the SB3 gains: W W^T = gain^2 I for a wide layer.
     for (name, t) in &vars {
@@ -128,4 +134,113 @@ fn a_policy_from_another_observation_layout_is_refused() {
         err.contains("policy.json") && err.contains("observes [cos, sin, thdot]"),
         "{err}"
     );
+}
+
+#[test]
+fn learners_seeded_alike_agree_while_others_use_libtorch_randomness() {
+    // Two learners with one seed, trained at the same time in two threads while a third thread reseeds and
+    // draws from libtorch's process-wide generator, end bit-identical to one trained alone.
+    let config = PpoConfig {
+        n_steps: 64,
+        batch_size: 32,
+        n_epochs: 2,
+        ..PpoConfig::default()
+    };
+    let train = |config: &PpoConfig| {
+        let envs = VecEnv::new(vec![pendulum::Pendulum::default()], 5).unwrap();
+        let mut ppo = Ppo::new(config, envs, 7).unwrap();
+        let mut stats = Vec::new();
+        for _ in 0..3 {
+            stats.push(ppo.iterate(&mut |_| {}).unwrap());
+        }
+        (ppo.act(&[0.3, -0.2, 0.5]), stats)
+    };
+    let alone = train(&config);
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let (a, b) = std::thread::scope(|s| {
+        s.spawn(|| {
+            let mut k = 0;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                tch::manual_seed(k);
+                let _ = Tensor::randn([64], (Kind::Float, Device::Cpu));
+                k += 1;
+            }
+        });
+        let a = s.spawn(|| train(&config));
+        let b = s.spawn(|| train(&config));
+        let out = (a.join().unwrap(), b.join().unwrap());
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        out
+    });
+    assert_eq!(a, alone);
+    assert_eq!(b, alone);
+    // Another seed is another learner.
+    let envs = VecEnv::new(vec![pendulum::Pendulum::default()], 5).unwrap();
+    let other = Ppo::new(&config, envs, 8).unwrap();
+    assert_ne!(other.act(&[0.3, -0.2, 0.5]), alone.0);
+}
+
+#[test]
+fn reward_normalisation_divides_by_the_running_return_deviation() {
+    // The running statistics match a direct computation over every discounted return seen (the prior's
+    // weight of 1e-4 aside).
+    let mut stats = RunningMeanStd::default();
+    let xs: Vec<f64> = (0..50)
+        .map(|k| (k as f64 * 0.37).sin() * 3.0 + 1.0)
+        .collect();
+    for chunk in xs.chunks(7) {
+        stats.update(chunk);
+    }
+    let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
+    assert!((stats.mean - mean).abs() < 1e-5 && (stats.var - var).abs() < 1e-4);
+
+    // Rewards of 2 discounted by 0.5 in episodes of two steps: returns 2, 3, 2, 3. Each reward is divided by
+    // the deviation of the returns seen so far (the first, alone, by almost nothing: clipped).
+    let mut n = RewardNormaliser::new(1, 0.5);
+    let scaled: Vec<f64> = [false, true, false, true]
+        .iter()
+        .map(|&done| n.scale(&[2.0], &[done])[0])
+        .collect();
+    assert_eq!(scaled[0], RewardNormaliser::CLIP);
+    let deviation = |r: &[f64]| {
+        let m = r.iter().sum::<f64>() / r.len() as f64;
+        (r.iter().map(|x| (x - m).powi(2)).sum::<f64>() / r.len() as f64).sqrt()
+    };
+    for (k, seen) in [
+        (1, &[2.0, 3.0][..]),
+        (2, &[2.0, 3.0, 2.0]),
+        (3, &[2.0, 3.0, 2.0, 3.0]),
+    ] {
+        let want = 2.0 / deviation(seen);
+        assert!(
+            (scaled[k] - want).abs() < 1e-3 * want,
+            "step {k}: {} vs {want}",
+            scaled[k]
+        );
+    }
+}
+
+#[test]
+fn terminated_episodes_with_gamma_one_return_the_undiscounted_sum() {
+    // One environment: an episode of three steps (rewards 1, 2, 3) that terminates, then a new one.
+    let rewards = [1.0, 2.0, 3.0, 10.0];
+    let values = [0.5, -0.3, 0.7, 0.2];
+    let starts = [true, false, false, true];
+    let (_, returns) = buffer::gae(&rewards, &values, &starts, &[4.0], &[false], 1.0, 1.0);
+    assert_eq!(&returns[..3], &[6.0, 5.0, 3.0]);
+    // The step of the running episode bootstraps from the last value.
+    assert_eq!(returns[3], 14.0);
+}
+
+#[test]
+fn shifting_the_action_mean_recentres_the_policy() {
+    let envs = VecEnv::new(vec![pendulum::Pendulum::default()], 0).unwrap();
+    let mut ppo = Ppo::new(&PpoConfig::default(), envs, 0).unwrap();
+    let obs = [0.3f32, -0.2, 0.5];
+    let before = ppo.act(&obs);
+    ppo.shift_action_mean(&[0.25]).unwrap();
+    let after = ppo.act(&obs);
+    assert!((after[0] - (before[0] - 0.25)).abs() < 1e-6);
+    assert!(ppo.shift_action_mean(&[0.1, 0.2]).is_err());
 }
