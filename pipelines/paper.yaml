@@ -4,7 +4,8 @@
 #   2. a CFD dataset of 32 gaits around the larva gait, and the clone comparison LSTM vs RNN vs ResNet;
 #   3. the LSTM depth study (1, 2, 3, 5 and 8 layers);
 #   4. the clone against the CFD on a held-out gait (trajectory error, speed-up);
-#   5. hill climbing, CMA-ES and BGPS-PPO on the clone, verified in the CFD;
+#   5. hill climbing, CMA-ES and BGPS-PPO (joint residuals and gait coordinates) on the clone, gains confirmed
+#      in the CFD;
 #   6. the larva gait in the CFD with vorticity (the outline and wake figures);
 #   7. analysis/report over all of it.
 # Steps share their configuration (and so the step and rollout caches) with pipelines/paper/*.yaml and
@@ -14,7 +15,7 @@
 # At the paper's scale, e.g.:
 #   -s dataset.sampling.samples=256 -s dataset.solver.config.grid.cells_per_length=96
 #   -s lstm.training.epochs=2000 -s dfg.cells_per_diameter=[10,20,40] -s dfg-retracted.cells_per_diameter=[10,20,40]
-#   -s bgps.iterations=20 -s bgps.updates_per_iteration=100
+#   -s bgps-tangent.iterations=20 -s bgps-joints.iterations=20
 name: paper
 description: the paper's experiments (validation, clone models and depth, clone vs CFD, optimisers) and the report
 seed: 0
@@ -188,7 +189,7 @@ steps:
       cycles: 3
       tolerance: 0.05
 
-  # 5. optimisers (as pipelines/paper/compare-optimisers.yaml)
+  # 5. optimisers (as pipelines/paper/compare-optimisers.yaml with seed 0)
   hill-climb:
     uses: optimiser/hill-climb
     inputs:
@@ -205,7 +206,9 @@ steps:
           record:
             frames_per_cycle: 40
             vorticity_per_cycle: 0
-      cycles: 2
+      verify_budget: 4
+      cycles: 3
+      transient_cycles: 1
       budget: 150
       search:
         bound: 0.05
@@ -225,11 +228,13 @@ steps:
           record:
             frames_per_cycle: 40
             vorticity_per_cycle: 0
-      cycles: 2
+      verify_budget: 4
+      cycles: 3
+      transient_cycles: 1
       budget: 150
       search:
         bound: 0.05
-  bgps:
+  bgps-tangent:
     uses: optimiser/bgps-ppo
     inputs:
       gait: gait.gait
@@ -245,17 +250,68 @@ steps:
           record:
             frames_per_cycle: 40
             vorticity_per_cycle: 0
+      verify_budget: 4
+      search:
+        bound: 0.05
       env:
-        cycles: 2
-        control_steps_per_cycle: 20
+        action: tangent
+        cycles: 3
+        transient_cycles: 1
+        decisions_per_cycle: 1
+        tangent_step: 0.25
+      ppo:
+        n_steps: 6
+        n_envs: 2
+        batch_size: 12
+        n_epochs: 10
+        learning_rate: 0.003
+        gamma: 1.0
+        gae_lambda: 1.0
+        log_std_init: -0.5
+      iterations: 8
+      updates_per_iteration: 6
+      min_updates: 6
+  bgps-joints:
+    uses: optimiser/bgps-ppo
+    inputs:
+      gait: gait.gait
+      model: lstm.model
+    config:
+      solver:
+        uses: solver/surrogate
+      verify:
+        uses: solver/ib-lbm
+        config:
+          grid:
+            cells_per_length: 48
+          record:
+            frames_per_cycle: 40
+            vorticity_per_cycle: 0
+      verify_budget: 4
+      search:
+        bound: 0.05
+      env:
+        action: joints
+        cycles: 3
+        transient_cycles: 1
+        control_steps_per_cycle: 10
         residual_scale: 0.04
-      iterations: 5
-      updates_per_iteration: 20
-      min_updates: 5
+      ppo:
+        n_steps: 60
+        n_envs: 2
+        batch_size: 120
+        n_epochs: 10
+        learning_rate: 0.003
+        gamma: 1.0
+        gae_lambda: 1.0
+        log_std_init: -0.5
+      iterations: 8
+      updates_per_iteration: 6
+      min_updates: 6
   optimisers:
     uses: analysis/optimiser-comparison
     inputs:
-      results: [hill-climb.gait, cmaes.gait, bgps.gait]
+      results: [hill-climb.gait, cmaes.gait, bgps-tangent.gait, bgps-joints.gait]
 
   # 6. the larva gait in the CFD with vorticity (as pipelines/quickstart.yaml)
   sim:

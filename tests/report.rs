@@ -98,9 +98,15 @@ fn the_report_draws_every_figure_and_notes_what_is_missing() {
     assert!(md.contains("| hill-climb | optimiser/hill-climb |"), "{md}");
     // The seed sweep: every optimiser over both runs, and BGPS's candidates with the exact tangent fit.
     let seeds = &md[md.find("## Optimisers over seeds").expect("seeds section")..];
-    assert!(seeds.contains("| hill-climb | optimiser/hill-climb | 2 |"), "{seeds}");
+    assert!(
+        seeds.contains("| hill-climb | optimiser/hill-climb | 2 |"),
+        "{seeds}"
+    );
     let diagnostics = &md[md.find("## BGPS diagnostics").expect("BGPS diagnostics")..];
-    assert!(diagnostics.contains("| bgps-tangent | 4 |"), "{diagnostics}");
+    assert!(
+        diagnostics.contains("| bgps-tangent | 4 |"),
+        "{diagnostics}"
+    );
     // Two LSTM depths (1 and 2): the depth table has both, and says the paper's comparison needs 3+.
     let depth = &md[md.find("## Clone: LSTM depth").expect("depth section")..];
     assert!(

@@ -1,12 +1,15 @@
-# The paper's loop: Baseline Guided Policy Search from the larva gait. PPO adds joint-angle residuals to the
-# baseline on the CFD clone (a 3-layer LSTM trained on the shared CFD dataset, as in clone-models) until the
-# augmented policy beats the baseline; its angles over the last period are fitted back to the 12 parameters;
-# the fitted gait becomes the new baseline only if the clone and then the IB-LBM (48 cells/L) confirm that it
-# swims further. Residuals stay within the clone's training range (0.04 rad, about 5% of the peak angle).
-# Small by default (5 iterations of 5 to 20 PPO updates of 400 steps); full size with e.g.
-#   -s steps.bgps.config.iterations=20 -s steps.bgps.config.updates_per_iteration=100
+# Baseline Guided Policy Search from the larva gait, in gait coordinates (as bgps-tangent of
+# compare-optimisers.yaml): on the CFD clone (a 3-layer LSTM trained on the shared CFD dataset, as in
+# clone-models) PPO sets the gait parameters once per cycle within the clone's training range (+-5% of each
+# parameter's scale); the gait of its mean-action episode's last cycle (which the fitter recovers exactly) is
+# searched along on the clone, and the best point becomes the new baseline only if the IB-LBM (48 cells/L)
+# confirms it (at most 4 CFD rollouts). Objective: the displacement over cycles 2-3 of 3. The paper's joint
+# residuals: -s bgps.env.action=joints (see bgps-joints in compare-optimisers.yaml for its settings).
+# Small by default (8 iterations of 6 PPO updates); larger with e.g.
+#   -s bgps.iterations=20 -s bgps.verify_budget=10
 #   cargo wriggler run pipelines/paper/bgps.yaml
-#   cargo wriggler query "SELECT iteration, kind, episode, return, baseline_return FROM episodes WHERE kind = 'deterministic'"
+#   cargo wriggler query "SELECT iteration, kind, episode, displacement, baseline_return FROM episodes WHERE kind = 'deterministic'"
+#   cargo wriggler query "SELECT iteration, episode_objective, fitted_objective, opposite_objective, verified_objective, accepted FROM bgps_candidates"
 #   cargo wriggler query "SELECT evaluation, role, solver, objective, accepted FROM optimiser WHERE step = 'bgps'"
 name: bgps
 description: BGPS-PPO on the LSTM clone, improvements verified in the IB-LBM
@@ -59,10 +62,24 @@ steps:
           record:
             frames_per_cycle: 40
             vorticity_per_cycle: 0
+      verify_budget: 4
+      search:
+        bound: 0.05
       env:
-        cycles: 2
-        control_steps_per_cycle: 20
-        residual_scale: 0.04
-      iterations: 5
-      updates_per_iteration: 20
-      min_updates: 5
+        action: tangent
+        cycles: 3
+        transient_cycles: 1
+        decisions_per_cycle: 1
+        tangent_step: 0.25
+      ppo:
+        n_steps: 6
+        n_envs: 2
+        batch_size: 12
+        n_epochs: 10
+        learning_rate: 0.003
+        gamma: 1.0
+        gae_lambda: 1.0
+        log_std_init: -0.5
+      iterations: 8
+      updates_per_iteration: 6
+      min_updates: 6

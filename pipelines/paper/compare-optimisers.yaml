@@ -3,7 +3,7 @@
 # shared 32-gait CFD dataset) within one search box (+-5% of each parameter's scale, the clone's training
 # range) and maximise one objective, the steady-state displacement over cycles 2-3 of a 3-cycle rollout from
 # rest. All four confirm gains by one rule: the IB-LBM at 48 cells/L runs the start, then each new best as
-# it is found, at most 5 CFD rollouts per run (the start's included); a search's result is the best gait the
+# it is found, at most 4 CFD rollouts per run (the start's included); a search's result is the best gait the
 # CFD confirmed.
 #   - bgps-joints: the paper's BGPS, PPO adding joint-angle residuals (0.04 rad at most) 10 times a cycle,
 #     fitted back to the gait parameters over the last cycle;
@@ -70,7 +70,7 @@ steps:
       verify: &verify
         uses: solver/ib-lbm
         config: *cfd
-      verify_budget: 5
+      verify_budget: 4
       cycles: 3
       transient_cycles: 1
       budget: 150
@@ -85,7 +85,7 @@ steps:
       solver:
         uses: solver/surrogate
       verify: *verify
-      verify_budget: 5
+      verify_budget: 4
       cycles: 3
       transient_cycles: 1
       budget: 150
@@ -99,7 +99,7 @@ steps:
       solver:
         uses: solver/surrogate
       verify: *verify
-      verify_budget: 5
+      verify_budget: 4
       search: *box
       env:
         action: tangent
@@ -112,13 +112,13 @@ steps:
         n_envs: 2
         batch_size: 12
         n_epochs: 10
-        learning_rate: 0.001
+        learning_rate: 0.003
         gamma: 1.0
         gae_lambda: 1.0
         log_std_init: -0.5
       iterations: 8
-      updates_per_iteration: 4
-      min_updates: 4
+      updates_per_iteration: 6
+      min_updates: 6
   bgps-joints:
     uses: optimiser/bgps-ppo
     inputs:
@@ -128,7 +128,7 @@ steps:
       solver:
         uses: solver/surrogate
       verify: *verify
-      verify_budget: 5
+      verify_budget: 4
       search: *box
       env:
         action: joints
@@ -141,13 +141,13 @@ steps:
         n_envs: 2
         batch_size: 120
         n_epochs: 10
-        learning_rate: 0.001
+        learning_rate: 0.003
         gamma: 1.0
         gae_lambda: 1.0
         log_std_init: -0.5
       iterations: 8
-      updates_per_iteration: 4
-      min_updates: 4
+      updates_per_iteration: 6
+      min_updates: 6
   compare:
     uses: analysis/optimiser-comparison
     inputs:

@@ -843,8 +843,8 @@ mod tests {
         let (mut ap, mut am) = (vec![0.0; 11], vec![0.0; 11]);
         for t in [0.203, 0.21, 0.217] {
             gait.joint_angles(t, &joints, &mut a, &mut r);
-            gait.joint_angles(t + h, &joints, &mut ap, &mut vec![0.0; 11]);
-            gait.joint_angles(t - h, &joints, &mut am, &mut vec![0.0; 11]);
+            gait.joint_angles(t + h, &joints, &mut ap, &mut [0.0; 11]);
+            gait.joint_angles(t - h, &joints, &mut am, &mut [0.0; 11]);
             for j in 0..11 {
                 let fd = (ap[j] - am[j]) / (2.0 * h);
                 assert!(

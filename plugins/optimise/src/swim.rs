@@ -655,9 +655,10 @@ impl Env for SwimEnv {
                 times.push(tk);
                 rows.push(angles.clone());
             }
-            let rec = self.recording.as_mut().expect("checked above");
-            rec.times.extend(times);
-            rec.angles.extend(rows);
+            if let Some(rec) = &mut self.recording {
+                rec.times.extend(times);
+                rec.angles.extend(rows);
+            }
         }
         // Advance to the step's absolute end time, so that the solver's rounding to whole time steps does not
         // accumulate over an episode (the same clock as a plain rollout's).
@@ -954,7 +955,7 @@ mod tests {
             env.reset(0).unwrap();
             let mut rewards = Vec::new();
             loop {
-                let t = env.step(&vec![0.0; 11]).unwrap();
+                let t = env.step(&[0.0; 11]).unwrap();
                 rewards.push(t.reward);
                 if t.terminated || t.truncated {
                     assert_eq!(t.terminated, end == EpisodeEnd::Terminated);
