@@ -14,6 +14,7 @@ fn a_clone_trained_in_a_pipeline_drives_the_surrogate_solver() {
     let options = LoadOptions {
         overrides: vec![format!("lstm.dataset={}", repo("datasets/larva-small"))],
         multirun: false,
+        ..LoadOptions::default()
     };
     let resolved = load(
         Path::new(&repo("pipelines/examples/clone-quick.yaml")),

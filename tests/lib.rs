@@ -11,7 +11,7 @@ use wriggler_plugin::Registry;
 
 /// The registry, with every plugin crate linked (panics on duplicate plugins).
 pub fn registry() -> &'static Registry {
-    wriggler_plugins::link_all();
+    wriggler::link_all();
     Registry::global().expect("no duplicate plugins")
 }
 
@@ -42,6 +42,7 @@ pub fn run_pipeline(
     let options = LoadOptions {
         overrides: overrides.iter().map(|s| s.to_string()).collect(),
         multirun: false,
+        ..LoadOptions::default()
     };
     let resolved = load(Path::new(&repo(file)), registry(), &options)
         .expect("the pipeline loads")

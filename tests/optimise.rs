@@ -15,6 +15,7 @@ fn optimisers_improve_on_the_surrogate_and_record_their_progress() {
     let options = LoadOptions {
         overrides: vec![format!("lstm.dataset={}", repo("datasets/larva-small"))],
         multirun: false,
+        ..LoadOptions::default()
     };
     let resolved = load(
         Path::new(&repo("pipelines/examples/optimise-quick.yaml")),

@@ -32,6 +32,7 @@ fn every_pipeline_in_the_repository_is_valid() {
             &LoadOptions {
                 overrides: vec![],
                 multirun: true,
+                ..LoadOptions::default()
             },
         )
         .unwrap_or_else(|e| panic!("{}: {e}", file.display()));
@@ -44,6 +45,7 @@ fn invalid(name: &str, overrides: &[&str]) -> String {
     let options = LoadOptions {
         overrides: overrides.iter().map(|s| s.to_string()).collect(),
         multirun: false,
+        ..LoadOptions::default()
     };
     match load(&file, registry(), &options) {
         Err(err @ PipelineError::Invalid(_)) => err.to_string(),
@@ -135,6 +137,7 @@ fn bad_override_names_the_override() {
     let options = LoadOptions {
         overrides: vec!["sim.cyclez=3".into()],
         multirun: false,
+        ..LoadOptions::default()
     };
     let msg = load(&vacuum, registry(), &options).unwrap_err().to_string();
     assert!(msg.contains("override `-s sim.cyclez=3`"), "{msg}");
@@ -154,6 +157,7 @@ fn a_sweep_needs_multirun_and_expands_to_the_product() {
         &LoadOptions {
             overrides: sweep.clone(),
             multirun: false,
+            ..LoadOptions::default()
         },
     )
     .unwrap_err();
@@ -164,6 +168,7 @@ fn a_sweep_needs_multirun_and_expands_to_the_product() {
         &LoadOptions {
             overrides: sweep,
             multirun: true,
+            ..LoadOptions::default()
         },
     )
     .unwrap();
@@ -185,6 +190,7 @@ fn identical_configs_hash_identically_and_defaults_count() {
         &LoadOptions {
             overrides: vec!["sim.solver.body.segments=12".into()],
             multirun: false,
+            ..LoadOptions::default()
         },
     )
     .unwrap();
@@ -194,6 +200,7 @@ fn identical_configs_hash_identically_and_defaults_count() {
         &LoadOptions {
             overrides: vec!["sim.solver.body.segments=10".into()],
             multirun: false,
+            ..LoadOptions::default()
         },
     )
     .unwrap();
@@ -210,6 +217,7 @@ fn an_override_pins_or_replaces_a_sweep_axis_of_the_file() {
         &LoadOptions {
             overrides: vec!["steps.sim.config.solver.grid.cells_per_length=128".into()],
             multirun: false,
+            ..LoadOptions::default()
         },
     )
     .unwrap();
@@ -220,6 +228,7 @@ fn an_override_pins_or_replaces_a_sweep_axis_of_the_file() {
         &LoadOptions {
             overrides: vec!["sim.solver.grid.cells_per_length=64,128".into()],
             multirun: true,
+            ..LoadOptions::default()
         },
     )
     .unwrap();

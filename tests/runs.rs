@@ -18,6 +18,7 @@ fn vacuum(overrides: &[&str]) -> ResolvedRun {
     let options = LoadOptions {
         overrides: overrides.iter().map(|s| s.to_string()).collect(),
         multirun: false,
+        ..LoadOptions::default()
     };
     load(&file, registry(), &options).unwrap().remove(0)
 }
@@ -298,6 +299,7 @@ fn quickstart_cfd_writes_outline_forces_and_vorticity_to_the_lake() {
     let options = LoadOptions {
         overrides: vec!["sim.cycles=0.2".into()],
         multirun: false,
+        ..LoadOptions::default()
     };
     let resolved = load(&file, registry(), &options).unwrap().remove(0);
     let outcome = run(&resolved, &lake, registry(), &quiet()).unwrap();
@@ -367,4 +369,147 @@ fn quickstart_cfd_writes_outline_forces_and_vorticity_to_the_lake() {
     assert_eq!(setup["lattice"]["nodes"], serde_json::json!([240, 192]));
     let tau = setup["lattice"]["tau"].as_f64().unwrap();
     assert!(tau > 0.503 && tau < 0.51, "{tau}");
+}
+
+/// Every file under `dir` (relative), sorted.
+fn files_under(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = entry.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p.strip_prefix(dir).unwrap().to_path_buf());
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+fn run_record(lake: &Lake, run_id: &str) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(lake.run_dir(run_id).join("run.json")).unwrap()).unwrap()
+}
+
+/// Puts the run's record back to what it was while its last attempt was running: the state a kill leaves
+/// after whatever was written later than the record's opening.
+fn reopen_last_attempt(lake: &Lake, run_id: &str) {
+    let path = lake.run_dir(run_id).join("run.json");
+    let mut record = run_record(lake, run_id);
+    record["status"] = "running".into();
+    let last = record["attempts"]
+        .as_array_mut()
+        .unwrap()
+        .last_mut()
+        .unwrap();
+    last["status"] = "running".into();
+    last["finished_at"] = serde_json::Value::Null;
+    std::fs::write(&path, serde_json::to_vec_pretty(&record).unwrap()).unwrap();
+}
+
+fn column_strs(lake: &Lake, query: &str, column: &str) -> Vec<String> {
+    let df = sql(lake, query).unwrap();
+    let values = wriggler_lake::str_column(&df, column).unwrap();
+    values.into_iter().map(Option::unwrap).collect()
+}
+
+#[test]
+fn a_kill_between_a_rollouts_row_and_its_cache_entry_adopts_the_rollout() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path()).unwrap();
+    let resolved = vacuum(&["sim.cycles=1"]);
+    let first = run(&resolved, &lake, registry(), &quiet()).unwrap();
+    let rollout = rollout_of(&first);
+    // The kill's window: the rollout's MCAP and rows are written; nothing after them is (its cache entry,
+    // the step's record and cache entry, the attempt's rows and closed record).
+    for kind in ["rollouts", "steps"] {
+        std::fs::remove_dir_all(tmp.path().join("cache").join(kind)).unwrap();
+    }
+    std::fs::remove_dir_all(lake.run_dir(&first.run_id).join("steps")).unwrap();
+    for table in ["runs", "steps"] {
+        std::fs::remove_dir_all(lake.table_root(table)).unwrap();
+    }
+    reopen_last_attempt(&lake, &first.run_id);
+
+    let resumed = run(&resolved, &lake, registry(), &quiet()).unwrap();
+    assert_eq!(
+        rollout_of(&resumed),
+        rollout,
+        "the rollout was simulated again"
+    );
+    let rows = column_strs(&lake, "SELECT rollout_id FROM rollouts", "rollout_id");
+    assert_eq!(
+        rows,
+        std::slice::from_ref(&rollout),
+        "one complete row per rollout"
+    );
+    assert_eq!(mcap_files(&tmp.path().join("mcap")).len(), 1);
+    let statuses = column_strs(&lake, "SELECT status FROM runs ORDER BY attempt", "status");
+    assert_eq!(statuses, ["interrupted", "complete"]);
+    // And the adopted rollout is cached again: a third run is served whole.
+    assert!(
+        run(&resolved, &lake, registry(), &quiet())
+            .unwrap()
+            .served_from_cache
+    );
+}
+
+#[test]
+fn a_kill_between_an_attempts_rows_and_its_record_keeps_the_rows_as_the_truth() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path()).unwrap();
+    let resolved = vacuum(&["sim.cycles=1"]);
+    let first = run(&resolved, &lake, registry(), &quiet()).unwrap();
+    let complete = files_under(tmp.path());
+    // Window: every row of the attempt written, its record not yet closed.
+    reopen_last_attempt(&lake, &first.run_id);
+    let again = run(&resolved, &lake, registry(), &quiet()).unwrap();
+    assert!(
+        again.served_from_cache,
+        "the attempt's rows say it completed"
+    );
+    assert_eq!(run_record(&lake, &first.run_id)["status"], "complete");
+    assert_eq!(files_under(tmp.path()), complete, "nothing written twice");
+
+    // Window: the steps rows written, the runs row not: the attempt is closed as interrupted and the run
+    // completes in a second attempt, keeping the first attempt's step rows.
+    let runs_file = lake
+        .table_dir("runs", &first.run_id, 0)
+        .join("attempt-1.parquet");
+    std::fs::remove_file(&runs_file).unwrap();
+    reopen_last_attempt(&lake, &first.run_id);
+    let resumed = run(&resolved, &lake, registry(), &quiet()).unwrap();
+    assert!(!resumed.served_from_cache);
+    let statuses = column_strs(&lake, "SELECT status FROM runs ORDER BY attempt", "status");
+    assert_eq!(statuses, ["interrupted", "complete"]);
+    let record = run_record(&lake, &first.run_id);
+    assert_eq!(record["status"], "complete");
+    assert_eq!(record["attempts"].as_array().unwrap().len(), 2);
+    let rollouts = column_strs(&lake, "SELECT rollout_id FROM rollouts", "rollout_id");
+    assert_eq!(rollouts.len(), 1);
+}
+
+#[test]
+fn a_run_held_by_another_process_is_refused_and_other_runs_go_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path()).unwrap();
+    let resolved = vacuum(&["sim.cycles=1"]);
+    let held = lake.lock_run(&resolved.run_id).unwrap();
+    let err = run(&resolved, &lake, registry(), &quiet()).unwrap_err();
+    let message = err.to_string();
+    assert!(
+        message.contains(&resolved.run_id)
+            && message.contains(&format!("pid {}", std::process::id())),
+        "{message}"
+    );
+    assert!(!lake.run_dir(&resolved.run_id).join("run.json").exists());
+    // Another run of the same lake is not held up.
+    let other = vacuum(&["sim.cycles=1", "seed=5"]);
+    assert_ne!(other.run_id, resolved.run_id);
+    run(&other, &lake, registry(), &quiet()).unwrap();
+    // Released, the run goes ahead.
+    drop(held);
+    run(&resolved, &lake, registry(), &quiet()).unwrap();
 }

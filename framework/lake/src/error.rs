@@ -59,6 +59,18 @@ pub enum LakeError {
         /// Why.
         source: io::Error,
     },
+    /// Another process is running the run.
+    #[error(
+        "run {run_id} is being run by another process ({holder}; lock {path}): wait for it to finish or stop it"
+    )]
+    RunLocked {
+        /// The run.
+        run_id: String,
+        /// The lock file.
+        path: PathBuf,
+        /// Who holds it: pid, host and since when.
+        holder: String,
+    },
     /// A file that must never be overwritten already exists.
     #[error("refusing to overwrite existing file {path}")]
     AlreadyExists {

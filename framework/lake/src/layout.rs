@@ -5,6 +5,7 @@
 //! <root>/mcap/run=<run_id>/<rollout_id>.mcap                 one recording per rollout
 //! <root>/tables/<table>/run=<run_id>/shard=<n>/<stem>.parquet  hive-partitioned tables
 //! <root>/cache/<kind>/<hash>.json                            content-addressed cache entries
+//! <root>/reports/<target>/, <root>/views/<target>.rrd        default outputs of `wriggler report` / `view`
 //! ```
 
 use std::fs::{self, File, OpenOptions};
@@ -44,6 +45,12 @@ pub struct Lake {
 }
 
 impl Lake {
+    /// Where a command's output for `target` (a run id or a `*` pattern) goes by default:
+    /// `<root>/<kind>/<target>` with `*` and `/` as `_` (`kind` is e.g. `reports` or `views`).
+    pub fn output_path(root: &Path, kind: &str, target: &str) -> PathBuf {
+        root.join(kind).join(target.replace(['*', '/'], "_"))
+    }
+
     /// Opens (creating if missing) a lake for writing.
     ///
     /// Writability is checked by really writing and removing a probe file, because
@@ -379,4 +386,36 @@ pub(crate) fn sync_dir(dir: &Path) {
     if let Ok(d) = OpenOptions::new().read(true).open(dir) {
         let _ = d.sync_all();
     }
+}
+
+/// The values of the string column `column` of the Parquet file `path` (an absent column reads as none).
+pub fn read_string_column(path: &Path, column: &str) -> Result<Vec<Option<String>>> {
+    use arrow::array::{Array, StringArray};
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let corrupt = |message: String| LakeError::CorruptParquet {
+        path: path.to_path_buf(),
+        message,
+    };
+    let file = File::open(path).map_err(|source| LakeError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
+        .and_then(|b| b.build())
+        .map_err(|e| corrupt(e.to_string()))?;
+    let mut out = Vec::new();
+    for batch in reader {
+        let batch = batch.map_err(|e| corrupt(e.to_string()))?;
+        let Some(values) = batch.column_by_name(column) else {
+            continue;
+        };
+        let values = values
+            .as_any()
+            .downcast_ref::<StringArray>()
+            .ok_or_else(|| corrupt(format!("column {column} is not a string column")))?;
+        out.extend(
+            (0..values.len()).map(|i| values.is_valid(i).then(|| values.value(i).to_string())),
+        );
+    }
+    Ok(out)
 }

@@ -44,63 +44,89 @@ pub enum OutputFormat {
 pub struct TableInfo {
     /// Table name (folder under `tables/`).
     pub name: String,
-    /// What a row is; "(undocumented)" for tables not in [`TABLES`].
+    /// What a row is; "(undocumented)" for tables no linked crate registered ([`tables`]).
     pub description: &'static str,
     /// Parquet files it holds.
     pub files: usize,
 }
 
-/// The documented tables, with what one row of each is.
-pub const TABLES: &[(&str, &str)] = &[
-    (
-        "rollouts",
-        "one row per rollout: identity, solver, gait p01..p12, status and reason, frames, displacement, heading change, mean speed, wall time, MCAP path, solver_setup (JSON)",
-    ),
-    (
-        "frames",
-        "one row per recorded frame of a rollout: time, centre-of-mass position and velocity, heading, speed, net force, torque",
-    ),
-    (
-        "runs",
-        "one row per attempt at a run: pipeline, config hash, git revision, seed, status, timestamps",
-    ),
-    (
-        "steps",
-        "one row per step of an attempt: plugin, step hash, status, cached or not, wall time",
-    ),
-    (
-        "training",
-        "one row per epoch of model training: step, attempt (UTC start time of that attempt at the step), model, kind, layers, width, epoch, train, validation and test loss, seconds",
-    ),
-    (
-        "models",
-        "one row per trained clone (model/*): step, attempt, architecture, parameters, epochs, test loss, per-point MSE, cosine similarity, net force and torque errors, checkpoint path",
-    ),
-    (
-        "surrogate_accuracy",
-        "one row per compared quantity of analysis/clone-vs-cfd: gait, quantity, cycles, CFD and surrogate values, error and its unit (relative or rad), within tolerance, both wall times",
-    ),
-    (
-        "episodes",
-        "one row per RL episode of optimiser/bgps-ppo: step, iteration, kind (training or deterministic), episode, env, total steps, return (= displacement along the baseline's direction), length, baseline return, status and reason, seconds",
-    ),
-    (
-        "ppo_updates",
-        "one row per PPO update of optimiser/bgps-ppo: step, iteration, update, total steps, policy and value loss, entropy, approximate KL, clip fraction, explained variance, action std, reward normaliser std, seconds",
-    ),
-    (
-        "bgps_candidates",
-        "one row per BGPS candidate: step, iteration, the mean-action episode's objective against the baseline's, its last step repeated from rest, the fit (RMS and residual RMS), the line-search points' objectives on the training solver, the chosen point, its verification and acceptance",
-    ),
-    (
-        "optimiser",
-        "one row per gait an optimiser evaluated: step, optimiser, iteration, evaluation (rollouts spent so far), role (candidate or verify), solver, objective (displacement), best so far, accepted, status and reason, rollout, seconds, p01..p12",
-    ),
-    (
-        "validation",
-        "one row per quantity of a CFD validation case (analysis/lbm-validation): step, case, quantity, resolution, value, reference, relative error, acceptance interval lower/upper, within (quote \"case\" in SQL)",
-    ),
-];
+/// A table and what one of its rows is. The crate that writes a table registers it with
+/// [`register_table!`](crate::register_table), so that `wriggler tables` lists it while the lake names only
+/// its own.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TableDoc {
+    /// Table name (folder under `tables/`).
+    pub name: &'static str,
+    /// What a row is.
+    pub description: &'static str,
+    /// Columns (all strings) the table gained after lakes had been written without them: a scan that
+    /// checks the footers declares them, so that files written before read them as null and the views and
+    /// reports that name them work on any lake.
+    pub added_columns: &'static [&'static str],
+    /// The crate that registered it (`CARGO_PKG_NAME`).
+    pub crate_name: &'static str,
+}
+
+inventory::collect!(TableDoc);
+inventory::collect!(View);
+
+/// Registers a table from the crate that writes it: `register_table!("my_table", "one row per ...")`, with
+/// `added_columns = ["attempt"]` after the description for columns older lakes lack.
+#[macro_export]
+macro_rules! register_table {
+    ($name:expr, $description:expr) => {
+        $crate::register_table!($name, $description, added_columns = []);
+    };
+    ($name:expr, $description:expr, added_columns = [$($column:expr),* $(,)?]) => {
+        $crate::inventory::submit! {
+            $crate::TableDoc {
+                name: $name,
+                description: $description,
+                added_columns: &[$($column),*],
+                crate_name: env!("CARGO_PKG_NAME"),
+            }
+        }
+    };
+}
+
+/// Registers a [`View`] from the crate whose tables it reads.
+#[macro_export]
+macro_rules! register_view {
+    ($view:expr) => {
+        $crate::inventory::submit! { $view }
+    };
+}
+
+/// Every registered table, sorted by name.
+pub fn tables() -> Vec<&'static TableDoc> {
+    let mut all: Vec<&'static TableDoc> = inventory::iter::<TableDoc>.into_iter().collect();
+    all.sort_by_key(|t| t.name);
+    all
+}
+
+/// Every registered view, sorted by name.
+pub fn views() -> Vec<&'static View> {
+    let mut all: Vec<&'static View> = inventory::iter::<View>.into_iter().collect();
+    all.sort_by_key(|v| v.name);
+    all
+}
+
+register_table!(
+    "rollouts",
+    "one row per rollout: identity, solver, gait p01..p12, status and reason, frames, displacement, heading change, mean speed, wall time, MCAP path, solver_setup (JSON)"
+);
+register_table!(
+    "frames",
+    "one row per recorded frame of a rollout: time, centre-of-mass position and velocity, heading, speed, net force, torque"
+);
+register_table!(
+    "runs",
+    "one row per attempt at a run: pipeline, config hash, git revision, seed, status, timestamps"
+);
+register_table!(
+    "steps",
+    "one row per step of an attempt: plugin, step hash, status, cached or not, wall time"
+);
 
 /// A ready-made view: a named query over the tables that [`sql`] registers like a table.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -115,73 +141,21 @@ pub struct View {
     pub query: &'static str,
 }
 
-/// The rows of each (run, step)'s last attempt in the `training` table: a retried training (after an
-/// interrupt) writes its epochs again under a new attempt. Rows written before the table had an attempt
-/// column count as one attempt, older than any other.
-macro_rules! last_training_attempt {
-    () => {
-        "SELECT t.* FROM (SELECT *, COALESCE(attempt, '') AS attempt_key FROM training) t \
-         JOIN (SELECT run, step, max(COALESCE(attempt, '')) AS last FROM training GROUP BY run, step) a \
-         ON t.run = a.run AND t.step = a.step AND t.attempt_key = a.last"
-    };
-}
-
-/// The ready-made views, e.g. `SELECT * FROM run_summary`.
-pub const VIEWS: &[View] = &[
-    View {
-        name: "run_summary",
-        description: "one row per run (latest attempt): pipeline, status, times, rollouts, failed rollouts, best and mean displacement",
-        tables: &["runs", "rollouts"],
-        query: "SELECT r.run, r.pipeline, r.status, r.started_at, r.finished_at, \
-                COALESCE(o.rollouts, 0) AS rollouts, COALESCE(o.failed, 0) AS failed, \
-                o.best_displacement, o.mean_displacement \
-                FROM (SELECT runs.* FROM runs JOIN (SELECT run, max(attempt) AS last FROM runs GROUP BY run) a \
-                      ON runs.run = a.run AND runs.attempt = a.last) r \
-                LEFT JOIN (SELECT run, count(*) AS rollouts, \
-                           sum(CASE WHEN status = 'complete' THEN 0 ELSE 1 END) AS failed, \
-                           max(displacement) AS best_displacement, avg(displacement) AS mean_displacement \
-                           FROM rollouts GROUP BY run) o ON r.run = o.run \
-                ORDER BY r.started_at",
-    },
-    View {
-        name: "learning_curves",
-        description: "one row per epoch of a trained clone's last attempt, with its final metrics: run, step, model, kind, layers, width, epoch, train/validation/test loss, best epoch",
-        tables: &["training", "models"],
-        query: concat!(
-            "SELECT c.run, c.step, c.model, c.kind, c.layers, c.width, c.epoch, c.train_loss, \
-             c.validation_loss, c.test_loss, m.best_epoch, m.test_loss AS final_test_loss FROM (",
-            last_training_attempt!(),
-            ") c LEFT JOIN (SELECT *, COALESCE(attempt, '') AS attempt_key FROM models) m \
-             ON c.run = m.run AND c.step = m.step AND c.attempt_key = m.attempt_key \
-             ORDER BY c.run, c.step, c.epoch"
-        ),
-    },
-    View {
-        name: "last_training",
-        description: "the training table without the epochs of interrupted earlier attempts: one row per epoch of each (run, step)'s last attempt",
-        tables: &["training"],
-        query: concat!(
-            "SELECT * FROM (",
-            last_training_attempt!(),
-            ") ORDER BY run, step, epoch"
-        ),
-    },
-    View {
-        name: "optimiser_progress",
-        description: "one row per candidate gait an optimiser evaluated: run, step, optimiser, rollouts spent, objective, best so far, accepted, status",
-        tables: &["optimiser"],
-        query: "SELECT run, step, optimiser, iteration, evaluation AS rollouts_spent, objective, best, accepted, status \
-                FROM optimiser WHERE role = 'candidate' ORDER BY run, step, evaluation",
-    },
-    View {
-        name: "bgps_iterations",
-        description: "one row per BGPS iteration and episode kind: episodes, mean and best return against the baseline's",
-        tables: &["episodes"],
-        query: "SELECT run, step, iteration, kind, count(*) AS episodes, avg(return) AS mean_return, \
-                max(return) AS best_return, max(baseline_return) AS baseline_return \
-                FROM episodes GROUP BY run, step, iteration, kind ORDER BY run, step, iteration, kind",
-    },
-];
+register_view!(View {
+    name: "run_summary",
+    description: "one row per run (latest attempt): pipeline, status, times, rollouts, failed rollouts, best and mean displacement",
+    tables: &["runs", "rollouts"],
+    query: "SELECT r.run, r.pipeline, r.status, r.started_at, r.finished_at, \
+            COALESCE(o.rollouts, 0) AS rollouts, COALESCE(o.failed, 0) AS failed, \
+            o.best_displacement, o.mean_displacement \
+            FROM (SELECT runs.* FROM runs JOIN (SELECT run, max(attempt) AS last FROM runs GROUP BY run) a \
+                  ON runs.run = a.run AND runs.attempt = a.last) r \
+            LEFT JOIN (SELECT run, count(*) AS rollouts, \
+                       sum(CASE WHEN status = 'complete' THEN 0 ELSE 1 END) AS failed, \
+                       max(displacement) AS best_displacement, avg(displacement) AS mean_displacement \
+                       FROM rollouts GROUP BY run) o ON r.run = o.run \
+            ORDER BY r.started_at",
+});
 
 const UNDOCUMENTED: &str = "(undocumented)";
 
@@ -239,15 +213,16 @@ pub fn table_files(lake: &Lake, table: &str) -> Result<Vec<PathBuf>> {
 /// Every documented table (with 0 files if it has none yet), then any other table folder.
 pub fn list_tables(lake: &Lake) -> Result<Vec<TableInfo>> {
     let mut out = Vec::new();
-    for (name, description) in TABLES {
+    let documented = tables();
+    for table in &documented {
         out.push(TableInfo {
-            name: name.to_string(),
-            description,
-            files: table_files(lake, name)?.len(),
+            name: table.name.to_string(),
+            description: table.description,
+            files: table_files(lake, table.name)?.len(),
         });
     }
     for (name, _, is_dir) in read_dir_sorted(&lake.root().join("tables"))? {
-        if is_dir && !name.starts_with('.') && !TABLES.iter().any(|(t, _)| *t == name) {
+        if is_dir && !name.starts_with('.') && !documented.iter().any(|t| t.name == name) {
             let files = table_files(lake, &name)?.len();
             out.push(TableInfo {
                 name,
@@ -303,15 +278,6 @@ fn union_schema(files: &[PathBuf]) -> Result<Schema> {
     Ok(union)
 }
 
-/// Columns (all strings) that tables gained after lakes had been written without them: a scan that checks the
-/// footers declares them, so that files written before read them as null and the views and reports that name
-/// them work on any lake.
-const ADDED_COLUMNS: &[(&str, &str)] = &[
-    ("training", "attempt"),
-    ("models", "attempt"),
-    ("surrogate_accuracy", "error_unit"),
-];
-
 /// `k=v` folders above the table's own partitions: polars parses the whole path for hive
 /// partitions, so these must be declared (and are dropped again) or they would break it.
 fn foreign_hive_keys(table_root: &Path) -> Vec<String> {
@@ -330,7 +296,8 @@ fn foreign_hive_keys(table_root: &Path) -> Vec<String> {
 fn scan(lake: &Lake, table: &str, files: &[PathBuf], validate: bool) -> Result<LazyFrame> {
     let schema = if validate {
         let mut schema = union_schema(files)?;
-        for &(_, column) in ADDED_COLUMNS.iter().filter(|(t, _)| *t == table) {
+        let added = tables().into_iter().filter(|t| t.name == table);
+        for &column in added.flat_map(|t| t.added_columns) {
             if schema.get(column).is_none() {
                 schema.with_column(column.into(), DataType::String);
             }
@@ -412,9 +379,10 @@ pub fn sql(lake: &Lake, query: &str) -> Result<DataFrame> {
         }
     };
     let mut ctx = SQLContext::new();
+    let views = views();
     let read = |name: &str| {
         referenced.contains(name)
-            || VIEWS
+            || views
                 .iter()
                 .any(|v| referenced.contains(v.name) && v.tables.contains(&name))
     };
@@ -426,7 +394,7 @@ pub fn sql(lake: &Lake, query: &str) -> Result<DataFrame> {
     }
     // Only the views the query names are planned: a lake whose tables lack a view's columns can still be
     // queried, and naming that view is then an error saying why.
-    for view in VIEWS.iter().filter(|v| referenced.contains(v.name)) {
+    for view in views.iter().filter(|v| referenced.contains(v.name)) {
         if view
             .tables
             .iter()

@@ -10,6 +10,10 @@
 //!    then `tables/frames/.../<rollout>.parquet` and `tables/rollouts/.../<rollout>.parquet`
 //!    are written. The rollouts file is written last: its presence means the rollout is done.
 //! 4. After a kill, [`recover_partial_rollouts`] completes steps 3 from what is on disk.
+//! 5. The caller's own record of the rollout (the content-addressed cache entry of
+//!    `record_rollout` in the plugin crate) comes last; a kill before it leaves a complete rollout
+//!    without that record, which [`find_complete_rollout`] finds so that it is adopted, not
+//!    simulated again.
 
 use std::collections::BTreeMap;
 use std::fs;
@@ -522,6 +526,92 @@ fn has_rollouts_row(lake: &Lake, run_id: &str, rollout_id: &str) -> Result<bool>
         }
     }
     Ok(false)
+}
+
+/// A rollout the lake holds as complete: what its rollouts row says.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CompleteRollout {
+    /// Its id.
+    pub rollout_id: String,
+    /// Displacement of the centre of mass over the rollout (m).
+    pub displacement: f64,
+}
+
+/// The complete rollout of `run_id` whose content hash is `config_hash` and whose id starts with `id_base`,
+/// if the run holds one. A process killed after a rollout's tables were written but before whatever its
+/// caller records next (a cache entry) leaves exactly this, and the caller adopts it instead of simulating
+/// the rollout a second time.
+pub fn find_complete_rollout(
+    lake: &Lake,
+    run_id: &str,
+    id_base: &str,
+    config_hash: &str,
+) -> Result<Option<CompleteRollout>> {
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let run_dir = lake.table_root(ROLLOUTS).join(format!("run={run_id}"));
+    let read_err = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source: std::io::Error| LakeError::Read { path, source }
+    };
+    let shards = match fs::read_dir(&run_dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(source) => return Err(read_err(&run_dir)(source)),
+    };
+    let mut files = Vec::new();
+    for shard in shards {
+        let shard = shard.map_err(read_err(&run_dir))?.path();
+        for file in fs::read_dir(&shard).map_err(read_err(&shard))? {
+            let path = file.map_err(read_err(&shard))?.path();
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            if name.starts_with(id_base) && name.ends_with(".parquet") {
+                files.push(path);
+            }
+        }
+    }
+    files.sort();
+    for path in files {
+        let corrupt = |message: String| LakeError::CorruptParquet {
+            path: path.clone(),
+            message,
+        };
+        let file = fs::File::open(&path).map_err(read_err(&path))?;
+        let builder =
+            ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| corrupt(e.to_string()))?;
+        let kv: BTreeMap<String, String> = builder
+            .metadata()
+            .file_metadata()
+            .key_value_metadata()
+            .into_iter()
+            .flatten()
+            .map(|kv| (kv.key.clone(), kv.value.clone().unwrap_or_default()))
+            .collect();
+        if kv.get(META_STATUS).map(String::as_str) != Some(RolloutStatus::Complete.as_str())
+            || kv.get(META_CONFIG_HASH).map(String::as_str) != Some(config_hash)
+        {
+            continue;
+        }
+        let rollout_id = kv.get(META_ROLLOUT_ID).cloned().unwrap_or_default();
+        let mut reader = builder.build().map_err(|e| corrupt(e.to_string()))?;
+        let batch = reader
+            .next()
+            .transpose()
+            .map_err(|e| corrupt(e.to_string()))?
+            .ok_or_else(|| corrupt("no row".into()))?;
+        let displacement = batch
+            .column_by_name("displacement")
+            .and_then(|c| {
+                c.as_any()
+                    .downcast_ref::<arrow::array::Float64Array>()
+                    .map(|a| a.value(0))
+            })
+            .ok_or_else(|| corrupt("no displacement column".into()))?;
+        return Ok(Some(CompleteRollout {
+            rollout_id,
+            displacement,
+        }));
+    }
+    Ok(None)
 }
 
 /// Recovers the rollouts of `run_id` whose process was killed. Only call it while no

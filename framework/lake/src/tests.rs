@@ -472,8 +472,8 @@ fn sql_over_two_runs_returns_rows_of_both_and_formats() {
     let files = |name: &str| infos.iter().find(|t| t.name == name).unwrap().files;
     assert_eq!(files("rollouts"), 4);
     assert_eq!(files("frames"), 4);
-    assert_eq!(files("episodes"), 0);
-    assert_eq!(infos.len(), TABLES.len());
+    assert_eq!(files("runs"), 0);
+    assert_eq!(infos.len(), crate::tables().len());
 }
 
 #[test]
@@ -481,13 +481,13 @@ fn sql_naming_a_table_without_files_lists_the_tables_that_exist() {
     let dir = tempfile::tempdir().unwrap();
     let lake = Lake::open(dir.path()).unwrap();
     write_rollout(&lake, meta("run-a", 0, "a0"), 2, 4, RolloutStatus::Complete);
-    let err = sql(&lake, "SELECT * FROM episodes").unwrap_err();
+    let err = sql(&lake, "SELECT * FROM steps").unwrap_err();
     match &err {
         LakeError::UnknownTable {
             table, available, ..
         } => {
-            assert_eq!(table, "episodes");
-            assert_eq!(available, "rollouts, frames");
+            assert_eq!(table, "steps");
+            assert_eq!(available, "frames, rollouts");
         }
         other => panic!("unexpected {other}"),
     }
@@ -676,17 +676,10 @@ fn write_table_refuses_to_overwrite_and_rejects_bad_names() {
 fn columns_added_later_read_as_null_in_older_files() {
     let dir = tempfile::tempdir().unwrap();
     let lake = Lake::open(dir.path()).unwrap();
+    lake.write_table("scores", "r", 0, "e0", &small_batch(&["reward"], 1.0), &[])
+        .unwrap();
     lake.write_table(
-        "episodes",
-        "r",
-        0,
-        "e0",
-        &small_batch(&["reward"], 1.0),
-        &[],
-    )
-    .unwrap();
-    lake.write_table(
-        "episodes",
+        "scores",
         "r",
         0,
         "e1",
@@ -694,7 +687,7 @@ fn columns_added_later_read_as_null_in_older_files() {
         &[],
     )
     .unwrap();
-    let df = sql(&lake, "SELECT reward, loss FROM episodes ORDER BY reward").unwrap();
+    let df = sql(&lake, "SELECT reward, loss FROM scores ORDER BY reward").unwrap();
     let loss = df.column("loss").unwrap().f64().unwrap();
     assert_eq!(loss.iter().collect::<Vec<_>>(), [None, Some(2.0)]);
 }
@@ -1086,106 +1079,6 @@ fn bad_field_snapshots_are_clear_errors_and_leave_the_rollout_usable() {
             .count(),
         1
     );
-}
-
-/// `training` rows of step `lstm`: one per epoch in `epochs`, under `attempt` (no attempt column for `None`,
-/// as files written before it existed have).
-fn training_rows(attempt: Option<&str>, epochs: &[u64]) -> RecordBatch {
-    use arrow::array::{ArrayRef, StringArray, UInt64Array};
-    let n = epochs.len();
-    let mut fields = vec![Field::new("step", ArrowType::Utf8, false)];
-    let mut columns: Vec<ArrayRef> = vec![Arc::new(StringArray::from(vec!["lstm"; n]))];
-    if let Some(attempt) = attempt {
-        fields.push(Field::new("attempt", ArrowType::Utf8, false));
-        columns.push(Arc::new(StringArray::from(vec![attempt; n])));
-    }
-    for name in ["model", "kind"] {
-        fields.push(Field::new(name, ArrowType::Utf8, false));
-        columns.push(Arc::new(StringArray::from(vec!["lstm"; n])));
-    }
-    for name in ["layers", "width", "epoch"] {
-        fields.push(Field::new(name, ArrowType::UInt64, false));
-        columns.push(Arc::new(UInt64Array::from(epochs.to_vec())));
-    }
-    for name in ["train_loss", "validation_loss", "test_loss"] {
-        fields.push(Field::new(name, ArrowType::Float64, false));
-        columns.push(Arc::new(Float64Array::from(
-            epochs.iter().map(|&e| 1.0 / e as f64).collect::<Vec<_>>(),
-        )));
-    }
-    RecordBatch::try_new(Arc::new(ArrowSchema::new(fields)), columns).unwrap()
-}
-
-#[test]
-fn the_training_views_keep_only_each_steps_last_attempt() {
-    let dir = tempfile::tempdir().unwrap();
-    let lake = Lake::open(dir.path()).unwrap();
-    let write = |run: &str, name: &str, batch: &RecordBatch| {
-        lake.write_table("training", run, 0, name, batch, &[])
-            .unwrap();
-    };
-    // Run r: an interrupted attempt (3 epochs), then the one that finished (2 epochs) and saved the model.
-    write(
-        "r",
-        "a",
-        &training_rows(Some("20261217T100000000"), &[1, 2, 3]),
-    );
-    write(
-        "r",
-        "b",
-        &training_rows(Some("20261217T110000000"), &[1, 2]),
-    );
-    // Run s: written before the attempt column, one attempt.
-    write("s", "a", &training_rows(None, &[1, 2, 3, 4]));
-    let model = |attempt: &str, best: u64| {
-        use arrow::array::{ArrayRef, StringArray, UInt64Array};
-        let fields = vec![
-            Field::new("step", ArrowType::Utf8, false),
-            Field::new("attempt", ArrowType::Utf8, false),
-            Field::new("best_epoch", ArrowType::UInt64, false),
-            Field::new("test_loss", ArrowType::Float64, false),
-        ];
-        let columns: Vec<ArrayRef> = vec![
-            Arc::new(StringArray::from(vec!["lstm"])),
-            Arc::new(StringArray::from(vec![attempt])),
-            Arc::new(UInt64Array::from(vec![best])),
-            Arc::new(Float64Array::from(vec![0.5])),
-        ];
-        RecordBatch::try_new(Arc::new(ArrowSchema::new(fields)), columns).unwrap()
-    };
-    lake.write_table("models", "r", 0, "m", &model("20261217T110000000", 2), &[])
-        .unwrap();
-
-    let epochs = |query: &str| {
-        let df = sql(&lake, query).unwrap();
-        let run = strs(&df, "run");
-        let epoch = df.column("epoch").unwrap().cast(&DataType::Int64).unwrap();
-        let epoch = epoch.i64().unwrap();
-        (0..df.height())
-            .map(|i| (run[i].clone().unwrap(), epoch.get(i).unwrap()))
-            .collect::<Vec<_>>()
-    };
-    let want = [("r", 1), ("r", 2), ("s", 1), ("s", 2), ("s", 3), ("s", 4)]
-        .map(|(r, e)| (r.to_string(), e))
-        .to_vec();
-    assert_eq!(epochs("SELECT run, epoch FROM last_training"), want);
-    assert_eq!(epochs("SELECT run, epoch FROM learning_curves"), want);
-    let best = sql(
-        &lake,
-        "SELECT best_epoch FROM learning_curves WHERE run = 'r'",
-    )
-    .unwrap();
-    let best = best.column("best_epoch").unwrap().u64().unwrap().clone();
-    assert_eq!(best.iter().collect::<Vec<_>>(), [Some(2), Some(2)]);
-
-    // A lake written wholly before the attempt column: its one attempt, and no "column not found".
-    let old = tempfile::tempdir().unwrap();
-    let old = Lake::open(old.path()).unwrap();
-    old.write_table("training", "s", 0, "a", &training_rows(None, &[1, 2]), &[])
-        .unwrap();
-    let df = sql(&old, "SELECT run, epoch, attempt FROM last_training").unwrap();
-    assert_eq!(df.height(), 2);
-    assert_eq!(df.column("attempt").unwrap().null_count(), 2);
 }
 
 #[test]

@@ -19,7 +19,7 @@ pub mod source;
 pub mod spec;
 
 pub use error::{Diagnostic, Origin, PipelineError};
-pub use resolve::{LoadOptions, ResolvedRun, ResolvedStep, load};
+pub use resolve::{DEFAULT_MAX_RUNS, LoadOptions, ResolvedRun, ResolvedStep, load};
 pub use runner::{RunOptions, RunOutcome, RunRecord, StepOutcome, StepRecord, run};
 
 /// Result of pipeline operations.

@@ -90,6 +90,15 @@ fn parse_scalar(text: &str) -> Result<Value, String> {
     serde_json::to_value(yaml).map_err(|e| format!("value `{text}`: {e}"))
 }
 
+/// The most values one sweep axis may have: a range is refused before its values are made.
+pub const MAX_AXIS_VALUES: usize = 1_000_000;
+
+fn too_many(args: &str, count: i128) -> String {
+    format!(
+        "range({args}) has {count} values, more than the {MAX_AXIS_VALUES} one sweep axis may have"
+    )
+}
+
 fn parse_range(args: &str) -> Result<Vec<Value>, String> {
     let nums: Vec<&str> = args.split(',').map(str::trim).collect();
     if !(2..=3).contains(&nums.len()) {
@@ -103,6 +112,10 @@ fn parse_range(args: &str) -> Result<Vec<Value>, String> {
         let step = v.get(2).copied().unwrap_or(1);
         if step == 0 {
             return Err(format!("range({args}): step must not be 0"));
+        }
+        let span = (i128::from(v[1]) - i128::from(v[0])) / i128::from(step);
+        if span > MAX_AXIS_VALUES as i128 {
+            return Err(too_many(args, span));
         }
         let mut out = Vec::new();
         let mut x = v[0];
@@ -124,7 +137,11 @@ fn parse_range(args: &str) -> Result<Vec<Value>, String> {
         return Err(format!("range({args}): step must be a non-zero number"));
     }
     // Count by index so that floating-point steps do not drift past the stop value.
-    let count = ((v[1] - v[0]) / step - 1e-9).ceil().max(0.0) as usize;
+    let span = ((v[1] - v[0]) / step - 1e-9).ceil().max(0.0);
+    if !(span <= MAX_AXIS_VALUES as f64) {
+        return Err(too_many(args, span as i128));
+    }
+    let count = span as usize;
     nonempty(
         (0..count)
             .map(|i| Value::from(v[0] + i as f64 * step))
@@ -235,6 +252,11 @@ mod tests {
         assert_eq!(list.values, vec![json!([1, 2])]);
         assert!(parse_override("no-equals", &tree).is_err());
         assert!(parse_values("range(3,1)").is_err());
+        // Refused by count, before a value is made (this one would take gigabytes).
+        let huge = parse_values("range(1,100000000)").unwrap_err();
+        assert!(huge.contains("99999999 values"), "{huge}");
+        assert!(parse_values("range(0, 1e12, 0.5)").is_err());
+        assert_eq!(parse_values("range(0,1000000)").unwrap().len(), 1_000_000);
     }
 
     #[test]

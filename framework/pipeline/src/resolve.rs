@@ -20,7 +20,12 @@ pub struct LoadOptions {
     pub overrides: Vec<String>,
     /// Allow more than one run (sweeps).
     pub multirun: bool,
+    /// The most runs a sweep may expand to (default [`DEFAULT_MAX_RUNS`]).
+    pub max_runs: Option<usize>,
 }
+
+/// The most runs a sweep expands to unless `--max-runs` says otherwise.
+pub const DEFAULT_MAX_RUNS: usize = 10_000;
 
 /// One step, resolved: plugin found, config typed and defaulted, inputs wired.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -115,7 +120,26 @@ pub fn load(path: &Path, registry: &Registry, options: &LoadOptions) -> Result<V
             axes.push((o.path.clone(), o.values.clone(), o.text.clone()));
         }
     }
-    let total: usize = axes.iter().map(|(_, v, _)| v.len()).product();
+    let total = axes
+        .iter()
+        .try_fold(1usize, |n, (_, v, _)| n.checked_mul(v.len()));
+    let max_runs = options.max_runs.unwrap_or(DEFAULT_MAX_RUNS);
+    let Some(total) = total.filter(|&n| n <= max_runs) else {
+        let sizes: Vec<String> = axes
+            .iter()
+            .map(|(p, v, _)| format!("{p} ({} values)", v.len()))
+            .collect();
+        let count = total.map_or("more than 2^64".to_string(), |n| n.to_string());
+        return Err(PipelineError::Invalid(vec![Diagnostic {
+            origin: Origin::Whole(path.to_path_buf()),
+            path: String::new(),
+            message: format!(
+                "the sweep would make {count} runs over {}, more than the {max_runs} allowed; \
+                 narrow it or raise --max-runs",
+                sizes.join(" x ")
+            ),
+        }]));
+    };
     if total > 1 && !options.multirun {
         let names: Vec<String> = axes
             .iter()

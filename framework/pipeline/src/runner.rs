@@ -141,7 +141,17 @@ pub fn run(
     options: &RunOptions,
 ) -> Result<RunOutcome> {
     let mut run_id = resolved.run_id.clone();
+    // One process per run: a second one stops here, naming the holder.
+    let mut _lock = lake.lock_run(&run_id)?;
     let mut existing: Option<RunRecord> = Lake::read_json(&run_file(lake, &run_id))?;
+    if let Some(record) = existing.as_mut()
+        && record
+            .attempts
+            .last()
+            .is_some_and(|a| a.status == "running")
+    {
+        close_killed_attempt(lake, record, options.shard.index)?;
+    }
     if let Some(record) = &existing
         && record.status == "complete"
     {
@@ -153,25 +163,9 @@ pub fn run(
             n += 1;
         }
         run_id = format!("{run_id}-{n}");
+        // Taken while the original's lock is held, so two forced runs never pick the same id.
+        _lock = lake.lock_run(&run_id)?;
         existing = None;
-    }
-    if let Some(record) = existing.as_mut()
-        && record
-            .attempts
-            .last()
-            .is_some_and(|a| a.status == "running")
-    {
-        // The previous process died without closing its attempt (killed): record it as interrupted.
-        let attempt = record.attempts.len();
-        record.attempts[attempt - 1].status = "interrupted".into();
-        write_attempt_tables(
-            lake,
-            record,
-            attempt,
-            options.shard.index,
-            "interrupted",
-            &[],
-        )?;
     }
     let recovered = if existing.is_some() {
         wriggler_lake::recover_partial_rollouts(lake, &run_id)?.len()
@@ -451,11 +445,49 @@ fn finish(
     let last = record.attempts.last_mut().expect("an attempt is open");
     last.status = status.to_string();
     last.finished_at = Some(Utc::now());
-    Lake::write_json_atomic(&run_file(lake, &record.run_id), record)?;
-    write_attempt_tables(lake, record, attempt, shard, status, steps)
+    // The rows first, the record last: a record that says an attempt ended always has its rows.
+    write_attempt_tables(lake, record, attempt, shard, status, steps)?;
+    Ok(Lake::write_json_atomic(
+        &run_file(lake, &record.run_id),
+        record,
+    )?)
 }
 
-/// One `runs` row for attempt `attempt` (1-based) and its `steps` rows, in the shard's partition.
+/// The last attempt of `record` is still `running`, so its process died. If it had written its `runs` row
+/// (killed between its rows and its record), that row is the truth and the record follows it; otherwise it
+/// is closed as `interrupted` with a row saying so.
+fn close_killed_attempt(lake: &Lake, record: &mut RunRecord, shard: u32) -> Result<()> {
+    let attempt = record.attempts.len();
+    let written = attempt_row_status(lake, &record.run_id, attempt)?;
+    let status = written.clone().unwrap_or_else(|| "interrupted".into());
+    record.attempts[attempt - 1].status = status.clone();
+    record.status = status.clone();
+    if written.is_none() {
+        write_attempt_tables(lake, record, attempt, shard, &status, &[])?;
+    }
+    Ok(Lake::write_json_atomic(
+        &run_file(lake, &record.run_id),
+        record,
+    )?)
+}
+
+/// The status in the `runs` row of attempt `attempt` of the run, in whichever shard holds it.
+fn attempt_row_status(lake: &Lake, run_id: &str, attempt: usize) -> Result<Option<String>> {
+    let run_dir = lake.table_root("runs").join(format!("run={run_id}"));
+    let Ok(shards) = std::fs::read_dir(&run_dir) else {
+        return Ok(None);
+    };
+    for shard in shards.flatten() {
+        let file = shard.path().join(format!("attempt-{attempt}.parquet"));
+        if file.exists() {
+            let status = wriggler_lake::layout::read_string_column(&file, "status")?;
+            return Ok(status.into_iter().flatten().next());
+        }
+    }
+    Ok(None)
+}
+
+/// The `steps` rows of attempt `attempt` (1-based), then its `runs` row, in the shard's partition.
 fn write_attempt_tables(
     lake: &Lake,
     record: &RunRecord,
@@ -500,7 +532,6 @@ fn write_attempt_tables(
             s(&record.overrides.join(" ")),
         ],
     );
-    lake.write_table("runs", &record.run_id, shard, &stem, &runs, &meta)?;
     if !steps.is_empty() {
         let col = |f: &dyn Fn(&StepRecord) -> String| {
             Arc::new(StringArray::from(
@@ -553,6 +584,8 @@ fn write_attempt_tables(
         );
         lake.write_table("steps", &record.run_id, shard, &stem, &step_batch, &meta)?;
     }
+    // The runs row last: its presence says the attempt's rows are all written.
+    lake.write_table("runs", &record.run_id, shard, &stem, &runs, &meta)?;
     Ok(())
 }
 

@@ -7,6 +7,8 @@
 //! - [`Solver`]: the step-wise interface shared by every solver (reset, advance under a joint-angle source,
 //!   read state) and [`run_rollout`], the one whole-rollout driver built on it.
 //! - [`StepContext`]: what a running step may touch (the lake, its run, seed, shard, interrupt flag, progress).
+//! - [`Tool`]: a command a plugin crate adds to the binary (a benchmark, the report), registered with
+//!   [`register_tool!`].
 
 mod artifact;
 mod context;
@@ -17,6 +19,7 @@ mod path;
 mod registry;
 pub mod solver;
 mod solver_spec;
+mod tool;
 
 pub use artifact::{
     Artifact, ArtifactType, Inputs, Outputs, RolloutRef, SlotSpec, input_paths, many_inputs,
@@ -35,6 +38,7 @@ pub use solver::{
     record_rollout, run_rollout,
 };
 pub use solver_spec::{SolverSpec, check_input_used};
+pub use tool::{Tool, ToolContext, ToolError, parse_args, print_report, tools};
 
 #[doc(hidden)]
 pub use inventory;

@@ -294,9 +294,25 @@ pub fn record_rollout(
     {
         return Ok(cached.rollout);
     }
+    let id_base = format!("r{}", &hash[..16]);
+    if !target.force
+        && let Some(done) =
+            wriggler_lake::find_complete_rollout(target.lake, target.run_id, &id_base, &hash)?
+    {
+        // Killed after the rollout's tables, before its cache entry: adopt it, finish the protocol.
+        let rollout = RolloutRef {
+            rollout_id: done.rollout_id,
+            run_id: target.run_id.to_string(),
+            status: RolloutStatus::Complete.as_str().to_string(),
+            displacement: done.displacement,
+        };
+        let cached = CachedRollout { rollout };
+        wriggler_lake::Lake::write_json_atomic(&cache_path, &cached)?;
+        return Ok(cached.rollout);
+    }
 
     let mut solver = build()?;
-    let rollout_id = unique_rollout_id(target.lake, &format!("r{}", &hash[..16]));
+    let rollout_id = unique_rollout_id(target.lake, &id_base);
     let meta = RolloutMeta {
         run_id: target.run_id.to_string(),
         shard: target.shard,

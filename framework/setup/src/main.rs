@@ -100,7 +100,7 @@ fn run() -> Result<ExitCode, String> {
                     "--quiet",
                     "--release",
                     "--package",
-                    "wriggler-cli",
+                    "wriggler",
                     "--manifest-path",
                 ],
                 &[],

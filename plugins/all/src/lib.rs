@@ -1,6 +1,9 @@
-//! Links every plugin crate into the binary. `inventory` only sees plugins whose crate is linked, and a crate
-//! the binary never references can be dropped silently; this crate references each one, and
-//! [`PLUGIN_CRATES`] lets a test prove that each of them registered its plugins.
+//! The `wriggler` binary's crate: it links every plugin crate into the command line of `wriggler-cli`, which
+//! names none of them. `inventory` only sees plugins whose crate is linked, and a crate the binary never
+//! references can be dropped silently; this crate references each one, and [`PLUGIN_CRATES`] lets a test
+//! prove that each of them registered its plugins. It also adds `wriggler doctor` (the linked libtorch).
+
+mod doctor;
 
 pub use wriggler_analysis as analysis;
 pub use wriggler_clone as clone;

@@ -20,6 +20,8 @@ pub mod plugins;
 pub mod report;
 pub mod train;
 
+mod tables;
+
 pub use checkpoint::{CheckpointMeta, LoadedModel, load};
 pub use model::{Architecture, ForceNet};
 pub use plugins::{LstmPlugin, ResnetPlugin, RnnPlugin};

@@ -21,5 +21,7 @@ pub mod ppo;
 pub mod space;
 pub mod swim;
 
+mod tables;
+
 pub use bgps::BgpsPlugin;
 pub use plugins::{CmaesPlugin, GaitFitterPlugin, HillClimbPlugin, OptimiserComparison};

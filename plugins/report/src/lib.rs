@@ -14,6 +14,7 @@ pub mod plot;
 pub mod sections;
 pub mod sources;
 
+mod command;
 mod plugin;
 
 use std::fmt::Write as _;

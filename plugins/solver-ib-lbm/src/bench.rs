@@ -7,6 +7,7 @@
 use crate::lattice::{BYTES_PER_CELL_UPDATE, Edges, Lattice, Rates};
 use serde::Serialize;
 use std::time::Instant;
+use wriggler_plugin::{ToolContext, ToolError, parse_args, print_report};
 
 /// One measured row of the benchmark.
 #[derive(Clone, Debug, Serialize)]
@@ -248,3 +249,59 @@ mod tests {
         assert!((row.ratio - row.mlups / row.bound_mlups).abs() < 1e-12);
     }
 }
+
+/// The arguments of `wriggler bench lbm`.
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Nodes along x of the periodic benchmark domain.
+    #[arg(long, default_value_t = 1024)]
+    nx: usize,
+    /// Nodes along y.
+    #[arg(long, default_value_t = 1024)]
+    ny: usize,
+    /// Time steps per repetition.
+    #[arg(long, default_value_t = 40)]
+    steps: usize,
+    /// Repetitions; the best counts.
+    #[arg(long, default_value_t = 8)]
+    repeats: usize,
+    /// Thread counts to measure, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    threads: Vec<usize>,
+    /// Cells per body length of the swimmer measurement (0 skips it).
+    #[arg(long, default_value_t = 64)]
+    swimmer_cells: u32,
+    /// Gait cycles the swimmer measurement runs.
+    #[arg(long, default_value_t = 0.25)]
+    swimmer_cycles: f64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn bench_command() -> clap::Command {
+    use clap::Args;
+    BenchArgs::augment_args(clap::Command::new("lbm")).about(
+        "Lattice MLUPS against the measured memory bandwidth, and the swimmer rollout throughput",
+    )
+}
+
+fn run_bench(matches: &clap::ArgMatches, _: ToolContext<'_>) -> Result<(), ToolError> {
+    let args: BenchArgs = parse_args(matches)?;
+    if args.nx < 3 || args.ny < 3 || args.steps == 0 || args.threads.contains(&0) {
+        return Err(ToolError::Invalid(
+            "--nx and --ny must be at least 3, --steps and every --threads value at least 1".into(),
+        ));
+    }
+    let lattice = run(args.nx, args.ny, args.steps, args.repeats, &args.threads);
+    let swimmer = (args.swimmer_cells > 0)
+        .then(|| swimmer_throughput(args.swimmer_cells, args.swimmer_cycles))
+        .transpose()
+        .map_err(|e| ToolError::Failed(format!("swimmer benchmark: {e}")))?;
+    let value = serde_json::json!({ "lattice": lattice, "swimmer": swimmer });
+    print_report(args.json, &value, || {
+        format_report(&lattice, swimmer.as_ref())
+    })
+}
+
+wriggler_plugin::register_tool!(Some("bench"), bench_command, run_bench);

@@ -1461,6 +1461,11 @@ impl CaseReport {
 /// The lake table the plugin appends to.
 pub const VALIDATION_TABLE: &str = "validation";
 
+wriggler_lake::register_table!(
+    VALIDATION_TABLE,
+    "one row per quantity of a CFD validation case (analysis/lbm-validation): step, case, quantity, resolution, value, reference, relative error, acceptance interval lower/upper, within (quote \"case\" in SQL)"
+);
+
 impl CaseReport {
     /// Writes the Markdown report to `runs/<run>/reports/<step>.md` and the rows to
     /// `tables/validation/run=<run>/shard=<shard>/<step>.parquet`; returns the report's path. A table file
@@ -1721,9 +1726,9 @@ mod tests {
         assert_eq!(frame.height(), 2);
         assert_eq!(frame.width(), 3);
         assert!(
-            wriggler_lake::TABLES
+            wriggler_lake::tables()
                 .iter()
-                .any(|(name, _)| *name == VALIDATION_TABLE)
+                .any(|t| t.name == VALIDATION_TABLE)
         );
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -24,6 +24,12 @@ use wriggler_swimmer::{GaitParams, Kinematics};
 
 use crate::speed::{bare_rollout_seconds, median, rollout_into};
 
+wriggler_lake::register_table!(
+    "surrogate_accuracy",
+    "one row per compared quantity of analysis/clone-vs-cfd: gait, quantity, cycles, CFD and surrogate values, error and its unit (relative or rad), within tolerance, both wall times",
+    added_columns = ["error_unit"]
+);
+
 /// `analysis/clone-vs-cfd`.
 pub struct CloneVsCfd;
 

@@ -7,7 +7,10 @@ use std::time::Instant;
 use wriggler_dataset::{Manifest, Split};
 use wriggler_lake::FrameSink;
 use wriggler_plugin::solver::{RolloutEnd, run_rollout};
-use wriggler_plugin::{Interrupt, RolloutPlan, Solver, SolverSpec, StartPose, StepError};
+use wriggler_plugin::{
+    Interrupt, RolloutPlan, Solver, SolverSpec, StartPose, StepError, ToolContext, ToolError,
+    parse_args, print_report,
+};
 use wriggler_swimmer::GaitParams;
 
 /// One rollout of `gait` by `solver` into `sink`, without a progress bar, outside the lake: a failed or
@@ -198,3 +201,51 @@ mod tests {
         assert!(median(&[]).is_nan());
     }
 }
+
+/// The arguments of `wriggler bench surrogate`.
+#[derive(clap::Args)]
+struct SpeedArgs {
+    /// The checkpoint folder or its checkpoint.json; repeated, an ensemble of the models (their forces
+    /// averaged each frame).
+    #[arg(long, required = true)]
+    model: Vec<PathBuf>,
+    /// Rollout length, gait cycles from rest.
+    #[arg(long, default_value_t = 3.0)]
+    cycles: f64,
+    /// Surrogate rollouts; the median counts.
+    #[arg(long, default_value_t = 20)]
+    repeats: usize,
+    /// CFD rollouts of the same gait (0 skips the CFD); the median counts.
+    #[arg(long, default_value_t = 1)]
+    cfd_repeats: usize,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+fn speed_command() -> clap::Command {
+    use clap::Args;
+    SpeedArgs::augment_args(clap::Command::new("surrogate")).about(
+        "Bare rollouts of a trained clone as `solver/surrogate` (frames dropped): time per rollout and per \
+         frame, and against the CFD that made its dataset, on the dataset's first test gait",
+    )
+}
+
+fn run_speed(matches: &clap::ArgMatches, _: ToolContext<'_>) -> Result<(), ToolError> {
+    let args: SpeedArgs = parse_args(matches)?;
+    if args.repeats == 0 || !(args.cycles.is_finite() && args.cycles > 0.0) {
+        return Err(ToolError::Invalid(
+            "--repeats must be at least 1 and --cycles positive".into(),
+        ));
+    }
+    let files: Vec<PathBuf> = args
+        .model
+        .iter()
+        .map(|m| wriggler_clone::checkpoint::checkpoint_file(m))
+        .collect();
+    let measured = measure(&files, args.cycles, args.repeats, args.cfd_repeats)
+        .map_err(|e| ToolError::Failed(format!("{}: {e}", files[0].display())))?;
+    print_report(args.json, &measured, || format_report(&measured))
+}
+
+wriggler_plugin::register_tool!(Some("bench"), speed_command, run_speed);

@@ -195,3 +195,36 @@ pub fn format_parity(rows: &[ParityRow]) -> String {
     );
     out
 }
+
+/// The arguments of `wriggler bench ppo`.
+#[derive(clap::Args)]
+struct ParityArgs {
+    /// Seeds to train, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
+    seeds: Vec<u64>,
+    /// Environment steps per seed.
+    #[arg(long, default_value_t = 100_000)]
+    steps: usize,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parity_command() -> clap::Command {
+    use clap::Args;
+    ParityArgs::augment_args(clap::Command::new("ppo")).about(
+        "PPO parity on Pendulum-v1 with the rl-baselines3-zoo hyperparameters (without gSDE): mean return per \
+         seed against the published stable-baselines3 result, and environment steps per second",
+    )
+}
+
+fn run_parity(
+    matches: &clap::ArgMatches,
+    _: wriggler_plugin::ToolContext<'_>,
+) -> Result<(), wriggler_plugin::ToolError> {
+    let args: ParityArgs = wriggler_plugin::parse_args(matches)?;
+    let rows = parity(&args.seeds, args.steps).map_err(wriggler_plugin::ToolError::Failed)?;
+    wriggler_plugin::print_report(args.json, &rows, || format_parity(&rows))
+}
+
+wriggler_plugin::register_tool!(Some("bench"), parity_command, run_parity);

@@ -463,3 +463,79 @@ fn view_and_report_write_their_files_and_unknown_ids_exit_2() {
         text(&missing.stderr)
     );
 }
+
+#[test]
+fn a_shard_that_owns_no_run_says_so_and_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = tmp.path().join("lake");
+    let args = |shard| {
+        [
+            "run",
+            "pipelines/examples/vacuum.yaml",
+            "-s",
+            "sim.cycles=0.5,1",
+            "--multirun",
+            "--shard",
+            shard,
+        ]
+    };
+    let out = wriggler(&lake, &args("4/5"));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("shard 4/5 owns none of the 2 run(s)") && stderr.contains("shards 0 to 1"),
+        "{stderr}"
+    );
+    assert!(!lake.join("runs").exists());
+}
+
+#[test]
+fn a_sweep_beyond_the_bound_is_refused_by_count_before_it_is_expanded() {
+    let tmp = tempfile::tempdir().unwrap();
+    // Refused from the counts alone: expanded, the first grew past 19 GB in 80 s.
+    let out = wriggler(
+        tmp.path(),
+        &[
+            "check",
+            "pipelines/examples/vacuum.yaml",
+            "-s",
+            "sim.solver.record_every=range(1,100000000)",
+            "--multirun",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("99999999 values"), "{stderr}");
+    let out = wriggler(
+        tmp.path(),
+        &[
+            "check",
+            "pipelines/examples/vacuum.yaml",
+            "-s",
+            "sim.cycles=range(1,200)",
+            "-s",
+            "seed=range(0,100)",
+            "--multirun",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("would make 19900 runs") && stderr.contains("--max-runs"),
+        "{stderr}"
+    );
+    let out = wriggler(
+        tmp.path(),
+        &[
+            "check",
+            "pipelines/examples/vacuum.yaml",
+            "-s",
+            "sim.cycles=1,2,3",
+            "--multirun",
+            "--max-runs",
+            "3",
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).starts_with("pipelines/examples/vacuum.yaml: 3 run(s)"));
+}

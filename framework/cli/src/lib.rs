@@ -1,17 +1,18 @@
-//! `wriggler`: run pipelines, list plugins, query the lake.
+//! The `wriggler` command line: run pipelines, list plugins, query the lake, and whatever commands the
+//! linked plugin crates register ([`wriggler_plugin::Tool`]: benchmarks, the report).
 //!
-//! A thin binary over the library crates: arguments are parsed by clap, errors are printed once with their
-//! context as `wriggler: ...`, and the exit code says what kind of failure it was (2: invalid input, 1: a
-//! run failed, 130: interrupted).
+//! The front end names no plugin: the binary that links them (`plugins/all`) calls [`main`]. Arguments are
+//! parsed by clap, errors are printed once with their context as `wriggler: ...`, and the exit code says
+//! what kind of failure it was (2: invalid input, 1: a run failed, 130: interrupted).
 
 use anyhow::{Context, Result};
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use wriggler_lake::Lake;
 use wriggler_lake::query::{OutputFormat, format_frame, list_tables, sql};
 use wriggler_pipeline::{LoadOptions, PipelineError, RunOptions, StepOutcome};
-use wriggler_plugin::{Interrupt, Registry, Shard};
+use wriggler_plugin::{Interrupt, Registry, Shard, Tool, ToolContext, ToolError};
 
 #[derive(Parser)]
 #[command(
@@ -39,6 +40,9 @@ enum Command {
         /// Run every combination of the sweep.
         #[arg(short = 'm', long)]
         multirun: bool,
+        /// The most runs a sweep may expand to.
+        #[arg(long, value_name = "N", default_value_t = wriggler_pipeline::DEFAULT_MAX_RUNS)]
+        max_runs: usize,
         /// Recompute instead of reusing cached steps and rollouts.
         #[arg(long)]
         force: bool,
@@ -63,6 +67,9 @@ enum Command {
         /// Accept sweeps.
         #[arg(short = 'm', long)]
         multirun: bool,
+        /// The most runs a sweep may expand to.
+        #[arg(long, value_name = "N", default_value_t = wriggler_pipeline::DEFAULT_MAX_RUNS)]
+        max_runs: usize,
     },
     /// List every registered plugin.
     Plugins {
@@ -92,87 +99,6 @@ enum Command {
         #[arg(long)]
         spawn: bool,
     },
-    /// Write the paper's figures (PNG + SVG) and a Markdown report for runs of the lake.
-    Report {
-        /// Run ids, or patterns with `*` (e.g. `clone-depth-*`).
-        #[arg(required = true)]
-        runs: Vec<String>,
-        /// The folder to write into (default: <lake>/reports/<first run>).
-        #[arg(short, long)]
-        out: Option<PathBuf>,
-    },
-    /// Report the linked libtorch and whether CUDA is usable.
-    Doctor,
-    /// Measure performance (no files are written).
-    Bench {
-        /// What to measure.
-        #[command(subcommand)]
-        target: BenchTarget,
-    },
-}
-
-#[derive(Subcommand)]
-enum BenchTarget {
-    /// Lattice MLUPS against the measured memory bandwidth, and the swimmer rollout throughput.
-    Lbm {
-        /// Nodes along x of the periodic benchmark domain.
-        #[arg(long, default_value_t = 1024)]
-        nx: usize,
-        /// Nodes along y.
-        #[arg(long, default_value_t = 1024)]
-        ny: usize,
-        /// Time steps per repetition.
-        #[arg(long, default_value_t = 40)]
-        steps: usize,
-        /// Repetitions; the best counts.
-        #[arg(long, default_value_t = 8)]
-        repeats: usize,
-        /// Thread counts to measure, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "1,2")]
-        threads: Vec<usize>,
-        /// Cells per body length of the swimmer measurement (0 skips it).
-        #[arg(long, default_value_t = 64)]
-        swimmer_cells: u32,
-        /// Gait cycles the swimmer measurement runs.
-        #[arg(long, default_value_t = 0.25)]
-        swimmer_cycles: f64,
-        /// Print JSON instead of a table.
-        #[arg(long)]
-        json: bool,
-    },
-    /// Bare rollouts of a trained clone as `solver/surrogate` (frames dropped): time per rollout and per
-    /// frame, and against the CFD that made its dataset, on the dataset's first test gait.
-    Surrogate {
-        /// The checkpoint folder or its checkpoint.json; repeated, an ensemble of the models (their forces
-        /// averaged each frame).
-        #[arg(long, required = true)]
-        model: Vec<PathBuf>,
-        /// Rollout length, gait cycles from rest.
-        #[arg(long, default_value_t = 3.0)]
-        cycles: f64,
-        /// Surrogate rollouts; the median counts.
-        #[arg(long, default_value_t = 20)]
-        repeats: usize,
-        /// CFD rollouts of the same gait (0 skips the CFD); the median counts.
-        #[arg(long, default_value_t = 1)]
-        cfd_repeats: usize,
-        /// Print JSON instead of text.
-        #[arg(long)]
-        json: bool,
-    },
-    /// PPO parity on Pendulum-v1 with the rl-baselines3-zoo hyperparameters (without gSDE): mean return per
-    /// seed against the published stable-baselines3 result, and environment steps per second.
-    Ppo {
-        /// Seeds to train, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
-        seeds: Vec<u64>,
-        /// Environment steps per seed.
-        #[arg(long, default_value_t = 100_000)]
-        steps: usize,
-        /// Print JSON instead of a table.
-        #[arg(long)]
-        json: bool,
-    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -200,15 +126,88 @@ impl<E: Into<anyhow::Error>> From<E> for Failure {
     }
 }
 
-fn main() -> ExitCode {
-    let cli = Cli::parse();
-    match execute(cli) {
+/// The groups registered tools may join, with their help line.
+const TOOL_GROUPS: &[(&str, &str)] = &[("bench", "Measure performance (no files are written)")];
+
+/// The whole command line: the built-in commands and every linked [`Tool`].
+fn command_line(tools: &[&'static Tool]) -> clap::Command {
+    let mut root = Cli::command();
+    for tool in tools.iter().filter(|t| t.group.is_none()) {
+        root = root.subcommand((tool.command)());
+    }
+    let mut groups: Vec<&str> = tools.iter().filter_map(|t| t.group).collect();
+    groups.dedup();
+    for group in groups {
+        let about = TOOL_GROUPS
+            .iter()
+            .find(|(name, _)| *name == group)
+            .map_or("Commands of the linked plugins", |(_, about)| about);
+        let mut sub = clap::Command::new(group)
+            .about(about)
+            .subcommand_required(true)
+            .arg_required_else_help(true);
+        for tool in tools.iter().filter(|t| t.group == Some(group)) {
+            sub = sub.subcommand((tool.command)());
+        }
+        root = root.subcommand(sub);
+    }
+    root
+}
+
+/// Runs the command line of the process; the binary's `main` after it linked the plugin crates.
+pub fn main() -> ExitCode {
+    let tools = wriggler_plugin::tools();
+    let matches = command_line(&tools).get_matches();
+    let outcome = match registered_tool(&tools, &matches) {
+        Some((tool, tool_matches)) => {
+            let lake = matches
+                .get_one::<PathBuf>("lake")
+                .cloned()
+                .unwrap_or_else(|| PathBuf::from("lake"));
+            run_tool(tool, tool_matches, &lake)
+        }
+        None => Cli::from_arg_matches(&matches)
+            .map_err(|e| -> Failure { e.exit() })
+            .and_then(execute),
+    };
+    match outcome {
         Ok(()) => ExitCode::SUCCESS,
         Err(failure) => {
             eprintln!("wriggler: {}", describe(&failure.error));
             ExitCode::from(failure.code)
         }
     }
+}
+
+/// The tool the parsed command line names, with its own arguments.
+fn registered_tool<'m>(
+    tools: &[&'static Tool],
+    matches: &'m clap::ArgMatches,
+) -> Option<(&'static Tool, &'m clap::ArgMatches)> {
+    let (name, sub) = matches.subcommand()?;
+    if let Some(tool) = tools.iter().find(|t| t.group.is_none() && t.name() == name) {
+        return Some((tool, sub));
+    }
+    let (tool_name, tool_matches) = sub.subcommand()?;
+    tools
+        .iter()
+        .find(|t| t.group == Some(name) && t.name() == tool_name)
+        .map(|tool| (*tool, tool_matches))
+}
+
+fn run_tool(
+    tool: &Tool,
+    matches: &clap::ArgMatches,
+    lake: &std::path::Path,
+) -> std::result::Result<(), Failure> {
+    (tool.run)(matches, ToolContext { lake }).map_err(|e| Failure {
+        code: if matches!(e, ToolError::Invalid(_)) {
+            2
+        } else {
+            1
+        },
+        error: e.into(),
+    })
 }
 
 /// The error and its causes, each cause left out where the text so far already quotes it (the project's
@@ -223,11 +222,6 @@ fn describe(error: &anyhow::Error) -> String {
         }
     }
     text
-}
-
-/// A run id or pattern as a file name: `*` and `/` become `_`.
-fn file_stem(target: &str) -> String {
-    target.replace(['*', '/'], "_")
 }
 
 /// `wriggler view`: every target's rollouts into one .rrd; unknown targets are reported and skipped.
@@ -267,9 +261,7 @@ fn view(
         .find(|t| !unknown.contains(t))
         .unwrap_or(&targets[0]);
     let path = out.unwrap_or_else(|| {
-        lake_root
-            .join("views")
-            .join(format!("{}.rrd", file_stem(first)))
+        Lake::output_path(lake_root, "views", first).with_added_extension("rrd")
     });
     let views = wriggler_view::write_recording(&sources, &path, first)?;
     for v in &views {
@@ -315,7 +307,6 @@ fn view(
 }
 
 fn registry() -> Result<&'static Registry> {
-    wriggler_plugins::link_all();
     Ok(Registry::global()?)
 }
 
@@ -325,6 +316,7 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
             pipeline,
             set,
             multirun,
+            max_runs,
             force,
             shard,
             quiet,
@@ -341,6 +333,7 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                 &LoadOptions {
                     overrides: set,
                     multirun,
+                    max_runs: Some(max_runs),
                 },
             )?;
             let lake = Lake::open(&cli.lake)?;
@@ -361,6 +354,18 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                 quiet,
                 ..RunOptions::default()
             };
+            if !(0..runs.len()).any(|unit| shard.owns(unit)) {
+                // Not an error: a job array may have more tasks than a sweep has runs.
+                eprintln!(
+                    "wriggler: shard {}/{} owns none of the {} run(s) of {}; only shards 0 to {} have work",
+                    shard.index,
+                    shard.count,
+                    runs.len(),
+                    pipeline.display(),
+                    (shard.count as usize).min(runs.len()).saturating_sub(1)
+                );
+                return Ok(());
+            }
             let mut failures = Vec::new();
             let mut failure = None;
             let mut ran = Vec::new();
@@ -420,6 +425,7 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
             pipeline,
             set,
             multirun,
+            max_runs,
         } => {
             let runs = wriggler_pipeline::load(
                 &pipeline,
@@ -427,8 +433,10 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                 &LoadOptions {
                     overrides: set,
                     multirun,
+                    max_runs: Some(max_runs),
                 },
             )?;
+            println!("{}: {} run(s)", pipeline.display(), runs.len());
             for run in &runs {
                 let sweep: Vec<String> = run
                     .assignments
@@ -491,32 +499,6 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
             out,
             spawn,
         } => view(&cli.lake, &targets, out, spawn),
-        Command::Report { runs, out } => {
-            let lake = Lake::open_read_only(&cli.lake)?;
-            let out = out.unwrap_or_else(|| cli.lake.join("reports").join(file_stem(&runs[0])));
-            let report =
-                wriggler_report::build_report(&lake, &runs, &out).map_err(|e| Failure {
-                    code: if matches!(e, wriggler_report::ReportError::NoRuns { .. }) {
-                        2
-                    } else {
-                        1
-                    },
-                    error: e.into(),
-                })?;
-            for note in &report.notes {
-                eprintln!("wriggler: note: {note}");
-            }
-            for figure in &report.figures {
-                println!("{}", figure.png.display());
-            }
-            println!(
-                "{} ({} runs, {} figures as PNG + SVG)",
-                report.markdown.display(),
-                report.runs.len(),
-                report.figures.len()
-            );
-            Ok(())
-        }
         Command::Tables => {
             let lake = Lake::open_read_only(&cli.lake)?;
             for table in list_tables(&lake)? {
@@ -525,7 +507,7 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                     table.name, table.files, table.description
                 );
             }
-            for view in wriggler_lake::VIEWS {
+            for view in wriggler_lake::views() {
                 println!(
                     "{:<18} view over {}: {}",
                     view.name,
@@ -535,100 +517,7 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
             }
             Ok(())
         }
-        Command::Doctor => {
-            let probe = tch::Tensor::from_slice(&[1.0f32, 2.0, 3.0]).sum(tch::Kind::Float);
-            println!("libtorch:     {}", env!("WRIGGLER_LIBTORCH_LIB"));
-            println!("tensor check: sum(1, 2, 3) = {}", probe.double_value(&[]));
-            println!(
-                "cuda:         {} (devices: {})",
-                tch::Cuda::is_available(),
-                tch::Cuda::device_count()
-            );
-            println!("device:       {:?}", tch::Device::cuda_if_available());
-            Ok(())
-        }
-        Command::Bench {
-            target:
-                BenchTarget::Lbm {
-                    nx,
-                    ny,
-                    steps,
-                    repeats,
-                    threads,
-                    swimmer_cells,
-                    swimmer_cycles,
-                    json,
-                },
-        } => {
-            use wriggler_plugins::ib_lbm::bench;
-            if nx < 3 || ny < 3 || steps == 0 || threads.contains(&0) {
-                return Err(Failure {
-                    code: 2,
-                    error: anyhow::anyhow!(
-                        "--nx and --ny must be at least 3, --steps and every --threads value at least 1"
-                    ),
-                });
-            }
-            let lattice = bench::run(nx, ny, steps, repeats, &threads);
-            let swimmer = (swimmer_cells > 0)
-                .then(|| bench::swimmer_throughput(swimmer_cells, swimmer_cycles))
-                .transpose()
-                .map_err(|e| anyhow::anyhow!("swimmer benchmark: {e}"))?;
-            let value = serde_json::json!({ "lattice": lattice, "swimmer": swimmer });
-            print_report(json, &value, || {
-                bench::format_report(&lattice, swimmer.as_ref())
-            })
-        }
-        Command::Bench {
-            target:
-                BenchTarget::Surrogate {
-                    model,
-                    cycles,
-                    repeats,
-                    cfd_repeats,
-                    json,
-                },
-        } => {
-            use wriggler_plugins::surrogate::speed;
-            if repeats == 0 || !(cycles.is_finite() && cycles > 0.0) {
-                return Err(Failure {
-                    code: 2,
-                    error: anyhow::anyhow!("--repeats must be at least 1 and --cycles positive"),
-                });
-            }
-            let files: Vec<PathBuf> = model
-                .iter()
-                .map(|m| wriggler_plugins::clone::checkpoint::checkpoint_file(m))
-                .collect();
-            let measured = speed::measure(&files, cycles, repeats, cfd_repeats)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", files[0].display()))?;
-            print_report(json, &measured, || speed::format_report(&measured))
-        }
-        Command::Bench {
-            target: BenchTarget::Ppo { seeds, steps, json },
-        } => {
-            use wriggler_plugins::optimise::ppo::pendulum;
-            let rows = pendulum::parity(&seeds, steps).map_err(|e| anyhow::anyhow!(e))?;
-            print_report(json, &rows, || pendulum::format_parity(&rows))
-        }
     }
-}
-
-/// Prints a measurement: `value` as pretty JSON when `json`, else the text `report` gives.
-fn print_report<T: serde::Serialize>(
-    json: bool,
-    value: &T,
-    report: impl FnOnce() -> String,
-) -> Result<(), Failure> {
-    if json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(value).context("serialising")?
-        );
-    } else {
-        print!("{}", report());
-    }
-    Ok(())
 }
 
 #[cfg(test)]
