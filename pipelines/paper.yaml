@@ -19,6 +19,7 @@
 name: paper
 description: the paper's experiments (validation, clone models and depth, clone vs CFD, optimisers) and the report
 seed: 0
+include: paper/dataset.yaml
 steps:
   # 1. CFD validation
   taylor-green:
@@ -67,31 +68,7 @@ steps:
       duration: 4
       tolerance: 0.03
 
-  # 2. dataset and clone models (as pipelines/paper/clone-models.yaml)
-  gait:
-    uses: gait/parametric
-  dataset:
-    uses: dataset/cfd-sweep
-    description: 32 gaits within +-5% of the larva gait (Latin hypercube, omega fixed), 3 cycles each in the IB-LBM at 48 cells/L
-    inputs:
-      gait: gait.gait
-    config:
-      sampling:
-        method: latin_hypercube
-        samples: 32
-        relative_range: 0.05
-      split:
-        validation: 0.2
-        test: 0.2
-      cycles: 3
-      solver:
-        uses: solver/ib-lbm
-        config:
-          grid:
-            cells_per_length: 48
-          record:
-            frames_per_cycle: 40
-            vorticity_per_cycle: 0
+  # 2. clone models (as pipelines/paper/clone-models.yaml) on the dataset of paper/dataset.yaml, included above
   lstm:
     uses: model/lstm
     inputs:

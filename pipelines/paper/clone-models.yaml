@@ -8,31 +8,8 @@
 name: clone-models
 description: LSTM vs RNN vs ResNet clones of the IB-LBM surface forces, test loss on held-out gaits
 seed: 0
+include: dataset.yaml
 steps:
-  gait:
-    uses: gait/parametric
-  dataset:
-    uses: dataset/cfd-sweep
-    description: 32 gaits within +-5% of the larva gait (Latin hypercube, omega fixed), 3 cycles each in the IB-LBM at 48 cells/L
-    inputs:
-      gait: gait.gait
-    config:
-      sampling:
-        method: latin_hypercube
-        samples: 32
-        relative_range: 0.05
-      split:
-        validation: 0.2
-        test: 0.2
-      cycles: 3
-      solver:
-        uses: solver/ib-lbm
-        config:
-          grid:
-            cells_per_length: 48
-          record:
-            frames_per_cycle: 40
-            vorticity_per_cycle: 0
   lstm:
     uses: model/lstm
     inputs:

@@ -23,34 +23,12 @@ description: BGPS (joint residuals, gait coordinates) vs hill climbing vs CMA-ES
 seed: 0
 sweep:
   seed: "range(0, 5)"
+include: dataset.yaml
 steps:
-  gait:
-    uses: gait/parametric
   dataset:
-    uses: dataset/cfd-sweep
-    # The seeds a run with seed 0 derives for `dataset` and `lstm`: every run of the sweep shares the dataset
-    # and the clone of the other paper pipelines.
+    # The seed a run with seed 0 derives for `dataset` (and below for `lstm`): every run of the sweep shares
+    # the dataset and the clone of the other paper pipelines.
     seed: 5053108074922798430
-    description: 32 gaits within +-5% of the larva gait (Latin hypercube, omega fixed), 3 cycles each in the IB-LBM at 48 cells/L
-    inputs:
-      gait: gait.gait
-    config:
-      sampling:
-        method: latin_hypercube
-        samples: 32
-        relative_range: 0.05
-      split:
-        validation: 0.2
-        test: 0.2
-      cycles: 3
-      solver:
-        uses: solver/ib-lbm
-        config: &cfd
-          grid:
-            cells_per_length: 48
-          record:
-            frames_per_cycle: 40
-            vorticity_per_cycle: 0
   lstm:
     uses: model/lstm
     seed: 8636995840535830271
@@ -69,7 +47,12 @@ steps:
         uses: solver/surrogate
       verify: &verify
         uses: solver/ib-lbm
-        config: *cfd
+        config:
+          grid:
+            cells_per_length: 48
+          record:
+            frames_per_cycle: 40
+            vorticity_per_cycle: 0
       verify_budget: 4
       cycles: 3
       transient_cycles: 1

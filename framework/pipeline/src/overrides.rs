@@ -138,7 +138,7 @@ fn parse_range(args: &str) -> Result<Vec<Value>, String> {
     }
     // Count by index so that floating-point steps do not drift past the stop value.
     let span = ((v[1] - v[0]) / step - 1e-9).ceil().max(0.0);
-    if !(span <= MAX_AXIS_VALUES as f64) {
+    if span.is_nan() || span > MAX_AXIS_VALUES as f64 {
         return Err(too_many(args, span as i128));
     }
     let count = span as usize;

@@ -1,12 +1,18 @@
 //! Reading a pipeline file: YAML parsing into a JSON tree, and an index of where every key and value sits in
 //! the text, so that later checks can point at `file:line:column`.
+//!
+//! A file may compose others: `include: [base.yaml, ...]` (paths relative to the including file) merges each
+//! included file in order, then the file itself on top. Mappings merge key by key (steps keep the included
+//! files' order, new ones follow); any other value replaces the one below it. `name` and `description` are
+//! the including file's own. Every value keeps the place of the file that wrote it, so errors point into the
+//! included file where that is where the value came from; an include cycle is an error naming the chain.
 
 use crate::{Diagnostic, Origin, PipelineError};
 use saphyr_parser::{Event, Parser};
 use serde_json::Value;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use wriggler_plugin::ConfigPath;
+use wriggler_plugin::{ConfigPath, PathSeg};
 
 /// A position in the text, 1-based.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -29,19 +35,97 @@ struct NodePlace {
 pub struct Source {
     /// The file.
     pub path: PathBuf,
-    /// The document as a JSON tree.
+    /// The document as a JSON tree (with its includes merged in).
     pub tree: Value,
-    places: HashMap<ConfigPath, NodePlace>,
+    places: HashMap<ConfigPath, (PathBuf, NodePlace)>,
 }
 
+/// The top-level key that composes files.
+const INCLUDE: &str = "include";
+
 impl Source {
-    /// Reads and parses a pipeline file.
+    /// Reads and parses a pipeline file and the files it includes.
     pub fn load(path: &Path) -> Result<Self, PipelineError> {
+        Self::load_chain(path, &mut Vec::new())
+    }
+
+    fn load_chain(path: &Path, chain: &mut Vec<PathBuf>) -> Result<Self, PipelineError> {
         let text = std::fs::read_to_string(path).map_err(|source| PipelineError::Read {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::parse(path, &text)
+        let mut own = Self::parse(path, &text)?;
+        let Some(include) = own.tree.as_object_mut().and_then(|m| m.remove(INCLUDE)) else {
+            return Ok(own);
+        };
+        let include_path = ConfigPath::root().key(INCLUDE);
+        let invalid = |at: &ConfigPath, message: String| {
+            PipelineError::Invalid(vec![Diagnostic {
+                origin: own.origin_of(at, false),
+                path: at.to_string(),
+                message,
+            }])
+        };
+        let files: Vec<(ConfigPath, String)> = match include {
+            Value::String(file) => vec![(include_path.clone(), file)],
+            Value::Array(items) => items
+                .into_iter()
+                .enumerate()
+                .map(|(i, item)| match item {
+                    Value::String(file) => Ok((include_path.index(i), file)),
+                    _ => Err(invalid(
+                        &include_path.index(i),
+                        "an include is a file path (a string)".into(),
+                    )),
+                })
+                .collect::<Result<_, _>>()?,
+            _ => {
+                return Err(invalid(
+                    &include_path,
+                    "include takes a file path or a list of them".into(),
+                ));
+            }
+        };
+        let here = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
+        chain.push(here);
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let mut merged = Value::Object(serde_json::Map::new());
+        let mut places = HashMap::new();
+        for (at, file) in files {
+            let included = dir.join(&file);
+            let canonical = std::fs::canonicalize(&included)
+                .map_err(|e| invalid(&at, format!("cannot include {}: {e}", included.display())))?;
+            if chain.contains(&canonical) {
+                let names: Vec<String> = chain
+                    .iter()
+                    .chain(std::iter::once(&canonical))
+                    .map(|p| p.display().to_string())
+                    .collect();
+                return Err(invalid(
+                    &at,
+                    format!("include cycle: {}", names.join(" -> ")),
+                ));
+            }
+            let mut base = Self::load_chain(&included, chain)?;
+            if let Some(map) = base.tree.as_object_mut() {
+                map.remove("name");
+                map.remove("description");
+            }
+            base.places
+                .retain(|p, _| !matches!(p.0.first(), Some(PathSeg::Key(k)) if k == "name" || k == "description"));
+            merge(&mut merged, base.tree);
+            places.extend(base.places);
+        }
+        chain.pop();
+        merge(&mut merged, std::mem::take(&mut own.tree));
+        own.places
+            .retain(|p, _| p.0.first() != Some(&PathSeg::Key(INCLUDE.into())));
+        places.extend(own.places);
+        Ok(Self {
+            path: own.path,
+            tree: merged,
+            places,
+        })
     }
 
     /// Parses pipeline text; `path` is used in messages.
@@ -71,7 +155,10 @@ impl Source {
                 1,
             )
         })?;
-        let places = index_places(text);
+        let places = index_places(text)
+            .into_iter()
+            .map(|(p, place)| (p, (path.to_path_buf(), place)))
+            .collect();
         Ok(Self {
             path: path.to_path_buf(),
             tree,
@@ -83,14 +170,14 @@ impl Source {
     pub fn origin_of(&self, path: &ConfigPath, prefer_key: bool) -> Origin {
         let mut prefix = path.0.clone();
         loop {
-            if let Some(place) = self.places.get(&ConfigPath(prefix.clone())) {
+            if let Some((file, place)) = self.places.get(&ConfigPath(prefix.clone())) {
                 let pos = if prefer_key {
                     place.key.unwrap_or(place.value)
                 } else {
                     place.value
                 };
                 return Origin::File {
-                    path: self.path.clone(),
+                    path: file.clone(),
                     line: pos.line,
                     column: pos.column,
                 };
@@ -101,9 +188,26 @@ impl Source {
         }
     }
 
-    /// Whether the file itself writes a value at exactly `path`.
+    /// Whether the file (or a file it includes) writes a value at exactly `path`.
     pub fn has(&self, path: &ConfigPath) -> bool {
         self.places.contains_key(path)
+    }
+}
+
+/// Merges `top` over `base`: mappings key by key, anything else replaced.
+fn merge(base: &mut Value, top: Value) {
+    match (base, top) {
+        (Value::Object(below), Value::Object(above)) => {
+            for (key, value) in above {
+                match below.get_mut(&key) {
+                    Some(existing) => merge(existing, value),
+                    None => {
+                        below.insert(key, value);
+                    }
+                }
+            }
+        }
+        (base, top) => *base = top,
     }
 }
 
@@ -208,6 +312,62 @@ mod tests {
             Origin::File { line, column, .. } => assert_eq!((line, column), (6, 7)),
             other => panic!("{other:?}"),
         }
+    }
+
+    fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    #[test]
+    fn includes_merge_in_order_and_keep_each_values_place() {
+        let dir = tempfile::tempdir().unwrap();
+        write(
+            dir.path(),
+            "base.yaml",
+            "name: base\nseed: 3\nsteps:\n  gait:\n    uses: gait/parametric\n  sim:\n    uses: solver/kinematic\n    config:\n      cycles: 2\n      keep: 1\n",
+        );
+        let top = write(
+            dir.path(),
+            "top.yaml",
+            "include: base.yaml\nname: top\nsteps:\n  sim:\n    config:\n      cycles: 4\n  summary:\n    uses: analysis/summary\n",
+        );
+        let src = Source::load(&top).unwrap();
+        assert_eq!(src.tree["name"], "top");
+        assert_eq!(src.tree["seed"], 3);
+        assert!(src.tree.get("include").is_none());
+        let steps: Vec<&String> = src.tree["steps"].as_object().unwrap().keys().collect();
+        assert_eq!(steps, ["gait", "sim", "summary"]);
+        assert_eq!(src.tree["steps"]["sim"]["config"]["cycles"], 4);
+        assert_eq!(src.tree["steps"]["sim"]["config"]["keep"], 1);
+        let at = |p: &str| match src.origin_of(&ConfigPath::parse(p), false) {
+            Origin::File { path, line, .. } => (path.file_name().unwrap().to_owned(), line),
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(at("steps.sim.config.cycles"), ("top.yaml".into(), 6));
+        assert_eq!(at("steps.sim.config.keep"), ("base.yaml".into(), 10));
+        assert_eq!(at("steps.gait.uses"), ("base.yaml".into(), 5));
+    }
+
+    #[test]
+    fn an_include_cycle_or_a_missing_include_names_the_include() {
+        let dir = tempfile::tempdir().unwrap();
+        write(dir.path(), "a.yaml", "include: [b.yaml]\nsteps: {}\n");
+        write(dir.path(), "b.yaml", "steps: {}\ninclude: a.yaml\n");
+        let err = Source::load(&dir.path().join("a.yaml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("include cycle") && err.contains("b.yaml:2:"),
+            "{err}"
+        );
+        let missing = write(dir.path(), "m.yaml", "include:\n  - nope.yaml\nsteps: {}\n");
+        let err = Source::load(&missing).unwrap_err().to_string();
+        assert!(
+            err.contains("m.yaml:2:5") && err.contains("nope.yaml"),
+            "{err}"
+        );
     }
 
     #[test]
