@@ -186,3 +186,74 @@ fn a_model_for_a_solver_that_takes_none_is_an_input_error() {
         "{err}"
     );
 }
+
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_tree(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), &target).unwrap();
+        }
+    }
+}
+
+fn clone_quick(overrides: &[&str]) -> wriggler_pipeline::ResolvedRun {
+    let mut all = vec![format!("lstm.dataset={}", repo("datasets/larva-small"))];
+    all.extend(overrides.iter().map(|o| o.to_string()));
+    let options = LoadOptions {
+        overrides: all,
+        ..LoadOptions::default()
+    };
+    load(
+        Path::new(&repo("pipelines/examples/clone-quick.yaml")),
+        registry(),
+        &options,
+    )
+    .unwrap()
+    .remove(0)
+}
+
+fn surrogate_rollout(lake: &Lake) -> String {
+    let df = sql(
+        lake,
+        "SELECT rollout_id FROM rollouts WHERE solver = 'solver/surrogate' ORDER BY rollout_id",
+    )
+    .unwrap();
+    wriggler_lake::str_column(&df, "rollout_id").unwrap()[0]
+        .clone()
+        .unwrap()
+}
+
+#[test]
+fn a_copied_lake_runs_with_the_original_gone_and_rollout_ids_do_not_depend_on_where_it_lies() {
+    let tmp = tempfile::tempdir().unwrap();
+    let original = tmp.path().join("a/lake");
+    let lake = Lake::open(&original).unwrap();
+    run(&clone_quick(&[]), &lake, registry(), &quiet()).unwrap();
+    let first_rollout = surrogate_rollout(&lake);
+
+    let copy = tmp.path().join("b/lake");
+    copy_tree(&original, &copy);
+    std::fs::remove_dir_all(&original).unwrap();
+    let moved = Lake::open(&copy).unwrap();
+    // A changed surrogate step on the cached clone: the clone's checkpoint must be found in the copy.
+    let outcome = run(
+        &clone_quick(&["swim.cycles=1"]),
+        &moved,
+        registry(),
+        &quiet(),
+    )
+    .unwrap();
+    let lstm = outcome.steps.iter().find(|(id, _)| id == "lstm").unwrap();
+    assert!(
+        matches!(lstm.1, wriggler_pipeline::StepOutcome::Cached { .. }),
+        "{outcome:?}"
+    );
+    // A third lake elsewhere computes the same rollouts under the same ids.
+    let other = Lake::open(tmp.path().join("c/deeper/lake")).unwrap();
+    run(&clone_quick(&[]), &other, registry(), &quiet()).unwrap();
+    assert_eq!(surrogate_rollout(&other), first_rollout);
+}

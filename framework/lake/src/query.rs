@@ -234,6 +234,32 @@ pub fn list_tables(lake: &Lake) -> Result<Vec<TableInfo>> {
     Ok(out)
 }
 
+/// The statements a query may start with: reads. Anything else (`DROP`, `COPY`, `CREATE`, ...) would act
+/// only on the in-memory SQL context, never on the lake, so it is refused rather than reported as done.
+const READ_STATEMENTS: &[&str] = &["SELECT", "WITH", "SHOW", "EXPLAIN", "DESCRIBE", "("];
+
+fn check_read_only(lake: &Lake, query: &str) -> Result<()> {
+    let first = query
+        .split_whitespace()
+        .next()
+        .unwrap_or_default()
+        .to_ascii_uppercase();
+    if first.is_empty() {
+        return Err(query_error(lake, "the query is empty"));
+    }
+    if READ_STATEMENTS.iter().any(|k| first.starts_with(k)) {
+        return Ok(());
+    }
+    Err(query_error(
+        lake,
+        format!(
+            "`{first}` is not a read: `wriggler query` runs SELECT, WITH, SHOW, EXPLAIN or DESCRIBE \
+             statements and never changes the lake (its files are the tables; remove a run's partition \
+             folders to drop its rows)"
+        ),
+    ))
+}
+
 fn query_error(lake: &Lake, e: impl std::fmt::Display) -> LakeError {
     LakeError::Query {
         root: lake.root().to_path_buf(),
@@ -365,6 +391,7 @@ fn tables_with_data(lake: &Lake) -> Result<Vec<(String, Vec<PathBuf>)>> {
 ///
 /// A table the query names that has no files is an error listing the tables that do.
 pub fn sql(lake: &Lake, query: &str) -> Result<DataFrame> {
+    check_read_only(lake, query)?;
     let referenced: BTreeSet<String> = extract_table_identifiers(query, false, true)
         .map_err(|e| query_error(lake, e))?
         .into_iter()

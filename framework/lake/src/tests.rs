@@ -477,6 +477,35 @@ fn sql_over_two_runs_returns_rows_of_both_and_formats() {
 }
 
 #[test]
+fn statements_that_are_not_reads_are_refused_and_change_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let lake = Lake::open(dir.path()).unwrap();
+    write_rollout(&lake, meta("run-a", 0, "a0"), 2, 4, RolloutStatus::Complete);
+    for query in [
+        "DROP TABLE rollouts",
+        "copy (SELECT * FROM rollouts) TO 'x.csv'",
+        "CREATE TABLE t AS SELECT 1",
+        "  ",
+    ] {
+        let err = sql(&lake, query).unwrap_err().to_string();
+        assert!(
+            err.contains("is not a read") || err.contains("empty"),
+            "{query}: {err}"
+        );
+    }
+    assert_eq!(sql(&lake, "SELECT * FROM rollouts").unwrap().height(), 1);
+    assert_eq!(
+        sql(
+            &lake,
+            "  with r AS (SELECT * FROM rollouts) SELECT * FROM r"
+        )
+        .unwrap()
+        .height(),
+        1
+    );
+}
+
+#[test]
 fn sql_naming_a_table_without_files_lists_the_tables_that_exist() {
     let dir = tempfile::tempdir().unwrap();
     let lake = Lake::open(dir.path()).unwrap();

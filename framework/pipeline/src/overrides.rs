@@ -64,6 +64,11 @@ pub fn parse_values(text: &str) -> Result<Vec<Value>, String> {
     {
         return parse_range(args);
     }
+    if text.trim_start().starts_with("range(") {
+        return Err(format!(
+            "`{text}`: a range is written range(start, stop) or range(start, stop, step), with its `)`"
+        ));
+    }
     let parts = split_top_level(text);
     parts.iter().map(|p| parse_scalar(p)).collect()
 }
@@ -87,6 +92,11 @@ fn parse_scalar(text: &str) -> Result<Value, String> {
     }
     let yaml: serde_yaml::Value =
         serde_yaml::from_str(text).map_err(|e| format!("value `{text}`: {e}"))?;
+    if yaml.as_f64().is_some_and(|x| !x.is_finite()) {
+        return Err(format!(
+            "value `{text}` is not a finite number (.nan and .inf are not allowed)"
+        ));
+    }
     serde_json::to_value(yaml).map_err(|e| format!("value `{text}`: {e}"))
 }
 
@@ -252,6 +262,16 @@ mod tests {
         assert_eq!(list.values, vec![json!([1, 2])]);
         assert!(parse_override("no-equals", &tree).is_err());
         assert!(parse_values("range(3,1)").is_err());
+        assert!(
+            parse_values(".nan")
+                .unwrap_err()
+                .contains("not a finite number")
+        );
+        assert!(
+            parse_values("range(1,3")
+                .unwrap_err()
+                .contains("with its `)`")
+        );
         // Refused by count, before a value is made (this one would take gigabytes).
         let huge = parse_values("range(1,100000000)").unwrap_err();
         assert!(huge.contains("99999999 values"), "{huge}");

@@ -22,7 +22,10 @@ use std::sync::Arc;
 use std::time::Instant;
 use wriggler_lake::Lake;
 use wriggler_plugin::hash::content_hash;
-use wriggler_plugin::{Inputs, Interrupt, Outputs, Registry, Shard, StepContext, StepError};
+use wriggler_plugin::{
+    Inputs, Interrupt, Outputs, Registry, Shard, StepContext, StepError, artifacts_from_lake,
+    artifacts_to_lake,
+};
 
 /// How to run.
 #[derive(Clone, Debug, Default)]
@@ -221,13 +224,31 @@ pub fn run(
                 })?;
             inputs.insert(slot.clone(), artifact);
         }
-        let step_hash = content_hash(&json!({
-            "plugin": step.plugin, "config": step.config, "seed": step.seed, "inputs": inputs,
-        }));
+        // Paths inside the lake enter the hash relative to it, so that a moved lake keeps its cache.
+        let hash_of = |inputs: &Inputs| {
+            content_hash(&json!({
+                "plugin": step.plugin, "config": step.config, "seed": step.seed, "inputs": inputs,
+            }))
+        };
+        let step_hash = hash_of(&artifacts_to_lake(&inputs, lake.root()));
         let cache_path = lake.cache_path("steps", &step_hash);
+        // Lakes written before paths were lake-relative keyed their steps by the absolute paths.
+        let legacy_path = lake.cache_path("steps", &hash_of(&inputs));
         let started_at = Utc::now();
+        let cached = match Lake::read_json::<StepRecord>(&cache_path)? {
+            Some(found) => Some(found),
+            None if legacy_path != cache_path => {
+                let found = Lake::read_json::<StepRecord>(&legacy_path)?;
+                if let Some(rec) = &found {
+                    // Keyed anew, the entry survives the lake's moving.
+                    write_step_record(lake, &cache_path, rec)?;
+                }
+                found
+            }
+            None => None,
+        };
         if !options.force
-            && let Some(cached) = Lake::read_json::<StepRecord>(&cache_path)?
+            && let Some(cached) = cached
             && cached.status == "complete"
         {
             let rec = StepRecord {
@@ -235,9 +256,11 @@ pub fn run(
                 started_at,
                 finished_at: Utc::now(),
                 wall_seconds: 0.0,
+                step_hash: step_hash.clone(),
+                outputs: artifacts_from_lake(&cached.outputs, lake.root()),
                 ..cached.clone()
             };
-            Lake::write_json_atomic(&step_file(lake, &run_id, &step.id), &rec)?;
+            write_step_record(lake, &step_file(lake, &run_id, &step.id), &rec)?;
             say(
                 options,
                 &format!(
@@ -245,7 +268,7 @@ pub fn run(
                     step.id, step.plugin, cached.source_run
                 ),
             );
-            outputs.insert(step.id.clone(), cached.outputs.clone());
+            outputs.insert(step.id.clone(), rec.outputs.clone());
             outcomes.push((
                 step.id.clone(),
                 StepOutcome::Cached {
@@ -310,11 +333,11 @@ pub fn run(
             finished_at: Utc::now(),
             wall_seconds,
         };
-        Lake::write_json_atomic(&step_file(lake, &run_id, &step.id), &rec)?;
+        write_step_record(lake, &step_file(lake, &run_id, &step.id), &rec)?;
         step_records.push((rec.clone(), false));
         match result {
             Ok(_) => {
-                Lake::write_json_atomic(&cache_path, &rec)?;
+                write_step_record(lake, &cache_path, &rec)?;
                 say(
                     options,
                     &format!(
@@ -361,6 +384,16 @@ pub fn run(
         recovered,
         outputs,
     })
+}
+
+/// Writes a step record with the paths of its outputs relative to the lake (see
+/// [`wriggler_plugin::LAKE_PREFIX`]).
+fn write_step_record(lake: &Lake, path: &Path, rec: &StepRecord) -> Result<()> {
+    let on_disk = StepRecord {
+        outputs: artifacts_to_lake(&rec.outputs, lake.root()),
+        ..rec.clone()
+    };
+    Ok(Lake::write_json_atomic(path, &on_disk)?)
 }
 
 fn say(options: &RunOptions, line: &str) {
@@ -413,7 +446,7 @@ fn served_from_cache(lake: &Lake, record: &RunRecord) -> Result<RunOutcome> {
             let id = step["id"].as_str().unwrap_or_default().to_string();
             if let Some(rec) = Lake::read_json::<StepRecord>(&step_file(lake, &record.run_id, &id))?
             {
-                outputs.insert(id.clone(), rec.outputs);
+                outputs.insert(id.clone(), artifacts_from_lake(&rec.outputs, lake.root()));
                 steps.push((
                     id,
                     StepOutcome::Cached {

@@ -148,6 +148,33 @@ impl Source {
                 .unwrap_or((1, 1));
             syntax_error(format!("malformed YAML: {err}"), line, column)
         })?;
+        match &yaml {
+            serde_yaml::Value::Mapping(_) => {}
+            serde_yaml::Value::Null => {
+                return Err(syntax_error(
+                    "the file is empty: a pipeline is a mapping with `steps` (and optionally name, \
+                     description, seed, sweep, include)"
+                        .into(),
+                    1,
+                    1,
+                ));
+            }
+            other => {
+                let kind = match other {
+                    serde_yaml::Value::Sequence(_) => "a list",
+                    serde_yaml::Value::String(_) => "a string",
+                    _ => "a single value",
+                };
+                return Err(syntax_error(
+                    format!(
+                        "the file holds {kind}: a pipeline is a mapping with `steps` (and optionally name, \
+                         description, seed, sweep, include)"
+                    ),
+                    1,
+                    1,
+                ));
+            }
+        }
         let tree = serde_json::to_value(&yaml).map_err(|err| {
             syntax_error(
                 format!("unsupported YAML (keys must be strings): {err}"),
@@ -159,11 +186,20 @@ impl Source {
             .into_iter()
             .map(|(p, place)| (p, (path.to_path_buf(), place)))
             .collect();
-        Ok(Self {
+        let source = Self {
             path: path.to_path_buf(),
             tree,
             places,
-        })
+        };
+        // JSON has no NaN or infinity: serde would turn `.nan` into null and report "invalid type: null".
+        if let Some(at) = non_finite(&yaml, ConfigPath::root()) {
+            return Err(PipelineError::Invalid(vec![Diagnostic {
+                origin: source.origin_of(&at, false),
+                path: at.to_string(),
+                message: "not a finite number (.nan and .inf are not allowed)".into(),
+            }]));
+        }
+        Ok(source)
     }
 
     /// Where the value at `path` is written; falls back to the closest enclosing value, then to the file.
@@ -191,6 +227,23 @@ impl Source {
     /// Whether the file (or a file it includes) writes a value at exactly `path`.
     pub fn has(&self, path: &ConfigPath) -> bool {
         self.places.contains_key(path)
+    }
+}
+
+/// The path of the first NaN or infinite number in `value`.
+fn non_finite(value: &serde_yaml::Value, at: ConfigPath) -> Option<ConfigPath> {
+    match value {
+        serde_yaml::Value::Number(n) => n.as_f64().filter(|x| !x.is_finite()).map(|_| at),
+        serde_yaml::Value::Sequence(items) => items
+            .iter()
+            .enumerate()
+            .find_map(|(i, v)| non_finite(v, at.index(i))),
+        serde_yaml::Value::Mapping(map) => map.iter().find_map(|(k, v)| {
+            let key = k.as_str().map(str::to_string).unwrap_or_default();
+            non_finite(v, at.key(key))
+        }),
+        serde_yaml::Value::Tagged(tagged) => non_finite(&tagged.value, at),
+        _ => None,
     }
 }
 
@@ -368,6 +421,31 @@ mod tests {
             err.contains("m.yaml:2:5") && err.contains("nope.yaml"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn empty_files_lists_and_non_finite_numbers_get_exact_messages() {
+        let err = |text: &str| {
+            Source::parse(Path::new("p.yaml"), text)
+                .unwrap_err()
+                .to_string()
+        };
+        assert!(err("").contains("the file is empty"), "{}", err(""));
+        assert!(err("# only a comment\n").contains("the file is empty"));
+        let list = err("- a\n- b\n- c\n- d\n");
+        assert!(
+            list.contains("holds a list") && !list.contains("invalid length"),
+            "{list}"
+        );
+        let nan = err("steps:\n  g:\n    uses: gait/parametric\n    config:\n      omega: .nan\n");
+        assert!(
+            nan.contains("p.yaml:5:14")
+                && nan.contains("steps.g.config.omega")
+                && nan.contains("finite"),
+            "{nan}"
+        );
+        let inf = err("seed: 1\nsteps:\n  g:\n    config: {list: [1, -.inf]}\n");
+        assert!(inf.contains("steps.g.config.list[1]"), "{inf}");
     }
 
     #[test]

@@ -96,6 +96,22 @@ impl Artifact {
         out
     }
 
+    /// The artifact with `f` applied to each file path it holds.
+    pub fn map_paths(&self, f: &impl Fn(&str) -> String) -> Artifact {
+        match self {
+            Artifact::Dataset { path, content_hash } => Artifact::Dataset {
+                path: f(path),
+                content_hash: content_hash.clone(),
+            },
+            Artifact::Model { path, content_hash } => Artifact::Model {
+                path: f(path),
+                content_hash: content_hash.clone(),
+            },
+            Artifact::Report { path } => Artifact::Report { path: f(path) },
+            other => other.clone(),
+        }
+    }
+
     /// The artifact's type.
     pub fn ty(&self) -> ArtifactType {
         match self {
@@ -235,9 +251,105 @@ pub type Inputs = BTreeMap<String, Artifact>;
 /// The artifacts a step produces, by output slot name.
 pub type Outputs = BTreeMap<String, Artifact>;
 
+/// How a path inside the lake is written in the lake's own records (step records, cache entries, content
+/// hashes): `lake:<path relative to the root>`, so that a lake can be moved or copied and its records and
+/// hashes do not depend on where it lies. Paths outside the lake (a committed dataset) stay as they are.
+pub const LAKE_PREFIX: &str = "lake:";
+
+/// `path` as the lake's records write it: `lake:<relative>` when it lies under `root`.
+pub fn to_lake_path(path: &str, root: &std::path::Path) -> String {
+    match std::path::Path::new(path).strip_prefix(root) {
+        Ok(rel) if !rel.as_os_str().is_empty() => format!("{LAKE_PREFIX}{}", rel.display()),
+        _ => path.to_string(),
+    }
+}
+
+/// A path from the lake's records as a path to open: `lake:<relative>` joined to `root`.
+pub fn from_lake_path(path: &str, root: &std::path::Path) -> String {
+    match path.strip_prefix(LAKE_PREFIX) {
+        Some(rel) => root.join(rel).display().to_string(),
+        None => path.to_string(),
+    }
+}
+
+/// Artifacts (a step's inputs or outputs) as the lake's records write them (see [`LAKE_PREFIX`]).
+pub fn artifacts_to_lake(
+    artifacts: &BTreeMap<String, Artifact>,
+    root: &std::path::Path,
+) -> BTreeMap<String, Artifact> {
+    artifacts
+        .iter()
+        .map(|(k, a)| (k.clone(), a.map_paths(&|p| to_lake_path(p, root))))
+        .collect()
+}
+
+/// Artifacts read from the lake's records, with their paths to open under `root`.
+pub fn artifacts_from_lake(
+    artifacts: &BTreeMap<String, Artifact>,
+    root: &std::path::Path,
+) -> BTreeMap<String, Artifact> {
+    artifacts
+        .iter()
+        .map(|(k, a)| (k.clone(), a.map_paths(&|p| from_lake_path(p, root))))
+        .collect()
+}
+
+/// A JSON value (a solver's settings) with every string that is a path inside the lake written as
+/// [`LAKE_PREFIX`] paths: what content hashes are taken of.
+pub fn json_to_lake(value: &serde_json::Value, root: &std::path::Path) -> serde_json::Value {
+    use serde_json::Value;
+    match value {
+        Value::String(s) => Value::String(to_lake_path(s, root)),
+        Value::Array(items) => Value::Array(items.iter().map(|v| json_to_lake(v, root)).collect()),
+        Value::Object(map) => Value::Object(
+            map.iter()
+                .map(|(k, v)| (k.clone(), json_to_lake(v, root)))
+                .collect(),
+        ),
+        other => other.clone(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn paths_inside_the_lake_are_recorded_relative_and_reopened_under_any_root() {
+        let root = std::path::Path::new("/data/lake");
+        let model = Artifact::Model {
+            path: "/data/lake/models/m1/checkpoint.json".into(),
+            content_hash: "h".into(),
+        };
+        let outside = Artifact::Dataset {
+            path: "datasets/larva-small".into(),
+            content_hash: "d".into(),
+        };
+        let mut outputs = Outputs::new();
+        outputs.insert("model".into(), model);
+        outputs.insert("data".into(), outside.clone());
+        let recorded = artifacts_to_lake(&outputs, root);
+        assert_eq!(
+            recorded["model"],
+            Artifact::Model {
+                path: "lake:models/m1/checkpoint.json".into(),
+                content_hash: "h".into(),
+            }
+        );
+        assert_eq!(recorded["data"], outside);
+        let moved = artifacts_from_lake(&recorded, std::path::Path::new("/elsewhere/copy"));
+        match &moved["model"] {
+            Artifact::Model { path, .. } => {
+                assert_eq!(path, "/elsewhere/copy/models/m1/checkpoint.json")
+            }
+            other => panic!("{other:?}"),
+        }
+        let config = serde_json::json!({"model": "/data/lake/models/m1", "n": 3, "list": ["/data/lakeside"]});
+        assert_eq!(
+            json_to_lake(&config, root),
+            serde_json::json!({"model": "lake:models/m1", "n": 3, "list": ["/data/lakeside"]})
+        );
+    }
 
     #[test]
     fn input_paths_take_one_artifact_or_a_list_in_order_and_name_a_wrong_type() {

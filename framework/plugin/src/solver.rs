@@ -275,17 +275,30 @@ pub fn record_rollout(
     gait: &GaitParams,
     plan: &RolloutPlan,
 ) -> Result<RolloutRef, StepError> {
-    let identity = json!({
-        "solver": solver_id,
-        "config": solver_config,
-        "gait": gait,
-        "cycles": plan.cycles,
-        "start": plan.start,
-    });
-    let hash = content_hash(&identity);
+    let identity = |config: &serde_json::Value| {
+        content_hash(&json!({
+            "solver": solver_id,
+            "config": config,
+            "gait": gait,
+            "cycles": plan.cycles,
+            "start": plan.start,
+        }))
+    };
+    // Paths inside the lake (a model's checkpoint) enter the hash relative to it: a rollout's identity does
+    // not depend on where the lake lies.
+    let hash = identity(&crate::json_to_lake(solver_config, target.lake.root()));
     let cache_path = target.lake.cache_path("rollouts", &hash);
+    // Lakes written before keyed such rollouts by the absolute paths.
+    let legacy_path = target.lake.cache_path("rollouts", &identity(solver_config));
+    let cached = match wriggler_lake::Lake::read_json::<CachedRollout>(&cache_path)? {
+        Some(found) => Some(found),
+        None if legacy_path != cache_path => {
+            wriggler_lake::Lake::read_json::<CachedRollout>(&legacy_path)?
+        }
+        None => None,
+    };
     if !target.force
-        && let Some(cached) = wriggler_lake::Lake::read_json::<CachedRollout>(&cache_path)?
+        && let Some(cached) = cached
         // A recording removed from the lake by hand is recomputed, not handed out.
         && target
             .lake
