@@ -129,6 +129,18 @@ pub enum LakeError {
         /// What the reader said.
         message: String,
     },
+    /// A Parquet file in a table's folder that the lake did not write for that table.
+    #[error(
+        "parquet file {path} in table {table} was not written by wriggler for it ({found}); move it out of the lake's tables folder"
+    )]
+    ForeignFile {
+        /// The file.
+        path: PathBuf,
+        /// The table whose folder holds it.
+        table: String,
+        /// What its metadata says instead.
+        found: String,
+    },
     /// Two files of one table disagree on the type of a column.
     #[error(
         "parquet file {path} has column {column:?} of type {found}, but other files of the table have {expected}"

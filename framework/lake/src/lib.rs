@@ -49,7 +49,7 @@ pub use query::{
 };
 pub use rollout::{
     CompleteRollout, RolloutMeta, RolloutStatus, RolloutSummary, RolloutWriter,
-    find_complete_rollout, recover_partial_rollouts,
+    find_complete_rollout, recover_partial_rollouts, remove_stale_temporaries,
 };
 pub use table::BatchBuilder;
 

@@ -270,9 +270,42 @@ fn query_error(lake: &Lake, e: impl std::fmt::Display) -> LakeError {
 /// The column types of every file of a table, merged: a column missing from some files
 /// (added by a later version) reads as null there. Reads only the files' footers, and is
 /// where a corrupt file is caught and named.
-fn union_schema(files: &[PathBuf]) -> Result<Schema> {
+/// Refuses a Parquet file that the lake did not write for `table` (dropped in by hand, or moved from
+/// another table): its rows would otherwise be merged in as nulls.
+fn check_written_for(path: &Path, table: &str) -> Result<()> {
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    let file = File::open(path).map_err(|source| LakeError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let reader = SerializedFileReader::new(file).map_err(|e| LakeError::CorruptParquet {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let written_for = reader
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .into_iter()
+        .flatten()
+        .find(|kv| kv.key == crate::layout::META_TABLE)
+        .and_then(|kv| kv.value.clone());
+    match written_for {
+        Some(t) if t == table => Ok(()),
+        found => Err(LakeError::ForeignFile {
+            path: path.to_path_buf(),
+            table: table.to_string(),
+            found: found.map_or("no wriggler table metadata".into(), |t| {
+                format!("written for table {t}")
+            }),
+        }),
+    }
+}
+
+fn union_schema(table: &str, files: &[PathBuf]) -> Result<Schema> {
     let mut union = Schema::default();
     for path in files {
+        check_written_for(path, table)?;
         let file = File::open(path).map_err(|source| LakeError::Read {
             path: path.clone(),
             source,
@@ -321,7 +354,7 @@ fn foreign_hive_keys(table_root: &Path) -> Vec<String> {
 
 fn scan(lake: &Lake, table: &str, files: &[PathBuf], validate: bool) -> Result<LazyFrame> {
     let schema = if validate {
-        let mut schema = union_schema(files)?;
+        let mut schema = union_schema(table, files)?;
         let added = tables().into_iter().filter(|t| t.name == table);
         for &column in added.flat_map(|t| t.added_columns) {
             if schema.get(column).is_none() {

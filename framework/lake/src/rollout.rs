@@ -614,6 +614,34 @@ pub fn find_complete_rollout(
     Ok(None)
 }
 
+/// Removes the temporary files (`.<name>.tmp-<pid>-<n>`, never read) that a killed writer of `run_id` left in
+/// its recordings folder and its table partitions; returns how many. Only for a run no process is writing.
+pub fn remove_stale_temporaries(lake: &Lake, run_id: &str) -> Result<usize> {
+    let mut folders = vec![lake.mcap_dir(run_id)];
+    for table in fs::read_dir(lake.root().join("tables"))
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        let run_dir = table.path().join(format!("run={run_id}"));
+        for shard in fs::read_dir(&run_dir).into_iter().flatten().flatten() {
+            folders.push(shard.path());
+        }
+    }
+    let mut removed = 0;
+    for folder in folders {
+        for entry in fs::read_dir(&folder).into_iter().flatten().flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if name.starts_with('.') && name.contains(".tmp-") {
+                let path = entry.path();
+                fs::remove_file(&path).map_err(|source| LakeError::Write { path, source })?;
+                removed += 1;
+            }
+        }
+    }
+    Ok(removed)
+}
+
 /// Recovers the rollouts of `run_id` whose process was killed. Only call it while no
 /// process is writing the run (e.g. when resuming it): a live `.partial` looks the same.
 ///
@@ -624,11 +652,13 @@ pub fn find_complete_rollout(
 ///   status `"interrupted"` is written.
 /// - A `<rollout>.mcap` without a rollouts row (killed while writing its tables) gets its
 ///   missing tables the same way, also marked `"interrupted"`.
+/// - Temporary files a killed writer left are removed ([`remove_stale_temporaries`]).
 ///
 /// Returns summaries of what was recovered.
 pub fn recover_partial_rollouts(lake: &Lake, run_id: &str) -> Result<Vec<RolloutSummary>> {
     let dir = lake.mcap_dir(run_id);
     lake.ensure_writable(&dir)?;
+    remove_stale_temporaries(lake, run_id)?;
     let entries = match fs::read_dir(&dir) {
         Ok(e) => e,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),

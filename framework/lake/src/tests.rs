@@ -477,6 +477,53 @@ fn sql_over_two_runs_returns_rows_of_both_and_formats() {
 }
 
 #[test]
+fn a_foreign_parquet_file_in_a_table_folder_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let lake = Lake::open(dir.path()).unwrap();
+    write_rollout(&lake, meta("run-a", 0, "a0"), 2, 4, RolloutStatus::Complete);
+    // A file the lake wrote for another table, moved into this one's folder.
+    let frames = crate::query::table_files(&lake, "frames")
+        .unwrap()
+        .remove(0);
+    let intruder = lake.table_dir("rollouts", "run-a", 0).join("moved.parquet");
+    fs::copy(&frames, &intruder).unwrap();
+    let err = sql(&lake, "SELECT * FROM rollouts").unwrap_err();
+    assert!(matches!(err, LakeError::ForeignFile { .. }), "{err}");
+    let text = err.to_string();
+    assert!(
+        text.contains("moved.parquet") && text.contains("written for table frames"),
+        "{text}"
+    );
+    fs::remove_file(&intruder).unwrap();
+    assert_eq!(sql(&lake, "SELECT * FROM rollouts").unwrap().height(), 1);
+}
+
+#[test]
+fn recovery_removes_the_temporary_files_a_killed_writer_left() {
+    let dir = tempfile::tempdir().unwrap();
+    let lake = Lake::open(dir.path()).unwrap();
+    write_rollout(&lake, meta("run-a", 0, "a0"), 2, 4, RolloutStatus::Complete);
+    let left = [
+        lake.table_dir("frames", "run-a", 0)
+            .join(".a1.parquet.tmp-999-0"),
+        lake.mcap_dir("run-a").join(".a1.mcap.tmp-999-1"),
+    ];
+    for path in &left {
+        fs::write(path, b"half").unwrap();
+    }
+    // Another run's temporary file is not this recovery's business.
+    write_rollout(&lake, meta("run-b", 0, "b0"), 2, 4, RolloutStatus::Complete);
+    let other = lake
+        .table_dir("frames", "run-b", 0)
+        .join(".b1.parquet.tmp-999-2");
+    fs::write(&other, b"half").unwrap();
+    recover_partial_rollouts(&lake, "run-a").unwrap();
+    assert!(left.iter().all(|p| !p.exists()));
+    assert!(other.exists());
+    assert_eq!(sql(&lake, "SELECT * FROM rollouts").unwrap().height(), 2);
+}
+
+#[test]
 fn statements_that_are_not_reads_are_refused_and_change_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let lake = Lake::open(dir.path()).unwrap();
