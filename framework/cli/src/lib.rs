@@ -28,21 +28,46 @@ struct Cli {
     command: Command,
 }
 
+/// The pipeline and how to expand it: what `run` and `check` share.
+#[derive(clap::Args)]
+struct LoadArgs {
+    /// The pipeline file.
+    pipeline: PathBuf,
+    /// Override a value: `-s steps.sim.config.cycles=4`, `-s sim.cycles=1,2` (sweep), `range(1,4)`.
+    #[arg(short = 's', long = "set", value_name = "PATH=VALUE")]
+    set: Vec<String>,
+    /// Run (or accept) every combination of the sweep.
+    #[arg(short = 'm', long)]
+    multirun: bool,
+    /// The most runs a sweep may expand to.
+    #[arg(long, value_name = "N", default_value_t = wriggler_pipeline::DEFAULT_MAX_RUNS)]
+    max_runs: usize,
+}
+
+impl LoadArgs {
+    /// The runs the pipeline expands to.
+    fn load(
+        &self,
+        registry: &Registry,
+    ) -> std::result::Result<Vec<wriggler_pipeline::ResolvedRun>, PipelineError> {
+        wriggler_pipeline::load(
+            &self.pipeline,
+            registry,
+            &LoadOptions {
+                overrides: self.set.clone(),
+                multirun: self.multirun,
+                max_runs: Some(self.max_runs),
+            },
+        )
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run a pipeline (one run, or one per sweep combination with --multirun).
     Run {
-        /// The pipeline file.
-        pipeline: PathBuf,
-        /// Override a value: `-s steps.sim.config.cycles=4`, `-s sim.cycles=1,2` (sweep), `range(1,4)`.
-        #[arg(short = 's', long = "set", value_name = "PATH=VALUE")]
-        set: Vec<String>,
-        /// Run every combination of the sweep.
-        #[arg(short = 'm', long)]
-        multirun: bool,
-        /// The most runs a sweep may expand to.
-        #[arg(long, value_name = "N", default_value_t = wriggler_pipeline::DEFAULT_MAX_RUNS)]
-        max_runs: usize,
+        #[command(flatten)]
+        load: LoadArgs,
         /// Recompute instead of reusing cached steps and rollouts.
         #[arg(long)]
         force: bool,
@@ -59,17 +84,8 @@ enum Command {
     },
     /// Check a pipeline and print the runs it expands to, without running anything.
     Check {
-        /// The pipeline file.
-        pipeline: PathBuf,
-        /// Overrides, as for `run`.
-        #[arg(short = 's', long = "set", value_name = "PATH=VALUE")]
-        set: Vec<String>,
-        /// Accept sweeps.
-        #[arg(short = 'm', long)]
-        multirun: bool,
-        /// The most runs a sweep may expand to.
-        #[arg(long, value_name = "N", default_value_t = wriggler_pipeline::DEFAULT_MAX_RUNS)]
-        max_runs: usize,
+        #[command(flatten)]
+        load: LoadArgs,
     },
     /// List every registered plugin.
     Plugins {
@@ -313,10 +329,7 @@ fn registry() -> Result<&'static Registry> {
 fn execute(cli: Cli) -> std::result::Result<(), Failure> {
     match cli.command {
         Command::Run {
-            pipeline,
-            set,
-            multirun,
-            max_runs,
+            load,
             force,
             shard,
             quiet,
@@ -327,15 +340,8 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
                 code: 2,
                 error: anyhow::anyhow!(m),
             })?;
-            let runs = wriggler_pipeline::load(
-                &pipeline,
-                registry,
-                &LoadOptions {
-                    overrides: set,
-                    multirun,
-                    max_runs: Some(max_runs),
-                },
-            )?;
+            let runs = load.load(registry)?;
+            let pipeline = load.pipeline;
             let lake = Lake::open(&cli.lake)?;
             let interrupt = Interrupt::new();
             let handler = interrupt.clone();
@@ -421,22 +427,9 @@ fn execute(cli: Cli) -> std::result::Result<(), Failure> {
             }
             Ok(())
         }
-        Command::Check {
-            pipeline,
-            set,
-            multirun,
-            max_runs,
-        } => {
-            let runs = wriggler_pipeline::load(
-                &pipeline,
-                registry()?,
-                &LoadOptions {
-                    overrides: set,
-                    multirun,
-                    max_runs: Some(max_runs),
-                },
-            )?;
-            println!("{}: {} run(s)", pipeline.display(), runs.len());
+        Command::Check { load } => {
+            let runs = load.load(registry()?)?;
+            println!("{}: {} run(s)", load.pipeline.display(), runs.len());
             for run in &runs {
                 let sweep: Vec<String> = run
                     .assignments
