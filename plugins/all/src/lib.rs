@@ -9,6 +9,7 @@ pub use wriggler_analysis as analysis;
 pub use wriggler_clone as clone;
 pub use wriggler_dataset as dataset;
 pub use wriggler_gait as gait;
+pub use wriggler_multi_fidelity as multi_fidelity;
 pub use wriggler_optimise as optimise;
 pub use wriggler_report as report;
 pub use wriggler_solver_ib_lbm as ib_lbm;
@@ -25,6 +26,7 @@ pub const PLUGIN_CRATES: &[&str] = &[
     "wriggler-clone",
     "wriggler-solver-surrogate",
     "wriggler-optimise",
+    "wriggler-multi-fidelity",
     "wriggler-report",
 ];
 
@@ -39,6 +41,7 @@ pub fn link_all() {
         std::any::type_name::<clone::LstmPlugin>(),
         std::any::type_name::<surrogate::SurrogatePlugin>(),
         std::any::type_name::<optimise::BgpsPlugin>(),
+        std::any::type_name::<multi_fidelity::TrustRegionPlugin>(),
         std::any::type_name::<report::ReportPlugin>(),
     ));
 }

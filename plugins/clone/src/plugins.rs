@@ -316,21 +316,20 @@ fn train_step(
         .join(ctx.step_id);
     let file =
         checkpoint::save(&dir, &meta, &trained.vs).map_err(|e| StepError::Other(e.to_string()))?;
-    let batch = models_batch(
-        ctx.step_id,
-        &attempt,
+    record_model(
+        &ModelRecord {
+            lake: ctx.lake,
+            run_id: ctx.run_id,
+            shard: ctx.shard.index,
+            step: ctx.step_id,
+            attempt: &attempt,
+            file_key: &format!("{}-{attempt}", ctx.step_id),
+            parent: None,
+        },
         &meta,
         seconds,
         &trained.vs.device(),
         &file,
-    );
-    ctx.lake.write_table(
-        "models",
-        ctx.run_id,
-        ctx.shard.index,
-        &format!("{}-{attempt}", ctx.step_id),
-        &batch,
-        &[],
     )?;
     let mut out = Outputs::new();
     out.insert(
@@ -402,6 +401,52 @@ fn training_batch(
     RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
 }
 
+/// Where a row of the `models` table goes and what it is derived from.
+pub struct ModelRecord<'a> {
+    /// The lake.
+    pub lake: &'a wriggler_lake::Lake,
+    /// The run.
+    pub run_id: &'a str,
+    /// The run's shard.
+    pub shard: u32,
+    /// The step that saved the checkpoint.
+    pub step: &'a str,
+    /// The attempt at the step (UTC start time).
+    pub attempt: &'a str,
+    /// Name of the table file within the run (unique per checkpoint).
+    pub file_key: &'a str,
+    /// The checkpoint this one was fine-tuned from, if it was.
+    pub parent: Option<&'a str>,
+}
+
+/// Writes the `models` row of the checkpoint `file` (described by `meta`, trained in `seconds` on `device`).
+pub fn record_model(
+    record: &ModelRecord<'_>,
+    meta: &CheckpointMeta,
+    seconds: f64,
+    device: &tch::Device,
+    file: &std::path::Path,
+) -> Result<(), StepError> {
+    let batch = models_batch(
+        record.step,
+        record.attempt,
+        meta,
+        seconds,
+        device,
+        file,
+        record.parent,
+    );
+    record.lake.write_table(
+        "models",
+        record.run_id,
+        record.shard,
+        record.file_key,
+        &batch,
+        &[],
+    )?;
+    Ok(())
+}
+
 /// The `models` table's row for the checkpoint `file` that attempt `attempt` at step `step` saved.
 fn models_batch(
     step: &str,
@@ -410,6 +455,7 @@ fn models_batch(
     seconds: f64,
     device: &tch::Device,
     file: &std::path::Path,
+    parent: Option<&str>,
 ) -> RecordBatch {
     let t = &meta.test;
     let a = &meta.architecture;
@@ -438,6 +484,7 @@ fn models_batch(
         text("device"),
         text("dataset_hash"),
         text("checkpoint"),
+        Field::new("parent", DataType::Utf8, true),
     ]);
     let columns: Vec<ArrayRef> = vec![
         Arc::new(StringArray::from(vec![step])),
@@ -460,6 +507,7 @@ fn models_batch(
         Arc::new(StringArray::from(vec![format!("{device:?}")])),
         Arc::new(StringArray::from(vec![meta.dataset.content_hash.clone()])),
         Arc::new(StringArray::from(vec![file.display().to_string()])),
+        Arc::new(StringArray::from(vec![parent])),
     ];
     RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
 }

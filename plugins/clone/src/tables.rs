@@ -9,8 +9,8 @@ wriggler_lake::register_table!(
 
 wriggler_lake::register_table!(
     "models",
-    "one row per trained clone (model/*): step, attempt, architecture, parameters, epochs, test loss, per-point MSE, cosine similarity, net force and torque errors, checkpoint path",
-    added_columns = ["attempt"]
+    "one row per trained clone (model/*): step, attempt, architecture, parameters, epochs, test loss, per-point MSE, cosine similarity, net force and torque errors, checkpoint path, parent (the checkpoint a fine-tuned clone started from)",
+    added_columns = ["attempt", "parent"]
 );
 
 /// The rows of each (run, step)'s last attempt in the `training` table: a retried training (after an

@@ -471,19 +471,11 @@ pub fn train(
     architecture: &Architecture,
     config: &TrainConfig,
     seed: u64,
-    mut on_epoch: impl FnMut(&EpochRow),
+    on_epoch: impl FnMut(&EpochRow),
     stop: impl Fn() -> bool,
 ) -> Result<Trained, String> {
     let device = config.device.device()?;
     let _flush = FlushSubnormals::on(device);
-    let train_set = dataset
-        .nonempty_split(Split::Train)
-        .map_err(|e| e.to_string())?;
-    let mirrored: Vec<Sequence> = if config.mirror {
-        train_set.iter().map(|s| s.mirrored()).collect()
-    } else {
-        Vec::new()
-    };
     let points = dataset.manifest.points;
     if let Some(other) = more.iter().find(|d| d.manifest.points != points) {
         return Err(format!(
@@ -493,15 +485,8 @@ pub fn train(
             dataset.dir.display()
         ));
     }
-    // Only the dataset's own gaits are mirrored: `more` is meant to cover the sampled range itself, and a
-    // mirror image of one of its gaits lies outside that range.
-    let train_set: Vec<&Sequence> = train_set
-        .into_iter()
-        .chain(&mirrored)
-        .chain(more.iter().flat_map(|d| &d.sequences))
-        .collect();
-    let validation = dataset.split(Split::Validation);
-    let test = dataset.split(Split::Test);
+    let sets = TrainingSets::of(dataset, more, config.mirror)?;
+    let train_set = sets.train();
     let norm = Normalisation::fit(&train_set, config.motion);
     tch::manual_seed(seed as i64);
     let vs = nn::VarStore::new(device);
@@ -511,11 +496,135 @@ pub fn train(
         norm.input_width() as i64,
         norm.network_outputs() as i64,
     );
+    fit(
+        Fit {
+            vs,
+            net,
+            norm,
+            keep_best: true,
+        },
+        &sets,
+        config,
+        seed,
+        on_epoch,
+        stop,
+    )
+}
+
+/// Goes on training `model` (warm start: its weights and its normalisation) on `dataset` for `config.epochs`
+/// epochs with `config`'s other settings, keeping the last epoch's weights: a clone refined on gaits added to
+/// its dataset (the trust-region loop's), whose held-out gaits lie where the dataset started rather than
+/// where the new gaits are, so that the best epoch on them is not the one that learned the new gaits. The
+/// losses are reported as [`train`] reports them.
+pub fn fine_tune(
+    model: crate::checkpoint::LoadedModel,
+    dataset: &Dataset,
+    config: &TrainConfig,
+    seed: u64,
+    on_epoch: impl FnMut(&EpochRow),
+    stop: impl Fn() -> bool,
+) -> Result<Trained, String> {
+    let device = model.vs.device();
+    let _flush = FlushSubnormals::on(device);
+    if dataset.manifest.points as usize != model.meta.normalisation.points {
+        return Err(format!(
+            "{}: {} outline points per frame, the model {} has {}",
+            dataset.dir.join(wriggler_dataset::store::MANIFEST).display(),
+            dataset.manifest.points,
+            model.path.display(),
+            model.meta.normalisation.points
+        ));
+    }
+    let sets = TrainingSets::of(dataset, &[], config.mirror)?;
+    tch::manual_seed(seed as i64);
+    fit(
+        Fit {
+            vs: model.vs,
+            net: model.net,
+            norm: model.meta.normalisation,
+            keep_best: false,
+        },
+        &sets,
+        config,
+        seed,
+        on_epoch,
+        stop,
+    )
+}
+
+/// The sequences one training sees: the dataset's training split (and its mirror images), `more`'s
+/// sequences, and the dataset's held-out splits.
+struct TrainingSets<'a> {
+    own: Vec<&'a Sequence>,
+    mirrored: Vec<Sequence>,
+    more: Vec<&'a Sequence>,
+    validation: Vec<&'a Sequence>,
+    test: Vec<&'a Sequence>,
+}
+
+impl<'a> TrainingSets<'a> {
+    fn of(dataset: &'a Dataset, more: &'a [Dataset], mirror: bool) -> Result<Self, String> {
+        let own = dataset
+            .nonempty_split(Split::Train)
+            .map_err(|e| e.to_string())?;
+        // Only the dataset's own gaits are mirrored: `more` is meant to cover the sampled range itself, and a
+        // mirror image of one of its gaits lies outside that range.
+        let mirrored = if mirror {
+            own.iter().map(|s| s.mirrored()).collect()
+        } else {
+            Vec::new()
+        };
+        Ok(Self {
+            own,
+            mirrored,
+            more: more.iter().flat_map(|d| &d.sequences).collect(),
+            validation: dataset.split(Split::Validation),
+            test: dataset.split(Split::Test),
+        })
+    }
+
+    fn train(&self) -> Vec<&Sequence> {
+        self.own
+            .iter()
+            .copied()
+            .chain(&self.mirrored)
+            .chain(self.more.iter().copied())
+            .collect()
+    }
+}
+
+/// A network about to be trained: its variables, its normalisation, and whether the best validation epoch's
+/// weights (or the last epoch's) are kept.
+struct Fit {
+    vs: nn::VarStore,
+    net: ForceNet,
+    norm: Normalisation,
+    keep_best: bool,
+}
+
+/// The training loop of [`train`] and [`fine_tune`].
+fn fit(
+    start: Fit,
+    sets: &TrainingSets<'_>,
+    config: &TrainConfig,
+    seed: u64,
+    mut on_epoch: impl FnMut(&EpochRow),
+    stop: impl Fn() -> bool,
+) -> Result<Trained, String> {
+    let Fit {
+        vs,
+        net,
+        norm,
+        keep_best,
+    } = start;
+    let device = vs.device();
+    let train_set = sets.train();
+    let (validation, test) = (&sets.validation, &sets.test);
     let mut opt = nn::Adam::default()
         .build(&vs, config.learning_rate)
         .map_err(|e| format!("optimiser: {e}"))?;
-    let validation_batch = (!validation.is_empty()).then(|| Batch::new(&validation, &norm, device));
-    let test_batch = (!test.is_empty()).then(|| Batch::new(&test, &norm, device));
+    let validation_batch = (!validation.is_empty()).then(|| Batch::new(validation, &norm, device));
+    let test_batch = (!test.is_empty()).then(|| Batch::new(test, &norm, device));
     let batches_per_epoch = train_set.len().div_ceil(config.batch_size);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let started = Instant::now();
@@ -589,7 +698,7 @@ pub fn train(
         } else {
             row.validation_loss
         };
-        if watched < best {
+        if watched < best || !keep_best {
             best = watched;
             best_epoch = epoch;
             best_weights = snapshot(&vs);
@@ -598,7 +707,7 @@ pub fn train(
             restore(&vs, live);
         }
         history.push(row);
-        if epoch - best_epoch >= config.patience {
+        if keep_best && epoch - best_epoch >= config.patience {
             break;
         }
         if config.learning_rate_decay < 1.0

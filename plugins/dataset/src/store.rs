@@ -25,6 +25,10 @@ use wriggler_lake::Frame;
 use wriggler_plugin::SolverSpec;
 use wriggler_swimmer::GaitParams;
 
+/// How far a rollout's frames per cycle may differ from the dataset's and still belong to it (the CFD's
+/// whole number of lattice steps per frame moves it by a fraction of a percent from gait to gait).
+pub const FRAME_RATE_TOLERANCE: f64 = 0.02;
+
 /// The format this code writes and reads.
 pub const FORMAT: &str = "wriggler-dataset";
 /// The version of [`FORMAT`] (2: outline, forces and net force in the body frame).
@@ -88,6 +92,11 @@ pub struct GaitEntry {
     pub run_id: Option<String>,
     /// Frames in the dataset.
     pub frames: u32,
+    /// Where the gait came from when it was not sampled by the dataset's own sweep (e.g. `trust-region
+    /// iteration 3, proposal`): a dataset grown by an optimiser lists the origin of every gait it added.
+    /// None for the sweep's own gaits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
 }
 
 /// What a dataset holds and how it was made.
@@ -459,6 +468,44 @@ pub fn write(dir: &Path, manifest: &Manifest, sequences: &[Sequence]) -> Result<
         .map_err(|e| io(&dir.join(MANIFEST), e))
 }
 
+/// Writes the dataset beside `dir` and moves it into place, so that a reader never sees half a dataset and a
+/// failure leaves the previous one intact.
+pub fn write_replacing(
+    dir: &Path,
+    manifest: &Manifest,
+    sequences: &[Sequence],
+) -> Result<(), DatasetError> {
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "dataset".into());
+    let parent = dir
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
+    let staging = parent.join(format!(".{name}.writing-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&staging);
+    write(&staging, manifest, sequences)?;
+    let old = parent.join(format!(".{name}.old-{}", std::process::id()));
+    if dir.exists() {
+        std::fs::rename(dir, &old).map_err(|e| io(dir, e))?;
+    }
+    std::fs::rename(&staging, dir).map_err(|e| io(dir, e))?;
+    let _ = std::fs::remove_dir_all(&old);
+    Ok(())
+}
+
+/// A gait to add to a dataset: its manifest entry (its `index` is assigned by [`Dataset::extended`]) and,
+/// when its rollout is usable, its frames.
+#[derive(Clone, Debug)]
+pub struct Addition {
+    /// The entry; `source` says where the gait came from.
+    pub entry: GaitEntry,
+    /// Its frames (None for a failed rollout, which is listed but adds no frames).
+    pub sequence: Option<Sequence>,
+}
+
 /// A dataset read from disk and checked.
 #[derive(Clone, Debug)]
 pub struct Dataset {
@@ -551,6 +598,65 @@ impl Dataset {
             content_hash,
             sequences,
         })
+    }
+
+    /// This dataset with `additions` appended (gait indices continue after the largest, in order; their
+    /// sequences keep the split their entry gives), and its content hash: the manifest and the sequences
+    /// to [`write_replacing`]. The frame interval and point count of every addition must be the dataset's.
+    pub fn extended(
+        &self,
+        additions: Vec<Addition>,
+    ) -> Result<(Manifest, Vec<Sequence>), DatasetError> {
+        let mut manifest = self.manifest.clone();
+        let mut sequences = self.sequences.clone();
+        let mut next = manifest.gaits.iter().map(|g| g.index + 1).max().unwrap_or(0);
+        let width = 2 * manifest.points as usize;
+        for Addition {
+            mut entry,
+            sequence,
+        } in additions
+        {
+            entry.index = next;
+            next += 1;
+            if let Some(mut s) = sequence {
+                let what = entry.source.clone().unwrap_or_else(|| "an added gait".into());
+                if s.outline.len() != s.len() * width || s.forces.len() != s.len() * width {
+                    return Err(invalid(
+                        &self.dir.join(MANIFEST),
+                        format!(
+                            "{what}: {} values per frame, the dataset has {} points",
+                            s.outline.len() / s.len().max(1),
+                            manifest.points
+                        ),
+                    ));
+                }
+                let rate = s.frames_per_cycle();
+                if !(rate.is_finite()
+                    && (rate / manifest.frames_per_cycle - 1.0).abs() < FRAME_RATE_TOLERANCE)
+                {
+                    return Err(invalid(
+                        &self.dir.join(MANIFEST),
+                        format!(
+                            "{what}: {rate:.3} frames per cycle, the dataset has {:.3}",
+                            manifest.frames_per_cycle
+                        ),
+                    ));
+                }
+                s.gait = entry.index;
+                if let Some(split) = entry.split {
+                    s.split = split;
+                }
+                entry.split = Some(s.split);
+                entry.frames = s.len() as u32;
+                sequences.push(s);
+            } else {
+                entry.split = None;
+                entry.frames = 0;
+            }
+            manifest.gaits.push(entry);
+        }
+        manifest.created_at = chrono::Utc::now().to_rfc3339();
+        Ok((manifest, sequences))
     }
 
     /// The sequences of one split.
@@ -715,6 +821,7 @@ mod tests {
                     rollout_id: None,
                     run_id: None,
                     frames: 5,
+                    source: None,
                 })
                 .collect(),
         }

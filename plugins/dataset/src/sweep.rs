@@ -161,6 +161,7 @@ impl Plugin for CfdSweep {
                 rollout_id: None,
                 run_id: None,
                 frames: 0,
+                source: None,
             };
             match outcome {
                 Ok(rollout) => {
@@ -266,7 +267,8 @@ impl Plugin for CfdSweep {
                 .join("datasets")
                 .join(&content_hash(&manifest)[..16]),
         };
-        write_replacing(&dir, &manifest, &sequences)?;
+        store::write_replacing(&dir, &manifest, &sequences)
+            .map_err(|e| StepError::Other(e.to_string()))?;
         let mut out = Outputs::new();
         out.insert(
             "dataset".into(),
@@ -277,37 +279,6 @@ impl Plugin for CfdSweep {
         );
         Ok(out)
     }
-}
-
-/// Writes the dataset beside `dir` and moves it into place, so a reader never sees half a dataset and a
-/// failure leaves the previous one intact.
-fn write_replacing(
-    dir: &std::path::Path,
-    manifest: &Manifest,
-    sequences: &[Sequence],
-) -> Result<(), StepError> {
-    let name = dir
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_else(|| "dataset".into());
-    let parent = dir
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(std::path::Path::new("."));
-    std::fs::create_dir_all(parent)
-        .map_err(|e| StepError::Other(format!("{}: {e}", parent.display())))?;
-    let staging = parent.join(format!(".{name}.writing-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&staging);
-    store::write(&staging, manifest, sequences).map_err(|e| StepError::Other(e.to_string()))?;
-    let old = parent.join(format!(".{name}.old-{}", std::process::id()));
-    if dir.exists() {
-        std::fs::rename(dir, &old)
-            .map_err(|e| StepError::Other(format!("{}: {e}", dir.display())))?;
-    }
-    std::fs::rename(&staging, dir)
-        .map_err(|e| StepError::Other(format!("{}: {e}", dir.display())))?;
-    let _ = std::fs::remove_dir_all(&old);
-    Ok(())
 }
 
 register_plugin!(CfdSweep);

@@ -45,7 +45,7 @@ impl Objective {
     }
 
     /// The objective of a complete rollout of `gait` (its displacement after the transient).
-    fn of(
+    pub fn of(
         &self,
         lake: &wriggler_lake::Lake,
         r: &RolloutRef,
@@ -96,6 +96,7 @@ struct Row {
     seconds: f64,
     accepted: bool,
     params: [f64; 12],
+    radius: Option<f64>,
 }
 
 /// Evaluates gaits for one optimiser step and keeps its `optimiser` table rows.
@@ -116,6 +117,7 @@ pub struct Evaluator<'a> {
     files: usize,
     attempt: String,
     bar: ProgressBar,
+    radius: Option<f64>,
 }
 
 impl<'a> Evaluator<'a> {
@@ -165,6 +167,7 @@ impl<'a> Evaluator<'a> {
             // A retried attempt of the same run must not overwrite the earlier attempt's files.
             attempt: chrono::Utc::now().format("%Y%m%dT%H%M%S%3f").to_string(),
             bar,
+            radius: None,
         })
     }
 
@@ -181,6 +184,16 @@ impl<'a> Evaluator<'a> {
     /// Rollouts run as `verify` so far (checks on the second solver).
     pub fn verified(&self) -> usize {
         self.verified
+    }
+
+    /// The trust radius recorded with the evaluations that follow (a trust-region loop's; None otherwise).
+    pub fn set_radius(&mut self, radius: Option<f64>) {
+        self.radius = radius;
+    }
+
+    /// The attempt at the step this evaluator records (UTC start time, as in its table files' names).
+    pub fn attempt(&self) -> &str {
+        &self.attempt
     }
 
     /// Counts rollouts spent outside [`Evaluator::evaluate`] (RL episodes).
@@ -271,6 +284,7 @@ impl<'a> Evaluator<'a> {
                 seconds: self.started.elapsed().as_secs_f64(),
                 accepted,
                 params: gait.to_vector(),
+                radius: self.radius,
             });
             out.push(evaluation);
         }
@@ -285,21 +299,28 @@ impl<'a> Evaluator<'a> {
 
     /// Accepts the most recent candidate (its objective becomes the best).
     pub fn accept(&mut self) {
-        self.accept_where(|_| true);
+        self.accept_where("candidate", |_| true);
     }
 
     /// Accepts the most recent candidate of `gait` among the rows not yet flushed.
     pub fn accept_gait(&mut self, gait: &GaitParams) {
         let p = gait.to_vector();
-        self.accept_where(|params| *params == p);
+        self.accept_where("candidate", |params| *params == p);
     }
 
-    fn accept_where(&mut self, matches: impl Fn(&[f64; 12]) -> bool) {
+    /// Accepts the most recent check (`verify` row) of `gait` among the rows not yet flushed: where the
+    /// verifying solver itself decides (a trust-region loop's CFD).
+    pub fn accept_check(&mut self, gait: &GaitParams) {
+        let p = gait.to_vector();
+        self.accept_where("verify", |params| *params == p);
+    }
+
+    fn accept_where(&mut self, role: &str, matches: impl Fn(&[f64; 12]) -> bool) {
         if let Some(row) = self
             .rows
             .iter_mut()
             .rev()
-            .find(|r| r.role == "candidate" && matches(&r.params))
+            .find(|r| r.role == role && matches(&r.params))
         {
             row.accepted = true;
             row.best = row.objective;
@@ -338,7 +359,8 @@ impl<'a> Evaluator<'a> {
             .boolean("accepted", rows.iter().map(|r| r.accepted))
             .text("reason", rows.iter().map(|r| r.reason.as_deref()))
             .text("rollout_id", rows.iter().map(|r| r.rollout_id.as_deref()))
-            .float("seconds", rows.iter().map(|r| Some(r.seconds)));
+            .float("seconds", rows.iter().map(|r| Some(r.seconds)))
+            .float("radius", rows.iter().map(|r| r.radius));
         for (k, name) in GaitParams::NAMES.iter().enumerate() {
             b = b.float(name, rows.iter().map(|r| Some(r.params[k])));
         }
@@ -372,6 +394,7 @@ impl<'a> Evaluator<'a> {
             seconds: self.started.elapsed().as_secs_f64(),
             accepted: false,
             params: self.best_params,
+            radius: self.radius,
         });
         self.flush()?;
         self.bar.finish_and_clear();

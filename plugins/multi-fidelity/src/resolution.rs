@@ -1,0 +1,308 @@
+//! `analysis/resolution-gain`: optimisers' results run again in the CFD at finer resolutions, with the start
+//! gait at each, so that a gain found at a coarse resolution is stated where the CFD has converged. One row
+//! per gait and resolution in the `resolution_gain` table, and a Markdown table.
+
+use rayon::prelude::*;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::fmt::Write as _;
+use wriggler_lake::BatchBuilder;
+use wriggler_optimise::evaluate::Objective;
+use wriggler_plugin::{
+    Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget,
+    RolloutPlan, SlotSpec, SolverSpec, StartPose, StepContext, StepError, input_gait,
+    many_inputs, record_rollout, register_plugin,
+};
+use wriggler_swimmer::GaitParams;
+
+/// Settings of `analysis/resolution-gain`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ResolutionGainConfig {
+    /// The CFD and its settings; `grid.cells_per_length` is replaced by each of `cells_per_length`.
+    /// Default `solver/ib-lbm`.
+    pub solver: SolverSpec,
+    /// The resolutions, in cells per body length. Default [48, 96].
+    pub cells_per_length: Vec<u32>,
+    /// Names of the results in the table, in the order of the `results` input. Default: each gait's label.
+    pub names: Vec<String>,
+    /// Rollout length in gait periods, from rest. Default 3.
+    pub cycles: f64,
+    /// Periods at the start left out of the objective. Default 1.
+    pub transient_cycles: f64,
+    /// Rollouts run at once; 0 = one per core. Default 0.
+    pub parallel: usize,
+}
+
+impl Default for ResolutionGainConfig {
+    fn default() -> Self {
+        Self {
+            solver: SolverSpec::new("solver/ib-lbm", json!({})),
+            cells_per_length: vec![48, 96],
+            names: Vec::new(),
+            cycles: 3.0,
+            transient_cycles: 1.0,
+            parallel: 0,
+        }
+    }
+}
+
+impl ResolutionGainConfig {
+    /// The solver at `cells` cells per body length.
+    fn at(&self, cells: u32) -> Result<SolverSpec, ConfigIssue> {
+        let checked = self.solver.checked().map_err(|i| i.under("solver"))?;
+        let mut config = checked.config;
+        match config
+            .get_mut("grid")
+            .and_then(|g| g.get_mut("cells_per_length"))
+        {
+            Some(v) => *v = json!(cells),
+            None => {
+                return Err(ConfigIssue::at(
+                    "solver.uses",
+                    format!(
+                        "{} has no grid.cells_per_length to vary: name a lattice CFD (solver/ib-lbm)",
+                        checked.uses
+                    ),
+                ));
+            }
+        }
+        SolverSpec::new(checked.uses, config)
+            .checked()
+            .map_err(|i| i.under("solver"))
+    }
+}
+
+/// `analysis/resolution-gain`.
+pub struct ResolutionGain;
+
+impl Plugin for ResolutionGain {
+    type Config = ResolutionGainConfig;
+    const KIND: PluginKind = PluginKind::Analysis;
+    const NAME: &'static str = "resolution-gain";
+    const DESCRIPTION: &'static str =
+        "optimised gaits and the start gait run again in the CFD at several resolutions: the gain at each";
+
+    fn inputs() -> Vec<SlotSpec> {
+        vec![
+            SlotSpec::optional(
+                "gait",
+                ArtifactType::Gait,
+                "the start gait the gains are measured against (default: the larva gait)",
+            ),
+            SlotSpec::many("results", ArtifactType::Gait, "the optimisers' gaits"),
+        ]
+    }
+
+    fn outputs() -> Vec<SlotSpec> {
+        vec![SlotSpec::required(
+            "report",
+            ArtifactType::Report,
+            "Markdown table",
+        )]
+    }
+
+    fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
+        if config.cells_per_length.is_empty() {
+            return Err(ConfigIssue::at(
+                "cells_per_length",
+                "name at least one resolution",
+            ));
+        }
+        for (i, &n) in config.cells_per_length.iter().enumerate() {
+            config
+                .at(n)
+                .map_err(|issue| ConfigIssue::at(&format!("cells_per_length[{i}]"), issue.message))?;
+        }
+        if !(config.cycles.is_finite() && config.cycles > 0.0 && config.cycles <= 100.0) {
+            return Err(ConfigIssue::at("cycles", "must be in (0, 100]"));
+        }
+        Objective {
+            cycles: config.cycles,
+            transient_cycles: config.transient_cycles,
+        }
+        .check("transient_cycles")
+    }
+
+    fn run(
+        config: &Self::Config,
+        inputs: &Inputs,
+        ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError> {
+        let start = input_gait(inputs)?;
+        let results = many_inputs(inputs, "results");
+        if !config.names.is_empty() && config.names.len() != results.len() {
+            return Err(StepError::Config(ConfigIssue::at(
+                "names",
+                format!(
+                    "{} names for {} results",
+                    config.names.len(),
+                    results.len()
+                ),
+            )));
+        }
+        let mut gaits: Vec<(String, GaitParams)> = vec![("start".into(), start)];
+        for (i, artifact) in results.iter().enumerate() {
+            let Artifact::Gait { params, label } = artifact else {
+                return Err(StepError::Input {
+                    slot: format!("results[{i}]"),
+                    message: format!("expected a gait, got {}", artifact.ty()),
+                });
+            };
+            let name = config.names.get(i).cloned().unwrap_or_else(|| label.clone());
+            gaits.push((name, params.clone()));
+        }
+        let objective = Objective {
+            cycles: config.cycles,
+            transient_cycles: config.transient_cycles,
+        };
+        let plan = RolloutPlan {
+            cycles: config.cycles,
+            start: StartPose::default(),
+        };
+        let solvers = config
+            .cells_per_length
+            .iter()
+            .map(|&n| config.at(n).map(|s| (n, s)))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(StepError::Config)?;
+        let jobs: Vec<(usize, usize)> = (0..solvers.len())
+            .flat_map(|r| (0..gaits.len()).map(move |g| (r, g)))
+            .collect();
+        let threads = match config.parallel {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n,
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| StepError::Other(format!("thread pool: {e}")))?;
+        let target = RecordTarget::of(ctx);
+        // Finest last in the job list, but started first: the longest rollouts should not be left for the end.
+        let outcomes: Vec<Result<wriggler_plugin::RolloutRef, StepError>> = pool.install(|| {
+            jobs.par_iter()
+                .rev()
+                .map(|&(r, g)| {
+                    let solver = &solvers[r].1;
+                    record_rollout(
+                        &target,
+                        &solver.uses,
+                        &solver.config,
+                        || solver.build(),
+                        &gaits[g].1,
+                        &plan,
+                    )
+                })
+                .collect()
+        });
+        let mut outcomes: Vec<_> = outcomes.into_iter().rev().collect();
+        if ctx.interrupt.is_raised() {
+            return Err(StepError::Interrupted);
+        }
+        // objective[r][g], and why it is missing.
+        let mut values = vec![vec![None; gaits.len()]; solvers.len()];
+        let mut rows = Vec::new();
+        for (&(r, g), outcome) in jobs.iter().zip(outcomes.drain(..)) {
+            let (value, status, reason, rollout_id) = match outcome {
+                Ok(rollout) if rollout.displacement.is_finite() => {
+                    let v = objective.of(ctx.lake, &rollout, &gaits[g].1)?;
+                    (Some(v), "complete", None, Some(rollout.rollout_id))
+                }
+                Ok(rollout) => (
+                    None,
+                    "failed",
+                    Some("the displacement is not finite".to_string()),
+                    Some(rollout.rollout_id),
+                ),
+                Err(StepError::RolloutFailed { rollout_id, source }) => {
+                    (None, "failed", Some(source.to_string()), Some(rollout_id))
+                }
+                Err(other) => return Err(other),
+            };
+            values[r][g] = value;
+            rows.push((r, g, status, reason, rollout_id));
+        }
+        let gain = |r: usize, g: usize| match (values[r][g], values[r][0]) {
+            (Some(v), Some(s)) => Some(100.0 * (v / s - 1.0)),
+            _ => None,
+        };
+        let n = rows.len();
+        let mut b = BatchBuilder::new()
+            .text("step", vec![Some(ctx.step_id); n])
+            .text("gait", rows.iter().map(|(_, g, ..)| Some(gaits[*g].0.as_str())))
+            .uint(
+                "cells_per_length",
+                rows.iter().map(|(r, ..)| solvers[*r].0 as u64),
+            )
+            .float("objective", rows.iter().map(|(r, g, ..)| values[*r][*g]))
+            .float("start_objective", rows.iter().map(|(r, ..)| values[*r][0]))
+            .float("gain_percent", rows.iter().map(|(r, g, ..)| gain(*r, *g)))
+            .text("status", rows.iter().map(|(_, _, s, ..)| Some(*s)))
+            .text("reason", rows.iter().map(|(.., reason, _)| reason.as_deref()))
+            .text("rollout_id", rows.iter().map(|(.., id)| id.as_deref()));
+        for (k, name) in GaitParams::NAMES.iter().enumerate() {
+            b = b.float(
+                name,
+                rows.iter().map(|(_, g, ..)| Some(gaits[*g].1.to_vector()[k])),
+            );
+        }
+        let batch = b
+            .build()
+            .map_err(|e| StepError::Other(format!("resolution_gain table: {e}")))?;
+        ctx.lake.write_table(
+            "resolution_gain",
+            ctx.run_id,
+            ctx.shard.index,
+            ctx.step_id,
+            &batch,
+            &[],
+        )?;
+
+        let mut md = String::new();
+        let _ = writeln!(md, "# Gains at each CFD resolution ({})\n", ctx.run_id);
+        let _ = writeln!(
+            md,
+            "Objective: displacement over periods {}-{} of a {}-period rollout from rest, in {}; the gain is \
+             against the start gait at the same resolution. The finest resolution's gain is the one that counts.\n",
+            config.transient_cycles,
+            config.cycles,
+            config.cycles,
+            config.solver.uses
+        );
+        let mut header = "| gait |".to_string();
+        for (n, _) in &solvers {
+            let _ = write!(header, " {n} cells/L (mm) | gain at {n} |");
+        }
+        let _ = writeln!(md, "{header}");
+        let _ = writeln!(md, "|{}", " --- |".repeat(1 + 2 * solvers.len()));
+        for (g, (name, _)) in gaits.iter().enumerate() {
+            let mut line = format!("| {name} |");
+            for r in 0..solvers.len() {
+                let _ = write!(
+                    line,
+                    " {} | {} |",
+                    values[r][g].map_or("failed".into(), |v| format!("{:.4}", v * 1e3)),
+                    if g == 0 {
+                        "-".to_string()
+                    } else {
+                        gain(r, g).map_or("-".into(), |v| format!("{v:+.2}%"))
+                    }
+                );
+            }
+            let _ = writeln!(md, "{line}");
+        }
+        let path = ctx
+            .lake
+            .root()
+            .join("runs")
+            .join(ctx.run_id)
+            .join("reports")
+            .join(format!("{}.md", ctx.step_id));
+        wriggler_lake::Lake::write_bytes_atomic(&path, md.as_bytes())?;
+        eprintln!("{md}");
+        Ok(Artifact::report_outputs(&path))
+    }
+}
+
+register_plugin!(ResolutionGain);
