@@ -347,6 +347,95 @@ fn training_is_reproducible_for_a_seed() {
     assert_ne!(a, c);
 }
 
+/// Trainings running at once in one process get the weights each would get alone: libtorch's generator is
+/// process-wide, and the initial weights are drawn under a lock.
+#[test]
+fn concurrent_trainings_are_seeded_as_if_alone() {
+    let data = tiny(2, 8);
+    let architecture = Architecture::Lstm {
+        layers: 1,
+        hidden: 16,
+    };
+    let run = |seed| {
+        train(&data, &[], &architecture, &quick(2), seed, |_| {}, || false)
+            .unwrap()
+            .history
+            .iter()
+            .map(|r| r.train_loss)
+            .collect::<Vec<_>>()
+    };
+    let alone = [run(5), run(6)];
+    for _ in 0..3 {
+        let together = std::thread::scope(|scope| {
+            let a = scope.spawn(|| run(5));
+            let b = scope.spawn(|| run(6));
+            [a.join().unwrap(), b.join().unwrap()]
+        });
+        assert_eq!(together, alone);
+    }
+}
+
+/// Fine-tuning starts from the checkpoint's weights and normalisation (its first epoch's loss is the trained
+/// model's, not a fresh network's), trains every epoch asked for, and lowers the loss on gaits the checkpoint
+/// never saw once they join the training split.
+#[test]
+fn fine_tuning_warm_starts_and_learns_the_added_gaits() {
+    let base = tiny_split(3, 2, 24);
+    let architecture = Architecture::Lstm {
+        layers: 1,
+        hidden: 16,
+    };
+    let trained = train(&base, &[], &architecture, &quick(15), 3, |_| {}, || false).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let meta = crate::checkpoint::CheckpointMeta::of(
+        &trained,
+        &architecture,
+        &base,
+        "tiny",
+        &quick(15),
+        3,
+    );
+    let file = crate::checkpoint::save(tmp.path(), &meta, &trained.vs).unwrap();
+    // The held-out gait joins the training split; the loss on it before and after.
+    let mut grown = base.clone();
+    for s in &mut grown.sequences {
+        s.split = Split::Train;
+    }
+    let added: Vec<&wriggler_dataset::Sequence> = grown.sequences[2..].iter().collect();
+    let loss_on = |net: &crate::ForceNet, norm: &crate::norm::Normalisation| {
+        let batch = crate::train::Batch::new(&added, norm, Device::Cpu);
+        crate::train::evaluate(net, &batch, norm, &quick(1).loss).0.loss
+    };
+    let model = crate::checkpoint::load(&file, Device::Cpu).unwrap();
+    let before = loss_on(&model.net, &model.meta.normalisation);
+    let mut first_train_loss = None;
+    let tuned = crate::train::fine_tune(
+        model,
+        &grown,
+        &quick(10),
+        4,
+        |row| {
+            first_train_loss.get_or_insert(row.train_loss);
+        },
+        || false,
+    )
+    .unwrap();
+    assert_eq!(tuned.history.len(), 10, "every epoch runs: no early stop");
+    assert_eq!(tuned.best_epoch, 10, "the last epoch's weights are kept");
+    assert_eq!(tuned.norm, trained.norm, "the checkpoint's normalisation is kept");
+    let after = loss_on(&tuned.net, &tuned.norm);
+    assert!(after < before, "loss on the added gait {before} -> {after}");
+    // A fresh network starts far above the trained one's loss.
+    let fresh = train(&grown, &[], &architecture, &quick(1), 4, |_| {}, || false).unwrap();
+    let trained_final = trained.history.last().unwrap().train_loss;
+    assert!(
+        first_train_loss.unwrap() < fresh.history[0].train_loss,
+        "warm start {} (the checkpoint ended training at {trained_final}) vs fresh {}",
+        first_train_loss.unwrap(),
+        fresh.history[0].train_loss
+    );
+}
+
 #[test]
 fn training_settings_out_of_range_name_their_field() {
     let field = |config: TrainConfig| config.check().err().map(|(field, _)| field);

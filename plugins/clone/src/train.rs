@@ -461,6 +461,9 @@ fn restore(vs: &nn::VarStore, saved: &[(String, Tensor)]) {
     });
 }
 
+/// Held while a training seeds libtorch's process-wide generator and draws its initial weights from it.
+static INITIAL_WEIGHTS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Trains `architecture` on `dataset`'s training split and every sequence of `more` (further training
 /// gaits, e.g. a trained surrogate's answers to gaits no CFD ran: distillation), validated and tested on
 /// `dataset`'s other splits. `on_epoch` sees every epoch's losses as they come; training stops early when
@@ -488,14 +491,19 @@ pub fn train(
     let sets = TrainingSets::of(dataset, more, config.mirror)?;
     let train_set = sets.train();
     let norm = Normalisation::fit(&train_set, config.motion);
-    tch::manual_seed(seed as i64);
     let vs = nn::VarStore::new(device);
-    let net = ForceNet::new(
-        &vs.root(),
-        architecture,
-        norm.input_width() as i64,
-        norm.network_outputs() as i64,
-    );
+    let net = {
+        // libtorch's generator is one per process: two trainings seeding and drawing their initial weights
+        // at once would each get some of the other's draws. Nothing else in training draws from it.
+        let _seeding = INITIAL_WEIGHTS.lock().unwrap_or_else(|p| p.into_inner());
+        tch::manual_seed(seed as i64);
+        ForceNet::new(
+            &vs.root(),
+            architecture,
+            norm.input_width() as i64,
+            norm.network_outputs() as i64,
+        )
+    };
     fit(
         Fit {
             vs,
@@ -536,7 +544,6 @@ pub fn fine_tune(
         ));
     }
     let sets = TrainingSets::of(dataset, &[], config.mirror)?;
-    tch::manual_seed(seed as i64);
     fit(
         Fit {
             vs: model.vs,

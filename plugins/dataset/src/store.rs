@@ -949,6 +949,78 @@ mod tests {
         );
     }
 
+    /// Added gaits continue the indices, keep their origin, enter their split with their frames, and a
+    /// failed one is listed without frames; an addition at another frame rate is refused, naming it.
+    #[test]
+    fn an_extended_dataset_lists_its_additions_with_their_origin() {
+        let dir = tempfile::tempdir().unwrap();
+        let seqs = vec![sequence(0, Split::Train, 6), sequence(1, Split::Test, 6)];
+        write(
+            dir.path(),
+            &manifest(6, &[Split::Train, Split::Test]),
+            &seqs,
+        )
+        .unwrap();
+        let base = Dataset::open(dir.path()).unwrap();
+        let entry = |source: &str| GaitEntry {
+            index: 99,
+            params: GaitParams::larva_default(),
+            status: "complete".into(),
+            reason: None,
+            split: Some(Split::Train),
+            rollout_id: Some("r".into()),
+            run_id: Some("run".into()),
+            frames: 0,
+            source: Some(source.into()),
+        };
+        let failed = GaitEntry {
+            status: "failed".into(),
+            reason: Some("diverged".into()),
+            ..entry("iteration 1, sample 1")
+        };
+        let (manifest, all) = base
+            .extended(vec![
+                Addition {
+                    entry: entry("iteration 1, proposal"),
+                    sequence: Some(sequence(7, Split::Validation, 6)),
+                },
+                Addition {
+                    entry: failed,
+                    sequence: None,
+                },
+            ])
+            .unwrap();
+        let grown_dir = dir.path().join("grown");
+        write_replacing(&grown_dir, &manifest, &all).unwrap();
+        let grown = Dataset::open(&grown_dir).unwrap();
+        let added = &grown.manifest.gaits[2..];
+        assert_eq!((added[0].index, added[1].index), (2, 3));
+        assert_eq!(added[0].source.as_deref(), Some("iteration 1, proposal"));
+        assert_eq!((added[0].split, added[0].frames), (Some(Split::Train), 5));
+        assert_eq!((added[1].split, added[1].frames), (None, 0));
+        assert_eq!(added[1].reason.as_deref(), Some("diverged"));
+        assert_eq!(grown.split(Split::Train).len(), 2);
+        assert_eq!(grown.sequences[2].gait, 2);
+        // The base's own gaits carry no origin and serialise as before.
+        assert!(!serde_json::to_string(&base.manifest).unwrap().contains("source"));
+
+        let mut slow = sequence(0, Split::Train, 6);
+        for t in &mut slow.time {
+            *t *= 2.0;
+        }
+        let err = base
+            .extended(vec![Addition {
+                entry: entry("iteration 2, proposal"),
+                sequence: Some(slow),
+            }])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("iteration 2, proposal") && err.contains("frames per cycle"),
+            "{err}"
+        );
+    }
+
     #[test]
     fn bad_datasets_are_refused_naming_the_file_and_place() {
         let dir = tempfile::tempdir().unwrap();
