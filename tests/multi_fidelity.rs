@@ -84,7 +84,11 @@ fn the_loop_confirms_in_the_cfd_grows_the_dataset_and_resumes_where_it_stopped()
         "SELECT count(*) AS n FROM optimiser WHERE role = 'verify'",
         "n",
     );
-    assert_eq!(cfd_rollouts[0], Some(5.0), "start + 2 x (proposal + sample)");
+    assert_eq!(
+        cfd_rollouts[0],
+        Some(5.0),
+        "start + 2 x (proposal + sample)"
+    );
 
     // Fine-tuning after the first iteration: its new gaits' loss dropped, the model row names its parent,
     // and the grown dataset lists where each added gait came from.
@@ -103,12 +107,20 @@ fn the_loop_confirms_in_the_cfd_grows_the_dataset_and_resumes_where_it_stopped()
     let checkpoints = str_column(&models, "checkpoint").unwrap();
     let steps = str_column(&models, "step").unwrap();
     assert_eq!(steps, vec![Some("lstm".into()), Some("search".into())]);
-    assert_eq!(parents[1], checkpoints[0], "fine-tuned from the trained clone");
+    assert_eq!(
+        parents[1], checkpoints[0],
+        "fine-tuned from the trained clone"
+    );
     let dataset = str_column(&df, "dataset").unwrap()[0].clone().unwrap();
     let dir = wriggler_plugin::from_lake_path(&dataset, lake.root());
     let grown = wriggler_dataset::Dataset::open(Path::new(&dir)).unwrap();
     assert_eq!(grown.manifest.gaits.len(), 8 + 2);
-    let sources: Vec<Option<String>> = grown.manifest.gaits.iter().map(|g| g.source.clone()).collect();
+    let sources: Vec<Option<String>> = grown
+        .manifest
+        .gaits
+        .iter()
+        .map(|g| g.source.clone())
+        .collect();
     assert!(sources[..8].iter().all(Option::is_none));
     assert_eq!(
         sources[8].as_deref(),
@@ -163,13 +175,19 @@ fn the_loop_confirms_in_the_cfd_grows_the_dataset_and_resumes_where_it_stopped()
         ..quiet()
     };
     let first = wriggler_pipeline::run(&run, &other, registry(), &options);
-    assert!(raiser.join().unwrap(), "the first iteration was never recorded");
+    assert!(
+        raiser.join().unwrap(),
+        "the first iteration was never recorded"
+    );
     assert!(first.is_err(), "the interrupted run must not complete");
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
     assert_eq!(saved["iterations"].as_array().unwrap().len(), 1);
     let resumed = final_gait(&other, &run);
-    assert_eq!(resumed, gait, "the resumed run ends at the uninterrupted run's gait");
+    assert_eq!(
+        resumed, gait,
+        "the resumed run ends at the uninterrupted run's gait"
+    );
     let attempts = sql(
         &other,
         "SELECT iteration, count(DISTINCT attempt) AS attempts FROM trust_region GROUP BY iteration ORDER BY iteration",
@@ -198,14 +216,20 @@ fn the_loops_bad_inputs_are_refused_by_name_before_anything_runs() {
     let dataset = format!("lstm.dataset={}", repo("datasets/larva-small"));
     let refused = |set: &str| resolved(&[&dataset, set]).unwrap_err();
     let e = refused("search.radius.initial=0.3");
-    assert!(e.contains("search.radius.initial") && e.contains("(0, 0.2]"), "{e}");
+    assert!(
+        e.contains("search.radius.initial") && e.contains("(0, 0.2]"),
+        "{e}"
+    );
     let e = refused("search.inner.uses=optimiser/bgps-ppo");
     assert!(
         e.contains("search.inner.uses") && e.contains("cannot run inside the trust region"),
         "{e}"
     );
     let e = refused("search.inner.uses=optimiser/nope");
-    assert!(e.contains("no optimiser `optimiser/nope` is registered"), "{e}");
+    assert!(
+        e.contains("no optimiser `optimiser/nope` is registered"),
+        "{e}"
+    );
     let e = refused("search.clone.uses=solver/ib-lbm");
     assert!(e.contains("search.clone.uses"), "{e}");
 

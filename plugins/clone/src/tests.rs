@@ -404,7 +404,9 @@ fn fine_tuning_warm_starts_and_learns_the_added_gaits() {
     let added: Vec<&wriggler_dataset::Sequence> = grown.sequences[2..].iter().collect();
     let loss_on = |net: &crate::ForceNet, norm: &crate::norm::Normalisation| {
         let batch = crate::train::Batch::new(&added, norm, Device::Cpu);
-        crate::train::evaluate(net, &batch, norm, &quick(1).loss).0.loss
+        crate::train::evaluate(net, &batch, norm, &quick(1).loss)
+            .0
+            .loss
     };
     let model = crate::checkpoint::load(&file, Device::Cpu).unwrap();
     let before = loss_on(&model.net, &model.meta.normalisation);
@@ -422,7 +424,10 @@ fn fine_tuning_warm_starts_and_learns_the_added_gaits() {
     .unwrap();
     assert_eq!(tuned.history.len(), 10, "every epoch runs: no early stop");
     assert_eq!(tuned.best_epoch, 10, "the last epoch's weights are kept");
-    assert_eq!(tuned.norm, trained.norm, "the checkpoint's normalisation is kept");
+    assert_eq!(
+        tuned.norm, trained.norm,
+        "the checkpoint's normalisation is kept"
+    );
     let after = loss_on(&tuned.net, &tuned.norm);
     assert!(after < before, "loss on the added gait {before} -> {after}");
     // A fresh network starts far above the trained one's loss.

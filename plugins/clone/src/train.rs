@@ -537,7 +537,10 @@ pub fn fine_tune(
     if dataset.manifest.points as usize != model.meta.normalisation.points {
         return Err(format!(
             "{}: {} outline points per frame, the model {} has {}",
-            dataset.dir.join(wriggler_dataset::store::MANIFEST).display(),
+            dataset
+                .dir
+                .join(wriggler_dataset::store::MANIFEST)
+                .display(),
             dataset.manifest.points,
             model.path.display(),
             model.meta.normalisation.points

@@ -609,17 +609,27 @@ impl Dataset {
     ) -> Result<(Manifest, Vec<Sequence>), DatasetError> {
         let mut manifest = self.manifest.clone();
         let mut sequences = self.sequences.clone();
-        let mut next = manifest.gaits.iter().map(|g| g.index + 1).max().unwrap_or(0);
+        let first = manifest
+            .gaits
+            .iter()
+            .map(|g| g.index + 1)
+            .max()
+            .unwrap_or(0);
         let width = 2 * manifest.points as usize;
-        for Addition {
-            mut entry,
-            sequence,
-        } in additions
+        for (
+            index,
+            Addition {
+                mut entry,
+                sequence,
+            },
+        ) in (first..).zip(additions)
         {
-            entry.index = next;
-            next += 1;
+            entry.index = index;
             if let Some(mut s) = sequence {
-                let what = entry.source.clone().unwrap_or_else(|| "an added gait".into());
+                let what = entry
+                    .source
+                    .clone()
+                    .unwrap_or_else(|| "an added gait".into());
                 if s.outline.len() != s.len() * width || s.forces.len() != s.len() * width {
                     return Err(invalid(
                         &self.dir.join(MANIFEST),
@@ -1002,7 +1012,11 @@ mod tests {
         assert_eq!(grown.split(Split::Train).len(), 2);
         assert_eq!(grown.sequences[2].gait, 2);
         // The base's own gaits carry no origin and serialise as before.
-        assert!(!serde_json::to_string(&base.manifest).unwrap().contains("source"));
+        assert!(
+            !serde_json::to_string(&base.manifest)
+                .unwrap()
+                .contains("source")
+        );
 
         let mut slow = sequence(0, Split::Train, 6);
         for t in &mut slow.time {

@@ -177,7 +177,8 @@ pub fn fine_tune_member(
     let architecture = model.meta.architecture.clone();
     let parent_meta = model.meta.clone();
     let new_refs: Vec<&Sequence> = new.iter().collect();
-    let loss_on_new = |net: &wriggler_clone::ForceNet, norm: &wriggler_clone::norm::Normalisation| {
+    let loss_on_new = |net: &wriggler_clone::ForceNet,
+                       norm: &wriggler_clone::norm::Normalisation| {
         if new_refs.is_empty() {
             return f64::NAN;
         }

@@ -61,13 +61,19 @@ impl RadiusConfig {
         if !(self.initial.is_finite() && self.initial > 0.0 && self.initial <= max) {
             return Err(ConfigIssue::at(
                 "initial",
-                format!("must be in (0, {max}] (the largest radius), got {}", self.initial),
+                format!(
+                    "must be in (0, {max}] (the largest radius), got {}",
+                    self.initial
+                ),
             ));
         }
         if !(self.min.is_finite() && self.min > 0.0 && self.min <= self.initial) {
             return Err(ConfigIssue::at(
                 "min",
-                format!("must be in (0, initial = {}], got {}", self.initial, self.min),
+                format!(
+                    "must be in (0, initial = {}], got {}",
+                    self.initial, self.min
+                ),
             ));
         }
         if !(self.grow.is_finite() && self.grow >= 1.0) {
@@ -211,7 +217,10 @@ mod tests {
 
     #[test]
     fn only_a_confirmed_improvement_moves_the_centre() {
-        assert_eq!(accept(1.0, &[Some(1.2), Some(1.5), None, Some(1.1)]), Some(1));
+        assert_eq!(
+            accept(1.0, &[Some(1.2), Some(1.5), None, Some(1.1)]),
+            Some(1)
+        );
         assert_eq!(accept(1.0, &[Some(0.9), None]), None);
         // Equal is no improvement; failures never win.
         assert_eq!(accept(1.0, &[Some(1.0)]), None);

@@ -11,8 +11,8 @@ use wriggler_lake::BatchBuilder;
 use wriggler_optimise::evaluate::Objective;
 use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget,
-    RolloutPlan, SlotSpec, SolverSpec, StartPose, StepContext, StepError, input_gait,
-    many_inputs, record_rollout, register_plugin,
+    RolloutPlan, SlotSpec, SolverSpec, StartPose, StepContext, StepError, input_gait, many_inputs,
+    record_rollout, register_plugin,
 };
 use wriggler_swimmer::GaitParams;
 
@@ -81,8 +81,7 @@ impl Plugin for ResolutionGain {
     type Config = ResolutionGainConfig;
     const KIND: PluginKind = PluginKind::Analysis;
     const NAME: &'static str = "resolution-gain";
-    const DESCRIPTION: &'static str =
-        "optimised gaits and the start gait run again in the CFD at several resolutions: the gain at each";
+    const DESCRIPTION: &'static str = "optimised gaits and the start gait run again in the CFD at several resolutions: the gain at each";
 
     fn inputs() -> Vec<SlotSpec> {
         vec![
@@ -111,9 +110,9 @@ impl Plugin for ResolutionGain {
             ));
         }
         for (i, &n) in config.cells_per_length.iter().enumerate() {
-            config
-                .at(n)
-                .map_err(|issue| ConfigIssue::at(&format!("cells_per_length[{i}]"), issue.message))?;
+            config.at(n).map_err(|issue| {
+                ConfigIssue::at(&format!("cells_per_length[{i}]"), issue.message)
+            })?;
         }
         if !(config.cycles.is_finite() && config.cycles > 0.0 && config.cycles <= 100.0) {
             return Err(ConfigIssue::at("cycles", "must be in (0, 100]"));
@@ -135,11 +134,7 @@ impl Plugin for ResolutionGain {
         if !config.names.is_empty() && config.names.len() != results.len() {
             return Err(StepError::Config(ConfigIssue::at(
                 "names",
-                format!(
-                    "{} names for {} results",
-                    config.names.len(),
-                    results.len()
-                ),
+                format!("{} names for {} results", config.names.len(), results.len()),
             )));
         }
         let mut gaits: Vec<(String, GaitParams)> = vec![("start".into(), start)];
@@ -150,7 +145,11 @@ impl Plugin for ResolutionGain {
                     message: format!("expected a gait, got {}", artifact.ty()),
                 });
             };
-            let name = config.names.get(i).cloned().unwrap_or_else(|| label.clone());
+            let name = config
+                .names
+                .get(i)
+                .cloned()
+                .unwrap_or_else(|| label.clone());
             gaits.push((name, params.clone()));
         }
         let objective = Objective {
@@ -230,7 +229,10 @@ impl Plugin for ResolutionGain {
         let n = rows.len();
         let mut b = BatchBuilder::new()
             .text("step", vec![Some(ctx.step_id); n])
-            .text("gait", rows.iter().map(|(_, g, ..)| Some(gaits[*g].0.as_str())))
+            .text(
+                "gait",
+                rows.iter().map(|(_, g, ..)| Some(gaits[*g].0.as_str())),
+            )
             .uint(
                 "cells_per_length",
                 rows.iter().map(|(r, ..)| solvers[*r].0 as u64),
@@ -239,12 +241,16 @@ impl Plugin for ResolutionGain {
             .float("start_objective", rows.iter().map(|(r, ..)| values[*r][0]))
             .float("gain_percent", rows.iter().map(|(r, g, ..)| gain(*r, *g)))
             .text("status", rows.iter().map(|(_, _, s, ..)| Some(*s)))
-            .text("reason", rows.iter().map(|(.., reason, _)| reason.as_deref()))
+            .text(
+                "reason",
+                rows.iter().map(|(.., reason, _)| reason.as_deref()),
+            )
             .text("rollout_id", rows.iter().map(|(.., id)| id.as_deref()));
         for (k, name) in GaitParams::NAMES.iter().enumerate() {
             b = b.float(
                 name,
-                rows.iter().map(|(_, g, ..)| Some(gaits[*g].1.to_vector()[k])),
+                rows.iter()
+                    .map(|(_, g, ..)| Some(gaits[*g].1.to_vector()[k])),
             );
         }
         let batch = b
@@ -265,10 +271,7 @@ impl Plugin for ResolutionGain {
             md,
             "Objective: displacement over periods {}-{} of a {}-period rollout from rest, in {}; the gain is \
              against the start gait at the same resolution. The finest resolution's gain is the one that counts.\n",
-            config.transient_cycles,
-            config.cycles,
-            config.cycles,
-            config.solver.uses
+            config.transient_cycles, config.cycles, config.cycles, config.solver.uses
         );
         let mut header = "| gait |".to_string();
         for (n, _) in &solvers {
@@ -278,11 +281,11 @@ impl Plugin for ResolutionGain {
         let _ = writeln!(md, "|{}", " --- |".repeat(1 + 2 * solvers.len()));
         for (g, (name, _)) in gaits.iter().enumerate() {
             let mut line = format!("| {name} |");
-            for r in 0..solvers.len() {
+            for (r, at) in values.iter().enumerate() {
                 let _ = write!(
                     line,
                     " {} | {} |",
-                    values[r][g].map_or("failed".into(), |v| format!("{:.4}", v * 1e3)),
+                    at[g].map_or("failed".into(), |v| format!("{:.4}", v * 1e3)),
                     if g == 0 {
                         "-".to_string()
                     } else {

@@ -70,7 +70,8 @@ enum Inner {
 impl InnerConfig {
     fn resolve(&self) -> Result<Inner, ConfigIssue> {
         fn parse<T: serde::de::DeserializeOwned>(v: &serde_json::Value) -> Result<T, ConfigIssue> {
-            serde_json::from_value(v.clone()).map_err(|e| ConfigIssue::at("algorithm", e.to_string()))
+            serde_json::from_value(v.clone())
+                .map_err(|e| ConfigIssue::at("algorithm", e.to_string()))
         }
         let inner = match self.uses.as_str() {
             "optimiser/cmaes" => {
@@ -279,11 +280,7 @@ impl Plugin for TrustRegionPlugin {
                 ArtifactType::Model,
                 "the last refined clone (the first member's checkpoint)",
             ),
-            SlotSpec::required(
-                "dataset",
-                ArtifactType::Dataset,
-                "the grown dataset",
-            ),
+            SlotSpec::required("dataset", ArtifactType::Dataset, "the grown dataset"),
         ]
     }
 
@@ -317,10 +314,7 @@ impl Plugin for TrustRegionPlugin {
             ));
         }
         if config.budget < 2 {
-            return Err(ConfigIssue::at(
-                "budget",
-                "must be at least 2 CFD rollouts",
-            ));
+            return Err(ConfigIssue::at("budget", "must be at least 2 CFD rollouts"));
         }
         if config.max_iterations == 0 {
             return Err(ConfigIssue::at("max_iterations", "must be at least 1"));
@@ -359,9 +353,12 @@ fn clone_with(settings: &SurrogateConfig, members: &[String]) -> Result<SolverSp
     let mut s = settings.clone();
     s.model = members[0].clone();
     s.ensemble = members[1..].to_vec();
-    SolverSpec::new("solver/surrogate", serde_json::to_value(&s).expect("serialisable"))
-        .checked()
-        .map_err(|i| StepError::Config(i.under("clone")))
+    SolverSpec::new(
+        "solver/surrogate",
+        serde_json::to_value(&s).expect("serialisable"),
+    )
+    .checked()
+    .map_err(|i| StepError::Config(i.under("clone")))
 }
 
 /// The clone must be of the truth's body and frame interval: it steps at its dataset's frame rate, and its
@@ -406,6 +403,9 @@ fn check_compatible(
     Ok(())
 }
 
+/// A batch of points in, each one's objective (None: failed) out.
+type BatchObjective<'a> = dyn FnMut(&[Vec<f64>]) -> Result<Vec<Option<f64>>, StepError> + 'a;
+
 /// The inner search on the clone from the centre (step zero) in a box of half-width `radius` in `dim`
 /// coordinates.
 fn inner_search(
@@ -414,7 +414,7 @@ fn inner_search(
     radius: f64,
     budget: usize,
     seed: u64,
-    eval: &mut dyn FnMut(&[Vec<f64>]) -> Result<Vec<Option<f64>>, StepError>,
+    eval: &mut BatchObjective<'_>,
 ) -> Result<SearchOutcome, StepError> {
     let zero = vec![0.0; dim];
     match inner {
@@ -462,7 +462,8 @@ fn run_loop(
         None => meta.dataset.path.clone(),
     };
     let open = |p: &str| {
-        Dataset::open(Path::new(&from_lake_path(p, &root))).map_err(|e| StepError::Other(e.to_string()))
+        Dataset::open(Path::new(&from_lake_path(p, &root)))
+            .map_err(|e| StepError::Other(e.to_string()))
     };
     let mut data = open(&dataset_dir)?;
     let initial = data.manifest.gaits.len();
@@ -482,7 +483,8 @@ fn run_loop(
         .map_err(|e| StepError::Config(ConfigIssue::at("search.vary", e)))?;
     let bound = space.bound();
     let objective = config.objective();
-    let mut evaluator = Evaluator::new(RecordTarget::of(ctx), ID, objective, config.parallel, false)?;
+    let mut evaluator =
+        Evaluator::new(RecordTarget::of(ctx), ID, objective, config.parallel, false)?;
     let state_file = state_path(lake, ctx.run_id, ctx.step_id);
     let mut state: LoopState = if ctx.force {
         LoopState::default()
@@ -492,7 +494,11 @@ fn run_loop(
     let resumed = !state.iterations.is_empty();
     if resumed {
         let last = state.iterations.last().expect("not empty");
-        members = last.members.iter().map(|m| from_lake_path(m, &root)).collect();
+        members = last
+            .members
+            .iter()
+            .map(|m| from_lake_path(m, &root))
+            .collect();
         data = open(&last.dataset)?;
         evaluator.add_spent(state.rollouts_spent);
         eprintln!(
@@ -532,7 +538,11 @@ fn run_loop(
             ),
         };
     let interrupt = ctx.interrupt;
-    let target_table = (ctx.run_id.to_string(), ctx.step_id.to_string(), ctx.shard.index);
+    let target_table = (
+        ctx.run_id.to_string(),
+        ctx.step_id.to_string(),
+        ctx.shard.index,
+    );
     for k in state.iterations.len() + 1..=config.max_iterations {
         if cfd_spent >= config.budget {
             break;
@@ -727,7 +737,10 @@ fn run_loop(
             centre_clone.map_or(f64::NAN, |c| 100.0 * (proposal_clone / c - 1.0)),
             record
                 .proposal_cfd
-                .map_or("not run".to_string(), |v| format!("{:+.2}%", 100.0 * (v / before - 1.0))),
+                .map_or("not run".to_string(), |v| format!(
+                    "{:+.2}%",
+                    100.0 * (v / before - 1.0)
+                )),
             centre_cfd * 1e3,
             100.0 * (centre_cfd / state.start_cfd - 1.0),
             config.budget
@@ -791,15 +804,8 @@ fn write_iteration(
     r: &IterationRecord,
     space: &GaitSpace,
 ) -> Result<(), StepError> {
-    let clone_error = r
-        .proposal_cfd
-        .map(|cfd| (r.proposal_clone - cfd) / cfd);
-    let best_sample = r
-        .samples_cfd
-        .iter()
-        .flatten()
-        .copied()
-        .reduce(f64::max);
+    let clone_error = r.proposal_cfd.map(|cfd| (r.proposal_clone - cfd) / cfd);
+    let best_sample = r.samples_cfd.iter().flatten().copied().reduce(f64::max);
     let proposal = space.gait(&r.proposal).to_vector();
     let mut b = BatchBuilder::new()
         .text("step", [Some(step_id.as_str())])
