@@ -2,9 +2,9 @@
 # of each parameter's scale (four times the clone's training range), on one budget of CFD rollouts counted
 # the same way for all (the shared 32-gait dataset's included):
 #   - trust-region: optimiser/trust-region, CMA-ES on the clone (the 3x128 LSTM of compare-optimisers) inside
-#     a trust region around the best gait the IB-LBM has confirmed, each proposal and 3 gaits around it run in
-#     the IB-LBM, the radius resized by how well the clone predicted the IB-LBM's gain, the clone fine-tuned
-#     on every new CFD rollout;
+#     a trust region (initially +-10%) around the best gait the IB-LBM has confirmed, each proposal and 2 gaits
+#     around it run in the IB-LBM, the radius resized by how well the clone predicted the IB-LBM's gain, the
+#     clone fine-tuned on every new CFD rollout (20 epochs at a third of its training rate);
 #   - cmaes-cfd: CMA-ES directly on the IB-LBM, the whole budget its own;
 #   - cmaes-clone: CMA-ES on the fixed clone, each new best confirmed in the IB-LBM (4 checks): today's route.
 # The objective is the displacement over the second cycle of a 2-cycle rollout from rest, in the IB-LBM at 48
@@ -69,12 +69,13 @@ steps:
         uses: optimiser/cmaes
         budget: 100
       budget: 45
-      samples: 3
+      samples: 2
       spread: 0.5
       radius:
-        initial: 0.05
+        initial: 0.1
       fine_tune:
         epochs: 20
+        learning_rate: 0.0003
       cycles: 2
       transient_cycles: 1
       search: *box

@@ -3,7 +3,7 @@
 
 wriggler_lake::register_table!(
     "trust_region",
-    "one row per iteration of optimiser/trust-region: step, attempt, iteration, radius and next radius, the centre's CFD and clone objectives, the proposal's clone and CFD objectives, the best sample's CFD objective, the clone's relative error on the proposal, the CFD-to-clone gain ratio, what was accepted, the best CFD objective so far, CFD rollouts spent (the initial dataset's included), clone rollouts, the loss on the new gaits before and after fine-tuning, the clone and dataset after the iteration, seconds, the proposal's p01..p12"
+    "one row per iteration of optimiser/trust-region: step, attempt, iteration, radius and next radius, the centre's CFD and clone objectives, the proposal's clone and CFD objectives, the best sample's CFD objective, the clone's relative error on the proposal, the CFD-to-clone gain ratio and where it was measured (the point the CFD found best), what was accepted, the best CFD objective so far, CFD rollouts spent (the initial dataset's included), clone rollouts, the loss on the new gaits before and after fine-tuning, the clone and dataset after the iteration, seconds, the proposal's p01..p12"
 );
 
 wriggler_lake::register_table!(

@@ -1,7 +1,7 @@
-//! `optimiser/trust-region`: a search that spends its CFD rollouts where the clone is unsure. Each iteration
+//! `optimiser/trust-region`: a search that spends its CFD rollouts where the search goes. Each iteration
 //! optimises on the clone inside a trust region around the best gait the CFD has confirmed, runs the CFD on
 //! the proposal and on a few gaits sampled around it, moves the centre only to a gait the CFD finds better,
-//! resizes the region by how well the clone predicted the CFD's gain, adds the new CFD rollouts to the
+//! resizes the region by how well the clone predicted the CFD's gain (at the point the CFD found best), adds the new CFD rollouts to the
 //! clone's dataset and fine-tunes the clone on it; until the CFD budget (counting the initial dataset's
 //! rollouts) is spent.
 //!
@@ -194,8 +194,15 @@ pub struct IterationRecord {
     pub proposal_cfd: Option<f64>,
     /// The samples' objectives in the CFD.
     pub samples_cfd: Vec<Option<f64>>,
-    /// The CFD's gain over the clone's predicted gain (NaN: nothing to compare).
+    /// The samples' objectives on the clone.
+    #[serde(default)]
+    pub samples_clone: Vec<Option<f64>>,
+    /// The CFD's gain over the clone's predicted gain at the point (proposal or sample) the CFD found best
+    /// (NaN: nothing to compare).
     pub ratio: f64,
+    /// Where the ratio was measured: `proposal` or `sample N`.
+    #[serde(default)]
+    pub ratio_at: Option<String>,
     /// Which CFD gait became the centre: `proposal`, `sample N`, or none.
     pub accepted: Option<String>,
     /// CFD rollouts spent so far, the initial dataset's included.
@@ -611,21 +618,40 @@ fn run_loop(
         };
         cfd_spent += checks.len();
         let values: Vec<Option<f64>> = checks.iter().map(|e| e.objective).collect();
-        // 3. Accept only what the CFD confirms; resize by agreement.
-        let ratio = agreement(
-            centre_cfd,
-            values.first().copied().flatten(),
-            centre_clone,
-            proposal_clone,
-        );
-        let chosen = accept(centre_cfd, &values);
-        let accepted = chosen.map(|i| {
+        // The clone's answers for the samples too (the proposal's is the inner search's best), so that the
+        // agreement can be measured where the CFD found the most.
+        let samples_clone: Vec<Option<f64>> = if gaits.len() > 1 {
+            evaluator
+                .evaluate(&clone, &gaits[1..], k, "candidate")?
+                .iter()
+                .map(|e| e.objective)
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let clone_values: Vec<Option<f64>> = std::iter::once(Some(proposal_clone))
+            .chain(samples_clone.iter().copied())
+            .collect();
+        // 3. Accept only what the CFD confirms; resize by the agreement at the CFD's best point.
+        let best_point = values
+            .iter()
+            .enumerate()
+            .filter_map(|(i, v)| v.map(|v| (i, v)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i);
+        let ratio = best_point.map_or(f64::NAN, |i| {
+            clone_values[i].map_or(f64::NAN, |m| agreement(centre_cfd, values[i], centre_clone, m))
+        });
+        let point_name = |i: usize| {
             if i == 0 {
                 "proposal".to_string()
             } else {
                 format!("sample {i}")
             }
-        });
+        };
+        let chosen = accept(centre_cfd, &values);
+        let accepted = chosen.map(point_name);
+        let ratio_at = best_point.map(point_name);
         let before = centre_cfd;
         if let Some(i) = chosen {
             centre = points[i].clone();
@@ -649,11 +675,7 @@ fn run_loop(
                     source: format!(
                         "{ID} {} iteration {k}, {}",
                         ctx.step_id,
-                        if i == 0 {
-                            "proposal".to_string()
-                        } else {
-                            format!("sample {i}")
-                        }
+                        point_name(i)
                     ),
                 })
                 .collect();
@@ -717,7 +739,9 @@ fn run_loop(
             proposal_clone,
             proposal_cfd: values.first().copied().flatten(),
             samples_cfd: values.iter().skip(1).copied().collect(),
+            samples_clone,
             ratio,
+            ratio_at,
             accepted,
             cfd_spent,
             clone_rollouts,
@@ -820,6 +844,7 @@ fn write_iteration(
         .float("best_sample_cfd", [best_sample])
         .float("clone_error", [clone_error])
         .float("ratio", [Some(r.ratio).filter(|v| v.is_finite())])
+        .text("ratio_at", [r.ratio_at.as_deref()])
         .text("accepted", [r.accepted.as_deref()])
         .float("best_cfd", [Some(r.best_cfd)])
         .uint("cfd_spent", [r.cfd_spent as u64])
