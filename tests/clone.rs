@@ -257,3 +257,46 @@ fn a_copied_lake_runs_with_the_original_gone_and_rollout_ids_do_not_depend_on_wh
     run(&clone_quick(&[]), &other, registry(), &quiet()).unwrap();
     assert_eq!(surrogate_rollout(&other), first_rollout);
 }
+
+/// The clone shipped in `datasets/paper-48/lstm-3x128` loads and drives the surrogate: the larva gait's
+/// second-cycle displacement is the 6.0638 mm that `pipelines/paper/multi-fidelity.yaml`'s CMA-ES recorded
+/// for its start on the same checkpoint in the lake it was trained in.
+#[test]
+fn the_shipped_paper_clone_drives_the_surrogate_as_recorded() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path().join("lake")).unwrap();
+    let pipeline = tmp.path().join("shipped.yaml");
+    std::fs::write(
+        &pipeline,
+        format!(
+            "name: shipped-clone\nsteps:\n  gait:\n    uses: gait/parametric\n  swim:\n    uses: solver/surrogate\n    \
+             inputs:\n      gait: gait.gait\n    config:\n      cycles: 2\n      solver:\n        model: {}\n",
+            repo("datasets/paper-48/lstm-3x128")
+        ),
+    )
+    .unwrap();
+    let resolved = load(&pipeline, registry(), &LoadOptions::default())
+        .unwrap()
+        .remove(0);
+    run(&resolved, &lake, registry(), &quiet()).unwrap();
+    let mcap = std::fs::read_dir(tmp.path().join("lake/mcap"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let file = std::fs::read_dir(mcap).unwrap().next().unwrap().unwrap().path();
+    let (frames, _) = wriggler_lake::mcap_rec::read_frames(&file).unwrap();
+    let period = wriggler_swimmer::GaitParams::larva_default().period();
+    let first = frames
+        .iter()
+        .min_by(|a, b| (a.time - period).abs().total_cmp(&(b.time - period).abs()))
+        .unwrap();
+    let last = frames.last().unwrap();
+    let second_cycle = (last.x - first.x).hypot(last.y - first.y);
+    assert!(
+        (second_cycle / 6.0638e-3 - 1.0).abs() < 1e-4,
+        "{} mm",
+        second_cycle * 1e3
+    );
+}

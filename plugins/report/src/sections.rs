@@ -24,6 +24,7 @@ pub fn all(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Vec<(&'static str, Re
         ("optimiser progress", optimiser_progress(lake, steps, dir)),
         ("BGPS diagnostics", bgps_diagnostics(lake, steps)),
         ("optimisers over seeds", optimiser_seeds(lake, steps, dir)),
+        ("gains at each resolution", resolution_gains(lake, steps)),
         ("trajectories and outlines", trajectories(lake, steps, dir)),
         ("validation", validation(lake, steps)),
     ]
@@ -1155,6 +1156,8 @@ fn step_value(points: &[(f64, f64)], x: f64, before: f64) -> f64 {
 #[derive(Default)]
 struct GainTrace {
     optimiser: String,
+    /// The training solver (the candidates' solver).
+    training_solver: String,
     /// (solver rollouts spent, best gain so far in %) on the training solver.
     solver: Vec<(f64, f64)>,
     /// (verify rollouts so far, best confirmed gain so far in %) on the verifying solver.
@@ -1169,7 +1172,18 @@ impl GainTrace {
     }
 
     fn final_verified(&self) -> f64 {
-        self.verified.last().map_or(f64::NAN, |p| p.1)
+        self.confirmed().0.last().map_or(f64::NAN, |p| p.1)
+    }
+
+    /// Gains the CFD confirmed against the CFD rollouts spent, and whether the clone's dataset is a cost on
+    /// top: the verifying solver's checks, or for a search that ran on the CFD itself (no clone, no checks),
+    /// its own candidates.
+    fn confirmed(&self) -> (&Vec<(f64, f64)>, bool) {
+        if self.verified.is_empty() && self.training_solver != "solver/surrogate" {
+            (&self.solver, false)
+        } else {
+            (&self.verified, true)
+        }
     }
 
     /// Solver rollouts until the best gain reached `gain` (%), if it did.
@@ -1218,7 +1232,7 @@ pub fn optimiser_seeds(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Se
     let Some(frame) = query_or_empty(
         lake,
         &format!(
-            "SELECT run, step, optimiser, evaluation, role, objective FROM optimiser \
+            "SELECT run, step, optimiser, evaluation, role, solver, objective FROM optimiser \
              WHERE {} ORDER BY run, step, evaluation",
             step_filter(&optimisers, "step")
         ),
@@ -1242,11 +1256,12 @@ pub fn optimiser_seeds(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Se
     .first()
     .copied()
     .unwrap_or(0.0);
-    let (runs, ids, names, roles) = (
+    let (runs, ids, names, roles, solvers) = (
         texts(&frame, "run")?,
         texts(&frame, "step")?,
         texts(&frame, "optimiser")?,
         texts(&frame, "role")?,
+        texts(&frame, "solver")?,
     );
     let (evaluations, objectives) = (
         numbers(&frame, "evaluation")?,
@@ -1279,6 +1294,7 @@ pub fn optimiser_seeds(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Se
             "candidate" => {
                 if t.start.is_nan() {
                     t.start = objectives[i];
+                    t.training_solver = solvers[i].clone();
                 }
                 let gain = 100.0 * (objectives[i] / t.start - 1.0);
                 let best = t.final_solver().max(gain);
@@ -1303,7 +1319,8 @@ pub fn optimiser_seeds(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Se
          Each optimiser step over {} runs: median (thick) and range (thin) of the best gain over the start \
          gait. The verifying solver's rollouts are counted from the {} CFD rollouts of the clone's dataset, a \
          cost the clone-based searches share; a gain there is the best the verifying solver confirmed (better \
-         than the start and every gait confirmed before).\n",
+         than the start and every gait confirmed before). A search that ran on the CFD itself has no checks: its \
+         own rollouts are its confirmed gains, counted from zero.\n",
         traces.values().map(|r| r.len()).max().unwrap_or(0),
         number(offset)
     );
@@ -1323,15 +1340,17 @@ pub fn optimiser_seeds(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Se
     ] {
         let mut series = Vec::new();
         for (k, (step, by_run)) in traces.iter().enumerate() {
-            let curves: Vec<&Vec<(f64, f64)>> = by_run
+            let curves: Vec<(&Vec<(f64, f64)>, bool)> = by_run
                 .values()
-                .map(|t| if verified { &t.verified } else { &t.solver })
-                .filter(|c| !c.is_empty())
+                .map(|t| if verified { t.confirmed() } else { (&t.solver, false) })
+                .filter(|c| !c.0.is_empty())
                 .collect();
             if curves.is_empty() {
                 continue;
             }
-            let [mid, lo, hi] = median_band(&curves, if verified { offset } else { 0.0 });
+            let shared = curves.iter().any(|c| c.1);
+            let curves: Vec<&Vec<(f64, f64)>> = curves.into_iter().map(|c| c.0).collect();
+            let [mid, lo, hi] = median_band(&curves, if shared { offset } else { 0.0 });
             series.push(Series {
                 label: format!("{step} (median of {})", curves.len()),
                 points: mid,
@@ -1408,9 +1427,9 @@ pub fn optimiser_seeds(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Se
                     by_run.len()
                 )
             },
-            spread(&pick(&|t| t.verified.len() as f64), number),
+            spread(&pick(&|t| t.confirmed().0.len() as f64), number),
             spread(
-                &pick(&|t| t.final_verified() / t.verified.len().max(1) as f64),
+                &pick(&|t| t.final_verified() / t.confirmed().0.len().max(1) as f64),
                 |v| format!("{v:+.2}%"),
             ),
         ]);
@@ -1438,6 +1457,66 @@ pub fn optimiser_seeds(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Se
          the gain of hill climbing's last gait in the same run (runs that never reached it are left out of the \
          median, their count is given).\n"
     );
+    Ok(section)
+}
+
+/// Optimised gaits run again at several CFD resolutions (`analysis/resolution-gain`): the objective and the
+/// gain over the start at each resolution, median and range over the runs.
+fn resolution_gains(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
+    let checks = with_plugin(steps, "analysis/resolution-gain");
+    let mut section = Section::default();
+    let Some(frame) = query_or_empty(
+        lake,
+        &format!(
+            "SELECT run, gait, cells_per_length, objective, gain_percent FROM resolution_gain \
+             WHERE {} ORDER BY gait, cells_per_length",
+            step_filter(&checks, "step")
+        ),
+    )?
+    else {
+        section
+            .notes
+            .push("no resolution_gain rows: no gains at other resolutions".into());
+        return Ok(section);
+    };
+    let (gaits, cells) = (texts(&frame, "gait")?, numbers(&frame, "cells_per_length")?);
+    let (objectives, gains) = (
+        numbers(&frame, "objective")?,
+        numbers(&frame, "gain_percent")?,
+    );
+    let mut groups: BTreeMap<(String, u64), (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    for i in 0..gaits.len() {
+        let g = groups.entry((gaits[i].clone(), cells[i] as u64)).or_default();
+        g.0.push(objectives[i] * 1e3);
+        g.1.push(gains[i]);
+    }
+    let rows: Vec<Vec<String>> = groups
+        .iter()
+        .map(|((gait, n), (objective, gain))| {
+            vec![
+                gait.clone(),
+                n.to_string(),
+                objective.len().to_string(),
+                spread(objective, |v| format!("{v:.3}")),
+                if gait == "start" {
+                    "-".into()
+                } else {
+                    spread(gain, percent)
+                },
+            ]
+        })
+        .collect();
+    let _ = writeln!(
+        section.markdown,
+        "## Gains at each CFD resolution\n\n\
+         The start gait and the optimisers' results run again in the CFD at each resolution; the gain is over the \
+         start at the same resolution, and the finest resolution's is the one that counts. Cells: median [min, \
+         max] over the runs; failed rollouts are left out.\n"
+    );
+    section.markdown.push_str(&md_table(
+        &["gait", "cells per length", "runs", "objective (mm)", "gain"],
+        &rows,
+    ));
     Ok(section)
 }
 
