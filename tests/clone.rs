@@ -285,7 +285,12 @@ fn the_shipped_paper_clone_drives_the_surrogate_as_recorded() {
         .unwrap()
         .unwrap()
         .path();
-    let file = std::fs::read_dir(mcap).unwrap().next().unwrap().unwrap().path();
+    let file = std::fs::read_dir(mcap)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
     let (frames, _) = wriggler_lake::mcap_rec::read_frames(&file).unwrap();
     let period = wriggler_swimmer::GaitParams::larva_default().period();
     let first = frames
@@ -298,5 +303,85 @@ fn the_shipped_paper_clone_drives_the_surrogate_as_recorded() {
         (second_cycle / 6.0638e-3 - 1.0).abs() < 1e-4,
         "{} mm",
         second_cycle * 1e3
+    );
+}
+
+/// `analysis/clone-vs-cfd` compares on another dataset of the model's body and frame interval (here a sweep
+/// of new gaits), every usable gait of it; one at another frame interval is an input error naming both.
+#[test]
+fn the_clone_is_compared_on_a_dataset_it_never_saw() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path().join("lake")).unwrap();
+    let pipeline = tmp.path().join("fresh.yaml");
+    let yaml = |frames: u32| {
+        format!(
+            "name: fresh-gaits
+steps:
+  gait:
+    uses: gait/parametric
+  clone:
+    uses: model/lstm
+    config:
+      dataset: {}
+      layers: 1
+      hidden: 16
+      training: {{epochs: 3, device: cpu}}
+  fresh:
+    uses: dataset/cfd-sweep
+    inputs: {{gait: gait.gait}}
+    config:
+      sampling: {{method: latin_hypercube, samples: 2, relative_range: 0.05}}
+      split: {{validation: 0, test: 0}}
+      cycles: 1
+      solver:
+        uses: solver/ib-lbm
+        config: &coarse
+          grid: {{cells_per_length: 24}}
+          time: {{steps_per_cycle: 1440}}
+          record: {{frames_per_cycle: {frames}, vorticity_per_cycle: 0}}
+  check:
+    uses: analysis/clone-vs-cfd
+    inputs: {{model: [clone.model], dataset: fresh.dataset}}
+    config:
+      cycles: 1
+      timing_repeats: 1
+      cfd: {{uses: solver/ib-lbm, config: *coarse}}
+",
+            repo("datasets/larva-small")
+        )
+    };
+    std::fs::write(&pipeline, yaml(40)).unwrap();
+    let resolved = load(&pipeline, registry(), &LoadOptions::default())
+        .unwrap()
+        .remove(0);
+    run(&resolved, &lake, registry(), &quiet()).unwrap();
+    let rows = sql(
+        &lake,
+        "SELECT DISTINCT gait FROM surrogate_accuracy ORDER BY gait",
+    )
+    .unwrap();
+    let usable = sql(
+        &lake,
+        "SELECT count(*) AS n FROM rollouts WHERE step_id = 'fresh' AND status = 'complete'",
+    )
+    .unwrap();
+    let usable = wriggler_lake::f64_column(&usable, "n").unwrap()[0].unwrap();
+    assert!(usable >= 1.0);
+    assert_eq!(
+        rows.height() as f64,
+        usable,
+        "every usable fresh gait is compared"
+    );
+
+    std::fs::write(&pipeline, yaml(20)).unwrap();
+    let resolved = load(&pipeline, registry(), &LoadOptions::default())
+        .unwrap()
+        .remove(0);
+    let err = run(&resolved, &lake, registry(), &quiet())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("frames per cycle") && err.contains("dataset"),
+        "{err}"
     );
 }

@@ -640,7 +640,9 @@ fn run_loop(
             .max_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(i, _)| i);
         let ratio = best_point.map_or(f64::NAN, |i| {
-            clone_values[i].map_or(f64::NAN, |m| agreement(centre_cfd, values[i], centre_clone, m))
+            clone_values[i].map_or(f64::NAN, |m| {
+                agreement(centre_cfd, values[i], centre_clone, m)
+            })
         });
         let point_name = |i: usize| {
             if i == 0 {
@@ -672,11 +674,7 @@ fn run_loop(
                     rollout: e.rollout.clone(),
                     rollout_id: e.rollout_id.clone(),
                     reason: e.reason.clone(),
-                    source: format!(
-                        "{ID} {} iteration {k}, {}",
-                        ctx.step_id,
-                        point_name(i)
-                    ),
+                    source: format!("{ID} {} iteration {k}, {}", ctx.step_id, point_name(i)),
                 })
                 .collect();
             let (grown, new) = grow_dataset(lake, &data, &added, StartPose::default().heading)?;

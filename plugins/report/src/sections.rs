@@ -1342,7 +1342,13 @@ pub fn optimiser_seeds(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Se
         for (k, (step, by_run)) in traces.iter().enumerate() {
             let curves: Vec<(&Vec<(f64, f64)>, bool)> = by_run
                 .values()
-                .map(|t| if verified { t.confirmed() } else { (&t.solver, false) })
+                .map(|t| {
+                    if verified {
+                        t.confirmed()
+                    } else {
+                        (&t.solver, false)
+                    }
+                })
                 .filter(|c| !c.0.is_empty())
                 .collect();
             if curves.is_empty() {
@@ -1486,7 +1492,9 @@ fn resolution_gains(lake: &Lake, steps: &[&StepRef]) -> Result<Section> {
     );
     let mut groups: BTreeMap<(String, u64), (Vec<f64>, Vec<f64>)> = BTreeMap::new();
     for i in 0..gaits.len() {
-        let g = groups.entry((gaits[i].clone(), cells[i] as u64)).or_default();
+        let g = groups
+            .entry((gaits[i].clone(), cells[i] as u64))
+            .or_default();
         g.0.push(objectives[i] * 1e3);
         g.1.push(gains[i]);
     }

@@ -1,5 +1,6 @@
 //! `analysis/clone-vs-cfd`: the surrogate against the CFD on gaits the model never saw (its dataset's test
-//! split): displacement per cycle and heading after 1 and after `cycles` cycles, from the two rollouts'
+//! split, or every gait of another dataset of its body and frame interval, such as a fresh sweep with
+//! another seed): displacement per cycle and heading after 1 and after `cycles` cycles, from the two rollouts'
 //! frames in the lake, and the wall time of one CFD rollout and one surrogate rollout of the same gait, run
 //! side by side in this step. Beside each gait's displacements it gives the floor under them: the
 //! surrogate's stepping fed the CFD's own recorded forces ([`crate::RecordedForces`]), whose error is the
@@ -254,11 +255,20 @@ impl Plugin for CloneVsCfd {
     const DESCRIPTION: &'static str = "surrogate vs CFD on held-out gaits: displacement per cycle, heading, and wall-time speed-up";
 
     fn inputs() -> Vec<SlotSpec> {
-        vec![SlotSpec::many(
-            "model",
-            ArtifactType::Model,
-            "the trained clone, or several of one body (an ensemble: their forces averaged each frame)",
-        )]
+        vec![
+            SlotSpec::many(
+                "model",
+                ArtifactType::Model,
+                "the trained clone, or several of one body (an ensemble: their forces averaged each frame)",
+            ),
+            SlotSpec::optional(
+                "dataset",
+                ArtifactType::Dataset,
+                "gaits to compare on instead of the model's own held-out split (e.g. a fresh sweep with another \
+                 seed): every usable gait of it, which must be of the model's body and frame interval; the \
+                 model's own dataset here means its `split` as without the input",
+            ),
+        ]
     }
 
     fn outputs() -> Vec<SlotSpec> {
@@ -305,21 +315,41 @@ impl Plugin for CloneVsCfd {
         };
         let (_, meta) = wriggler_clone::checkpoint::read_meta(std::path::Path::new(path))
             .map_err(|e| StepError::Other(e.to_string()))?;
-        members_share_the_dataset(&meta, ensemble, config.split)?;
-        let data = Dataset::open(std::path::Path::new(&meta.dataset.path))
+        let dataset_path = match inputs.get("dataset") {
+            Some(Artifact::Dataset { path, .. }) => path.clone(),
+            Some(other) => {
+                return Err(StepError::Input {
+                    slot: "dataset".into(),
+                    message: format!("expected a dataset, got {}", other.ty()),
+                });
+            }
+            None => meta.dataset.path.clone(),
+        };
+        let data = Dataset::open(std::path::Path::new(&dataset_path))
             .map_err(|e| StepError::Other(e.to_string()))?;
+        // The model's own dataset: its held-out split. Another: all of it, if the model can answer for it.
+        let own = data.content_hash == meta.dataset.content_hash;
+        let compared: Option<Split> = if own {
+            members_share_the_dataset(&meta, ensemble, config.split)?;
+            Some(config.split)
+        } else {
+            same_body_and_interval(&meta, path, &data)?;
+            None
+        };
+        let in_comparison =
+            |split: Option<Split>| split.is_some() && (compared.is_none() || split == compared);
         let gaits: Vec<(u32, GaitParams)> = data
             .manifest
             .gaits
             .iter()
-            .filter(|g| g.split == Some(config.split))
+            .filter(|g| in_comparison(g.split))
             .map(|g| (g.index, g.params.clone()))
             .collect();
         if gaits.is_empty() {
             return Err(StepError::Other(format!(
-                "{}: the {} split is empty",
+                "{}: {} no usable gait",
                 data.dir.display(),
-                config.split
+                compared.map_or("has".to_string(), |s| format!("the {s} split has"))
             )));
         }
         let cfd = match &config.cfd {
@@ -385,8 +415,9 @@ impl Plugin for CloneVsCfd {
             .then(|| -> Result<_, StepError> {
                 let body = crate::dataset_body(&data.manifest.solver.config, &data.dir)?;
                 let sequences: std::collections::HashMap<u32, &wriggler_dataset::Sequence> = data
-                    .split(config.split)
-                    .into_iter()
+                    .sequences
+                    .iter()
+                    .filter(|s| in_comparison(Some(s.split)))
                     .map(|s| (s.gait, s))
                     .collect();
                 Ok((
@@ -456,6 +487,43 @@ impl Plugin for CloneVsCfd {
 }
 
 register_plugin!(CloneVsCfd);
+
+/// Whether the model `meta` (at `path`) can answer for the gaits of `data`: the same body as its own
+/// dataset's, and the same frame interval (the clone steps at its dataset's rate); an input error at
+/// `dataset` otherwise.
+fn same_body_and_interval(
+    meta: &wriggler_clone::CheckpointMeta,
+    path: &str,
+    data: &Dataset,
+) -> Result<(), StepError> {
+    let here = data.dir.join(wriggler_dataset::store::MANIFEST);
+    let model_body = crate::dataset_body(&meta.dataset.solver.config, std::path::Path::new(path))?;
+    let body = crate::dataset_body(&data.manifest.solver.config, &here)?;
+    let problem = if body != model_body {
+        Some(format!(
+            "{}: another body than the model {path} was trained on",
+            here.display()
+        ))
+    } else if (data.manifest.frames_per_cycle / meta.dataset.frames_per_cycle - 1.0).abs()
+        > wriggler_dataset::store::FRAME_RATE_TOLERANCE
+    {
+        Some(format!(
+            "{}: {:.3} frames per cycle, the model {path} steps {:.3} (its dataset's)",
+            here.display(),
+            data.manifest.frames_per_cycle,
+            meta.dataset.frames_per_cycle
+        ))
+    } else {
+        None
+    };
+    match problem {
+        Some(message) => Err(StepError::Input {
+            slot: "dataset".into(),
+            message,
+        }),
+        None => Ok(()),
+    }
+}
 
 /// Whether every checkpoint in `members` was trained on the dataset of `first` (the first model's): the
 /// gaits compared are that dataset's `split`, and a member trained on another dataset may have trained on them.
