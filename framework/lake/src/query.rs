@@ -470,6 +470,13 @@ pub fn sql(lake: &Lake, query: &str) -> Result<DataFrame> {
     result.map_err(|e| {
         let message = e.to_string();
         match unknown_relation(&message) {
+            Some(table) if crate::query::tables().iter().any(|t| t.name == table) => {
+                LakeError::NoRows {
+                    root: lake.root().to_path_buf(),
+                    table,
+                    available: available(),
+                }
+            }
             Some(table) => LakeError::UnknownTable {
                 root: lake.root().to_path_buf(),
                 table,

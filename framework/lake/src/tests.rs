@@ -557,9 +557,10 @@ fn sql_naming_a_table_without_files_lists_the_tables_that_exist() {
     let dir = tempfile::tempdir().unwrap();
     let lake = Lake::open(dir.path()).unwrap();
     write_rollout(&lake, meta("run-a", 0, "a0"), 2, 4, RolloutStatus::Complete);
+    // A registered table nothing has written yet says so, rather than that it is unknown.
     let err = sql(&lake, "SELECT * FROM steps").unwrap_err();
     match &err {
-        LakeError::UnknownTable {
+        LakeError::NoRows {
             table, available, ..
         } => {
             assert_eq!(table, "steps");
@@ -568,6 +569,12 @@ fn sql_naming_a_table_without_files_lists_the_tables_that_exist() {
         other => panic!("unexpected {other}"),
     }
     assert!(err.to_string().contains(&dir.path().display().to_string()));
+    assert!(err.to_string().contains("no rows"), "{err}");
+    let err = sql(&lake, "SELECT * FROM stepz").unwrap_err();
+    assert!(
+        matches!(&err, LakeError::UnknownTable { table, .. } if table == "stepz"),
+        "{err}"
+    );
 }
 
 #[test]
