@@ -31,12 +31,42 @@ pub fn parse_override(text: &str, tree: &Value) -> Result<Override, String> {
         return Err("empty path before `=`".into());
     }
     let path = expand_shorthand(ConfigPath::parse(path_text), tree);
+    if let Some(PathSeg::Key(first)) = path.0.first()
+        && !TOP_LEVEL.contains(&first.as_str())
+    {
+        return Err(unknown_head(first, tree));
+    }
     let values = parse_values(value_text.trim())?;
     Ok(Override {
         text: text.to_string(),
         path,
         values,
     })
+}
+
+/// Why an override path cannot start with `first`: it is neither a top-level key nor a step, with the
+/// closest step id when one is close.
+fn unknown_head(first: &str, tree: &Value) -> String {
+    let steps: Vec<&str> = tree
+        .get("steps")
+        .and_then(|s| s.as_object())
+        .map(|m| m.keys().map(String::as_str).collect())
+        .unwrap_or_default();
+    let closest = steps
+        .iter()
+        .map(|s| (strsim::levenshtein(first, s), *s))
+        .filter(|(d, s)| *d <= 2.max(s.len() / 3))
+        .min();
+    format!(
+        "`{first}` is neither a step of this pipeline ({}){} nor a top-level key ({})",
+        if steps.is_empty() {
+            "it has none".to_string()
+        } else {
+            format!("steps: {}", steps.join(", "))
+        },
+        closest.map_or(String::new(), |(_, s)| format!("; did you mean `{s}`?")),
+        TOP_LEVEL.join(", ")
+    )
 }
 
 /// `gait.omega` → `steps.gait.config.omega` when `gait` is a step and not a top-level key.
@@ -217,6 +247,12 @@ pub fn set_path(tree: &mut Value, path: &ConfigPath, value: Value) -> Result<(),
                 node = map.entry(key.clone()).or_insert(Value::Null);
             }
             PathSeg::Index(index) => {
+                if node.is_null() {
+                    return Err(format!(
+                        "`{here}` is not in the file (it keeps its default), so there is no item {index} to set: \
+                         give the whole list, e.g. `{here}=[...]`"
+                    ));
+                }
                 let Value::Array(items) = node else {
                     return Err(format!(
                         "`{here}` is not a list, cannot index it with {index}"
@@ -304,5 +340,29 @@ mod tests {
             )
             .is_err()
         );
+        // A list the file does not set keeps its default: no item of it can be set alone.
+        let err = set_path(
+            &mut tree,
+            &ConfigPath::parse("steps.g.config.phase.1"),
+            json!(1),
+        )
+        .unwrap_err();
+        assert!(
+            err.contains("is not in the file") && err.contains("steps.g.config.phase=[...]"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn an_override_of_no_step_names_the_steps_and_the_closest() {
+        let tree = json!({"steps": {"sim": {}, "gait": {}}});
+        let err = parse_override("simm.x=1", &tree).unwrap_err();
+        assert!(
+            err.contains("steps: sim, gait") && err.contains("did you mean `sim`?"),
+            "{err}"
+        );
+        let err = parse_override("zzzzzz.x=1", &tree).unwrap_err();
+        assert!(!err.contains("did you mean"), "{err}");
+        assert!(parse_override("seed=3", &tree).is_ok());
     }
 }
