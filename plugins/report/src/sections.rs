@@ -657,7 +657,13 @@ fn optimiser_progress(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Sec
                     p.accepted += 1;
                 }
             }
-            "verify" if objectives[i].is_finite() => p.verify.push(objectives[i]),
+            "verify" if objectives[i].is_finite() => {
+                // A search that decides in the verifying solver (the trust region) accepts there.
+                if !p.verify.is_empty() && accepted.get(i).is_some_and(|a| a == "true") {
+                    p.accepted += 1;
+                }
+                p.verify.push(objectives[i]);
+            }
             _ => {}
         }
     }
@@ -696,12 +702,14 @@ fn optimiser_progress(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Sec
         .map(|((_, step), p)| {
             let best = p.points.last().map_or(f64::NAN, |q| q.1);
             let start = 1e3 * p.start;
-            let verify = match (p.verify.first(), p.verify.last()) {
-                (Some(a), Some(b)) if p.verify.len() > 1 => {
-                    format!("{} -> {}", number(1e3 * a), number(1e3 * b))
+            // The output is the best gait the verifying solver confirmed (better than the start), or the start.
+            let verify = match p.verify.first() {
+                Some(a) if p.verify.len() > 1 => {
+                    let confirmed = p.verify.iter().copied().fold(*a, f64::max);
+                    format!("{} -> {}", number(1e3 * a), number(1e3 * confirmed))
                 }
-                (Some(a), _) => number(1e3 * a),
-                _ => "-".into(),
+                Some(a) => number(1e3 * a),
+                None => "-".into(),
             };
             vec![
                 step.clone(),
@@ -724,7 +732,7 @@ fn optimiser_progress(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Sec
             "gain",
             "rollouts",
             "improvements accepted",
-            "verify solver: start -> output (mm)",
+            "verify solver: start -> best confirmed (mm)",
         ],
         &rows,
     ));
