@@ -14,8 +14,9 @@
 #   cargo wriggler run pipelines/paper/multi-fidelity.yaml --multirun
 #   cargo wriggler report 'multi-fidelity-*' -o pipelines/paper/figures/multi-fidelity
 #   cargo wriggler query "SELECT run, iteration, radius, proposal_clone, proposal_cfd, clone_error, accepted, best_cfd, cfd_spent FROM trust_region ORDER BY run, iteration"
-# A budget of 45 CFD rollouts (13 beyond the dataset) takes about 35 minutes per seed on 2 cores, most of it
-# cmaes-cfd; the issue's scale (300) is `-s budget=300`-style overrides of the three steps' budgets.
+# A budget of 45 CFD rollouts (13 beyond the dataset) takes about 40 minutes per seed on 2 cores (measured,
+# seed 0: trust-region 15 min, cmaes-cfd about 13, the 96 cells/L check 9, cmaes-clone 3). A larger budget is
+# `-s trust-region.budget=300 -s cmaes-cfd.budget=300` (hours per seed).
 name: multi-fidelity
 description: trust-region (CMA-ES on a clone refined in the IB-LBM) vs CMA-ES on the IB-LBM vs CMA-ES on the fixed clone, one CFD budget, +-20% box, over seeds
 seed: 0

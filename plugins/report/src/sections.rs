@@ -1194,6 +1194,11 @@ impl GainTrace {
         }
     }
 
+    /// Rollouts on the confirming solver: the checks (failed ones included), or a CFD search's own rollouts.
+    fn confirming_rollouts(&self) -> f64 {
+        self.confirmed().0.last().map_or(0.0, |p| p.0)
+    }
+
     /// Solver rollouts until the best gain reached `gain` (%), if it did.
     fn rollouts_to(&self, gain: f64) -> f64 {
         self.solver
@@ -1251,12 +1256,13 @@ pub fn optimiser_seeds(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Se
             .push("no optimiser rows: no comparison over seeds".into());
         return Ok(section);
     };
-    // The CFD rollouts of the datasets the clones learnt from, a cost every clone-based search shares.
+    // The CFD rollouts of the datasets the clones learnt from (failed ones too: they cost as much), a cost
+    // every clone-based search shares.
     let datasets = with_plugin(steps, "dataset/");
     let offset = query_or_empty(
         lake,
         &format!(
-            "SELECT count(DISTINCT rollout_id) AS n FROM rollouts WHERE status = 'complete' AND ({})",
+            "SELECT count(DISTINCT rollout_id) AS n FROM rollouts WHERE ({})",
             step_filter(&datasets, "step_id")
         ),
     )?
@@ -1296,6 +1302,12 @@ pub fn optimiser_seeds(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Se
                 ..GainTrace::default()
             });
         if !objectives[i].is_finite() {
+            // A failed check still costs a CFD rollout: it counts, and the best stays.
+            if roles[i] == "verify" && !t.verified.is_empty() {
+                let k = t.verified.len() as f64 + 1.0;
+                let best = t.final_verified();
+                t.verified.push((k, best));
+            }
             continue;
         }
         match roles[i].as_str() {
@@ -1441,9 +1453,9 @@ pub fn optimiser_seeds(lake: &Lake, steps: &[&StepRef], dir: &Path) -> Result<Se
                     by_run.len()
                 )
             },
-            spread(&pick(&|t| t.confirmed().0.len() as f64), number),
+            spread(&pick(&|t| t.confirming_rollouts()), number),
             spread(
-                &pick(&|t| t.final_verified() / t.confirmed().0.len().max(1) as f64),
+                &pick(&|t| t.final_verified() / t.confirming_rollouts().max(1.0)),
                 |v| format!("{v:+.2}%"),
             ),
         ]);
