@@ -216,12 +216,16 @@ pub fn load(path: &Path, device: Device) -> Result<LoadedModel, CheckpointError>
     let (file, meta) = read_meta(path)?;
     let norm = &meta.normalisation;
     let vs_owned = nn::VarStore::new(device);
-    let net = ForceNet::new(
-        &vs_owned.root(),
-        &meta.architecture,
-        norm.input_width() as i64,
-        norm.network_outputs() as i64,
-    );
+    // Its random initial weights, overwritten below, are draws from libtorch's process-wide generator.
+    let net = {
+        let _generator = crate::train::generator();
+        ForceNet::new(
+            &vs_owned.root(),
+            &meta.architecture,
+            norm.input_width() as i64,
+            norm.network_outputs() as i64,
+        )
+    };
     let weights = file.parent().unwrap_or(Path::new(".")).join(WEIGHTS);
     let stored = Tensor::read_safetensors(&weights).map_err(|e| error(&weights, e.to_string()))?;
     let vars = vs_owned.variables();

@@ -615,6 +615,7 @@ mod tests {
     /// forward to f32 rounding.
     #[test]
     fn native_steps_match_the_libtorch_network() {
+        let _generator = crate::train::generator();
         let architectures = [
             Architecture::Lstm {
                 layers: 3,
@@ -705,6 +706,7 @@ mod tests {
     /// (bit for bit) the outputs of stepping each frame whole.
     #[test]
     fn projecting_frames_ahead_changes_no_output() {
+        let _generator = crate::train::generator();
         for architecture in recurrent() {
             tch::manual_seed(9);
             let vs = nn::VarStore::new(Device::Cpu);
@@ -743,6 +745,7 @@ mod tests {
     /// and states of stepping each frame whole; a network with live features does not run ahead.
     #[test]
     fn running_frames_ahead_changes_no_output() {
+        let _generator = crate::train::generator();
         for architecture in recurrent() {
             tch::manual_seed(11);
             let vs = nn::VarStore::new(Device::Cpu);

@@ -56,6 +56,7 @@ fn quick(epochs: usize) -> TrainConfig {
 
 #[test]
 fn the_loss_is_zero_for_the_truth_and_its_net_load_is_the_sum_over_points() {
+    let _generator = crate::train::generator();
     let data = tiny(2, 6);
     let seqs = data.split(Split::Train);
     let norm = Normalisation::fit(&seqs, false);

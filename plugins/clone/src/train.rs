@@ -461,8 +461,16 @@ fn restore(vs: &nn::VarStore, saved: &[(String, Tensor)]) {
     });
 }
 
-/// Held while a training seeds libtorch's process-wide generator and draws its initial weights from it.
-static INITIAL_WEIGHTS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+/// Held while code of this crate seeds libtorch's process-wide generator or draws from it.
+static GENERATOR: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// The guard of libtorch's process-wide random generator: every draw from it in this crate (a network's
+/// initial weights, a test's random inputs) happens while it is held, so that a training that seeds it gets
+/// its own draws whatever else runs in the process. Not reentrant: code holding it must not call [`train`]
+/// or [`crate::checkpoint::load`].
+pub fn generator() -> std::sync::MutexGuard<'static, ()> {
+    GENERATOR.lock().unwrap_or_else(|p| p.into_inner())
+}
 
 /// Trains `architecture` on `dataset`'s training split and every sequence of `more` (further training
 /// gaits, e.g. a trained surrogate's answers to gaits no CFD ran: distillation), validated and tested on
@@ -495,7 +503,7 @@ pub fn train(
     let net = {
         // libtorch's generator is one per process: two trainings seeding and drawing their initial weights
         // at once would each get some of the other's draws. Nothing else in training draws from it.
-        let _seeding = INITIAL_WEIGHTS.lock().unwrap_or_else(|p| p.into_inner());
+        let _seeding = generator();
         tch::manual_seed(seed as i64);
         ForceNet::new(
             &vs.root(),
