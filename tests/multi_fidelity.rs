@@ -211,6 +211,87 @@ fn the_loop_confirms_in_the_cfd_grows_the_dataset_and_resumes_where_it_stopped()
     assert_eq!(distinct, all, "no CFD rollout ran twice");
 }
 
+/// BGPS as the inner optimiser: PPO in gait coordinates on the clone, inside the trust region.
+#[test]
+fn bgps_runs_inside_the_trust_region_on_the_clone_with_exact_fits_and_steps_inside_the_region() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path().join("lake")).unwrap();
+    let run = resolved(&[
+        &format!("lstm.dataset={}", repo("datasets/larva-small")),
+        "search.inner.uses=optimiser/bgps-ppo",
+        "search.inner.budget=60",
+        "search.inner.algorithm={env: {decisions_per_cycle: 1}, ppo: {n_steps: 4, n_envs: 2, \
+         batch_size: 8, n_epochs: 5, gamma: 1.0, gae_lambda: 1.0, log_std_init: -0.5}, iterations: 2, \
+         updates_per_iteration: 3, min_updates: 3}",
+    ])
+    .unwrap();
+    let gait = final_gait(&lake, &run);
+
+    // BGPS's rounds are numbered through the loop: 2 loop iterations x 2 BGPS iterations; a tangent agent's
+    // gait is fitted back exactly.
+    let candidates = sql(
+        &lake,
+        "SELECT iteration, tangent_fit_error FROM bgps_candidates ORDER BY iteration",
+    )
+    .unwrap();
+    let numbers = f64_column(&candidates, "iteration").unwrap();
+    assert_eq!(numbers, [1.0, 2.0, 3.0, 4.0].map(Some).to_vec());
+    for e in f64_column(&candidates, "tangent_fit_error").unwrap() {
+        assert!(e.unwrap() < 1e-9, "tangent fit error {e:?}");
+    }
+
+    // Each proposal is BGPS's best gait on the clone, inside the trust region around the centre and
+    // inside the search box, and a clone rollout of the loop's iteration gave its value.
+    let state: serde_json::Value = Lake::read_json(
+        &lake
+            .root()
+            .join("runs")
+            .join(&run.run_id)
+            .join("trust-region")
+            .join("search.json"),
+    )
+    .unwrap()
+    .unwrap();
+    let iterations = state["iterations"].as_array().unwrap();
+    assert_eq!(iterations.len(), 2);
+    let mut centre = vec![0.0; 4];
+    for (i, it) in iterations.iter().enumerate() {
+        let radius = it["radius"].as_f64().unwrap();
+        let proposal: Vec<f64> = serde_json::from_value(it["proposal"].clone()).unwrap();
+        for (p, c) in proposal.iter().zip(&centre) {
+            assert!((p - c).abs() <= radius + 1e-12 && p.abs() <= 0.2 + 1e-12);
+        }
+        let proposal_clone = it["proposal_clone"].as_f64().unwrap();
+        assert!(proposal_clone >= it["centre_clone"].as_f64().unwrap());
+        let on_clone = column(
+            &lake,
+            &format!(
+                "SELECT objective FROM optimiser WHERE role = 'candidate' AND iteration = {}",
+                i + 1
+            ),
+            "objective",
+        );
+        assert!(
+            on_clone.contains(&Some(proposal_clone)),
+            "iteration {}",
+            i + 1
+        );
+        centre = serde_json::from_value(it["centre"].clone()).unwrap();
+    }
+    // The output is the CFD-confirmed centre, no worse than the start in the CFD.
+    let last = iterations.last().unwrap();
+    assert!(last["best_cfd"].as_f64().unwrap() >= state["start_cfd"].as_f64().unwrap());
+    let space = wriggler_optimise::space::GaitSpace::new(
+        &wriggler_swimmer::GaitParams::larva_default(),
+        &wriggler_optimise::space::SearchConfig {
+            vary: ["p01", "p02", "p07", "p08"].map(String::from).to_vec(),
+            bound: 0.2,
+        },
+    )
+    .unwrap();
+    assert_eq!(gait, space.gait(&centre));
+}
+
 #[test]
 fn the_loops_bad_inputs_are_refused_by_name_before_anything_runs() {
     let dataset = format!("lstm.dataset={}", repo("datasets/larva-small"));
@@ -220,11 +301,29 @@ fn the_loops_bad_inputs_are_refused_by_name_before_anything_runs() {
         e.contains("search.radius.initial") && e.contains("(0, 0.2]"),
         "{e}"
     );
-    let e = refused("search.inner.uses=optimiser/bgps-ppo");
+    let e = refused("search.inner.uses=analysis/resolution-gain");
     assert!(
         e.contains("search.inner.uses") && e.contains("cannot run inside the trust region"),
         "{e}"
     );
+    let bgps = "search.inner.uses=optimiser/bgps-ppo";
+    let e = resolved(&[
+        &dataset,
+        bgps,
+        "search.inner.algorithm={verify: {uses: solver/ib-lbm}}",
+    ])
+    .unwrap_err();
+    assert!(
+        e.contains("config.inner.algorithm.verify") && e.contains("set by the trust region"),
+        "{e}"
+    );
+    let e = resolved(&[&dataset, bgps, "search.inner.algorithm={env: {cycles: 2}}"]).unwrap_err();
+    assert!(
+        e.contains("config.inner.algorithm.env.cycles") && e.contains("trust region's `cycles`"),
+        "{e}"
+    );
+    let e = resolved(&[&dataset, bgps, "search.inner.algorithm={line_search: []}"]).unwrap_err();
+    assert!(e.contains("config.inner.algorithm.line_search"), "{e}");
     let e = refused("search.inner.uses=optimiser/nope");
     assert!(
         e.contains("no optimiser `optimiser/nope` is registered"),

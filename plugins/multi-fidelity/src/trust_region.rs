@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use wriggler_clone::checkpoint;
 use wriggler_dataset::{Dataset, store::FRAME_RATE_TOLERANCE};
 use wriggler_lake::{BatchBuilder, Lake};
+use wriggler_optimise::bgps::{BgpsConfig, BgpsLog, BgpsPlugin, BgpsSearch, bgps_search};
 use wriggler_optimise::cmaes::{CmaesConfig, cmaes};
 use wriggler_optimise::evaluate::{Evaluation, Evaluator, Objective};
 use wriggler_optimise::hill_climb::{HillClimbConfig, SearchOutcome, hill_climb};
@@ -35,18 +36,43 @@ use wriggler_swimmer::GaitParams;
 
 const ID: &str = "optimiser/trust-region";
 
-/// The optimisers that can run inside the trust region (black-box searches over the gait parameters).
-const INNER: [&str; 2] = ["optimiser/cmaes", "optimiser/hill-climb"];
+/// The optimisers that can run inside the trust region.
+const INNER: [&str; 3] = [
+    "optimiser/cmaes",
+    "optimiser/hill-climb",
+    "optimiser/bgps-ppo",
+];
+
+/// The settings of `optimiser/bgps-ppo` that the trust region sets itself.
+const BGPS_SET_BY_LOOP: [(&str, &str); 6] = [
+    ("solver", "the clone is the loop's `clone`"),
+    ("verify", "the loop's `truth` confirms"),
+    (
+        "verify_budget",
+        "the loop's `budget` counts the CFD rollouts",
+    ),
+    ("verify_per_iteration", "the loop's `truth` confirms"),
+    (
+        "search",
+        "the box is the trust region inside the loop's `search`",
+    ),
+    ("parallel", "the loop's `parallel` sets it"),
+];
 
 /// The optimiser that runs on the clone inside the trust region.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct InnerConfig {
-    /// `optimiser/cmaes` (default) or `optimiser/hill-climb`.
+    /// `optimiser/cmaes` (default), `optimiser/hill-climb` or `optimiser/bgps-ppo`.
     pub uses: String,
-    /// Clone rollouts per iteration. Default 150.
+    /// Clone rollouts per iteration (for `optimiser/bgps-ppo`: no BGPS iteration starts once they are
+    /// spent, so its last iteration may go beyond). Default 150.
     pub budget: usize,
-    /// The optimiser's own settings (its `algorithm:`), lengths relative to the trust radius.
+    /// The optimiser's own settings, lengths relative to the trust radius: CMA-ES's or hill climbing's
+    /// `algorithm:`, or BGPS's settings (`env`, `ppo`, `iterations`, `line_search`, `fitter`, ...; not
+    /// `solver`, `verify`, `search` or `parallel`, which the loop sets, nor `env.cycles` and
+    /// `env.transient_cycles`, which are the loop's `cycles` and `transient_cycles`; `fitter.fit` defaults to
+    /// the loop's `search.vary`).
     pub algorithm: serde_json::Value,
 }
 
@@ -63,12 +89,26 @@ impl Default for InnerConfig {
 /// The inner search, resolved.
 #[derive(Clone, Debug)]
 enum Inner {
+    BlackBox(BlackBox),
+    Bgps(Box<BgpsConfig>),
+}
+
+/// An inner search over a batch objective.
+#[derive(Clone, Debug)]
+enum BlackBox {
     Cmaes(CmaesConfig),
     HillClimb(HillClimbConfig),
 }
 
 impl InnerConfig {
-    fn resolve(&self) -> Result<Inner, ConfigIssue> {
+    /// The inner optimiser's settings, checked, for a loop of `cycles` periods (`transient_cycles` left
+    /// out) in the box `search`.
+    fn resolve(
+        &self,
+        cycles: f64,
+        transient_cycles: f64,
+        search: &SearchConfig,
+    ) -> Result<Inner, ConfigIssue> {
         fn parse<T: serde::de::DeserializeOwned>(v: &serde_json::Value) -> Result<T, ConfigIssue> {
             serde_json::from_value(v.clone())
                 .map_err(|e| ConfigIssue::at("algorithm", e.to_string()))
@@ -77,22 +117,47 @@ impl InnerConfig {
             "optimiser/cmaes" => {
                 let c: CmaesConfig = parse(&self.algorithm)?;
                 c.check().map_err(|i| i.under("algorithm"))?;
-                Inner::Cmaes(c)
+                Inner::BlackBox(BlackBox::Cmaes(c))
             }
             "optimiser/hill-climb" => {
                 let c: HillClimbConfig = parse(&self.algorithm)?;
                 c.check().map_err(|i| i.under("algorithm"))?;
-                Inner::HillClimb(c)
+                Inner::BlackBox(BlackBox::HillClimb(c))
+            }
+            "optimiser/bgps-ppo" => {
+                for (key, why) in BGPS_SET_BY_LOOP {
+                    if self.algorithm.get(key).is_some() {
+                        return Err(ConfigIssue::at(
+                            &format!("algorithm.{key}"),
+                            format!("is set by the trust region ({why}): leave it out"),
+                        ));
+                    }
+                }
+                for key in ["cycles", "transient_cycles"] {
+                    if self.algorithm.pointer(&format!("/env/{key}")).is_some() {
+                        return Err(ConfigIssue::at(
+                            &format!("algorithm.env.{key}"),
+                            format!("is the trust region's `{key}`: set it there"),
+                        ));
+                    }
+                }
+                let mut c: BgpsConfig = parse(&self.algorithm)?;
+                c.env.cycles = cycles;
+                c.env.transient_cycles = transient_cycles;
+                c.search = search.clone();
+                // The fit recovers the parameters the loop varies unless told otherwise.
+                if self.algorithm.pointer("/fitter/fit").is_none() {
+                    c.fitter.fit = search.vary.clone();
+                }
+                <BgpsPlugin as Plugin>::check(&c).map_err(|i| i.under("algorithm"))?;
+                Inner::Bgps(Box::new(c))
             }
             other => {
                 let registered = wriggler_plugin::Registry::global()
                     .ok()
                     .is_some_and(|r| r.get(other).is_some());
                 let why = if registered {
-                    format!(
-                        "{other} cannot run inside the trust region: it is not a black-box search over the gait \
-                         parameters"
-                    )
+                    format!("{other} cannot run inside the trust region")
                 } else {
                     format!("no optimiser `{other}` is registered")
                 };
@@ -303,7 +368,10 @@ impl Plugin for TrustRegionPlugin {
                 ),
             ));
         }
-        config.inner.resolve().map_err(|i| i.under("inner"))?;
+        config
+            .inner
+            .resolve(config.cycles, config.transient_cycles, &config.search)
+            .map_err(|i| i.under("inner"))?;
         config.search.check().map_err(|i| i.under("search"))?;
         config
             .radius
@@ -416,7 +484,7 @@ type BatchObjective<'a> = dyn FnMut(&[Vec<f64>]) -> Result<Vec<Option<f64>>, Ste
 /// The inner search on the clone from the centre (step zero) in a box of half-width `radius` in `dim`
 /// coordinates.
 fn inner_search(
-    inner: &Inner,
+    inner: &BlackBox,
     dim: usize,
     radius: f64,
     budget: usize,
@@ -425,9 +493,18 @@ fn inner_search(
 ) -> Result<SearchOutcome, StepError> {
     let zero = vec![0.0; dim];
     match inner {
-        Inner::Cmaes(c) => cmaes(c, &zero, radius, budget, seed, eval),
-        Inner::HillClimb(c) => hill_climb(c, &zero, radius, budget, eval),
+        BlackBox::Cmaes(c) => cmaes(c, &zero, radius, budget, seed, eval),
+        BlackBox::HillClimb(c) => hill_climb(c, &zero, radius, budget, eval),
     }
+}
+
+/// Where iteration `k` keeps its models (the fine-tuned members, BGPS's policy).
+fn iteration_dir(lake: &Lake, run_id: &str, step_id: &str, k: usize) -> PathBuf {
+    lake.root()
+        .join("models")
+        .join(format!("run={run_id}"))
+        .join(step_id)
+        .join(format!("iteration-{k:03}"))
 }
 
 /// A seed for iteration `k` and purpose `salt`, from the step's seed.
@@ -447,7 +524,7 @@ fn run_loop(
     let started = std::time::Instant::now();
     let inner = config
         .inner
-        .resolve()
+        .resolve(config.cycles, config.transient_cycles, &config.search)
         .map_err(|i| StepError::Config(i.under("inner")))?;
     let start = input_gait(inputs)?;
     let (clone0, truth) = bind_solvers(&config.clone, Some(&config.truth), inputs)?;
@@ -563,39 +640,68 @@ fn run_loop(
         // 1. On the clone, inside the trust region around the centre.
         let mut centre_clone = None;
         let mut clone_rollouts = 0usize;
-        let outcome = inner_search(
-            &inner,
-            space.dim(),
-            radius,
-            config.inner.budget,
-            derived(ctx.seed, k, 1),
-            &mut |steps: &[Vec<f64>]| {
-                if interrupt.is_raised() {
-                    return Err(StepError::Interrupted);
-                }
-                let gaits: Vec<GaitParams> = steps
-                    .iter()
-                    .map(|y| space.gait(&shifted(&centre, y, bound)))
-                    .collect();
-                let evals = evaluator.evaluate(&clone, &gaits, k, "candidate")?;
-                clone_rollouts += evals.len();
-                for (y, e) in steps.iter().zip(&evals) {
-                    if centre_clone.is_none() && y.iter().all(|v| *v == 0.0) {
-                        centre_clone = e.objective;
+        let searched = match &inner {
+            Inner::Bgps(b) => {
+                let region = space.region(&centre, radius);
+                let spent_before = evaluator.spent();
+                let search = BgpsSearch {
+                    config: b,
+                    solver: &clone,
+                    space: &region,
+                    seed: derived(ctx.seed, k, 1),
+                    evaluator_iteration: Some(k),
+                    iteration_offset: (k - 1) * b.iterations,
+                    rollout_budget: Some(config.inner.budget as u64),
+                    marks_best: false,
+                    policy_dir: iteration_dir(lake, ctx.run_id, ctx.step_id, k).join("policy"),
+                    step_id: ctx.step_id,
+                    interrupt,
+                };
+                let mut log = BgpsLog::new(
+                    RecordTarget::of(ctx),
+                    format!("{}-{k:03}", evaluator.attempt()),
+                );
+                let start = region.gait(&vec![0.0; region.dim()]);
+                let outcome = bgps_search(&search, &start, &mut evaluator, None, &mut log);
+                clone_rollouts = (evaluator.spent() - spent_before) as usize;
+                outcome.map(|o| {
+                    centre_clone = Some(o.start_objective);
+                    (space.coordinates(&o.baseline), o.baseline_objective)
+                })
+            }
+            Inner::BlackBox(black_box) => inner_search(
+                black_box,
+                space.dim(),
+                radius,
+                config.inner.budget,
+                derived(ctx.seed, k, 1),
+                &mut |steps: &[Vec<f64>]| {
+                    if interrupt.is_raised() {
+                        return Err(StepError::Interrupted);
                     }
-                }
-                Ok(evals.iter().map(|e| e.objective).collect())
-            },
-        );
-        let outcome = match outcome {
+                    let gaits: Vec<GaitParams> = steps
+                        .iter()
+                        .map(|y| space.gait(&shifted(&centre, y, bound)))
+                        .collect();
+                    let evals = evaluator.evaluate(&clone, &gaits, k, "candidate")?;
+                    clone_rollouts += evals.len();
+                    for (y, e) in steps.iter().zip(&evals) {
+                        if centre_clone.is_none() && y.iter().all(|v| *v == 0.0) {
+                            centre_clone = e.objective;
+                        }
+                    }
+                    Ok(evals.iter().map(|e| e.objective).collect())
+                },
+            )
+            .map(|o| (shifted(&centre, &o.best, bound), o.best_value)),
+        };
+        let (proposal, proposal_clone) = match searched {
             Ok(o) => o,
             Err(e) => {
                 evaluator.finish()?;
                 return Err(e);
             }
         };
-        let proposal = shifted(&centre, &outcome.best, bound);
-        let proposal_clone = outcome.best_value;
         let predicts_gain = centre_clone.is_some_and(|c| proposal_clone > c);
         // 2. In the CFD: the proposal and samples around it, as the budget allows.
         let mut points = Vec::new();
@@ -683,13 +789,8 @@ fn run_loop(
                 let mut refined = Vec::new();
                 let mut losses = [0.0; 2];
                 for (j, parent) in members.iter().enumerate() {
-                    let dir = lake
-                        .root()
-                        .join("models")
-                        .join(format!("run={}", ctx.run_id))
-                        .join(ctx.step_id)
-                        .join(format!("iteration-{k:03}"))
-                        .join(format!("member-{j}"));
+                    let dir =
+                        iteration_dir(lake, ctx.run_id, ctx.step_id, k).join(format!("member-{j}"));
                     let r = fine_tune_member(
                         Path::new(parent),
                         &data,

@@ -1,16 +1,3 @@
-//! `optimiser/bgps-ppo`: Baseline Guided Policy Search (Hu & Dear) as the paper uses it.
-//!
-//! Per iteration: PPO trains an agent that adds joint-angle residuals to the baseline gait until its
-//! deterministic (mean-action) episode travels further along the baseline's direction than the baseline
-//! itself; the augmented angles theta*(s,t) of that episode's last period are fitted back to the 12
-//! parameters ([`crate::fitter`]); the fitted gait is run as a rollout, and becomes the new baseline only if
-//! it really travels further — and, with `verify:`, if a second solver (the CFD behind a surrogate) confirms
-//! it. The agent keeps its weights across iterations; its residuals then apply to the new baseline.
-//!
-//! Lake records: every PPO episode in `episodes` (the paper's Fig. 6), every gait rollout (baseline,
-//! fitted candidates, verifications) in `optimiser` with the rollouts spent so far (each training episode
-//! counts as one rollout), the accepted baselines flagged, and the policy checkpoint under `models/`.
-
 //! `optimiser/bgps-ppo`: Baseline Guided Policy Search (Hu & Dear) as the paper uses it, and in gait
 //! coordinates.
 //!
@@ -30,6 +17,9 @@
 //! between the agent's episode, its last step repeated from rest, the fitted gait and the line search),
 //! every gait rollout in `optimiser` with the rollouts spent so far (each training episode counts as one
 //! rollout), and the policy checkpoint under `models/`.
+//!
+//! The search itself is [`bgps_search`], which `optimiser/trust-region` also runs on its clone inside the
+//! trust region.
 
 use crate::evaluate::{Evaluator, Objective, Verification};
 use crate::fitter::{FitterConfig, fit_gait};
@@ -180,7 +170,7 @@ struct CandidateRow {
 
 /// The step's `episodes`, `ppo_updates` and `bgps_candidates` rows, written in files of their own at least
 /// once per PPO update.
-struct BgpsLog<'a> {
+pub struct BgpsLog<'a> {
     target: RecordTarget<'a>,
     episodes: Vec<EpisodeRow>,
     updates: Vec<UpdateRow>,
@@ -189,7 +179,19 @@ struct BgpsLog<'a> {
     attempt: String,
 }
 
-impl BgpsLog<'_> {
+impl<'a> BgpsLog<'a> {
+    /// A log of the step `target`, its files named after `attempt`.
+    pub fn new(target: RecordTarget<'a>, attempt: String) -> Self {
+        Self {
+            target,
+            episodes: Vec::new(),
+            updates: Vec::new(),
+            candidates: Vec::new(),
+            files: 0,
+            attempt,
+        }
+    }
+
     fn write(
         &mut self,
         table: &str,
@@ -207,7 +209,8 @@ impl BgpsLog<'_> {
         Ok(())
     }
 
-    fn flush(&mut self) -> Result<(), StepError> {
+    /// Writes the rows gathered so far.
+    pub fn flush(&mut self) -> Result<(), StepError> {
         let step = self.target.step_id;
         if !self.episodes.is_empty() {
             let rows = std::mem::take(&mut self.episodes);
@@ -483,349 +486,45 @@ impl Plugin for BgpsPlugin {
             config.parallel,
             false,
         )?;
-        let mut log = BgpsLog {
+        let mut log = BgpsLog::new(
             target,
-            episodes: Vec::new(),
-            updates: Vec::new(),
-            candidates: Vec::new(),
-            files: 0,
-            attempt: chrono::Utc::now().format("%Y%m%dT%H%M%S%3f").to_string(),
-        };
-
-        // The starting baseline, in the lake and on the verifying solver.
-        let mut baseline = start.clone();
-        let first = evaluator.evaluate(&solver, std::slice::from_ref(&baseline), 0, "candidate")?;
-        let (Some(mut baseline_objective), Some(first_rollout)) =
-            (first[0].objective, first[0].rollout.clone())
-        else {
-            evaluator.finish()?;
-            return Err(StepError::Other(format!(
-                "the starting gait fails on {}: {}",
-                solver.uses,
-                first[0].reason.clone().unwrap_or_default()
-            )));
-        };
-        evaluator.accept();
+            chrono::Utc::now().format("%Y%m%dT%H%M%S%3f").to_string(),
+        );
         let mut verification = verify
             .clone()
             .map(|v| Verification::new(v, config.verify_budget));
-        if let Some(v) = &mut verification
-            && v.check_start(&mut evaluator, &baseline)?.is_none()
-        {
-            evaluator.finish()?;
-            return Err(StepError::Other(format!(
-                "the starting gait fails on the verifying solver {}",
-                v.uses()
-            )));
-        }
-        let mut accepted_rollouts = vec![first_rollout];
-
-        // The environments: n_envs for training and one for the mean-action episodes and diagnostics.
-        let make_env =
-            |gait: &GaitParams, profile: BaselineProfile| -> Result<SwimEnv, StepError> {
-                SwimEnv::new(solver.build()?, gait, &config.env, &space, profile).map_err(other)
-            };
-        let mut check_env = make_env(&baseline, BaselineProfile::unmeasured())?;
-        let mut profile = check_env.measure_baseline().map_err(other)?;
-        evaluator.add_spent(1);
-        check_env.set_profile(profile.clone()).map_err(other)?;
-        let envs = (0..config.ppo.n_envs)
-            .map(|_| make_env(&baseline, profile.clone()))
-            .collect::<Result<Vec<_>, _>>()?;
-        let observation = check_env.observation_names();
-        let mut ppo = Ppo::new(
-            &config.ppo,
-            VecEnv::new(envs, ctx.seed).map_err(other)?,
-            ctx.seed,
-        )
-        .map_err(other)?;
-        if let Some(path) = &config.policy {
-            ppo.load(std::path::Path::new(path), &observation)
-                .map_err(|e| StepError::Config(ConfigIssue::at("policy", e)))?;
-        }
-        let unit = config.env.tangent_step * space.bound();
-        let per_cycle = config.env.steps_per_cycle();
-
-        let policy_dir = ctx
-            .lake
-            .root()
-            .join("models")
-            .join(format!("run={}", ctx.run_id))
-            .join(ctx.step_id);
-        let mut episodes = 0u64;
-        let mut accepted = 0usize;
-        let mut stop_reason = None;
-        for iteration in 1..=config.iterations {
-            if let Some(v) = &verification
-                && v.remaining(&evaluator) == 0
-            {
-                stop_reason = Some(format!(
-                    "the verify budget ({} rollouts on {}) is spent",
-                    config.verify_budget,
-                    v.uses()
-                ));
-                break;
-            }
-            // Train, then the mean-action episode (recorded for the fit).
-            let mut outcome = None;
-            for update in 1..=config.updates_per_iteration {
-                if ctx.interrupt.is_raised() {
-                    log.flush()?;
-                    evaluator.finish()?;
-                    return Err(StepError::Interrupted);
-                }
-                let mut finished: Vec<Episode> = Vec::new();
-                let stats = ppo
-                    .iterate(&mut |e| finished.push(e.clone()))
-                    .map_err(other)?;
-                let total_steps = ppo.total_steps() as u64;
-                for e in finished {
-                    episodes += 1;
-                    log.episodes.push(EpisodeRow {
-                        iteration: iteration as u64,
-                        kind: "training",
-                        episode: e.index as u64,
-                        env: e.env as u64,
-                        total_steps,
-                        episode_return: e.episode_return,
-                        // The objective follows from the return: the sum of relative rewards is the
-                        // percent gain over the baseline's rewarded displacement.
-                        objective: e.failure.is_none().then(|| match config.env.reward {
-                            RewardMode::Relative => {
-                                profile.rewarded * (1.0 + e.episode_return / 100.0)
-                            }
-                            RewardMode::Displacement => e.episode_return,
-                        }),
-                        length: e.length as u64,
-                        baseline_objective: profile.rewarded,
-                        failure: e.failure,
-                        seconds: started.elapsed().as_secs_f64(),
-                    });
-                    evaluator.add_spent(1);
-                }
-                log.updates.push(UpdateRow {
-                    iteration: iteration as u64,
-                    update: update as u64,
-                    stats,
-                    reward_std: ppo.reward_normaliser().map(|n| n.stats().var.sqrt()),
-                    seconds: started.elapsed().as_secs_f64(),
-                });
-                let last = update == config.updates_per_iteration;
-                if update < config.min_updates && !last {
-                    log.flush()?;
-                    continue;
-                }
-                check_env.record_angles(true);
-                let result =
-                    run_episode(&mut check_env, &mut |obs, _| ppo.act(obs)).map_err(other)?;
-                evaluator.add_spent(1);
-                log.episodes.push(EpisodeRow {
-                    iteration: iteration as u64,
-                    kind: "deterministic",
-                    episode: episodes,
-                    env: config.ppo.n_envs as u64,
-                    total_steps,
-                    episode_return: result.episode_return,
-                    objective: Some(result.objective),
-                    length: config.env.episode_steps() as u64,
-                    baseline_objective: profile.rewarded,
-                    failure: result.failure.clone(),
-                    seconds: started.elapsed().as_secs_f64(),
-                });
+        let search = BgpsSearch {
+            config,
+            solver: &solver,
+            space: &space,
+            seed: ctx.seed,
+            evaluator_iteration: None,
+            iteration_offset: 0,
+            rollout_budget: None,
+            marks_best: true,
+            policy_dir: ctx
+                .lake
+                .root()
+                .join("models")
+                .join(format!("run={}", ctx.run_id))
+                .join(ctx.step_id),
+            step_id: ctx.step_id,
+            interrupt: ctx.interrupt,
+        };
+        let outcome = match bgps_search(
+            &search,
+            &start,
+            &mut evaluator,
+            verification.as_mut(),
+            &mut log,
+        ) {
+            Ok(o) => o,
+            Err(e) => {
                 log.flush()?;
-                let beats = result.failure.is_none()
-                    && result.objective > profile.rewarded + config.margin * profile.rewarded.abs();
-                if beats || last {
-                    outcome = Some((update, result));
-                    break;
-                }
+                evaluator.finish()?;
+                return Err(e);
             }
-            let (updates, result) = outcome.expect("the last update always ends the loop");
-            let samples = check_env.fitted_samples();
-            let actions = check_env.applied_actions().to_vec();
-            let last_gait = check_env.last_gait().cloned();
-            check_env.record_angles(false);
-            let mut row = CandidateRow {
-                iteration: iteration as u64,
-                updates: updates as u64,
-                baseline_objective: profile.rewarded,
-                episode_objective: result.objective,
-                solver_baseline: baseline_objective,
-                ..CandidateRow::default()
-            };
-            if let Some(reason) = result.failure {
-                row.reason = Some(format!("the mean-action episode failed: {reason}"));
-                log.candidates.push(row);
-                log.flush()?;
-                continue;
-            }
-
-            // Fit theta* back to the parameters; the step dp from the baseline in the search coordinates.
-            let fit = match samples
-                .ok_or_else(|| "no angles recorded".to_string())
-                .and_then(|s| fit_gait(&baseline, &s, &config.fitter))
-            {
-                Ok(f) => f,
-                Err(e) => {
-                    row.reason = Some(format!("fit failed: {e}"));
-                    log.candidates.push(row);
-                    log.flush()?;
-                    continue;
-                }
-            };
-            row.fit_rmse = Some(fit.rmse);
-            row.residual_rmse = Some(fit.initial_rmse);
-            let centre = space.coordinates(&baseline);
-            let mut fitted = space.coordinates(&fit.params);
-            space.clamp(&mut fitted);
-            // The tangent agent's last gait against its fit, in units of each parameter's scale.
-            if let Some(g) = &last_gait {
-                let want = space.coordinates(g);
-                row.tangent_fit_error = Some(
-                    fitted
-                        .iter()
-                        .zip(&want)
-                        .map(|(a, b)| (a - b).abs())
-                        .fold(0.0, f64::max),
-                );
-            }
-            let dp: Vec<f64> = fitted.iter().zip(&centre).map(|(f, c)| f - c).collect();
-            row.step_norm = Some(dp.iter().map(|d| d * d).sum::<f64>().sqrt());
-            eprintln!(
-                "{}: iteration {iteration}: mean-action episode {:.4} mm against the baseline's {:.4} mm; theta* fitted to RMS {:.2e} rad (residual {:.2e} rad), step {:.3} box units",
-                ctx.step_id,
-                result.objective * 1e3,
-                profile.rewarded * 1e3,
-                fit.rmse,
-                fit.initial_rmse,
-                row.step_norm.unwrap_or(0.0) / space.bound(),
-            );
-
-            // The last cycle of actions repeated from rest: what the episode's end is worth as a gait.
-            let n = actions.len();
-            let repeated = run_episode(&mut check_env, &mut |_, k| {
-                actions[last_cycle_step(n, per_cycle, k)].clone()
-            })
-            .map_err(other)?;
-            evaluator.add_spent(1);
-            row.repeated_objective = repeated.failure.is_none().then_some(repeated.objective);
-
-            // The line search along dp on the training solver.
-            let points: Vec<GaitParams> = config
-                .line_search
-                .iter()
-                .map(|&alpha| {
-                    let x: Vec<f64> = centre.iter().zip(&dp).map(|(c, d)| c + alpha * d).collect();
-                    space.gait(&x)
-                })
-                .collect();
-            let evals = evaluator.evaluate(&solver, &points, iteration, "candidate")?;
-            let of_alpha = |want: f64| {
-                config
-                    .line_search
-                    .iter()
-                    .position(|&a| a == want)
-                    .and_then(|i| evals[i].objective)
-            };
-            row.fitted_objective = of_alpha(1.0);
-            row.opposite_objective = of_alpha(-1.0);
-            row.line_search = config
-                .line_search
-                .iter()
-                .zip(&evals)
-                .map(|(a, e)| {
-                    format!(
-                        "{a}: {}",
-                        e.objective
-                            .map_or("failed".to_string(), |v| format!("{:.4} mm", v * 1e3))
-                    )
-                })
-                .collect::<Vec<_>>()
-                .join(", ");
-            let mut order: Vec<usize> = (0..points.len())
-                .filter(|&i| evals[i].objective.is_some_and(|v| v > baseline_objective))
-                .collect();
-            order.sort_by(|&a, &b| {
-                evals[b]
-                    .objective
-                    .unwrap()
-                    .total_cmp(&evals[a].objective.unwrap())
-            });
-            let chosen = match &mut verification {
-                Some(v) => {
-                    let mut chosen = None;
-                    for &i in order.iter().take(config.verify_per_iteration) {
-                        let Some((value, confirmed)) =
-                            v.check(&mut evaluator, &points[i], iteration)?
-                        else {
-                            break;
-                        };
-                        row.verified_objective = value;
-                        if confirmed {
-                            chosen = Some(i);
-                            break;
-                        }
-                    }
-                    chosen
-                }
-                None => order.first().copied(),
-            };
-            if order.is_empty() {
-                row.reason =
-                    Some("no line-search point beat the baseline on the training solver".into());
-            } else if chosen.is_none() && verification.is_some() {
-                row.reason = Some("not confirmed on the verifying solver".into());
-            }
-            if let Some(i) = chosen {
-                let alpha = config.line_search[i];
-                evaluator.accept_gait(&points[i]);
-                accepted += 1;
-                row.accepted = true;
-                row.chosen_alpha = Some(alpha);
-                baseline = points[i].clone();
-                baseline_objective = evals[i].objective.expect("an improving point");
-                accepted_rollouts.extend(evals[i].rollout.clone());
-                // Re-centre the agent: its mean action already made the step now in the baseline.
-                let shift: Vec<f64> = match config.env.action {
-                    ActionMode::Tangent => dp.iter().map(|d| alpha * d / unit).collect(),
-                    ActionMode::Joints => {
-                        let period = &actions[n.saturating_sub(per_cycle)..];
-                        (0..check_env.action_size())
-                            .map(|j| {
-                                alpha * period.iter().map(|a| a[j]).sum::<f64>()
-                                    / period.len().max(1) as f64
-                            })
-                            .collect()
-                    }
-                };
-                ppo.shift_action_mean(&shift).map_err(other)?;
-                check_env
-                    .set_baseline(&baseline, BaselineProfile::unmeasured())
-                    .map_err(other)?;
-                profile = check_env.measure_baseline().map_err(other)?;
-                evaluator.add_spent(1);
-                check_env.set_profile(profile.clone()).map_err(other)?;
-                for env in ppo.envs_mut().envs_mut() {
-                    env.set_baseline(&baseline, profile.clone())
-                        .map_err(other)?;
-                }
-                ppo.reset_envs().map_err(other)?;
-            }
-            log.candidates.push(row);
-            log.flush()?;
-            evaluator.flush()?;
-            let meta = ppo.meta(
-                observation.clone(),
-                json!({"baseline": baseline, "iteration": iteration, "env": config.env}),
-            );
-            ppo.save(&policy_dir, &meta).map_err(other)?;
-        }
-        let meta = ppo.meta(
-            observation.clone(),
-            json!({"baseline": baseline, "env": config.env, "stopped": stop_reason}),
-        );
-        ppo.save(&policy_dir, &meta).map_err(other)?;
-        log.flush()?;
+        };
         let verified = verification.as_ref().map(|v| {
             format!(
                 " (on {}: start {}, best confirmed {}, {} checks)",
@@ -840,30 +539,440 @@ impl Plugin for BgpsPlugin {
         });
         let spent = evaluator.finish()?;
         eprintln!(
-            "{}: {accepted} accepted of {} iterations, displacement {:.4} mm{}, {spent} rollouts ({episodes} episodes), {:.0} s{}",
+            "{}: {} accepted of {} iterations, displacement {:.4} mm{}, {spent} rollouts ({} episodes), {:.0} s{}",
             ctx.step_id,
+            outcome.accepted,
             config.iterations,
-            baseline_objective * 1e3,
+            outcome.baseline_objective * 1e3,
             verified.unwrap_or_default(),
+            outcome.episodes,
             started.elapsed().as_secs_f64(),
-            stop_reason.map_or(String::new(), |r| format!("; stopped: {r}")),
+            outcome
+                .stop_reason
+                .map_or(String::new(), |r| format!("; stopped: {r}")),
         );
         let mut out = Outputs::new();
         out.insert(
             "gait".into(),
             Artifact::Gait {
-                params: baseline,
-                label: format!("bgps-ppo ({accepted} accepted)"),
+                params: outcome.baseline,
+                label: format!("bgps-ppo ({} accepted)", outcome.accepted),
             },
         );
         out.insert(
             "rollouts".into(),
             Artifact::Rollouts {
-                rollouts: accepted_rollouts,
+                rollouts: outcome.accepted_rollouts,
             },
         );
         Ok(out)
     }
+}
+
+/// What a BGPS search is given besides its settings: the solver it trains on, the box it moves in, and where
+/// and under which numbers its records go. `optimiser/bgps-ppo` gives it the step's; an enclosing loop (the
+/// trust region of `optimiser/trust-region`) gives it a clone, a region around its centre and a budget.
+pub struct BgpsSearch<'a> {
+    /// The settings (`solver`, `verify`, `verify_budget`, `search` and `parallel` are the caller's business).
+    pub config: &'a BgpsConfig,
+    /// The solver the agent trains on and the line search runs on.
+    pub solver: &'a SolverSpec,
+    /// The box the gaits move in (`tangent` actions are steps of `env.tangent_step` times its `bound()`).
+    pub space: &'a GaitSpace,
+    /// Seeds the agent's initial weights, its action noise and its environments.
+    pub seed: u64,
+    /// The iteration written in `optimiser` rows instead of BGPS's own (an enclosing loop's).
+    pub evaluator_iteration: Option<usize>,
+    /// BGPS's iterations are numbered from `iteration_offset + 1` in its own tables (`episodes`,
+    /// `ppo_updates`, `bgps_candidates`), so that the rounds of an enclosing loop do not share numbers.
+    pub iteration_offset: usize,
+    /// No new iteration starts once the search has spent this many rollouts.
+    pub rollout_budget: Option<u64>,
+    /// Whether accepted baselines become the best of the `optimiser` table (false where an enclosing loop
+    /// decides what counts, as the trust region does with the CFD).
+    pub marks_best: bool,
+    /// Where the policy checkpoint is saved after every iteration.
+    pub policy_dir: std::path::PathBuf,
+    /// The step, for progress messages.
+    pub step_id: &'a str,
+    /// Stops the search between PPO updates.
+    pub interrupt: &'a wriggler_plugin::Interrupt,
+}
+
+/// Where a BGPS search ended.
+pub struct BgpsOutcome {
+    /// The starting gait's objective on the training solver.
+    pub start_objective: f64,
+    /// The last accepted baseline (the start if none was).
+    pub baseline: GaitParams,
+    /// Its objective on the training solver.
+    pub baseline_objective: f64,
+    /// Candidates accepted.
+    pub accepted: usize,
+    /// The training solver's rollouts of the start and of every accepted baseline.
+    pub accepted_rollouts: Vec<wriggler_plugin::RolloutRef>,
+    /// PPO episodes run.
+    pub episodes: u64,
+    /// Why the search stopped before its last iteration, if it did.
+    pub stop_reason: Option<String>,
+}
+
+/// Runs BGPS from `start`: the start on the training solver (and on the verifying one, with a
+/// `verification`), then `config.iterations` rounds of train, fit, line search, verify, accept, re-centre.
+/// Rollouts go through `evaluator`, PPO's records into `log` (flushed as they come).
+pub fn bgps_search(
+    search: &BgpsSearch<'_>,
+    start: &GaitParams,
+    evaluator: &mut Evaluator<'_>,
+    mut verification: Option<&mut Verification>,
+    log: &mut BgpsLog<'_>,
+) -> Result<BgpsOutcome, StepError> {
+    let config = search.config;
+    let solver = search.solver;
+    let space = search.space;
+    let started = Instant::now();
+    let spent_before = evaluator.spent();
+    let own = |iteration: usize| search.evaluator_iteration.unwrap_or(iteration);
+    let label = |iteration: usize| (search.iteration_offset + iteration) as u64;
+
+    // The starting baseline, in the lake and on the verifying solver.
+    let mut baseline = start.clone();
+    let first = evaluator.evaluate(solver, std::slice::from_ref(&baseline), own(0), "candidate")?;
+    let (Some(start_objective), Some(first_rollout)) =
+        (first[0].objective, first[0].rollout.clone())
+    else {
+        return Err(StepError::Other(format!(
+            "the starting gait fails on {}: {}",
+            solver.uses,
+            first[0].reason.clone().unwrap_or_default()
+        )));
+    };
+    let mut baseline_objective = start_objective;
+    if search.marks_best {
+        evaluator.accept();
+    }
+    if let Some(v) = verification.as_deref_mut()
+        && v.check_start(evaluator, &baseline)?.is_none()
+    {
+        return Err(StepError::Other(format!(
+            "the starting gait fails on the verifying solver {}",
+            v.uses()
+        )));
+    }
+    let mut accepted_rollouts = vec![first_rollout];
+
+    // The environments: n_envs for training and one for the mean-action episodes and diagnostics.
+    let make_env = |gait: &GaitParams, profile: BaselineProfile| -> Result<SwimEnv, StepError> {
+        SwimEnv::new(solver.build()?, gait, &config.env, space, profile).map_err(other)
+    };
+    let mut check_env = make_env(&baseline, BaselineProfile::unmeasured())?;
+    let mut profile = check_env.measure_baseline().map_err(other)?;
+    evaluator.add_spent(1);
+    check_env.set_profile(profile.clone()).map_err(other)?;
+    let envs = (0..config.ppo.n_envs)
+        .map(|_| make_env(&baseline, profile.clone()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let observation = check_env.observation_names();
+    let mut ppo = Ppo::new(
+        &config.ppo,
+        VecEnv::new(envs, search.seed).map_err(other)?,
+        search.seed,
+    )
+    .map_err(other)?;
+    if let Some(path) = &config.policy {
+        ppo.load(std::path::Path::new(path), &observation)
+            .map_err(|e| StepError::Config(ConfigIssue::at("policy", e)))?;
+    }
+    let unit = config.env.tangent_step * space.bound();
+    let per_cycle = config.env.steps_per_cycle();
+
+    let mut episodes = 0u64;
+    let mut accepted = 0usize;
+    let mut stop_reason = None;
+    for iteration in 1..=config.iterations {
+        if let Some(v) = verification.as_deref()
+            && v.remaining(evaluator) == 0
+        {
+            stop_reason = Some(format!(
+                "the verify budget ({} rollouts on {}) is spent",
+                config.verify_budget,
+                v.uses()
+            ));
+            break;
+        }
+        if let Some(budget) = search.rollout_budget
+            && evaluator.spent() - spent_before >= budget
+        {
+            stop_reason = Some(format!("the budget of {budget} rollouts is spent"));
+            break;
+        }
+        // Train, then the mean-action episode (recorded for the fit).
+        let mut outcome = None;
+        for update in 1..=config.updates_per_iteration {
+            if search.interrupt.is_raised() {
+                return Err(StepError::Interrupted);
+            }
+            let mut finished: Vec<Episode> = Vec::new();
+            let stats = ppo
+                .iterate(&mut |e| finished.push(e.clone()))
+                .map_err(other)?;
+            let total_steps = ppo.total_steps() as u64;
+            for e in finished {
+                episodes += 1;
+                log.episodes.push(EpisodeRow {
+                    iteration: label(iteration),
+                    kind: "training",
+                    episode: e.index as u64,
+                    env: e.env as u64,
+                    total_steps,
+                    episode_return: e.episode_return,
+                    // The objective follows from the return: the sum of relative rewards is the
+                    // percent gain over the baseline's rewarded displacement.
+                    objective: e.failure.is_none().then(|| match config.env.reward {
+                        RewardMode::Relative => profile.rewarded * (1.0 + e.episode_return / 100.0),
+                        RewardMode::Displacement => e.episode_return,
+                    }),
+                    length: e.length as u64,
+                    baseline_objective: profile.rewarded,
+                    failure: e.failure,
+                    seconds: started.elapsed().as_secs_f64(),
+                });
+                evaluator.add_spent(1);
+            }
+            log.updates.push(UpdateRow {
+                iteration: label(iteration),
+                update: update as u64,
+                stats,
+                reward_std: ppo.reward_normaliser().map(|n| n.stats().var.sqrt()),
+                seconds: started.elapsed().as_secs_f64(),
+            });
+            let last = update == config.updates_per_iteration;
+            if update < config.min_updates && !last {
+                log.flush()?;
+                continue;
+            }
+            check_env.record_angles(true);
+            let result = run_episode(&mut check_env, &mut |obs, _| ppo.act(obs)).map_err(other)?;
+            evaluator.add_spent(1);
+            log.episodes.push(EpisodeRow {
+                iteration: label(iteration),
+                kind: "deterministic",
+                episode: episodes,
+                env: config.ppo.n_envs as u64,
+                total_steps,
+                episode_return: result.episode_return,
+                objective: Some(result.objective),
+                length: config.env.episode_steps() as u64,
+                baseline_objective: profile.rewarded,
+                failure: result.failure.clone(),
+                seconds: started.elapsed().as_secs_f64(),
+            });
+            log.flush()?;
+            let beats = result.failure.is_none()
+                && result.objective > profile.rewarded + config.margin * profile.rewarded.abs();
+            if beats || last {
+                outcome = Some((update, result));
+                break;
+            }
+        }
+        let (updates, result) = outcome.expect("the last update always ends the loop");
+        let samples = check_env.fitted_samples();
+        let actions = check_env.applied_actions().to_vec();
+        let last_gait = check_env.last_gait().cloned();
+        check_env.record_angles(false);
+        let mut row = CandidateRow {
+            iteration: label(iteration),
+            updates: updates as u64,
+            baseline_objective: profile.rewarded,
+            episode_objective: result.objective,
+            solver_baseline: baseline_objective,
+            ..CandidateRow::default()
+        };
+        if let Some(reason) = result.failure {
+            row.reason = Some(format!("the mean-action episode failed: {reason}"));
+            log.candidates.push(row);
+            log.flush()?;
+            continue;
+        }
+
+        // Fit theta* back to the parameters; the step dp from the baseline in the search coordinates.
+        let fit = match samples
+            .ok_or_else(|| "no angles recorded".to_string())
+            .and_then(|s| fit_gait(&baseline, &s, &config.fitter))
+        {
+            Ok(f) => f,
+            Err(e) => {
+                row.reason = Some(format!("fit failed: {e}"));
+                log.candidates.push(row);
+                log.flush()?;
+                continue;
+            }
+        };
+        row.fit_rmse = Some(fit.rmse);
+        row.residual_rmse = Some(fit.initial_rmse);
+        let centre = space.coordinates(&baseline);
+        let mut fitted = space.coordinates(&fit.params);
+        space.clamp(&mut fitted);
+        // The tangent agent's last gait against its fit, in units of each parameter's scale.
+        if let Some(g) = &last_gait {
+            let want = space.coordinates(g);
+            row.tangent_fit_error = Some(
+                fitted
+                    .iter()
+                    .zip(&want)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max),
+            );
+        }
+        let dp: Vec<f64> = fitted.iter().zip(&centre).map(|(f, c)| f - c).collect();
+        row.step_norm = Some(dp.iter().map(|d| d * d).sum::<f64>().sqrt());
+        eprintln!(
+            "{}: BGPS iteration {}: mean-action episode {:.4} mm against the baseline's {:.4} mm; theta* fitted to RMS {:.2e} rad (residual {:.2e} rad), step {:.3} box units",
+            search.step_id,
+            label(iteration),
+            result.objective * 1e3,
+            profile.rewarded * 1e3,
+            fit.rmse,
+            fit.initial_rmse,
+            row.step_norm.unwrap_or(0.0) / space.bound(),
+        );
+
+        // The last cycle of actions repeated from rest: what the episode's end is worth as a gait.
+        let n = actions.len();
+        let repeated = run_episode(&mut check_env, &mut |_, k| {
+            actions[last_cycle_step(n, per_cycle, k)].clone()
+        })
+        .map_err(other)?;
+        evaluator.add_spent(1);
+        row.repeated_objective = repeated.failure.is_none().then_some(repeated.objective);
+
+        // The line search along dp on the training solver.
+        let points: Vec<GaitParams> = config
+            .line_search
+            .iter()
+            .map(|&alpha| {
+                let x: Vec<f64> = centre.iter().zip(&dp).map(|(c, d)| c + alpha * d).collect();
+                space.gait(&x)
+            })
+            .collect();
+        let evals = evaluator.evaluate(solver, &points, own(iteration), "candidate")?;
+        let of_alpha = |want: f64| {
+            config
+                .line_search
+                .iter()
+                .position(|&a| a == want)
+                .and_then(|i| evals[i].objective)
+        };
+        row.fitted_objective = of_alpha(1.0);
+        row.opposite_objective = of_alpha(-1.0);
+        row.line_search = config
+            .line_search
+            .iter()
+            .zip(&evals)
+            .map(|(a, e)| {
+                format!(
+                    "{a}: {}",
+                    e.objective
+                        .map_or("failed".to_string(), |v| format!("{:.4} mm", v * 1e3))
+                )
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
+        let mut order: Vec<usize> = (0..points.len())
+            .filter(|&i| evals[i].objective.is_some_and(|v| v > baseline_objective))
+            .collect();
+        order.sort_by(|&a, &b| {
+            evals[b]
+                .objective
+                .unwrap()
+                .total_cmp(&evals[a].objective.unwrap())
+        });
+        let chosen = match verification.as_deref_mut() {
+            Some(v) => {
+                let mut chosen = None;
+                for &i in order.iter().take(config.verify_per_iteration) {
+                    let Some((value, confirmed)) =
+                        v.check(evaluator, &points[i], own(iteration))?
+                    else {
+                        break;
+                    };
+                    row.verified_objective = value;
+                    if confirmed {
+                        chosen = Some(i);
+                        break;
+                    }
+                }
+                chosen
+            }
+            None => order.first().copied(),
+        };
+        if order.is_empty() {
+            row.reason =
+                Some("no line-search point beat the baseline on the training solver".into());
+        } else if chosen.is_none() && verification.is_some() {
+            row.reason = Some("not confirmed on the verifying solver".into());
+        }
+        if let Some(i) = chosen {
+            let alpha = config.line_search[i];
+            if search.marks_best {
+                evaluator.accept_gait(&points[i]);
+            }
+            accepted += 1;
+            row.accepted = true;
+            row.chosen_alpha = Some(alpha);
+            baseline = points[i].clone();
+            baseline_objective = evals[i].objective.expect("an improving point");
+            accepted_rollouts.extend(evals[i].rollout.clone());
+            // Re-centre the agent: its mean action already made the step now in the baseline.
+            let shift: Vec<f64> = match config.env.action {
+                ActionMode::Tangent => dp.iter().map(|d| alpha * d / unit).collect(),
+                ActionMode::Joints => {
+                    let period = &actions[n.saturating_sub(per_cycle)..];
+                    (0..check_env.action_size())
+                        .map(|j| {
+                            alpha * period.iter().map(|a| a[j]).sum::<f64>()
+                                / period.len().max(1) as f64
+                        })
+                        .collect()
+                }
+            };
+            ppo.shift_action_mean(&shift).map_err(other)?;
+            check_env
+                .set_baseline(&baseline, BaselineProfile::unmeasured())
+                .map_err(other)?;
+            profile = check_env.measure_baseline().map_err(other)?;
+            evaluator.add_spent(1);
+            check_env.set_profile(profile.clone()).map_err(other)?;
+            for env in ppo.envs_mut().envs_mut() {
+                env.set_baseline(&baseline, profile.clone())
+                    .map_err(other)?;
+            }
+            ppo.reset_envs().map_err(other)?;
+        }
+        log.candidates.push(row);
+        log.flush()?;
+        evaluator.flush()?;
+        let meta = ppo.meta(
+            observation.clone(),
+            json!({"baseline": baseline, "iteration": iteration, "env": config.env}),
+        );
+        ppo.save(&search.policy_dir, &meta).map_err(other)?;
+    }
+    let meta = ppo.meta(
+        observation.clone(),
+        json!({"baseline": baseline, "env": config.env, "stopped": stop_reason}),
+    );
+    ppo.save(&search.policy_dir, &meta).map_err(other)?;
+    log.flush()?;
+    Ok(BgpsOutcome {
+        start_objective,
+        baseline,
+        baseline_objective,
+        accepted,
+        accepted_rollouts,
+        episodes,
+        stop_reason,
+    })
 }
 
 register_plugin!(BgpsPlugin);

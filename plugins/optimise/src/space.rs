@@ -61,13 +61,16 @@ impl SearchConfig {
 }
 
 /// Normalised coordinates x of the varied parameters: `p_i = start_i + x_k scale_i`, with every x_k in
-/// `[-bound, bound]`.
+/// `[-bound, bound]` (or, for a [`GaitSpace::region`] of a larger box, in the part of `[-bound, bound]`
+/// that lies inside that box).
 #[derive(Clone, Debug)]
 pub struct GaitSpace {
     start: GaitParams,
     indices: Vec<usize>,
     scales: Vec<f64>,
     bound: f64,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
 }
 
 impl GaitSpace {
@@ -90,12 +93,34 @@ impl GaitSpace {
             indices.push(i);
             scales.push(all[i]);
         }
+        let n = indices.len();
         Ok(Self {
             start: start.clone(),
             indices,
             scales,
             bound: config.bound,
+            lower: vec![-config.bound; n],
+            upper: vec![config.bound; n],
         })
+    }
+
+    /// The box of half-width `radius` around the point `centre` of this space, cut to this space's box:
+    /// coordinates are measured from the gait at `centre` in this space's scales (so a step means the same
+    /// change of the parameters in both), and `bound()` is `radius`.
+    pub fn region(&self, centre: &[f64], radius: f64) -> GaitSpace {
+        let (lower, upper) = centre
+            .iter()
+            .zip(self.lower.iter().zip(&self.upper))
+            .map(|(c, (lo, hi))| ((lo - c).max(-radius), (hi - c).min(radius)))
+            .unzip();
+        GaitSpace {
+            start: self.gait(centre),
+            indices: self.indices.clone(),
+            scales: self.scales.clone(),
+            bound: radius,
+            lower,
+            upper,
+        }
     }
 
     /// Number of coordinates.
@@ -113,7 +138,7 @@ impl GaitSpace {
         &self.indices
     }
 
-    /// The box half-width.
+    /// The box half-width (a region's radius), the unit of the optimisers' step sizes.
     pub fn bound(&self) -> f64 {
         self.bound
     }
@@ -121,8 +146,8 @@ impl GaitSpace {
     /// The gait at `x` (clamped into the box).
     pub fn gait(&self, x: &[f64]) -> GaitParams {
         let mut p = self.start.to_vector();
-        for ((&i, &s), &xk) in self.indices.iter().zip(&self.scales).zip(x) {
-            p[i] += xk.clamp(-self.bound, self.bound) * s;
+        for (k, (&i, &s)) in self.indices.iter().zip(&self.scales).enumerate() {
+            p[i] += x[k].clamp(self.lower[k], self.upper[k]) * s;
         }
         GaitParams::from_vector(&p)
     }
@@ -140,8 +165,8 @@ impl GaitSpace {
 
     /// `x` clamped into the box.
     pub fn clamp(&self, x: &mut [f64]) {
-        for v in x {
-            *v = v.clamp(-self.bound, self.bound);
+        for (k, v) in x.iter_mut().enumerate() {
+            *v = v.clamp(self.lower[k], self.upper[k]);
         }
     }
 }
@@ -171,5 +196,35 @@ mod tests {
             ..SearchConfig::default()
         };
         assert_eq!(bad.check().unwrap_err().path.to_string(), "vary[0]");
+    }
+
+    #[test]
+    fn a_region_moves_the_parameters_as_the_space_does_and_stays_in_its_box() {
+        let start = GaitParams::larva_default();
+        let space = GaitSpace::new(&start, &SearchConfig::default()).unwrap();
+        let centre: Vec<f64> = (0..11).map(|k| 0.19 - 0.03 * k as f64).collect();
+        let region = space.region(&centre, 0.05);
+        assert_eq!(region.bound(), 0.05);
+        assert_eq!(region.coordinates(&space.gait(&centre)), vec![0.0; 11]);
+        let step: Vec<f64> = (0..11).map(|k| 0.004 * k as f64 - 0.02).collect();
+        let inside: Vec<f64> = centre.iter().zip(&step).map(|(c, s)| c + s).collect();
+        for (a, b) in region
+            .gait(&step)
+            .to_vector()
+            .iter()
+            .zip(space.gait(&inside).to_vector())
+        {
+            assert!((a - b).abs() < 1e-12 * b.abs().max(1.0), "{a} vs {b}");
+        }
+        // A long step stops at the radius, or at the outer box where that is nearer (coordinate 0 sits at
+        // 0.19 of a 0.2 box).
+        let far = region.coordinates(&region.gait(&[1.0; 11]));
+        assert!((far[0] - 0.01).abs() < 1e-12);
+        assert!((far[5] - 0.05).abs() < 1e-12);
+        let mut x = vec![-1.0; 11];
+        region.clamp(&mut x);
+        assert!((x[0] + 0.05).abs() < 1e-12);
+        let outer = space.coordinates(&region.gait(&x));
+        assert!(outer.iter().all(|v| *v >= -0.2 - 1e-12));
     }
 }
