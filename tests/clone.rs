@@ -80,19 +80,7 @@ fn a_clone_trained_in_a_pipeline_drives_the_surrogate_solver() {
     assert!(setup.contains("\"kind\":\"lstm\""), "{setup}");
 
     // Every recorded frame carries 400 surface forces, which add up to the recorded net force.
-    let mcap = std::fs::read_dir(tmp.path().join("lake/mcap"))
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap()
-        .path();
-    let file = std::fs::read_dir(mcap)
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap()
-        .path();
-    let (read, _) = wriggler_lake::mcap_rec::read_frames(&file).unwrap();
+    let read = first_recording(&tmp.path().join("lake"));
     assert!(read.iter().all(|f| f.forces.len() == 400));
     let last = read.last().unwrap();
     let sum = last
@@ -279,19 +267,7 @@ fn the_shipped_paper_clone_drives_the_surrogate_as_recorded() {
         .unwrap()
         .remove(0);
     run(&resolved, &lake, registry(), &quiet()).unwrap();
-    let mcap = std::fs::read_dir(tmp.path().join("lake/mcap"))
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap()
-        .path();
-    let file = std::fs::read_dir(mcap)
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap()
-        .path();
-    let (frames, _) = wriggler_lake::mcap_rec::read_frames(&file).unwrap();
+    let frames = first_recording(&tmp.path().join("lake"));
     let period = wriggler_swimmer::GaitParams::larva_default().period();
     let first = frames
         .iter()
@@ -384,4 +360,18 @@ steps:
         err.contains("frames per cycle") && err.contains("dataset"),
         "{err}"
     );
+}
+
+/// The frames of the first MCAP recording of the lake at `root` (a lake holding one rollout).
+fn first_recording(root: &Path) -> Vec<wriggler_lake::Frame> {
+    let first = |dir: &Path| {
+        std::fs::read_dir(dir)
+            .unwrap()
+            .next()
+            .unwrap()
+            .unwrap()
+            .path()
+    };
+    let file = first(&first(&root.join("mcap")));
+    wriggler_lake::mcap_rec::read_frames(&file).unwrap().0
 }

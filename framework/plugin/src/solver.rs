@@ -482,3 +482,15 @@ fn rollouts_output(rollout: RolloutRef) -> Outputs {
     );
     out
 }
+
+/// The thread pool a step runs its rollouts in: `parallel` at once, 0 meaning one per core.
+pub fn rollout_pool(parallel: usize) -> Result<rayon::ThreadPool, StepError> {
+    let threads = match parallel {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    };
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| StepError::Other(format!("thread pool: {e}")))
+}

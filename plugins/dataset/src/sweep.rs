@@ -109,14 +109,7 @@ impl Plugin for CfdSweep {
             cycles: config.cycles,
             start: StartPose::default(),
         };
-        let threads = match config.parallel {
-            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-            n => n,
-        };
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| StepError::Other(format!("thread pool: {e}")))?;
+        let pool = wriggler_plugin::rollout_pool(config.parallel)?;
         let overall = ctx.progress.add(ProgressBar::new(gaits.len() as u64));
         overall.set_style(
             ProgressStyle::with_template(

@@ -169,14 +169,7 @@ impl Plugin for ResolutionGain {
         let jobs: Vec<(usize, usize)> = (0..solvers.len())
             .flat_map(|r| (0..gaits.len()).map(move |g| (r, g)))
             .collect();
-        let threads = match config.parallel {
-            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-            n => n,
-        };
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| StepError::Other(format!("thread pool: {e}")))?;
+        let pool = wriggler_plugin::rollout_pool(config.parallel)?;
         let target = RecordTarget::of(ctx);
         // Finest last in the job list, but started first: the longest rollouts should not be left for the end.
         let outcomes: Vec<Result<wriggler_plugin::RolloutRef, StepError>> = pool.install(|| {
@@ -295,14 +288,7 @@ impl Plugin for ResolutionGain {
             }
             let _ = writeln!(md, "{line}");
         }
-        let path = ctx
-            .lake
-            .root()
-            .join("runs")
-            .join(ctx.run_id)
-            .join("reports")
-            .join(format!("{}.md", ctx.step_id));
-        wriggler_lake::Lake::write_bytes_atomic(&path, md.as_bytes())?;
+        let path = ctx.lake.write_report(ctx.run_id, ctx.step_id, &md)?;
         eprintln!("{md}");
         Ok(Artifact::report_outputs(&path))
     }

@@ -132,14 +132,7 @@ impl<'a> Evaluator<'a> {
         parallel: usize,
         auto_accept: bool,
     ) -> Result<Self, StepError> {
-        let threads = match parallel {
-            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-            n => n,
-        };
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| StepError::Other(format!("thread pool: {e}")))?;
+        let pool = wriggler_plugin::rollout_pool(parallel)?;
         let bar = target.progress.add(ProgressBar::new_spinner());
         bar.set_style(
             ProgressStyle::with_template("{prefix:>12} {elapsed_precise} {msg}")

@@ -657,14 +657,7 @@ impl Plugin for OptimiserComparison {
                 }
             );
         }
-        let dir = ctx
-            .lake
-            .root()
-            .join("runs")
-            .join(ctx.run_id)
-            .join("reports");
-        let path = dir.join(format!("{}.md", ctx.step_id));
-        wriggler_lake::Lake::write_bytes_atomic(&path, md.as_bytes())?;
+        let path = ctx.lake.write_report(ctx.run_id, ctx.step_id, &md)?;
         eprintln!("{md}");
         Ok(Artifact::report_outputs(&path))
     }
