@@ -172,3 +172,97 @@ fn optimisers_improve_on_the_surrogate_and_record_their_progress() {
         assert!(fitted[i].is_some() && opposite[i].is_some());
     }
 }
+
+/// The model-exploitation guard: on an ensemble of two differently seeded clones, hill climbing's objective
+/// is the ensemble's displacement minus the weight times the members' standard deviation, each member run
+/// alone; on one clone the penalty is refused by name when the pipeline is read.
+#[test]
+fn a_disagreement_penalty_subtracts_the_members_spread_each_run_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path().join("lake")).unwrap();
+    let pipeline = tmp.path().join("penalty.yaml");
+    let write = |models: &str| {
+        std::fs::write(
+            &pipeline,
+            format!(
+                "name: penalty\nsteps:\n  gait:\n    uses: gait/parametric\n  lstm-a:\n    uses: model/lstm\n    seed: 1\n    config: &lstm\n      dataset: {dataset}\n      layers: 1\n      hidden: 16\n      training:\n        epochs: 5\n        device: cpu\n  lstm-b:\n    uses: model/lstm\n    seed: 2\n    config: *lstm\n  search:\n    uses: optimiser/hill-climb\n    inputs:\n      gait: gait.gait\n      model: {models}\n    config:\n      solver:\n        uses: solver/surrogate\n      cycles: 1\n      budget: 4\n      disagreement_weight: 2.0\n      search:\n        vary: [p01, p02]\n        bound: 0.05\n",
+                dataset = repo("datasets/larva-small"),
+            ),
+        )
+        .unwrap();
+        let resolved = load(&pipeline, registry(), &LoadOptions::default())
+            .map_err(|e| e.to_string())?
+            .remove(0);
+        run(&resolved, &lake, registry(), &wriggler_tests::quiet()).map_err(|e| format!("{e:#}"))
+    };
+    write("[lstm-a.model, lstm-b.model]").unwrap();
+
+    let df = sql(
+        &lake,
+        "SELECT iteration, role, evaluation, objective, members_spread, p01, p02 FROM optimiser ORDER BY evaluation",
+    )
+    .unwrap();
+    let roles = str_column(&df, "role").unwrap();
+    let spread = f64_column(&df, "members_spread").unwrap();
+    let objective = f64_column(&df, "objective").unwrap();
+    let evaluation = f64_column(&df, "evaluation").unwrap();
+    let candidates: Vec<usize> = (0..df.height())
+        .filter(|&i| roles[i].as_deref() == Some("candidate"))
+        .collect();
+    assert!(candidates.len() >= 2);
+    for &i in &candidates {
+        assert!(spread[i].unwrap() > 0.0, "two seeds disagree somewhere");
+    }
+    // Each candidate costs three rollouts: the ensemble and each member.
+    let last = df.height() - 1;
+    assert_eq!(roles[last].as_deref(), Some("final"));
+    assert_eq!(evaluation[last], Some(3.0 * candidates.len() as f64));
+
+    // The start's three rollouts, read back from the rollouts table.
+    let first = candidates[0];
+    let (p01, p02) = (
+        f64_column(&df, "p01").unwrap()[first].unwrap(),
+        f64_column(&df, "p02").unwrap()[first].unwrap(),
+    );
+    let rollouts = sql(
+        &lake,
+        "SELECT displacement, solver_setup, p01, p02 FROM rollouts WHERE solver = 'solver/surrogate'",
+    )
+    .unwrap();
+    let (r01, r02) = (
+        f64_column(&rollouts, "p01").unwrap(),
+        f64_column(&rollouts, "p02").unwrap(),
+    );
+    let at_start: Vec<usize> = (0..rollouts.height())
+        .filter(|&k| r01[k] == Some(p01) && r02[k] == Some(p02))
+        .collect();
+    let all_displacement = f64_column(&rollouts, "displacement").unwrap();
+    let all_setups = str_column(&rollouts, "solver_setup").unwrap();
+    let displacement: Vec<Option<f64>> = at_start.iter().map(|&k| all_displacement[k]).collect();
+    let setups: Vec<Option<String>> = at_start.iter().map(|&k| all_setups[k].clone()).collect();
+    assert_eq!(at_start.len(), 3, "the ensemble and its two members");
+    // The ensemble's setup describes its members; a member's describes one model.
+    let is_ensemble = |k: usize| setups[k].as_deref().unwrap().contains("\"ensemble\"");
+    let ensemble: Vec<f64> = (0..3)
+        .filter(|&k| is_ensemble(k))
+        .map(|k| displacement[k].unwrap())
+        .collect();
+    let members: Vec<f64> = (0..3)
+        .filter(|&k| !is_ensemble(k))
+        .map(|k| displacement[k].unwrap())
+        .collect();
+    assert_eq!((ensemble.len(), members.len()), (1, 2), "{setups:?}");
+    let expected_spread = (members[0] - members[1]).abs() / 2f64.sqrt();
+    assert!((spread[first].unwrap() - expected_spread).abs() < 1e-12);
+    assert!((objective[first].unwrap() - (ensemble[0] - 2.0 * expected_spread)).abs() < 1e-12);
+
+    // One model: refused by name when the pipeline is read, nothing run.
+    let before = sql(&lake, "SELECT count(*) AS n FROM rollouts").unwrap();
+    let e = write("lstm-a.model").unwrap_err();
+    assert!(
+        e.contains("steps.search.config.disagreement_weight") && e.contains("not an ensemble"),
+        "{e}"
+    );
+    let after = sql(&lake, "SELECT count(*) AS n FROM rollouts").unwrap();
+    assert_eq!(before, after);
+}

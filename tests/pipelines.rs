@@ -22,6 +22,9 @@ fn yaml_files(dir: &Path, out: &mut Vec<PathBuf>) {
 
 #[test]
 fn every_pipeline_in_the_repository_is_valid() {
+    // Pipelines name the committed datasets and checkpoints relative to the repository, where the README
+    // runs them; the other tests here use absolute paths.
+    std::env::set_current_dir(root()).unwrap();
     let mut files = Vec::new();
     yaml_files(&root().join("pipelines"), &mut files);
     assert!(!files.is_empty());
@@ -233,4 +236,54 @@ fn an_override_pins_or_replaces_a_sweep_axis_of_the_file() {
     )
     .unwrap();
     assert_eq!(resweep.len(), 2);
+}
+
+/// Run ids keep the pipeline's name in file-system form, but two names that differ only where that form
+/// replaces characters by `-` (unicode, spaces) still make two runs; a name too long for a run folder is
+/// refused by name before anything runs.
+#[test]
+fn names_are_never_mangled_into_one_run_and_overlong_names_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run_of = |name: &str| {
+        let file = tmp.path().join("p.yaml");
+        std::fs::write(
+            &file,
+            format!("name: \"{name}\"\nsteps:\n  gait:\n    uses: gait/parametric\n"),
+        )
+        .unwrap();
+        load(&file, registry(), &LoadOptions::default()).map(|mut runs| runs.remove(0))
+    };
+    let cafe = run_of("café").unwrap();
+    let caf = run_of("caf!").unwrap();
+    assert!(cafe.run_id.starts_with("caf--"), "{}", cafe.run_id);
+    assert!(caf.run_id.starts_with("caf--"), "{}", caf.run_id);
+    assert_ne!(cafe.run_id, caf.run_id);
+
+    let long = "x".repeat(243);
+    let e = run_of(&long).unwrap_err().to_string();
+    assert!(
+        e.contains("p.yaml:1:") && e.contains("243 bytes long") && e.contains("at most 200"),
+        "{e}"
+    );
+}
+
+/// A gait is checked once, by the swimmer's validation, and its issue points at the field in the file.
+#[test]
+fn a_bad_gait_parameter_is_reported_at_its_field() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("g.yaml");
+    std::fs::write(
+        &file,
+        "steps:\n  gait:\n    uses: gait/parametric\n    config:\n      omega: 0\n",
+    )
+    .unwrap();
+    let e = load(&file, registry(), &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("g.yaml:5:14")
+            && e.contains("steps.gait.config.omega")
+            && e.contains("non-zero"),
+        "{e}"
+    );
 }

@@ -80,71 +80,6 @@ steps:
       cycles: 2
       transient_cycles: 1
       search: *box
-  trust-region-bgps:
-    # The same loop with BGPS as the inner optimiser: PPO acting on the gait parameters (tangent actions,
-    # one per cycle, a unit action a quarter of the trust radius) on the clone inside the trust region, 3
-    # BGPS iterations of 6 updates, each fitted step line-searched on the clone; the loop's CFD confirms.
-    uses: optimiser/trust-region
-    inputs:
-      gait: gait.gait
-      model: lstm.model
-      dataset: dataset.dataset
-    config:
-      truth: *cfd
-      inner:
-        uses: optimiser/bgps-ppo
-        budget: 100
-        algorithm:
-          env:
-            action: tangent
-            decisions_per_cycle: 1
-            tangent_step: 0.25
-          ppo:
-            n_steps: 6
-            n_envs: 2
-            batch_size: 12
-            n_epochs: 10
-            learning_rate: 0.003
-            gamma: 1.0
-            gae_lambda: 1.0
-            log_std_init: -0.5
-          iterations: 3
-          updates_per_iteration: 6
-          min_updates: 6
-      budget: 45
-      samples: 2
-      spread: 0.5
-      radius:
-        initial: 0.1
-      fine_tune:
-        epochs: 20
-        learning_rate: 0.0003
-      cycles: 2
-      transient_cycles: 1
-      search: *box
-  trust-region-hc:
-    # And with hill climbing (the paper's baseline) as the inner optimiser.
-    uses: optimiser/trust-region
-    inputs:
-      gait: gait.gait
-      model: lstm.model
-      dataset: dataset.dataset
-    config:
-      truth: *cfd
-      inner:
-        uses: optimiser/hill-climb
-        budget: 100
-      budget: 45
-      samples: 2
-      spread: 0.5
-      radius:
-        initial: 0.1
-      fine_tune:
-        epochs: 20
-        learning_rate: 0.0003
-      cycles: 2
-      transient_cycles: 1
-      search: *box
   cmaes-cfd:
     uses: optimiser/cmaes
     inputs:
@@ -158,15 +93,15 @@ steps:
   compare:
     uses: analysis/optimiser-comparison
     inputs:
-      results: [cmaes-clone.gait, trust-region.gait, trust-region-bgps.gait, trust-region-hc.gait, cmaes-cfd.gait]
+      results: [cmaes-clone.gait, trust-region.gait, cmaes-cfd.gait]
   resolutions:
     uses: analysis/resolution-gain
     inputs:
       gait: gait.gait
-      results: [cmaes-clone.gait, trust-region.gait, trust-region-bgps.gait, trust-region-hc.gait, cmaes-cfd.gait]
+      results: [cmaes-clone.gait, trust-region.gait, cmaes-cfd.gait]
     config:
       solver: *cfd
       cells_per_length: [48, 96]
-      names: [cmaes-clone, trust-region, trust-region-bgps, trust-region-hc, cmaes-cfd]
+      names: [cmaes-clone, trust-region, cmaes-cfd]
       cycles: 2
       transient_cycles: 1

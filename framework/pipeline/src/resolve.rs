@@ -269,6 +269,19 @@ impl Context<'_> {
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_default()
         });
+        // Run folders are named after the pipeline; a name the file system cannot hold fails only when the
+        // run is written, so it is refused here.
+        if name.len() > MAX_NAME_BYTES {
+            return Err(vec![self.diag(
+                &ConfigPath::parse("name"),
+                format!(
+                    "the pipeline's name is {} bytes long; run folders are named after it, so at most {MAX_NAME_BYTES}",
+                    name.len()
+                ),
+                true,
+            )]);
+        }
+        let written_name = name.clone();
         let name: String = name
             .chars()
             .map(|c| {
@@ -468,6 +481,23 @@ impl Context<'_> {
                     ));
                 }
             }
+            if let Some(config) = configs.get(id.as_str()) {
+                let connected: BTreeMap<String, usize> = step
+                    .inputs
+                    .iter()
+                    .map(|(slot, refs)| {
+                        let count = match refs {
+                            InputRefs::One(_) => 1,
+                            InputRefs::Many(list) => list.len(),
+                        };
+                        (slot.clone(), count)
+                    })
+                    .collect();
+                if let Err(issue) = plugin.check_wiring(config, &connected) {
+                    let path = steps_path.key(id.clone()).key("config").join(&issue.path);
+                    diagnostics.push(self.diag(&path, issue.message, true));
+                }
+            }
             wiring.insert(id, wired);
         }
 
@@ -503,7 +533,10 @@ impl Context<'_> {
                 }
             })
             .collect();
-        let config_hash = content_hash(&json!({"name": name, "seed": spec.seed, "steps": steps}));
+        // The name as written, not its file-system form: two names that differ only in characters the run
+        // id replaces by `-` (unicode, spaces) make different runs.
+        let config_hash =
+            content_hash(&json!({"name": written_name, "seed": spec.seed, "steps": steps}));
         let run_id = format!("{name}-{}", &config_hash[..10]);
         Ok(ResolvedRun {
             name,
@@ -604,6 +637,9 @@ fn unknown_field_name(message: &str) -> Option<&str> {
     let rest = message.strip_prefix("unknown field `")?;
     rest.split('`').next()
 }
+
+/// The longest pipeline name, in bytes (run folders are `<name>-<hash>`, and file names stop at 255).
+const MAX_NAME_BYTES: usize = 200;
 
 fn list_or_none(names: &[&str]) -> String {
     if names.is_empty() {

@@ -44,11 +44,23 @@ impl fmt::Display for ConfigIssue {
 
 impl std::error::Error for ConfigIssue {}
 
+/// A rejected value is reported at its field (`omega`, `amplitude[2]`, `width.knots[3]`); other rejections
+/// at the config's root.
 impl From<SwimmerError> for ConfigIssue {
     fn from(err: SwimmerError) -> Self {
-        Self {
-            path: ConfigPath::root(),
-            message: err.to_string(),
+        match err {
+            SwimmerError::Invalid {
+                field,
+                value,
+                reason,
+            } => Self {
+                path: ConfigPath::parse(&field),
+                message: format!("{reason}, got {value}"),
+            },
+            other => Self {
+                path: ConfigPath::root(),
+                message: other.to_string(),
+            },
         }
     }
 }

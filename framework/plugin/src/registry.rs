@@ -43,6 +43,15 @@ pub trait Plugin: Send + Sync + 'static {
         Ok(())
     }
 
+    /// Checks that depend on how the pipeline wires the step (`connected`: how many references each
+    /// connected input slot has), before anything runs; the issue's path is inside the config.
+    fn check_wiring(
+        _config: &Self::Config,
+        _connected: &BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        Ok(())
+    }
+
     /// Runs the step.
     fn run(
         config: &Self::Config,
@@ -80,6 +89,18 @@ pub trait SolverPlugin: Send + Sync + 'static {
     fn bind(_config: &mut Self::Config, _inputs: &Inputs) -> Result<(), StepError> {
         Ok(())
     }
+
+    /// The members of an ensemble, each the settings of a solver of its own (empty: not an ensemble), so
+    /// that an optimiser can measure how far they disagree on a gait.
+    fn members(_config: &Self::Config) -> Vec<Self::Config> {
+        Vec::new()
+    }
+
+    /// How many models of an ensemble the solver will have once bound to a step with `connected` references
+    /// on each input slot (1: not an ensemble), known before anything runs.
+    fn ensemble_size(_config: &Self::Config, _connected: &BTreeMap<String, usize>) -> usize {
+        1
+    }
 }
 
 /// Builds solvers from an untyped solver configuration (the `solver:` block).
@@ -91,6 +112,14 @@ pub trait SolverFactory: Sync {
     /// Completes a configuration from a step's inputs ([`SolverPlugin::bind`]: e.g. the model of a
     /// surrogate) and checks the result.
     fn bind_solver_config(&self, config: &Value, inputs: &Inputs) -> Result<Value, StepError>;
+    /// The configurations of an ensemble's members ([`SolverPlugin::members`]).
+    fn member_configs(&self, config: &Value) -> Result<Vec<Value>, StepError>;
+    /// The ensemble's size once bound ([`SolverPlugin::ensemble_size`]).
+    fn ensemble_size(
+        &self,
+        config: &Value,
+        connected: &BTreeMap<String, usize>,
+    ) -> Result<usize, ConfigIssue>;
 }
 
 /// A plugin with its types erased, as the registry holds it.
@@ -110,6 +139,15 @@ pub trait DynPlugin: Sync {
     /// Deserialises and checks a step configuration; returns it with every default filled in (what gets hashed
     /// and stored), or the first problem with its path inside the config.
     fn check_config(&self, config: &Value) -> Result<Value, ConfigIssue>;
+    /// Checks a configuration accepted by [`DynPlugin::check_config`] against the step's wiring
+    /// ([`Plugin::check_wiring`]).
+    fn check_wiring(
+        &self,
+        _config: &Value,
+        _connected: &BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        Ok(())
+    }
     /// Runs the step with a configuration previously accepted by [`DynPlugin::check_config`].
     fn run(
         &self,
@@ -178,6 +216,13 @@ impl<P: Plugin> DynPlugin for PluginAdapter<P> {
         let typed: P::Config = typed_config(config)?;
         P::check(&typed)?;
         Ok(normalised(&typed))
+    }
+    fn check_wiring(
+        &self,
+        config: &Value,
+        connected: &BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        P::check_wiring(&typed_config(config)?, connected)
     }
     fn run(
         &self,
@@ -262,6 +307,17 @@ impl<S: SolverPlugin> SolverFactory for SolverAdapter<S> {
         S::bind(&mut typed, inputs)?;
         S::check(&typed).map_err(StepError::Config)?;
         Ok(normalised(&typed))
+    }
+    fn member_configs(&self, config: &Value) -> Result<Vec<Value>, StepError> {
+        let typed: S::Config = typed_config(config).map_err(StepError::Config)?;
+        Ok(S::members(&typed).iter().map(normalised).collect())
+    }
+    fn ensemble_size(
+        &self,
+        config: &Value,
+        connected: &BTreeMap<String, usize>,
+    ) -> Result<usize, ConfigIssue> {
+        Ok(S::ensemble_size(&typed_config(config)?, connected))
     }
 }
 

@@ -94,6 +94,28 @@ impl SolverSpec {
             .map_err(StepError::Config)?
             .build_solver(&self.config)
     }
+
+    /// How many models the solver's ensemble will have in a step wired with `connected` references per input
+    /// slot (1: not an ensemble); the issue is at `uses` or `config.<path>`.
+    pub fn ensemble_size(
+        &self,
+        connected: &std::collections::BTreeMap<String, usize>,
+    ) -> Result<usize, ConfigIssue> {
+        self.factory()?
+            .ensemble_size(&self.config, connected)
+            .map_err(|issue| issue.under("config"))
+    }
+
+    /// The members of an ensemble solver, each a solver of its own (empty: not an ensemble).
+    pub fn members(&self) -> Result<Vec<SolverSpec>, StepError> {
+        Ok(self
+            .factory()
+            .map_err(StepError::Config)?
+            .member_configs(&self.config)?
+            .into_iter()
+            .map(|config| Self::new(self.uses.clone(), config))
+            .collect())
+    }
 }
 
 /// An input error at `slot` when the step's `inputs` connect it but none of the step's `solvers` (each with

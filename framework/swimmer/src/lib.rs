@@ -13,6 +13,7 @@ mod error;
 pub mod gait;
 pub mod intersect;
 pub mod kinematics;
+pub mod loads;
 pub mod rigid;
 
 pub use body::{BodyConfig, WidthProfile};

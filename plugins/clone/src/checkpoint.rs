@@ -1,6 +1,6 @@
 //! Trained models on disk: a folder with `checkpoint.json` (format, version, architecture, normalisation,
 //! the dataset it was trained on, training settings, test metrics) and `weights.safetensors`; loading checks
-//! all of it against the architecture before a weight is used. [`Clone`] runs a loaded model frame by frame
+//! all of it against the architecture before a weight is used. [`SteppedClone`] runs a loaded model frame by frame
 //! for the surrogate solver.
 
 use crate::model::{Architecture, ForceNet, State};
@@ -279,11 +279,11 @@ pub fn load(path: &Path, device: Device) -> Result<LoadedModel, CheckpointError>
 
 /// A loaded model run one frame at a time: outline in, per-point forces out, state carried. On the CPU the
 /// network is evaluated by [`crate::native`] (the same layers in plain Rust), elsewhere by libtorch.
-pub struct Clone {
+pub struct SteppedClone {
     model: LoadedModel,
     state: State,
     native: Option<(NativeNet, NativeState)>,
-    /// Frames prepared ahead ([`Clone::prepare`]), oldest first: their known features and what is computed
+    /// Frames prepared ahead ([`SteppedClone::prepare`]), oldest first: their known features and what is computed
     /// of them.
     ahead: VecDeque<(Vec<f32>, Ahead)>,
     features: Vec<f32>,
@@ -297,7 +297,7 @@ fn flatten(outline: &[[f64; 2]], flat: &mut Vec<f32>) {
     flat.extend(outline.iter().flat_map(|p| [p[0] as f32, p[1] as f32]));
 }
 
-/// What [`Clone::prepare`] computes of a frame ahead.
+/// What [`SteppedClone::prepare`] computes of a frame ahead.
 enum Ahead {
     /// The first layer's projection of its known features (a network that also sees live features).
     Projection(Vec<f32>),
@@ -305,7 +305,7 @@ enum Ahead {
     Frame(Vec<f32>, NativeState),
 }
 
-impl Clone {
+impl SteppedClone {
     /// Wraps a loaded model, at the state before the first frame.
     pub fn new(model: LoadedModel) -> Self {
         let state = model.net.zero_state(1);
@@ -347,7 +347,7 @@ impl Clone {
         self.ahead.clear();
     }
 
-    /// How many frames prepared by [`Clone::prepare`] wait to be stepped; None when this clone does not
+    /// How many frames prepared by [`SteppedClone::prepare`] wait to be stepped; None when this clone does not
     /// prepare frames (a ResNet, or a network evaluated by libtorch).
     pub fn prepared(&self) -> Option<usize> {
         self.native
@@ -357,10 +357,10 @@ impl Clone {
     }
 
     /// Prepares the frames that will follow the ones already prepared, the outlines a surrogate knows from
-    /// the gait before it steps (as for [`Clone::step`], `interval` seconds apart). A network that sees
+    /// the gait before it steps (as for [`SteppedClone::step`], `interval` seconds apart). A network that sees
     /// only the outline and interval is run over all of them layer by layer ([`NativeNet::run_ahead`]);
     /// one that also sees the body's motion gets the first layer's projection of all of them in one pass
-    /// over its weights ([`NativeNet::project`]), the largest part of its frame. [`Clone::step`] uses a
+    /// over its weights ([`NativeNet::project`]), the largest part of its frame. [`SteppedClone::step`] uses a
     /// prepared frame when its outline and interval are the ones prepared and drops the rest otherwise, so
     /// a wrong guess costs time, never a different result.
     pub fn prepare(&mut self, outlines: &[Vec<[f64; 2]>], interval: f64) {
@@ -403,7 +403,7 @@ impl Clone {
     /// the body frame), for a frame `interval` seconds after the previous one, the body moving as `motion`
     /// ([`crate::norm::body_motion`]) at the start of that interval. The per-point forces add up
     /// to the network's net-load head: the same completion as in training ([`crate::loss::assemble`]), done
-    /// here in f64 by [`wriggler_dataset::store::target_forces`] without a batch of tensor operations.
+    /// here in f64 by [`wriggler_swimmer::loads::rigid_mode_completion`] without a batch of tensor operations.
     pub fn step(&mut self, outline: &[[f64; 2]], interval: f64, motion: [f64; 3]) -> Vec<[f64; 2]> {
         let norm = &self.model.meta.normalisation;
         flatten(outline, &mut self.flat);
@@ -462,6 +462,6 @@ impl Clone {
             head[1] as f64 * norm.net_force_scale as f64,
         ];
         let torque = head[2] as f64 * norm.torque_scale as f64;
-        wriggler_dataset::store::target_forces(outline, &self.forces, net, torque).0
+        wriggler_swimmer::loads::rigid_mode_completion(outline, &self.forces, net, torque).0
     }
 }

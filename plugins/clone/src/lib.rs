@@ -5,7 +5,7 @@
 //! - [`model`]: the LSTM, Elman RNN and residual networks.
 //! - [`loss`]: MSE + cosine-similarity loss on the per-point forces, plus the net-load term.
 //! - [`train`]: minibatches of sequences, truncated backpropagation through time, early stopping, metrics.
-//! - [`checkpoint`]: saving, checked loading, and frame-by-frame inference ([`checkpoint::Clone`]).
+//! - [`checkpoint`]: saving, checked loading, and frame-by-frame inference ([`checkpoint::SteppedClone`]).
 //! - [`native`]: the networks' single-frame forward pass in plain Rust, which frame-by-frame inference uses
 //!   on the CPU.
 //! - [`plugins`]: `model/lstm`, `model/rnn`, `model/resnet`.

@@ -43,7 +43,7 @@ pub struct Normalisation {
 /// `heading` (rad), and the heading rate (rad/s).
 pub fn body_motion(velocity: [f64; 2], heading: f64, heading_rate: f64) -> [f64; 3] {
     let (sin, cos) = heading.sin_cos();
-    let [u, v] = wriggler_dataset::store::unrotate(velocity, cos, sin);
+    let [u, v] = wriggler_swimmer::loads::unrotate(velocity, cos, sin);
     [u, v, heading_rate]
 }
 

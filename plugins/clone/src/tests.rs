@@ -272,7 +272,7 @@ fn checkpoints_round_trip_and_refuse_other_architectures_and_versions() {
     assert_eq!(f64::try_from((a - b).abs().max()).unwrap(), 0.0);
 
     // The frame-by-frame clone gives what the whole-sequence network gives.
-    let mut clone = checkpoint::Clone::new(checkpoint::load(&file, Device::Cpu).unwrap());
+    let mut clone = checkpoint::SteppedClone::new(checkpoint::load(&file, Device::Cpu).unwrap());
     let (_, whole) = evaluate(
         &loaded.net,
         &batch,

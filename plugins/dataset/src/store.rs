@@ -4,7 +4,7 @@
 //!
 //! Per frame: the outline relative to the centre of mass in the body frame (the swimmer's shape frame, turned
 //! with its heading), the force on each outline point and the net force in the same frame, such that the
-//! forces sum to the load that moved the body (see [`target_forces`]), plus the body state in the start frame
+//! forces sum to the load that moved the body (see [`rigid_mode_completion`]), plus the body state in the start frame
 //! (the world turned by minus the start heading). In the body frame the outline is the gait's shape alone,
 //! which the surrogate knows exactly whatever its trajectory error, and the forces do not depend on which way
 //! the swimmer happens to point.
@@ -24,6 +24,7 @@ use std::sync::Arc;
 use wriggler_lake::Frame;
 use wriggler_plugin::SolverSpec;
 use wriggler_swimmer::GaitParams;
+use wriggler_swimmer::loads::{rigid_mode_completion, unrotate};
 
 /// How far a rollout's frames per cycle may differ from the dataset's and still belong to it (the CFD's
 /// whole number of lattice steps per frame moves it by a fraction of a percent from gait to gait).
@@ -128,7 +129,7 @@ pub struct Manifest {
     pub frames_per_cycle: f64,
     /// How the per-point force targets relate to the solver's output.
     pub force_target: String,
-    /// RMS over frames of the force that [`target_forces`] added, relative to the RMS net force (how much of
+    /// RMS over frames of the force that [`rigid_mode_completion`] added, relative to the RMS net force (how much of
     /// the body's load the outline forces alone miss).
     pub interior_load_ratio: f64,
     /// Every sampled gait, in sampling order.
@@ -231,72 +232,8 @@ impl Sequence {
     }
 }
 
-/// Turns a shape-independent vector by `-angle` (given its cosine and sine): a world vector into the frame
-/// of a body heading at `angle`.
-pub fn unrotate(v: [f64; 2], cos: f64, sin: f64) -> [f64; 2] {
-    [cos * v[0] + sin * v[1], -sin * v[0] + cos * v[1]]
-}
-
-/// The per-point force targets of one frame: the solver's forces on the outline points plus the smallest
-/// correction (in the sum of squares) that makes them add up to the frame's net force and torque. The
-/// correction is a rigid-mode field a + w x r: in a body with fluid inside (the IB-LBM), the fluid enclosed by
-/// the outline moves with the body and takes part of the load that the outline markers alone do not show, and
-/// a clone that moves the body with the sum of its per-point forces must see the load that really moved it.
-/// `outline` is relative to the COM. Returns the forces and the size of the correction's net force.
-pub fn target_forces(
-    outline: &[[f64; 2]],
-    forces: &[[f64; 2]],
-    net: [f64; 2],
-    torque: f64,
-) -> (Vec<[f64; 2]>, f64) {
-    let n = outline.len() as f64;
-    let (mut fx, mut fy, mut t) = (0.0, 0.0, 0.0);
-    let (mut rx, mut ry, mut r2) = (0.0, 0.0, 0.0);
-    for (r, f) in outline.iter().zip(forces) {
-        fx += f[0];
-        fy += f[1];
-        t += r[0] * f[1] - r[1] * f[0];
-        rx += r[0];
-        ry += r[1];
-        r2 += r[0] * r[0] + r[1] * r[1];
-    }
-    let (dfx, dfy, dt) = (net[0] - fx, net[1] - fy, torque - t);
-    // c_i = a + w (-r_y, r_x): sum c = n a + w (-Ry, Rx); sum r x c = R x a + w sum r^2.
-    let m = [[n, 0.0, -ry], [0.0, n, rx], [-ry, rx, r2]];
-    let rhs = [dfx, dfy, dt];
-    let [ax, ay, w] = solve3(m, rhs).unwrap_or([dfx / n, dfy / n, 0.0]);
-    let out = outline
-        .iter()
-        .zip(forces)
-        .map(|(r, f)| [f[0] + ax - w * r[1], f[1] + ay + w * r[0]])
-        .collect();
-    (out, dfx.hypot(dfy))
-}
-
-/// Cramer's rule for a 3 x 3 system; None if singular.
-fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
-    let det = |m: [[f64; 3]; 3]| {
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-    };
-    let d = det(a);
-    if d.abs() < 1e-300 || !d.is_finite() {
-        return None;
-    }
-    let mut x = [0.0; 3];
-    for (col, xi) in x.iter_mut().enumerate() {
-        let mut m = a;
-        for row in 0..3 {
-            m[row][col] = b[row];
-        }
-        *xi = det(m) / d;
-    }
-    Some(x)
-}
-
 /// A sequence from a rollout's frames: outline relative to the COM, forces and net force, all turned into the
-/// body frame of each frame, forces completed by [`target_forces`]; the state turned into the start frame
+/// body frame of each frame, forces completed by [`rigid_mode_completion`]; the state turned into the start frame
 /// (`start_heading`). Returns the sequence and, per frame, the size of the force correction.
 pub fn sequence_from_frames(
     gait: u32,
@@ -339,7 +276,7 @@ pub fn sequence_from_frames(
             .map(|v| unrotate(*v, body_cos, body_sin))
             .collect();
         let net = unrotate(f.net_force, body_cos, body_sin);
-        let (target, correction) = target_forces(&centred, &forces, net, f.torque);
+        let (target, correction) = rigid_mode_completion(&centred, &forces, net, f.torque);
         seq.time.push(f.time);
         seq.outline
             .extend(centred.iter().flat_map(|p| [p[0] as f32, p[1] as f32]));
@@ -1101,33 +1038,5 @@ mod tests {
             err.contains("frame 1") && err.contains("4 outline points and 0 forces"),
             "{err}"
         );
-    }
-
-    #[test]
-    fn force_targets_add_up_to_the_load_that_moved_the_body() {
-        let outline: Vec<[f64; 2]> = (0..40)
-            .map(|k| {
-                let a = k as f64 / 40.0 * std::f64::consts::TAU;
-                [2.0 * a.cos() + 0.1, 0.5 * a.sin()]
-            })
-            .collect();
-        let forces: Vec<[f64; 2]> = (0..40)
-            .map(|k| [(k as f64).sin(), (k as f64 * 0.3).cos()])
-            .collect();
-        let (target, correction) = target_forces(&outline, &forces, [0.25, -0.5], 0.125);
-        let sum = target
-            .iter()
-            .fold([0.0, 0.0], |s, f| [s[0] + f[0], s[1] + f[1]]);
-        let torque: f64 = outline
-            .iter()
-            .zip(&target)
-            .map(|(r, f)| r[0] * f[1] - r[1] * f[0])
-            .sum();
-        assert!((sum[0] - 0.25).abs() < 1e-12 && (sum[1] + 0.5).abs() < 1e-12);
-        assert!((torque - 0.125).abs() < 1e-12);
-        let raw: [f64; 2] = forces
-            .iter()
-            .fold([0.0, 0.0], |s, f| [s[0] + f[0], s[1] + f[1]]);
-        assert!((correction - (0.25 - raw[0]).hypot(-0.5 - raw[1])).abs() < 1e-12);
     }
 }

@@ -63,25 +63,7 @@ impl Plugin for Parametric {
     }
 
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
-        if config.omega == 0.0 || !config.omega.is_finite() {
-            return Err(ConfigIssue::at(
-                "omega",
-                format!("must be finite and non-zero, got {}", config.omega),
-            ));
-        }
-        for (i, a) in config.amplitude.iter().enumerate() {
-            if !a.is_finite() {
-                return Err(ConfigIssue::at(
-                    &format!("amplitude[{i}]"),
-                    "must be finite",
-                ));
-            }
-        }
-        for (i, b) in config.phase.iter().enumerate() {
-            if !b.is_finite() {
-                return Err(ConfigIssue::at(&format!("phase[{i}]"), "must be finite"));
-            }
-        }
+        // The one gait validation (the swimmer's), each issue at its field.
         config.params().validate().map_err(ConfigIssue::from)
     }
 

@@ -44,7 +44,7 @@ const INNER: [&str; 3] = [
 ];
 
 /// The settings of `optimiser/bgps-ppo` that the trust region sets itself.
-const BGPS_SET_BY_LOOP: [(&str, &str); 6] = [
+const BGPS_SET_BY_LOOP: [(&str, &str); 7] = [
     ("solver", "the clone is the loop's `clone`"),
     ("verify", "the loop's `truth` confirms"),
     (
@@ -57,6 +57,10 @@ const BGPS_SET_BY_LOOP: [(&str, &str); 6] = [
         "the box is the trust region inside the loop's `search`",
     ),
     ("parallel", "the loop's `parallel` sets it"),
+    (
+        "disagreement_weight",
+        "the loop measures the clone's error unpenalised; not supported inside it",
+    ),
 ];
 
 /// The optimiser that runs on the clone inside the trust region.
@@ -858,12 +862,12 @@ fn run_loop(
             "{} iteration {k}: radius {radius:.3} -> {next_radius:.3}, clone {:+.2}% predicted, CFD {}, best {:.4} mm ({:+.2}% on the start), {cfd_spent}/{} CFD rollouts",
             ctx.step_id,
             centre_clone.map_or(f64::NAN, |c| 100.0 * (proposal_clone / c - 1.0)),
-            record
-                .proposal_cfd
-                .map_or("not run".to_string(), |v| format!(
-                    "{:+.2}%",
-                    100.0 * (v / before - 1.0)
-                )),
+            match record.proposal_cfd {
+                Some(v) => format!("{:+.2}%", 100.0 * (v / before - 1.0)),
+                // The reason is in the `optimiser` table's row of the proposal.
+                None if predicts_gain => "failed on the proposal".to_string(),
+                None => "not run".to_string(),
+            },
             centre_cfd * 1e3,
             100.0 * (centre_cfd / state.start_cfd - 1.0),
             config.budget

@@ -21,7 +21,9 @@
 //! The search itself is [`bgps_search`], which `optimiser/trust-region` also runs on its clone inside the
 //! trust region.
 
-use crate::evaluate::{Evaluator, Objective, Verification};
+use crate::evaluate::{
+    Evaluator, Objective, Verification, check_disagreement_weight, check_disagreement_wiring,
+};
 use crate::fitter::{FitterConfig, fit_gait};
 use crate::ppo::env::{Env, Episode, VecEnv};
 use crate::ppo::{Ppo, PpoConfig, UpdateStats};
@@ -79,6 +81,11 @@ pub struct BgpsConfig {
     pub fitter: FitterConfig,
     /// A saved policy (`policy.json` of an earlier run) to start from instead of a fresh one.
     pub policy: Option<String>,
+    /// With an ensemble `solver` (several models): every gait evaluated on it (the start, the line-search
+    /// points) is also run by each member alone, and its objective is the ensemble's minus this weight
+    /// times the members' standard deviation, so that candidates where the members disagree (where the
+    /// clone is guessing) lose. The PPO episodes are not penalised. 0 records the spread only. Default none.
+    pub disagreement_weight: Option<f64>,
     /// Rollouts evaluated at once; 0 = one per core. Default 0.
     pub parallel: usize,
 }
@@ -110,6 +117,7 @@ impl Default for BgpsConfig {
                 ..FitterConfig::default()
             },
             policy: None,
+            disagreement_weight: None,
             parallel: 0,
         }
     }
@@ -363,6 +371,13 @@ impl Plugin for BgpsPlugin {
         ]
     }
 
+    fn check_wiring(
+        config: &Self::Config,
+        connected: &std::collections::BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        check_disagreement_wiring(config.disagreement_weight, &config.solver, connected)
+    }
+
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
         config.solver.checked().map_err(|i| i.under("solver"))?;
         if let Some(v) = &config.verify {
@@ -458,6 +473,7 @@ impl Plugin for BgpsPlugin {
                 ),
             ));
         }
+        check_disagreement_weight(config.disagreement_weight)?;
         if config.verify_per_iteration == 0 {
             return Err(ConfigIssue::at(
                 "verify_per_iteration",
@@ -486,6 +502,11 @@ impl Plugin for BgpsPlugin {
             config.parallel,
             false,
         )?;
+        if let Some(weight) = config.disagreement_weight {
+            evaluator
+                .penalise_disagreement(&solver, weight)
+                .map_err(|e| StepError::Config(ConfigIssue::at("disagreement_weight", e)))?;
+        }
         let mut log = BgpsLog::new(
             target,
             chrono::Utc::now().format("%Y%m%dT%H%M%S%3f").to_string(),

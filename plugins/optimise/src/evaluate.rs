@@ -69,6 +69,52 @@ impl Objective {
     }
 }
 
+/// Checks an optimiser's `disagreement_weight` (finite, at least 0).
+pub fn check_disagreement_weight(weight: Option<f64>) -> Result<(), wriggler_plugin::ConfigIssue> {
+    match weight {
+        Some(w) if !(w.is_finite() && w >= 0.0) => Err(wriggler_plugin::ConfigIssue::at(
+            "disagreement_weight",
+            format!("must be a finite number >= 0, got {w}"),
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// Refuses a `disagreement_weight` when the optimiser's `solver` will not be an ensemble in a step wired with
+/// `connected` references per input slot (the models of a surrogate).
+pub fn check_disagreement_wiring(
+    weight: Option<f64>,
+    solver: &SolverSpec,
+    connected: &std::collections::BTreeMap<String, usize>,
+) -> Result<(), wriggler_plugin::ConfigIssue> {
+    if weight.is_none() {
+        return Ok(());
+    }
+    let size = solver
+        .ensemble_size(connected)
+        .map_err(|i| i.under("solver"))?;
+    if size < 2 {
+        return Err(wriggler_plugin::ConfigIssue::at(
+            "disagreement_weight",
+            format!(
+                "{} here is not an ensemble ({size} model): connect several models to `model`, or leave the penalty out",
+                solver.uses
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The sample standard deviation (0 for fewer than two values).
+fn sample_std(values: &[f64]) -> f64 {
+    let n = values.len();
+    if n < 2 {
+        return 0.0;
+    }
+    let mean = values.iter().sum::<f64>() / n as f64;
+    (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+}
+
 /// One evaluated gait.
 #[derive(Clone, Debug)]
 pub struct Evaluation {
@@ -82,6 +128,16 @@ pub struct Evaluation {
     pub rollout_id: Option<String>,
     /// The complete rollout, for the step's outputs.
     pub rollout: Option<RolloutRef>,
+    /// With a disagreement penalty: the standard deviation of the ensemble members' objectives, each member
+    /// run alone (the objective above is then the ensemble's minus the weight times this).
+    pub members_spread: Option<f64>,
+}
+
+/// The ensemble-disagreement penalty of [`Evaluator::penalise_disagreement`].
+struct Disagreement {
+    solver: SolverSpec,
+    members: Vec<SolverSpec>,
+    weight: f64,
 }
 
 struct Row {
@@ -97,6 +153,7 @@ struct Row {
     accepted: bool,
     params: [f64; 12],
     radius: Option<f64>,
+    members_spread: Option<f64>,
 }
 
 /// Evaluates gaits for one optimiser step and keeps its `optimiser` table rows.
@@ -118,6 +175,7 @@ pub struct Evaluator<'a> {
     attempt: String,
     bar: ProgressBar,
     radius: Option<f64>,
+    disagreement: Option<Disagreement>,
 }
 
 impl<'a> Evaluator<'a> {
@@ -161,6 +219,7 @@ impl<'a> Evaluator<'a> {
             attempt: chrono::Utc::now().format("%Y%m%dT%H%M%S%3f").to_string(),
             bar,
             radius: None,
+            disagreement: None,
         })
     }
 
@@ -204,32 +263,44 @@ impl<'a> Evaluator<'a> {
         iteration: usize,
         role: &str,
     ) -> Result<Vec<Evaluation>, StepError> {
-        let target = self.target;
-        let plan = &self.plan;
-        let outcomes: Vec<Result<RolloutRef, StepError>> = self.pool.install(|| {
-            gaits
-                .par_iter()
-                .map(|gait| {
-                    record_rollout(
-                        &target,
-                        &solver.uses,
-                        &solver.config,
-                        || solver.build(),
-                        gait,
-                        plan,
-                    )
-                })
-                .collect()
-        });
+        let outcomes = self.run_all(solver, gaits);
+        // Each member of a penalised ensemble runs every gait alone.
+        let members: Vec<Vec<Result<f64, String>>> = match &self.disagreement {
+            Some(d) if d.solver == *solver => {
+                let members = d.members.clone();
+                let mut values = Vec::with_capacity(members.len());
+                for member in &members {
+                    let runs = self.run_all(member, gaits);
+                    self.spent += gaits.len() as u64;
+                    values.push(
+                        runs.into_iter()
+                            .zip(gaits)
+                            .map(|(r, gait)| match r {
+                                Ok(r) if r.displacement.is_finite() => self
+                                    .objective
+                                    .of(self.target.lake, &r, gait)
+                                    .map_err(|e| e.to_string()),
+                                Ok(_) => Err("the displacement is not finite".into()),
+                                Err(e) => Err(e.to_string()),
+                            })
+                            .collect(),
+                    );
+                }
+                values
+            }
+            _ => Vec::new(),
+        };
+        let weight = self.disagreement.as_ref().map_or(0.0, |d| d.weight);
         let mut out = Vec::with_capacity(gaits.len());
-        for (gait, outcome) in gaits.iter().zip(outcomes) {
-            let evaluation = match outcome {
+        for (i, (gait, outcome)) in gaits.iter().zip(outcomes).enumerate() {
+            let mut evaluation = match outcome {
                 Ok(r) if r.displacement.is_finite() => Evaluation {
                     gait: gait.clone(),
-                    objective: Some(self.objective.of(target.lake, &r, gait)?),
+                    objective: Some(self.objective.of(self.target.lake, &r, gait)?),
                     reason: None,
                     rollout_id: Some(r.rollout_id.clone()),
                     rollout: Some(r),
+                    members_spread: None,
                 },
                 Ok(r) => Evaluation {
                     gait: gait.clone(),
@@ -237,6 +308,7 @@ impl<'a> Evaluator<'a> {
                     reason: Some("the displacement is not finite".into()),
                     rollout_id: Some(r.rollout_id),
                     rollout: None,
+                    members_spread: None,
                 },
                 Err(StepError::RolloutFailed { rollout_id, source }) => Evaluation {
                     gait: gait.clone(),
@@ -244,6 +316,7 @@ impl<'a> Evaluator<'a> {
                     reason: Some(source.to_string()),
                     rollout_id: Some(rollout_id),
                     rollout: None,
+                    members_spread: None,
                 },
                 Err(other) => {
                     // Keep what was measured before the error.
@@ -251,6 +324,30 @@ impl<'a> Evaluator<'a> {
                     return Err(other);
                 }
             };
+            if let Some(value) = evaluation.objective
+                && !members.is_empty()
+            {
+                match members
+                    .iter()
+                    .enumerate()
+                    .map(|(j, m)| {
+                        m[i].clone()
+                            .map_err(|e| format!("ensemble member {j}: {e}"))
+                    })
+                    .collect::<Result<Vec<f64>, String>>()
+                {
+                    Ok(values) => {
+                        let spread = sample_std(&values);
+                        evaluation.members_spread = Some(spread);
+                        evaluation.objective = Some(value - weight * spread);
+                    }
+                    // A member that fails where the ensemble swims disagrees as much as can be.
+                    Err(reason) => {
+                        evaluation.objective = None;
+                        evaluation.reason = Some(reason);
+                    }
+                }
+            }
             self.spent += 1;
             if role == "verify" {
                 self.verified += 1;
@@ -278,6 +375,7 @@ impl<'a> Evaluator<'a> {
                 accepted,
                 params: gait.to_vector(),
                 radius: self.radius,
+                members_spread: evaluation.members_spread,
             });
             out.push(evaluation);
         }
@@ -288,6 +386,55 @@ impl<'a> Evaluator<'a> {
                 .map_or("-".to_string(), |b| format!("{:.4} mm", b * 1e3))
         ));
         Ok(out)
+    }
+
+    /// Rollouts of `gaits` on `solver`, in the pool.
+    fn run_all(
+        &self,
+        solver: &SolverSpec,
+        gaits: &[GaitParams],
+    ) -> Vec<Result<RolloutRef, StepError>> {
+        let target = self.target;
+        let plan = &self.plan;
+        self.pool.install(|| {
+            gaits
+                .par_iter()
+                .map(|gait| {
+                    record_rollout(
+                        &target,
+                        &solver.uses,
+                        &solver.config,
+                        || solver.build(),
+                        gait,
+                        plan,
+                    )
+                })
+                .collect()
+        })
+    }
+
+    /// Penalises the disagreement of the ensemble `solver` from now on: every gait it evaluates is also run
+    /// by each of its members alone (rollouts that count as spent), and the objective becomes the
+    /// ensemble's minus `weight` times the members' standard deviation (weight 0: the spread is recorded,
+    /// the objective unchanged). An error if `solver` is not an ensemble.
+    pub fn penalise_disagreement(
+        &mut self,
+        solver: &SolverSpec,
+        weight: f64,
+    ) -> Result<(), String> {
+        let members = solver.members().map_err(|e| e.to_string())?;
+        if members.len() < 2 {
+            return Err(format!(
+                "{} here is not an ensemble (one model): connect several models, or leave the penalty out",
+                solver.uses
+            ));
+        }
+        self.disagreement = Some(Disagreement {
+            solver: solver.clone(),
+            members,
+            weight,
+        });
+        Ok(())
     }
 
     /// Accepts the most recent candidate (its objective becomes the best).
@@ -353,7 +500,8 @@ impl<'a> Evaluator<'a> {
             .text("reason", rows.iter().map(|r| r.reason.as_deref()))
             .text("rollout_id", rows.iter().map(|r| r.rollout_id.as_deref()))
             .float("seconds", rows.iter().map(|r| Some(r.seconds)))
-            .float("radius", rows.iter().map(|r| r.radius));
+            .float("radius", rows.iter().map(|r| r.radius))
+            .float("members_spread", rows.iter().map(|r| r.members_spread));
         for (k, name) in GaitParams::NAMES.iter().enumerate() {
             b = b.float(name, rows.iter().map(|r| Some(r.params[k])));
         }
@@ -388,6 +536,7 @@ impl<'a> Evaluator<'a> {
             accepted: false,
             params: self.best_params,
             radius: self.radius,
+            members_spread: None,
         });
         self.flush()?;
         self.bar.finish_and_clear();

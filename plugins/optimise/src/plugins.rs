@@ -2,13 +2,14 @@
 //! (`fitter/gait`) and the comparison report (`analysis/optimiser-comparison`).
 
 use crate::cmaes::{CmaesConfig, cmaes};
-use crate::evaluate::{Evaluation, Evaluator, Objective, Verification};
+use crate::evaluate::{Evaluation, Evaluator, Objective, Verification, check_disagreement_wiring};
 use crate::fitter::{AngleSamples, FitterConfig, fit_gait};
 use crate::hill_climb::{HillClimbConfig, SearchOutcome, hill_climb};
 use crate::space::{GaitSpace, SearchConfig};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use wriggler_lake::{f64_column, sql, str_column};
 use wriggler_plugin::{
@@ -48,6 +49,10 @@ pub struct BlackBoxConfig<A> {
     pub budget: usize,
     /// Rollouts evaluated at once; 0 = one per core. Default 0.
     pub parallel: usize,
+    /// With an ensemble `solver` (several models): every gait is also run by each member alone, and its
+    /// objective is the ensemble's minus this weight times the members' standard deviation (0 records the
+    /// spread only). Default none.
+    pub disagreement_weight: Option<f64>,
     /// The algorithm's own settings.
     pub algorithm: A,
 }
@@ -63,6 +68,7 @@ impl<A: Default> Default for BlackBoxConfig<A> {
             search: SearchConfig::default(),
             budget: 60,
             parallel: 0,
+            disagreement_weight: None,
             algorithm: A::default(),
         }
     }
@@ -98,6 +104,7 @@ impl<A> BlackBoxConfig<A> {
         if self.budget < 2 {
             return Err(ConfigIssue::at("budget", "must be at least 2 rollouts"));
         }
+        crate::evaluate::check_disagreement_weight(self.disagreement_weight)?;
         Ok(())
     }
 }
@@ -198,6 +205,11 @@ fn run_black_box<A>(
         config.parallel,
         true,
     )?;
+    if let Some(weight) = config.disagreement_weight {
+        evaluator
+            .penalise_disagreement(&solver, weight)
+            .map_err(|e| StepError::Config(ConfigIssue::at("disagreement_weight", e)))?;
+    }
     let mut verification = verify
         .clone()
         .map(|v| Verification::new(v, config.verify_budget));
@@ -318,6 +330,13 @@ impl Plugin for HillClimbPlugin {
         config.algorithm.check().map_err(|i| i.under("algorithm"))
     }
 
+    fn check_wiring(
+        config: &Self::Config,
+        connected: &BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        check_disagreement_wiring(config.disagreement_weight, &config.solver, connected)
+    }
+
     fn run(
         config: &Self::Config,
         inputs: &Inputs,
@@ -356,6 +375,13 @@ impl Plugin for CmaesPlugin {
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
         config.check()?;
         config.algorithm.check().map_err(|i| i.under("algorithm"))
+    }
+
+    fn check_wiring(
+        config: &Self::Config,
+        connected: &BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        check_disagreement_wiring(config.disagreement_weight, &config.solver, connected)
     }
 
     fn run(

@@ -4,8 +4,8 @@
 
 wriggler_lake::register_table!(
     "optimiser",
-    "one row per gait an optimiser evaluated: step, optimiser, iteration, evaluation (rollouts spent so far), role (candidate or verify), solver, objective (displacement), best so far, accepted, status and reason, rollout, seconds, p01..p12, radius (a trust-region loop's trust radius, in normalised coordinates)",
-    added_columns = ["radius"]
+    "one row per gait an optimiser evaluated: step, optimiser, iteration, evaluation (rollouts spent so far), role (candidate or verify), solver, objective (displacement), best so far, accepted, status and reason, rollout, seconds, p01..p12, radius (a trust-region loop's trust radius, in normalised coordinates), members_spread (with a disagreement penalty: the ensemble members' standard deviation on the gait, each run alone; the objective is then penalised)",
+    added_columns = ["radius", "members_spread"]
 );
 
 wriggler_lake::register_table!(

@@ -14,7 +14,7 @@
 use crate::ib::{IbConfig, ImmersedBoundary, InteriorMarker, Markers, OutsideDomain};
 use crate::lattice::Lattice;
 use crate::units::Units;
-use wriggler_swimmer::{Gait, Kinematics, RigidState, Shape, Vector2};
+use wriggler_swimmer::{Gait, Kinematics, RigidState, Shape, Vector2, loads};
 
 /// How a cylinder moves.
 #[derive(Clone, Debug, PartialEq)]
@@ -392,7 +392,8 @@ impl Flow {
             let response = self
                 .ib
                 .solve(&probe, &self.ib_config, self.reference_speed, false);
-            let column = net_load(&response.marker_force[index], &markers[index], com);
+            let column =
+                loads::net_load(&markers[index].position, &response.marker_force[index], com);
             for (row, value) in column.iter().enumerate() {
                 jacobian[row][mode] = *value;
             }
@@ -491,7 +492,11 @@ impl Flow {
                 continue;
             }
             let com = self.to_lattice(&self.bodies[index].state().state.position);
-            let s_pred = net_load(&predicted.marker_force[index], &markers[index], com);
+            let s_pred = loads::net_load(
+                &markers[index].position,
+                &predicted.marker_force[index],
+                com,
+            );
             let cached = self.bodies[index].state().jacobian;
             let jacobian = match cached {
                 Some((j, at)) if step - at < JACOBIAN_REFRESH => j,
@@ -540,8 +545,8 @@ impl Flow {
                     rhs[row] += jacobian[row][col] * x_pred[col];
                 }
             }
-            let x =
-                solve3(a, rhs).ok_or_else(|| non_finite("rigid-body coupling matrix".into()))?;
+            let x = loads::solve3(a, rhs)
+                .ok_or_else(|| non_finite("rigid-body coupling matrix".into()))?;
             let interior_after: [f64; 3] = std::array::from_fn(|k| interior[k] * x[k]);
             let full = [mass, mass, inertia];
             let force =
@@ -574,7 +579,11 @@ impl Flow {
         // steps.
         for (index, entry) in implicit.iter().enumerate() {
             let Some(im) = entry else { continue };
-            let load = net_load(&forcing.marker_force[index], &markers[index], im.com);
+            let load = loads::net_load(
+                &markers[index].position,
+                &forcing.marker_force[index],
+                im.com,
+            );
             let total: [f64; 3] = std::array::from_fn(|k| {
                 im.interior_after[k] - im.interior_before[k] - load[k] + im.weight[k]
             });
@@ -761,43 +770,6 @@ struct Implicit {
 /// Steps between recomputations of a free body's rigid-mode response: it changes with the body's shape and
 /// orientation only, which move little over a few steps, and it only needs to be close for stability.
 pub const JACOBIAN_REFRESH: u64 = 16;
-
-/// Net force and torque about `com` of marker forces (lattice units).
-fn net_load(forces: &[[f64; 2]], markers: &Markers, com: [f64; 2]) -> [f64; 3] {
-    let mut s = [0.0; 3];
-    for (p, f) in markers.position.iter().zip(forces) {
-        s[0] += f[0];
-        s[1] += f[1];
-        s[2] += (p[0] - com[0]) * f[1] - (p[1] - com[1]) * f[0];
-    }
-    s
-}
-
-/// Solves the 3 x 3 system a x = b by Gaussian elimination with partial pivoting; None if singular.
-#[allow(clippy::needless_range_loop)] // row and column indices are the algorithm
-fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
-    for col in 0..3 {
-        let pivot = (col..3).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        if a[pivot][col] == 0.0 || !a[pivot][col].is_finite() {
-            return None;
-        }
-        a.swap(col, pivot);
-        b.swap(col, pivot);
-        for row in col + 1..3 {
-            let factor = a[row][col] / a[col][col];
-            for k in col..3 {
-                a[row][k] -= factor * a[col][k];
-            }
-            b[row] -= factor * b[col];
-        }
-    }
-    let mut x = [0.0; 3];
-    for row in (0..3).rev() {
-        let tail: f64 = (row + 1..3).map(|k| a[row][k] * x[k]).sum();
-        x[row] = (b[row] - tail) / a[row][row];
-    }
-    x.iter().all(|v| v.is_finite()).then_some(x)
-}
 
 #[cfg(test)]
 mod tests {

@@ -15,7 +15,7 @@ pub mod speed;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use wriggler_clone::checkpoint::{self, Clone as ForceClone};
+use wriggler_clone::checkpoint::{self, SteppedClone};
 use wriggler_clone::norm::body_motion;
 use wriggler_lake::{Frame, FrameSink};
 use wriggler_plugin::{
@@ -85,6 +85,31 @@ impl SolverPlugin for SurrogatePlugin {
         }
         Ok(())
     }
+
+    fn ensemble_size(
+        config: &Self::Config,
+        connected: &std::collections::BTreeMap<String, usize>,
+    ) -> usize {
+        // Connected models replace the settings' own (`bind`).
+        match connected.get("model") {
+            Some(&n) if n > 0 => n,
+            _ => 1 + config.ensemble.len(),
+        }
+    }
+
+    fn members(config: &Self::Config) -> Vec<Self::Config> {
+        if config.ensemble.is_empty() {
+            return Vec::new();
+        }
+        std::iter::once(&config.model)
+            .chain(&config.ensemble)
+            .map(|model| SurrogateConfig {
+                model: model.clone(),
+                ensemble: Vec::new(),
+                ..config.clone()
+            })
+            .collect()
+    }
 }
 
 register_solver!(SurrogatePlugin);
@@ -115,7 +140,7 @@ pub trait ForceModel: Send {
         None
     }
     /// The body-frame outlines of the frames that follow the prepared ones, `interval` seconds apart (see
-    /// [`ForceClone::prepare`]). Default: ignored.
+    /// [`SteppedClone::prepare`]). Default: ignored.
     fn prepare(&mut self, _outlines: &[Vec<[f64; 2]>], _interval: f64) {}
 }
 
@@ -163,7 +188,7 @@ impl ForceModel for RecordedForces {
             return vec![[0.0; 2]; outline.len()];
         };
         let l = self.loads[k];
-        wriggler_dataset::store::target_forces(outline, frame, [l[0], l[1]], l[2]).0
+        wriggler_swimmer::loads::rigid_mode_completion(outline, frame, [l[0], l[1]], l[2]).0
     }
 
     fn describe(&self) -> serde_json::Value {
@@ -193,9 +218,9 @@ pub fn dataset_body(
 /// little.
 const MAX_AHEAD: usize = 128;
 
-impl ForceModel for ForceClone {
+impl ForceModel for SteppedClone {
     fn reset(&mut self) {
-        ForceClone::reset(self);
+        SteppedClone::reset(self);
     }
 
     fn forces(&mut self, outline: &[[f64; 2]], interval: f64, motion: [f64; 3]) -> Vec<[f64; 2]> {
@@ -203,11 +228,11 @@ impl ForceModel for ForceClone {
     }
 
     fn prepared(&self) -> Option<usize> {
-        ForceClone::prepared(self)
+        SteppedClone::prepared(self)
     }
 
     fn prepare(&mut self, outlines: &[Vec<[f64; 2]>], interval: f64) {
-        ForceClone::prepare(self, outlines, interval);
+        SteppedClone::prepare(self, outlines, interval);
     }
 
     fn describe(&self) -> serde_json::Value {
@@ -224,12 +249,12 @@ impl ForceModel for ForceClone {
 /// Several clones of one body stepped together: each frame's force on a point is the mean of theirs (so
 /// are the net force and torque, since each clone's forces add up to its own net-load head).
 pub struct Ensemble {
-    members: Vec<ForceClone>,
+    members: Vec<SteppedClone>,
 }
 
 impl ForceModel for Ensemble {
     fn reset(&mut self) {
-        self.members.iter_mut().for_each(ForceClone::reset);
+        self.members.iter_mut().for_each(SteppedClone::reset);
     }
 
     fn forces(&mut self, outline: &[[f64; 2]], interval: f64, motion: [f64; 3]) -> Vec<[f64; 2]> {
@@ -247,7 +272,7 @@ impl ForceModel for Ensemble {
 
     fn prepared(&self) -> Option<usize> {
         // All members are handed the same frames, so they have as many waiting.
-        self.members.first().and_then(ForceClone::prepared)
+        self.members.first().and_then(SteppedClone::prepared)
     }
 
     fn prepare(&mut self, outlines: &[Vec<[f64; 2]>], interval: f64) {
@@ -315,7 +340,7 @@ impl SurrogateSolver {
         };
         fits_the_outline(&model)?;
         let frames_per_cycle = model.meta.dataset.frames_per_cycle;
-        let mut members = vec![ForceClone::new(model)];
+        let mut members = vec![SteppedClone::new(model)];
         for other in &config.ensemble {
             let other = load(other)?;
             let other_body = dataset_body(&other.meta.dataset.solver.config, &other.path)?;
@@ -337,7 +362,7 @@ impl SurrogateSolver {
                 )));
             }
             fits_the_outline(&other)?;
-            members.push(ForceClone::new(other));
+            members.push(SteppedClone::new(other));
         }
         let model: Box<dyn ForceModel> = if members.len() == 1 {
             Box::new(members.remove(0))
@@ -580,8 +605,8 @@ mod tests {
         }
     }
 
-    /// A trained clone that never prepares frames ahead: every frame through [`ForceClone::step`] whole.
-    struct Unprepared(ForceClone);
+    /// A trained clone that never prepares frames ahead: every frame through [`SteppedClone::step`] whole.
+    struct Unprepared(SteppedClone);
 
     impl ForceModel for Unprepared {
         fn reset(&mut self) {
@@ -639,7 +664,7 @@ mod tests {
 
     fn prepared_frames_change_no_frame(motion: bool) {
         let (saved, data) = tiny_clone(motion);
-        let clone = || ForceClone::new(checkpoint::load(saved.path(), tch::Device::Cpu).unwrap());
+        let clone = || SteppedClone::new(checkpoint::load(saved.path(), tch::Device::Cpu).unwrap());
         assert_eq!(
             clone().prepared(),
             Some(0),
@@ -715,7 +740,7 @@ mod tests {
         let (a, data) = tiny_clone(false);
         let (b, _) = tiny_clone(true);
         let load = |dir: &tempfile::TempDir| {
-            ForceClone::new(checkpoint::load(dir.path(), tch::Device::Cpu).unwrap())
+            SteppedClone::new(checkpoint::load(dir.path(), tch::Device::Cpu).unwrap())
         };
         let seq = data.split(Split::Test)[0];
         let points = data.manifest.points as usize;
