@@ -17,6 +17,7 @@
 use crate::flow::{Body, Flow, FlowError, Motion, cylinder};
 use crate::ib::IbConfig;
 use crate::lattice::{Edge, Edges, Lattice, LatticeError, Rates};
+use crate::solver::{CollisionConfig, CollisionModel};
 use crate::units::Units;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -119,35 +120,6 @@ impl ValidationRow {
 
 fn relative(value: f64, reference: f64) -> f64 {
     (value - reference).abs() / reference.abs()
-}
-
-/// Collision operator of a case.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(rename_all = "kebab-case", deny_unknown_fields)]
-pub enum Collision {
-    /// Two relaxation times with magic parameter `magic`.
-    Trt {
-        /// Lambda = (1/omega+ - 1/2)(1/omega- - 1/2).
-        magic: f64,
-    },
-    /// Single relaxation time.
-    Bgk,
-}
-
-impl Collision {
-    fn rates(self, tau: f64) -> Rates {
-        match self {
-            Collision::Trt { magic } => Rates::trt(tau, magic),
-            Collision::Bgk => Rates::bgk(tau),
-        }
-    }
-
-    fn label(self) -> String {
-        match self {
-            Collision::Trt { magic } => format!("trt(magic={magic})"),
-            Collision::Bgk => "bgk".to_string(),
-        }
-    }
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -399,7 +371,7 @@ pub struct PoiseuilleResult {
     /// Relaxation time.
     pub tau: f64,
     /// The collision.
-    pub collision: Collision,
+    pub collision: CollisionConfig,
     /// Body force density (lattice units).
     pub gravity: f64,
     /// Steps to the steady state.
@@ -434,7 +406,7 @@ pub struct PoiseuilleSuite {
 pub fn poiseuille(
     ny: usize,
     tau: f64,
-    collision: Collision,
+    collision: CollisionConfig,
     max_velocity: f64,
 ) -> Result<PoiseuilleResult, CaseError> {
     if ny < 3 {
@@ -513,7 +485,7 @@ pub fn poiseuille(
 
 /// [`poiseuille`] with TRT (magic of `settings`) and BGK at every tau of `settings`.
 pub fn poiseuille_suite(settings: &PoiseuilleSettings) -> Result<PoiseuilleSuite, CaseError> {
-    let run = |collision: Collision| {
+    let run = |collision: CollisionConfig| {
         settings
             .taus
             .iter()
@@ -521,10 +493,14 @@ pub fn poiseuille_suite(settings: &PoiseuilleSettings) -> Result<PoiseuilleSuite
             .collect::<Result<Vec<_>, _>>()
     };
     Ok(PoiseuilleSuite {
-        trt: run(Collision::Trt {
+        trt: run(CollisionConfig {
+            model: CollisionModel::Trt,
             magic: settings.magic,
         })?,
-        bgk: run(Collision::Bgk)?,
+        bgk: run(CollisionConfig {
+            model: CollisionModel::Bgk,
+            ..CollisionConfig::default()
+        })?,
         trt_tolerance: settings.trt_tolerance,
     })
 }
@@ -544,7 +520,7 @@ impl PoiseuilleSuite {
             );
             row.reference = Some(r.centre_reference);
             row.relative_error = Some(r.max_relative_error);
-            if matches!(r.collision, Collision::Trt { .. }) {
+            if r.collision.model == CollisionModel::Trt {
                 let band = self.trt_tolerance * r.centre_reference;
                 row.lower = Some(r.centre_reference - band);
                 row.upper = Some(r.centre_reference + band);

@@ -118,8 +118,8 @@ pub enum CollisionModel {
     Bgk,
 }
 
-/// Collision settings.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+/// Collision settings (of the solver and of the validation cases).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct CollisionConfig {
     /// `trt` (default) or `bgk`.
@@ -144,6 +144,14 @@ impl CollisionConfig {
         match self.model {
             CollisionModel::Trt => Rates::trt(tau, self.magic),
             CollisionModel::Bgk => Rates::bgk(tau),
+        }
+    }
+
+    /// A short name for reports: `trt(magic=0.1875)` or `bgk`.
+    pub fn label(&self) -> String {
+        match self.model {
+            CollisionModel::Trt => format!("trt(magic={})", self.magic),
+            CollisionModel::Bgk => "bgk".to_string(),
         }
     }
 
