@@ -9,9 +9,9 @@
 # `trust-region` step is the CMA-ES row of this comparison). The clone is the shipped 3x128 LSTM
 # (datasets/paper-48/lstm-3x128, the `lstm` step of multi-fidelity.yaml: same dataset, same seed), so this
 # pipeline trains none. `resolutions` runs the start and both results again at 96 cells per body length.
-#   cargo wriggler run pipelines/paper/trust-region-inner.yaml --multirun -s 'seed=range(0,2)'
+#   cargo wriggler run pipelines/paper/trust-region-inner.yaml --multirun -s 'seed=range(0,5)'   # README: seeds 0-4
 #   cargo wriggler query "SELECT run, step, iteration, radius, proposal_clone, proposal_cfd, clone_error, accepted, best_cfd, cfd_spent FROM trust_region ORDER BY run, step, iteration"
-# About 30 minutes per seed on 2 cores once the dataset is in the lake (pipelines/paper/dataset.yaml, about
+# About 6-15 minutes per seed on 2 cores once the dataset is in the lake (pipelines/paper/dataset.yaml, about
 # 30 min; shared with every paper pipeline).
 name: trust-region-inner
 description: the trust-region loop of multi-fidelity.yaml with BGPS and with hill climbing inside, confirmed in the IB-LBM at 48 and 96 cells/L
