@@ -267,11 +267,9 @@ impl<'a> Evaluator<'a> {
         // Each member of a penalised ensemble runs every gait alone.
         let members: Vec<Vec<Result<f64, String>>> = match &self.disagreement {
             Some(d) if d.solver == *solver => {
-                let members = d.members.clone();
-                let mut values = Vec::with_capacity(members.len());
-                for member in &members {
+                let mut values = Vec::with_capacity(d.members.len());
+                for member in &d.members {
                     let runs = self.run_all(member, gaits);
-                    self.spent += gaits.len() as u64;
                     values.push(
                         runs.into_iter()
                             .zip(gaits)
@@ -290,6 +288,7 @@ impl<'a> Evaluator<'a> {
             }
             _ => Vec::new(),
         };
+        self.spent += (members.len() * gaits.len()) as u64;
         let weight = self.disagreement.as_ref().map_or(0.0, |d| d.weight);
         let mut out = Vec::with_capacity(gaits.len());
         for (i, (gait, outcome)) in gaits.iter().zip(outcomes).enumerate() {
