@@ -171,3 +171,28 @@ fn the_framework_names_no_table_a_plugin_registers() {
         }
     }
 }
+
+#[test]
+fn every_registered_table_and_view_answers_on_an_empty_lake_with_zero_rows() {
+    wriggler::link_all();
+    let dir = tempfile::tempdir().unwrap();
+    let lake = wriggler_lake::Lake::open(dir.path()).unwrap();
+    let tables = wriggler_lake::tables();
+    assert!(tables.len() >= 14, "{} tables", tables.len());
+    for doc in tables {
+        let frame = wriggler_lake::sql(&lake, &format!("SELECT * FROM {}", doc.name))
+            .unwrap_or_else(|e| panic!("{}: {e}", doc.name));
+        assert_eq!(frame.height(), 0, "{}", doc.name);
+        assert_eq!(
+            frame.width(),
+            (doc.schema)().fields().len() + 2,
+            "{}: its columns and run, shard",
+            doc.name
+        );
+    }
+    for view in wriggler_lake::views() {
+        let frame = wriggler_lake::sql(&lake, &format!("SELECT * FROM {}", view.name))
+            .unwrap_or_else(|e| panic!("view {}: {e}", view.name));
+        assert_eq!(frame.height(), 0, "view {}", view.name);
+    }
+}

@@ -45,6 +45,31 @@ fn the_report_draws_every_figure_and_notes_what_is_missing() {
     )
     .unwrap_err();
 
+    // Every table these runs wrote has exactly the columns its writer registered (what an empty lake shows).
+    let mut written = 0;
+    for doc in wriggler_lake::tables() {
+        if wriggler_lake::query::table_files(&lake, doc.name).unwrap().is_empty() {
+            continue;
+        }
+        written += 1;
+        let frame = wriggler_lake::sql(&lake, &format!("SELECT * FROM {} LIMIT 0", doc.name)).unwrap();
+        let mut found: Vec<String> = frame
+            .get_column_names()
+            .iter()
+            .map(|n| n.to_string())
+            .collect();
+        let mut registered: Vec<String> = (doc.schema)()
+            .fields()
+            .iter()
+            .map(|f| f.name().clone())
+            .chain(["run".to_string(), "shard".to_string()])
+            .collect();
+        found.sort();
+        registered.sort();
+        assert_eq!(found, registered, "table {}", doc.name);
+    }
+    assert!(written >= 8, "only {written} tables written");
+
     let out = tmp.path().join("report");
     let patterns: Vec<String> = [
         "optimise-quick-*",

@@ -187,18 +187,6 @@ pub enum LakeError {
         /// What is inconsistent.
         message: String,
     },
-    /// A SQL query named a registered table that nothing has written in this lake yet.
-    #[error(
-        "table {table:?} has no rows in lake {root} yet (nothing has written it); tables with data: {available}"
-    )]
-    NoRows {
-        /// The lake root.
-        root: PathBuf,
-        /// The table the query asked for.
-        table: String,
-        /// The tables that do have files, comma separated (or "none").
-        available: String,
-    },
     /// A SQL query named a table that no crate registers and that has no files.
     #[error("unknown table {table:?} in lake {root}; tables with data: {available}")]
     UnknownTable {

@@ -53,7 +53,7 @@ pub struct TableInfo {
 /// A table and what one of its rows is. The crate that writes a table registers it with
 /// [`register_table!`](crate::register_table), so that `wriggler tables` lists it while the lake names only
 /// its own.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug)]
 pub struct TableDoc {
     /// Table name (folder under `tables/`).
     pub name: &'static str,
@@ -65,25 +65,32 @@ pub struct TableDoc {
     pub added_columns: &'static [&'static str],
     /// The crate that registered it (`CARGO_PKG_NAME`).
     pub crate_name: &'static str,
+    /// The columns its writer writes (without `run` and `shard`, which come from the partition folders),
+    /// from the same code that builds its rows, so that a lake where nothing has written the table yet
+    /// still answers a query of it: zero rows, the right columns.
+    pub schema: fn() -> arrow::datatypes::SchemaRef,
 }
 
 inventory::collect!(TableDoc);
 inventory::collect!(View);
 
-/// Registers a table from the crate that writes it: `register_table!("my_table", "one row per ...")`, with
-/// `added_columns = ["attempt"]` after the description for columns older lakes lack.
+/// Registers a table from the crate that writes it:
+/// `register_table!("my_table", "one row per ...", schema = my_table_schema)`, where `my_table_schema` is a
+/// `fn() -> SchemaRef` giving the columns the writer writes; with `added_columns = ["attempt"]` after it for
+/// columns older lakes lack.
 #[macro_export]
 macro_rules! register_table {
-    ($name:expr, $description:expr) => {
-        $crate::register_table!($name, $description, added_columns = []);
+    ($name:expr, $description:expr, schema = $schema:expr) => {
+        $crate::register_table!($name, $description, schema = $schema, added_columns = []);
     };
-    ($name:expr, $description:expr, added_columns = [$($column:expr),* $(,)?]) => {
+    ($name:expr, $description:expr, schema = $schema:expr, added_columns = [$($column:expr),* $(,)?]) => {
         $crate::inventory::submit! {
             $crate::TableDoc {
                 name: $name,
                 description: $description,
                 added_columns: &[$($column),*],
                 crate_name: env!("CARGO_PKG_NAME"),
+                schema: $schema,
             }
         }
     };
@@ -113,19 +120,23 @@ pub fn views() -> Vec<&'static View> {
 
 register_table!(
     "rollouts",
-    "one row per rollout: identity, solver, gait p01..p12, status and reason, frames, displacement, heading change, mean speed, wall time, MCAP path, solver_setup (JSON)"
+    "one row per rollout: identity, solver, gait p01..p12, status and reason, frames, displacement, heading change, mean speed, wall time, MCAP path, solver_setup (JSON)",
+    schema = crate::table::rollouts_schema
 );
 register_table!(
     "frames",
-    "one row per recorded frame of a rollout: time, centre-of-mass position and velocity, heading, speed, net force, torque"
+    "one row per recorded frame of a rollout: time, centre-of-mass position and velocity, heading, speed, net force, torque",
+    schema = crate::table::frames_schema
 );
 register_table!(
     "runs",
-    "one row per attempt at a run: pipeline, config hash, git revision, seed, status, timestamps"
+    "one row per attempt at a run: pipeline, config hash, git revision, seed, status, timestamps",
+    schema = crate::table::runs_schema
 );
 register_table!(
     "steps",
-    "one row per step of an attempt: plugin, step hash, status, cached or not, wall time"
+    "one row per step of an attempt: plugin, step hash, status, cached or not, wall time",
+    schema = crate::table::steps_schema
 );
 
 /// A ready-made view: a named query over the tables that [`sql`] registers like a table.
@@ -452,13 +463,20 @@ pub fn sql(lake: &Lake, query: &str) -> Result<DataFrame> {
         let lf = scan(lake, name, files, read(name))?;
         ctx.register(name, lf);
     }
+    // A registered table nothing has written yet is there with zero rows and its writer's columns.
+    for doc in crate::query::tables() {
+        if !tables.iter().any(|(n, _)| n == doc.name) && read(doc.name) {
+            ctx.register(doc.name, empty_table(doc)?);
+        }
+    }
+    let registered = ctx.get_tables();
     // Only the views the query names are planned: a lake whose tables lack a view's columns can still be
     // queried, and naming that view is then an error saying why.
     for view in views.iter().filter(|v| referenced.contains(v.name)) {
         if view
             .tables
             .iter()
-            .all(|t| tables.iter().any(|(n, _)| n == t))
+            .all(|t| registered.iter().any(|n| n == t))
         {
             let lf = ctx
                 .execute(view.query)
@@ -470,13 +488,6 @@ pub fn sql(lake: &Lake, query: &str) -> Result<DataFrame> {
     result.map_err(|e| {
         let message = e.to_string();
         match unknown_relation(&message) {
-            Some(table) if crate::query::tables().iter().any(|t| t.name == table) => {
-                LakeError::NoRows {
-                    root: lake.root().to_path_buf(),
-                    table,
-                    available: available(),
-                }
-            }
             Some(table) => LakeError::UnknownTable {
                 root: lake.root().to_path_buf(),
                 table,
@@ -485,6 +496,31 @@ pub fn sql(lake: &Lake, query: &str) -> Result<DataFrame> {
             None => query_error(lake, message),
         }
     })
+}
+
+/// A registered table with no rows: its writer's columns, typed as a Parquet file of them reads, then `run`
+/// and `shard` as the partition folders give them.
+fn empty_table(doc: &TableDoc) -> Result<LazyFrame> {
+    let schema = (doc.schema)();
+    let format = |message: String| LakeError::Format {
+        message: format!("the columns registered for table {}: {message}", doc.name),
+    };
+    let mut bytes = Vec::new();
+    let mut writer = parquet::arrow::ArrowWriter::try_new(&mut bytes, schema.clone(), None)
+        .map_err(|e| format(e.to_string()))?;
+    writer
+        .write(&arrow::record_batch::RecordBatch::new_empty(schema))
+        .map_err(|e| format(e.to_string()))?;
+    writer.close().map_err(|e| format(e.to_string()))?;
+    let mut frame = ParquetReader::new(std::io::Cursor::new(bytes))
+        .finish()
+        .map_err(|e| format(e.to_string()))?;
+    for (name, dtype) in [("run", DataType::String), ("shard", DataType::UInt32)] {
+        frame
+            .with_column(Column::new_empty(name.into(), &dtype))
+            .map_err(|e| format(e.to_string()))?;
+    }
+    Ok(frame.lazy())
 }
 
 /// The table name in polars' "relation 'x' was not found".

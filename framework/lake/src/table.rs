@@ -1,4 +1,4 @@
-//! Column layouts of the tables the lake itself writes (frames, rollouts), as Arrow batches.
+//! Column layouts of the tables the lake itself holds (frames, rollouts, runs, steps), as Arrow batches.
 //!
 //! `run` and `shard` are never columns: they come from the hive partition folders.
 
@@ -202,6 +202,42 @@ pub fn rollouts_batch(
     columns.push(text(mcap));
     columns.push(Arc::new(StringArray::from(vec![summary.solver_setup.as_deref()])) as ArrayRef);
     RecordBatch::try_new(rollouts_schema(), columns)
+}
+
+/// Columns of the runs table: one row per attempt at a run.
+pub fn runs_schema() -> SchemaRef {
+    let text = |name: &str| Field::new(name, DataType::Utf8, false);
+    Arc::new(Schema::new(vec![
+        text("name"),
+        text("pipeline"),
+        text("config_hash"),
+        text("git_revision"),
+        Field::new("seed", DataType::UInt64, false),
+        text("status"),
+        Field::new("attempt", DataType::UInt64, false),
+        text("started_at"),
+        text("finished_at"),
+        text("overrides"),
+    ]))
+}
+
+/// Columns of the steps table: one row per step of an attempt (`error` is null for a step that did not fail).
+pub fn steps_schema() -> SchemaRef {
+    let text = |name: &str| Field::new(name, DataType::Utf8, false);
+    Arc::new(Schema::new(vec![
+        text("step_id"),
+        text("plugin"),
+        text("step_hash"),
+        Field::new("seed", DataType::UInt64, false),
+        text("status"),
+        Field::new("cached", DataType::Boolean, false),
+        text("source_run"),
+        Field::new("error", DataType::Utf8, true),
+        text("started_at"),
+        text("finished_at"),
+        Field::new("wall_seconds", DataType::Float64, false),
+        Field::new("attempt", DataType::UInt64, false),
+    ]))
 }
 
 /// Builds a batch column by column, for steps that write their own tables (`optimiser`, `episodes`).

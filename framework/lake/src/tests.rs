@@ -553,28 +553,52 @@ fn statements_that_are_not_reads_are_refused_and_change_nothing() {
 }
 
 #[test]
-fn sql_naming_a_table_without_files_lists_the_tables_that_exist() {
+fn a_registered_table_without_files_has_zero_rows_and_its_columns_and_unknown_ones_are_named() {
     let dir = tempfile::tempdir().unwrap();
     let lake = Lake::open(dir.path()).unwrap();
-    write_rollout(&lake, meta("run-a", 0, "a0"), 2, 4, RolloutStatus::Complete);
-    // A registered table nothing has written yet says so, rather than that it is unknown.
-    let err = sql(&lake, "SELECT * FROM steps").unwrap_err();
-    match &err {
-        LakeError::NoRows {
-            table, available, ..
-        } => {
-            assert_eq!(table, "steps");
-            assert_eq!(available, "frames, rollouts");
-        }
-        other => panic!("unexpected {other}"),
+    // On an empty lake every registered table, and a view over them, answers with zero rows.
+    for table in ["rollouts", "frames", "runs", "steps", "run_summary"] {
+        let frame = sql(&lake, &format!("SELECT * FROM {table}")).unwrap();
+        assert_eq!(frame.height(), 0, "{table}");
     }
-    assert!(err.to_string().contains(&dir.path().display().to_string()));
-    assert!(err.to_string().contains("no rows"), "{err}");
+    write_rollout(&lake, meta("run-a", 0, "a0"), 2, 4, RolloutStatus::Complete);
+    // A registered table nothing has written yet has its writer's columns with their types, then the
+    // partition columns, so that queries naming its columns plan.
+    let steps = sql(&lake, "SELECT * FROM steps").unwrap();
+    assert_eq!(steps.height(), 0);
+    let mut expected: Vec<String> = crate::table::steps_schema()
+        .fields()
+        .iter()
+        .map(|f| f.name().clone())
+        .collect();
+    expected.extend(["run".to_string(), "shard".to_string()]);
+    let names: Vec<String> = steps
+        .get_column_names()
+        .iter()
+        .map(|n| n.to_string())
+        .collect();
+    assert_eq!(names, expected);
+    assert_eq!(
+        steps.column("wall_seconds").unwrap().dtype(),
+        &polars::prelude::DataType::Float64
+    );
+    assert_eq!(
+        steps.column("cached").unwrap().dtype(),
+        &polars::prelude::DataType::Boolean
+    );
+    let joined = sql(
+        &lake,
+        "SELECT r.rollout_id, s.status FROM rollouts r LEFT JOIN steps s ON r.step_id = s.step_id",
+    )
+    .unwrap();
+    assert_eq!(joined.height(), 1);
     let err = sql(&lake, "SELECT * FROM stepz").unwrap_err();
     assert!(
-        matches!(&err, LakeError::UnknownTable { table, .. } if table == "stepz"),
+        matches!(&err, LakeError::UnknownTable { table, available, .. }
+            if table == "stepz" && available == "frames, rollouts"),
         "{err}"
     );
+    assert!(err.to_string().contains(&dir.path().display().to_string()));
 }
 
 #[test]

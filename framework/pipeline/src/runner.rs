@@ -11,7 +11,7 @@
 
 use crate::{PipelineError, ResolvedRun, Result};
 use arrow::array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt64Array};
-use arrow::datatypes::{DataType, Field, Schema};
+use arrow::datatypes::SchemaRef;
 use chrono::{DateTime, Utc};
 use indicatif::MultiProgress;
 use serde::{Deserialize, Serialize};
@@ -21,6 +21,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 use wriggler_lake::Lake;
+use wriggler_lake::table::{runs_schema, steps_schema};
 use wriggler_plugin::hash::content_hash;
 use wriggler_plugin::{
     Inputs, Interrupt, Outputs, Registry, Shard, StepContext, StepError, artifacts_from_lake,
@@ -538,18 +539,7 @@ fn write_attempt_tables(
     let stem = format!("attempt-{attempt}");
     let s = |v: &str| Arc::new(StringArray::from(vec![v.to_string()])) as ArrayRef;
     let runs = batch(
-        &[
-            ("name", DataType::Utf8),
-            ("pipeline", DataType::Utf8),
-            ("config_hash", DataType::Utf8),
-            ("git_revision", DataType::Utf8),
-            ("seed", DataType::UInt64),
-            ("status", DataType::Utf8),
-            ("attempt", DataType::UInt64),
-            ("started_at", DataType::Utf8),
-            ("finished_at", DataType::Utf8),
-            ("overrides", DataType::Utf8),
-        ],
+        runs_schema(),
         vec![
             s(&record.name),
             s(&record.pipeline),
@@ -572,20 +562,7 @@ fn write_attempt_tables(
             )) as ArrayRef
         };
         let step_batch = batch(
-            &[
-                ("step_id", DataType::Utf8),
-                ("plugin", DataType::Utf8),
-                ("step_hash", DataType::Utf8),
-                ("seed", DataType::UInt64),
-                ("status", DataType::Utf8),
-                ("cached", DataType::Boolean),
-                ("source_run", DataType::Utf8),
-                ("error", DataType::Utf8),
-                ("started_at", DataType::Utf8),
-                ("finished_at", DataType::Utf8),
-                ("wall_seconds", DataType::Float64),
-                ("attempt", DataType::UInt64),
-            ],
+            steps_schema(),
             vec![
                 col(&|r| r.step_id.clone()),
                 col(&|r| r.plugin.clone()),
@@ -622,15 +599,8 @@ fn write_attempt_tables(
     Ok(())
 }
 
-fn batch(fields: &[(&str, DataType)], columns: Vec<ArrayRef>) -> RecordBatch {
-    let nullable = |name: &str| matches!(name, "error");
-    let schema = Schema::new(
-        fields
-            .iter()
-            .map(|(n, t)| Field::new(*n, t.clone(), nullable(n)))
-            .collect::<Vec<_>>(),
-    );
-    RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
+fn batch(schema: SchemaRef, columns: Vec<ArrayRef>) -> RecordBatch {
+    RecordBatch::try_new(schema, columns).expect("columns match the schema")
 }
 
 /// The git revision of the project holding `dir`, with `-dirty` when its work tree has changes.

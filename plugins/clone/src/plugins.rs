@@ -6,7 +6,7 @@ use crate::checkpoint::{self, CheckpointMeta, DatasetRef};
 use crate::model::Architecture;
 use crate::train::{EpochRow, TrainConfig, Trained, train};
 use arrow::array::{ArrayRef, Float64Array, Int64Array, RecordBatch, StringArray, UInt64Array};
-use arrow::datatypes::{DataType, Field, Schema};
+use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
 use indicatif::{ProgressBar, ProgressStyle};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -354,15 +354,9 @@ fn int(name: &str) -> Field {
     Field::new(name, DataType::Int64, false)
 }
 
-/// The `training` table's rows for `rows` of one attempt at training step `step`.
-fn training_batch(
-    step: &str,
-    attempt: &str,
-    architecture: &Architecture,
-    rows: &[EpochRow],
-) -> RecordBatch {
-    let n = rows.len();
-    let schema = Schema::new(vec![
+/// The `training` table's columns.
+pub(crate) fn training_schema() -> SchemaRef {
+    Arc::new(Schema::new(vec![
         text("step"),
         text("attempt"),
         text("model"),
@@ -374,7 +368,44 @@ fn training_batch(
         float("validation_loss"),
         float("test_loss"),
         float("seconds"),
-    ]);
+    ]))
+}
+
+/// The `models` table's columns.
+pub(crate) fn models_schema() -> SchemaRef {
+    Arc::new(Schema::new(vec![
+        text("step"),
+        text("attempt"),
+        text("model"),
+        text("kind"),
+        int("layers"),
+        int("width"),
+        int("history"),
+        int("parameters"),
+        Field::new("epochs", DataType::UInt64, false),
+        Field::new("best_epoch", DataType::UInt64, false),
+        float("test_loss"),
+        float("test_mse"),
+        float("test_mse_physical"),
+        float("cosine_similarity"),
+        float("net_force_relative_error"),
+        float("torque_relative_error"),
+        float("train_seconds"),
+        text("device"),
+        text("dataset_hash"),
+        text("checkpoint"),
+        Field::new("parent", DataType::Utf8, true),
+    ]))
+}
+
+/// The `training` table's rows for `rows` of one attempt at training step `step`.
+fn training_batch(
+    step: &str,
+    attempt: &str,
+    architecture: &Architecture,
+    rows: &[EpochRow],
+) -> RecordBatch {
+    let n = rows.len();
     let columns: Vec<ArrayRef> = vec![
         Arc::new(StringArray::from(vec![step; n])),
         Arc::new(StringArray::from(vec![attempt; n])),
@@ -398,7 +429,7 @@ fn training_batch(
             rows.iter().map(|r| r.seconds).collect::<Vec<_>>(),
         )),
     ];
-    RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
+    RecordBatch::try_new(training_schema(), columns).expect("columns match the schema")
 }
 
 /// Where a row of the `models` table goes and what it is derived from.
@@ -463,29 +494,6 @@ fn models_batch(
         Architecture::Resnet { history, .. } => *history,
         _ => 0,
     };
-    let schema = Schema::new(vec![
-        text("step"),
-        text("attempt"),
-        text("model"),
-        text("kind"),
-        int("layers"),
-        int("width"),
-        int("history"),
-        int("parameters"),
-        Field::new("epochs", DataType::UInt64, false),
-        Field::new("best_epoch", DataType::UInt64, false),
-        float("test_loss"),
-        float("test_mse"),
-        float("test_mse_physical"),
-        float("cosine_similarity"),
-        float("net_force_relative_error"),
-        float("torque_relative_error"),
-        float("train_seconds"),
-        text("device"),
-        text("dataset_hash"),
-        text("checkpoint"),
-        Field::new("parent", DataType::Utf8, true),
-    ]);
     let columns: Vec<ArrayRef> = vec![
         Arc::new(StringArray::from(vec![step])),
         Arc::new(StringArray::from(vec![attempt])),
@@ -509,5 +517,5 @@ fn models_batch(
         Arc::new(StringArray::from(vec![file.display().to_string()])),
         Arc::new(StringArray::from(vec![parent])),
     ];
-    RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
+    RecordBatch::try_new(models_schema(), columns).expect("columns match the schema")
 }

@@ -4,12 +4,14 @@
 wriggler_lake::register_table!(
     "training",
     "one row per epoch of model training: step, attempt (UTC start time of that attempt at the step), model, kind, layers, width, epoch, train, validation and test loss, seconds",
+    schema = crate::plugins::training_schema,
     added_columns = ["attempt"]
 );
 
 wriggler_lake::register_table!(
     "models",
     "one row per trained clone (model/*): step, attempt, architecture, parameters, epochs, test loss, per-point MSE, cosine similarity, net force and torque errors, checkpoint path, parent (the checkpoint a fine-tuned clone started from)",
+    schema = crate::plugins::models_schema,
     added_columns = ["attempt", "parent"]
 );
 

@@ -8,6 +8,9 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::fmt::Write as _;
 use wriggler_lake::BatchBuilder;
+use wriggler_lake::arrow::datatypes::SchemaRef;
+use wriggler_lake::arrow::error::ArrowError;
+use wriggler_lake::arrow::record_batch::RecordBatch;
 use wriggler_optimise::evaluate::Objective;
 use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget,
@@ -215,39 +218,21 @@ impl Plugin for ResolutionGain {
             values[r][g] = value;
             rows.push((r, g, status, reason, rollout_id));
         }
-        let gain = |r: usize, g: usize| match (values[r][g], values[r][0]) {
-            (Some(v), Some(s)) => Some(100.0 * (v / s - 1.0)),
-            _ => None,
-        };
-        let n = rows.len();
-        let mut b = BatchBuilder::new()
-            .text("step", vec![Some(ctx.step_id); n])
-            .text(
-                "gait",
-                rows.iter().map(|(_, g, ..)| Some(gaits[*g].0.as_str())),
-            )
-            .uint(
-                "cells_per_length",
-                rows.iter().map(|(r, ..)| solvers[*r].0 as u64),
-            )
-            .float("objective", rows.iter().map(|(r, g, ..)| values[*r][*g]))
-            .float("start_objective", rows.iter().map(|(r, ..)| values[*r][0]))
-            .float("gain_percent", rows.iter().map(|(r, g, ..)| gain(*r, *g)))
-            .text("status", rows.iter().map(|(_, _, s, ..)| Some(*s)))
-            .text(
-                "reason",
-                rows.iter().map(|(.., reason, _)| reason.as_deref()),
-            )
-            .text("rollout_id", rows.iter().map(|(.., id)| id.as_deref()));
-        for (k, name) in GaitParams::NAMES.iter().enumerate() {
-            b = b.float(
-                name,
-                rows.iter()
-                    .map(|(_, g, ..)| Some(gaits[*g].1.to_vector()[k])),
-            );
-        }
-        let batch = b
-            .build()
+        let gain = |r: usize, g: usize| gain_percent(values[r][g], values[r][0]);
+        let table_rows: Vec<GainRow<'_>> = rows
+            .iter()
+            .map(|(r, g, status, reason, rollout_id)| GainRow {
+                gait: &gaits[*g].0,
+                cells_per_length: solvers[*r].0,
+                objective: values[*r][*g],
+                start_objective: values[*r][0],
+                status,
+                reason: reason.as_deref(),
+                rollout_id: rollout_id.as_deref(),
+                params: gaits[*g].1.to_vector(),
+            })
+            .collect();
+        let batch = gain_batch(ctx.step_id, &table_rows)
             .map_err(|e| StepError::Other(format!("resolution_gain table: {e}")))?;
         ctx.lake.write_table(
             "resolution_gain",
@@ -295,3 +280,52 @@ impl Plugin for ResolutionGain {
 }
 
 register_plugin!(ResolutionGain);
+
+/// The gain in percent of `objective` over the start gait's `start` at the same resolution.
+fn gain_percent(objective: Option<f64>, start: Option<f64>) -> Option<f64> {
+    Some(100.0 * (objective? / start? - 1.0))
+}
+
+/// One `resolution_gain` row: a gait at one resolution.
+struct GainRow<'a> {
+    gait: &'a str,
+    cells_per_length: u32,
+    objective: Option<f64>,
+    start_objective: Option<f64>,
+    status: &'a str,
+    reason: Option<&'a str>,
+    rollout_id: Option<&'a str>,
+    params: [f64; 12],
+}
+
+/// The `resolution_gain` rows of step `step_id`; the gain is against the start gait at the same resolution.
+fn gain_batch(step_id: &str, rows: &[GainRow<'_>]) -> Result<RecordBatch, ArrowError> {
+    let mut b = BatchBuilder::new()
+        .text("step", vec![Some(step_id); rows.len()])
+        .text("gait", rows.iter().map(|r| Some(r.gait)))
+        .uint(
+            "cells_per_length",
+            rows.iter().map(|r| u64::from(r.cells_per_length)),
+        )
+        .float("objective", rows.iter().map(|r| r.objective))
+        .float("start_objective", rows.iter().map(|r| r.start_objective))
+        .float(
+            "gain_percent",
+            rows.iter()
+                .map(|r| gain_percent(r.objective, r.start_objective)),
+        )
+        .text("status", rows.iter().map(|r| Some(r.status)))
+        .text("reason", rows.iter().map(|r| r.reason))
+        .text("rollout_id", rows.iter().map(|r| r.rollout_id));
+    for (k, name) in GaitParams::NAMES.iter().enumerate() {
+        b = b.float(name, rows.iter().map(|r| Some(r.params[k])));
+    }
+    b.build()
+}
+
+/// The `resolution_gain` table's columns.
+pub(crate) fn resolution_gain_schema() -> SchemaRef {
+    gain_batch("", &[])
+        .expect("an empty batch has consistent columns")
+        .schema()
+}

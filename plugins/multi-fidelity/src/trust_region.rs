@@ -19,6 +19,9 @@ use serde_json::json;
 use std::path::{Path, PathBuf};
 use wriggler_clone::checkpoint;
 use wriggler_dataset::{Dataset, store::FRAME_RATE_TOLERANCE};
+use wriggler_lake::arrow::datatypes::SchemaRef;
+use wriggler_lake::arrow::error::ArrowError;
+use wriggler_lake::arrow::record_batch::RecordBatch;
 use wriggler_lake::{BatchBuilder, Lake};
 use wriggler_optimise::bgps::{BgpsConfig, BgpsLog, BgpsPlugin, BgpsSearch, bgps_search};
 use wriggler_optimise::cmaes::{CmaesConfig, cmaes};
@@ -931,37 +934,8 @@ fn write_iteration(
     r: &IterationRecord,
     space: &GaitSpace,
 ) -> Result<(), StepError> {
-    let clone_error = r.proposal_cfd.map(|cfd| (r.proposal_clone - cfd) / cfd);
-    let best_sample = r.samples_cfd.iter().flatten().copied().reduce(f64::max);
     let proposal = space.gait(&r.proposal).to_vector();
-    let mut b = BatchBuilder::new()
-        .text("step", [Some(step_id.as_str())])
-        .text("attempt", [Some(attempt)])
-        .uint("iteration", [r.iteration as u64])
-        .float("radius", [Some(r.radius)])
-        .float("next_radius", [Some(r.next_radius)])
-        .float("centre_cfd", [Some(r.centre_cfd)])
-        .float("centre_clone", [r.centre_clone])
-        .float("proposal_clone", [Some(r.proposal_clone)])
-        .float("proposal_cfd", [r.proposal_cfd])
-        .float("best_sample_cfd", [best_sample])
-        .float("clone_error", [clone_error])
-        .float("ratio", [Some(r.ratio).filter(|v| v.is_finite())])
-        .text("ratio_at", [r.ratio_at.as_deref()])
-        .text("accepted", [r.accepted.as_deref()])
-        .float("best_cfd", [Some(r.best_cfd)])
-        .uint("cfd_spent", [r.cfd_spent as u64])
-        .uint("clone_rollouts", [r.clone_rollouts as u64])
-        .float("new_gaits_loss_before", [r.new_gaits_loss.map(|l| l[0])])
-        .float("new_gaits_loss_after", [r.new_gaits_loss.map(|l| l[1])])
-        .text("model", [r.members.first().map(String::as_str)])
-        .text("dataset", [Some(r.dataset.as_str())])
-        .float("seconds", [Some(r.seconds)]);
-    for (k, name) in GaitParams::NAMES.iter().enumerate() {
-        b = b.float(name, [Some(proposal[k])]);
-    }
-    let batch = b
-        .build()
+    let batch = iteration_batch(step_id, attempt, &[(r, proposal)])
         .map_err(|e| StepError::Other(format!("trust_region table: {e}")))?;
     lake.write_table(
         "trust_region",
@@ -972,4 +946,70 @@ fn write_iteration(
         &[],
     )?;
     Ok(())
+}
+
+/// The `trust_region` rows of iterations (each with its proposal's 12 parameters) of step `step_id`.
+fn iteration_batch(
+    step_id: &str,
+    attempt: &str,
+    rows: &[(&IterationRecord, [f64; 12])],
+) -> Result<RecordBatch, ArrowError> {
+    let n = rows.len();
+    let col = |get: fn(&IterationRecord) -> Option<f64>| rows.iter().map(move |(r, _)| get(r));
+    let mut b = BatchBuilder::new()
+        .text("step", vec![Some(step_id); n])
+        .text("attempt", vec![Some(attempt); n])
+        .uint("iteration", rows.iter().map(|(r, _)| r.iteration as u64))
+        .float("radius", col(|r| Some(r.radius)))
+        .float("next_radius", col(|r| Some(r.next_radius)))
+        .float("centre_cfd", col(|r| Some(r.centre_cfd)))
+        .float("centre_clone", col(|r| r.centre_clone))
+        .float("proposal_clone", col(|r| Some(r.proposal_clone)))
+        .float("proposal_cfd", col(|r| r.proposal_cfd))
+        .float(
+            "best_sample_cfd",
+            col(|r| r.samples_cfd.iter().flatten().copied().reduce(f64::max)),
+        )
+        .float(
+            "clone_error",
+            col(|r| r.proposal_cfd.map(|cfd| (r.proposal_clone - cfd) / cfd)),
+        )
+        .float("ratio", col(|r| Some(r.ratio).filter(|v| v.is_finite())))
+        .text("ratio_at", rows.iter().map(|(r, _)| r.ratio_at.as_deref()))
+        .text("accepted", rows.iter().map(|(r, _)| r.accepted.as_deref()))
+        .float("best_cfd", col(|r| Some(r.best_cfd)))
+        .uint("cfd_spent", rows.iter().map(|(r, _)| r.cfd_spent as u64))
+        .uint(
+            "clone_rollouts",
+            rows.iter().map(|(r, _)| r.clone_rollouts as u64),
+        )
+        .float(
+            "new_gaits_loss_before",
+            col(|r| r.new_gaits_loss.map(|l| l[0])),
+        )
+        .float(
+            "new_gaits_loss_after",
+            col(|r| r.new_gaits_loss.map(|l| l[1])),
+        )
+        .text(
+            "model",
+            rows.iter()
+                .map(|(r, _)| r.members.first().map(String::as_str)),
+        )
+        .text(
+            "dataset",
+            rows.iter().map(|(r, _)| Some(r.dataset.as_str())),
+        )
+        .float("seconds", col(|r| Some(r.seconds)));
+    for (k, name) in GaitParams::NAMES.iter().enumerate() {
+        b = b.float(name, rows.iter().map(|(_, p)| Some(p[k])));
+    }
+    b.build()
+}
+
+/// The `trust_region` table's columns.
+pub(crate) fn trust_region_schema() -> SchemaRef {
+    iteration_batch("", "", &[])
+        .expect("an empty batch has consistent columns")
+        .schema()
 }

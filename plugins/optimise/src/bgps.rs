@@ -34,6 +34,9 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::time::Instant;
 use wriggler_lake::BatchBuilder;
+use wriggler_lake::arrow::datatypes::SchemaRef;
+use wriggler_lake::arrow::error::ArrowError;
+use wriggler_lake::arrow::record_batch::RecordBatch;
 use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget,
     SlotSpec, SolverSpec, StepContext, StepError, input_gait, register_plugin,
@@ -200,11 +203,7 @@ impl<'a> BgpsLog<'a> {
         }
     }
 
-    fn write(
-        &mut self,
-        table: &str,
-        batch: arrow::record_batch::RecordBatch,
-    ) -> Result<(), StepError> {
+    fn write(&mut self, table: &str, batch: RecordBatch) -> Result<(), StepError> {
         self.target.lake.write_table(
             table,
             self.target.run_id,
@@ -222,114 +221,150 @@ impl<'a> BgpsLog<'a> {
         let step = self.target.step_id;
         if !self.episodes.is_empty() {
             let rows = std::mem::take(&mut self.episodes);
-            let n = rows.len();
-            let batch = BatchBuilder::new()
-                .text("step", vec![Some(step); n])
-                .uint("iteration", rows.iter().map(|r| r.iteration))
-                .text("kind", rows.iter().map(|r| Some(r.kind)))
-                .uint("episode", rows.iter().map(|r| r.episode))
-                .uint("env", rows.iter().map(|r| r.env))
-                .uint("total_steps", rows.iter().map(|r| r.total_steps))
-                .float("return", rows.iter().map(|r| Some(r.episode_return)))
-                .float("displacement", rows.iter().map(|r| r.objective))
-                .uint("length", rows.iter().map(|r| r.length))
-                .float(
-                    "baseline_return",
-                    rows.iter().map(|r| Some(r.baseline_objective)),
-                )
-                .text(
-                    "status",
-                    rows.iter().map(|r| {
-                        Some(if r.failure.is_some() {
-                            "failed"
-                        } else {
-                            "complete"
-                        })
-                    }),
-                )
-                .text("reason", rows.iter().map(|r| r.failure.as_deref()))
-                .float("seconds", rows.iter().map(|r| Some(r.seconds)))
-                .build()
+            let batch = episodes_batch(step, &rows)
                 .map_err(|e| StepError::Other(format!("episodes table: {e}")))?;
             self.write("episodes", batch)?;
         }
         if !self.updates.is_empty() {
             let rows = std::mem::take(&mut self.updates);
-            let n = rows.len();
-            let f = |g: fn(&UpdateStats) -> f64| rows.iter().map(move |r| Some(g(&r.stats)));
-            let batch = BatchBuilder::new()
-                .text("step", vec![Some(step); n])
-                .uint("iteration", rows.iter().map(|r| r.iteration))
-                .uint("update", rows.iter().map(|r| r.update))
-                .uint(
-                    "total_steps",
-                    rows.iter().map(|r| r.stats.total_steps as u64),
-                )
-                .float("policy_loss", f(|s| s.policy_loss))
-                .float("value_loss", f(|s| s.value_loss))
-                .float("entropy", f(|s| s.entropy))
-                .float("approx_kl", f(|s| s.approx_kl))
-                .float("clip_fraction", f(|s| s.clip_fraction))
-                .float("explained_variance", f(|s| s.explained_variance))
-                .float("action_std", f(|s| s.action_std))
-                .float("reward_std", rows.iter().map(|r| r.reward_std))
-                .float("seconds", rows.iter().map(|r| Some(r.seconds)))
-                .build()
+            let batch = updates_batch(step, &rows)
                 .map_err(|e| StepError::Other(format!("ppo_updates table: {e}")))?;
             self.write("ppo_updates", batch)?;
         }
         if !self.candidates.is_empty() {
             let rows = std::mem::take(&mut self.candidates);
-            let n = rows.len();
-            let batch = BatchBuilder::new()
-                .text("step", vec![Some(step); n])
-                .uint("iteration", rows.iter().map(|r| r.iteration))
-                .uint("updates", rows.iter().map(|r| r.updates))
-                .float(
-                    "baseline_objective",
-                    rows.iter().map(|r| Some(r.baseline_objective)),
-                )
-                .float(
-                    "episode_objective",
-                    rows.iter().map(|r| Some(r.episode_objective)),
-                )
-                .float(
-                    "repeated_objective",
-                    rows.iter().map(|r| r.repeated_objective),
-                )
-                .float("fit_rmse", rows.iter().map(|r| r.fit_rmse))
-                .float("residual_rmse", rows.iter().map(|r| r.residual_rmse))
-                .float(
-                    "tangent_fit_error",
-                    rows.iter().map(|r| r.tangent_fit_error),
-                )
-                .float("step_norm", rows.iter().map(|r| r.step_norm))
-                .float(
-                    "solver_baseline",
-                    rows.iter().map(|r| Some(r.solver_baseline)),
-                )
-                .float("fitted_objective", rows.iter().map(|r| r.fitted_objective))
-                .float(
-                    "opposite_objective",
-                    rows.iter().map(|r| r.opposite_objective),
-                )
-                .text(
-                    "line_search",
-                    rows.iter().map(|r| Some(r.line_search.as_str())),
-                )
-                .float("chosen_alpha", rows.iter().map(|r| r.chosen_alpha))
-                .float(
-                    "verified_objective",
-                    rows.iter().map(|r| r.verified_objective),
-                )
-                .boolean("accepted", rows.iter().map(|r| r.accepted))
-                .text("reason", rows.iter().map(|r| r.reason.as_deref()))
-                .build()
+            let batch = candidates_batch(step, &rows)
                 .map_err(|e| StepError::Other(format!("bgps_candidates table: {e}")))?;
             self.write("bgps_candidates", batch)?;
         }
         Ok(())
     }
+}
+
+/// The `episodes` rows of step `step_id`.
+fn episodes_batch(step_id: &str, rows: &[EpisodeRow]) -> Result<RecordBatch, ArrowError> {
+    let n = rows.len();
+    BatchBuilder::new()
+        .text("step", vec![Some(step_id); n])
+        .uint("iteration", rows.iter().map(|r| r.iteration))
+        .text("kind", rows.iter().map(|r| Some(r.kind)))
+        .uint("episode", rows.iter().map(|r| r.episode))
+        .uint("env", rows.iter().map(|r| r.env))
+        .uint("total_steps", rows.iter().map(|r| r.total_steps))
+        .float("return", rows.iter().map(|r| Some(r.episode_return)))
+        .float("displacement", rows.iter().map(|r| r.objective))
+        .uint("length", rows.iter().map(|r| r.length))
+        .float(
+            "baseline_return",
+            rows.iter().map(|r| Some(r.baseline_objective)),
+        )
+        .text(
+            "status",
+            rows.iter().map(|r| {
+                Some(if r.failure.is_some() {
+                    "failed"
+                } else {
+                    "complete"
+                })
+            }),
+        )
+        .text("reason", rows.iter().map(|r| r.failure.as_deref()))
+        .float("seconds", rows.iter().map(|r| Some(r.seconds)))
+        .build()
+}
+
+/// The `ppo_updates` rows of step `step_id`.
+fn updates_batch(step_id: &str, rows: &[UpdateRow]) -> Result<RecordBatch, ArrowError> {
+    let n = rows.len();
+    let f = |g: fn(&UpdateStats) -> f64| rows.iter().map(move |r| Some(g(&r.stats)));
+    BatchBuilder::new()
+        .text("step", vec![Some(step_id); n])
+        .uint("iteration", rows.iter().map(|r| r.iteration))
+        .uint("update", rows.iter().map(|r| r.update))
+        .uint(
+            "total_steps",
+            rows.iter().map(|r| r.stats.total_steps as u64),
+        )
+        .float("policy_loss", f(|s| s.policy_loss))
+        .float("value_loss", f(|s| s.value_loss))
+        .float("entropy", f(|s| s.entropy))
+        .float("approx_kl", f(|s| s.approx_kl))
+        .float("clip_fraction", f(|s| s.clip_fraction))
+        .float("explained_variance", f(|s| s.explained_variance))
+        .float("action_std", f(|s| s.action_std))
+        .float("reward_std", rows.iter().map(|r| r.reward_std))
+        .float("seconds", rows.iter().map(|r| Some(r.seconds)))
+        .build()
+}
+
+/// The `bgps_candidates` rows of step `step_id`.
+fn candidates_batch(step_id: &str, rows: &[CandidateRow]) -> Result<RecordBatch, ArrowError> {
+    let n = rows.len();
+    BatchBuilder::new()
+        .text("step", vec![Some(step_id); n])
+        .uint("iteration", rows.iter().map(|r| r.iteration))
+        .uint("updates", rows.iter().map(|r| r.updates))
+        .float(
+            "baseline_objective",
+            rows.iter().map(|r| Some(r.baseline_objective)),
+        )
+        .float(
+            "episode_objective",
+            rows.iter().map(|r| Some(r.episode_objective)),
+        )
+        .float(
+            "repeated_objective",
+            rows.iter().map(|r| r.repeated_objective),
+        )
+        .float("fit_rmse", rows.iter().map(|r| r.fit_rmse))
+        .float("residual_rmse", rows.iter().map(|r| r.residual_rmse))
+        .float(
+            "tangent_fit_error",
+            rows.iter().map(|r| r.tangent_fit_error),
+        )
+        .float("step_norm", rows.iter().map(|r| r.step_norm))
+        .float(
+            "solver_baseline",
+            rows.iter().map(|r| Some(r.solver_baseline)),
+        )
+        .float("fitted_objective", rows.iter().map(|r| r.fitted_objective))
+        .float(
+            "opposite_objective",
+            rows.iter().map(|r| r.opposite_objective),
+        )
+        .text(
+            "line_search",
+            rows.iter().map(|r| Some(r.line_search.as_str())),
+        )
+        .float("chosen_alpha", rows.iter().map(|r| r.chosen_alpha))
+        .float(
+            "verified_objective",
+            rows.iter().map(|r| r.verified_objective),
+        )
+        .boolean("accepted", rows.iter().map(|r| r.accepted))
+        .text("reason", rows.iter().map(|r| r.reason.as_deref()))
+        .build()
+}
+
+/// The `episodes` table's columns.
+pub(crate) fn episodes_schema() -> SchemaRef {
+    episodes_batch("", &[])
+        .expect("an empty batch has consistent columns")
+        .schema()
+}
+
+/// The `ppo_updates` table's columns.
+pub(crate) fn ppo_updates_schema() -> SchemaRef {
+    updates_batch("", &[])
+        .expect("an empty batch has consistent columns")
+        .schema()
+}
+
+/// The `bgps_candidates` table's columns.
+pub(crate) fn bgps_candidates_schema() -> SchemaRef {
+    candidates_batch("", &[])
+        .expect("an empty batch has consistent columns")
+        .schema()
 }
 
 fn other(e: String) -> StepError {

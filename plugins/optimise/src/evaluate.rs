@@ -12,6 +12,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use std::time::Instant;
 use wriggler_lake::BatchBuilder;
+use wriggler_lake::arrow::datatypes::SchemaRef;
+use wriggler_lake::arrow::error::ArrowError;
+use wriggler_lake::arrow::record_batch::RecordBatch;
 use wriggler_plugin::{
     RecordTarget, RolloutPlan, RolloutRef, SolverSpec, StartPose, StepError, record_rollout,
 };
@@ -475,37 +478,7 @@ impl<'a> Evaluator<'a> {
             return Ok(());
         }
         let rows = std::mem::take(&mut self.rows);
-        let n = rows.len();
-        let mut b = BatchBuilder::new()
-            .text("step", vec![Some(self.target.step_id); n])
-            .text("optimiser", vec![Some(self.optimiser.as_str()); n])
-            .uint("iteration", rows.iter().map(|r| r.iteration))
-            .uint("evaluation", rows.iter().map(|r| r.evaluation))
-            .text("role", rows.iter().map(|r| Some(r.role.as_str())))
-            .text("solver", rows.iter().map(|r| Some(r.solver.as_str())))
-            .float("objective", rows.iter().map(|r| r.objective))
-            .float("best", rows.iter().map(|r| r.best))
-            .text(
-                "status",
-                rows.iter().map(|r| {
-                    Some(if r.objective.is_some() {
-                        "complete"
-                    } else {
-                        "failed"
-                    })
-                }),
-            )
-            .boolean("accepted", rows.iter().map(|r| r.accepted))
-            .text("reason", rows.iter().map(|r| r.reason.as_deref()))
-            .text("rollout_id", rows.iter().map(|r| r.rollout_id.as_deref()))
-            .float("seconds", rows.iter().map(|r| Some(r.seconds)))
-            .float("radius", rows.iter().map(|r| r.radius))
-            .float("members_spread", rows.iter().map(|r| r.members_spread));
-        for (k, name) in GaitParams::NAMES.iter().enumerate() {
-            b = b.float(name, rows.iter().map(|r| Some(r.params[k])));
-        }
-        let batch = b
-            .build()
+        let batch = optimiser_batch(self.target.step_id, &self.optimiser, &rows)
             .map_err(|e| StepError::Other(format!("optimiser table: {e}")))?;
         self.target.lake.write_table(
             "optimiser",
@@ -541,6 +514,51 @@ impl<'a> Evaluator<'a> {
         self.bar.finish_and_clear();
         Ok(self.spent)
     }
+}
+
+/// The `optimiser` table's rows of step `step_id`, searched by `optimiser`.
+fn optimiser_batch(
+    step_id: &str,
+    optimiser: &str,
+    rows: &[Row],
+) -> Result<RecordBatch, ArrowError> {
+    let n = rows.len();
+    let mut b = BatchBuilder::new()
+        .text("step", vec![Some(step_id); n])
+        .text("optimiser", vec![Some(optimiser); n])
+        .uint("iteration", rows.iter().map(|r| r.iteration))
+        .uint("evaluation", rows.iter().map(|r| r.evaluation))
+        .text("role", rows.iter().map(|r| Some(r.role.as_str())))
+        .text("solver", rows.iter().map(|r| Some(r.solver.as_str())))
+        .float("objective", rows.iter().map(|r| r.objective))
+        .float("best", rows.iter().map(|r| r.best))
+        .text(
+            "status",
+            rows.iter().map(|r| {
+                Some(if r.objective.is_some() {
+                    "complete"
+                } else {
+                    "failed"
+                })
+            }),
+        )
+        .boolean("accepted", rows.iter().map(|r| r.accepted))
+        .text("reason", rows.iter().map(|r| r.reason.as_deref()))
+        .text("rollout_id", rows.iter().map(|r| r.rollout_id.as_deref()))
+        .float("seconds", rows.iter().map(|r| Some(r.seconds)))
+        .float("radius", rows.iter().map(|r| r.radius))
+        .float("members_spread", rows.iter().map(|r| r.members_spread));
+    for (k, name) in GaitParams::NAMES.iter().enumerate() {
+        b = b.float(name, rows.iter().map(|r| Some(r.params[k])));
+    }
+    b.build()
+}
+
+/// The `optimiser` table's columns.
+pub(crate) fn optimiser_schema() -> SchemaRef {
+    optimiser_batch("", "", &[])
+        .expect("an empty batch has consistent columns")
+        .schema()
 }
 
 /// The rule by which every optimiser confirms its gains on a second solver (the CFD behind a clone): the start

@@ -5,22 +5,26 @@
 wriggler_lake::register_table!(
     "optimiser",
     "one row per gait an optimiser evaluated: step, optimiser, iteration, evaluation (rollouts spent so far), role (candidate or verify), solver, objective (displacement), best so far, accepted, status and reason, rollout, seconds, p01..p12, radius (a trust-region loop's trust radius, in normalised coordinates), members_spread (with a disagreement penalty: the ensemble members' standard deviation on the gait, each run alone; the objective is then penalised)",
+    schema = crate::evaluate::optimiser_schema,
     added_columns = ["radius", "members_spread"]
 );
 
 wriggler_lake::register_table!(
     "episodes",
-    "one row per RL episode of optimiser/bgps-ppo: step, iteration, kind (training or deterministic), episode, env, total steps, return (= displacement along the baseline's direction), length, baseline return, status and reason, seconds"
+    "one row per RL episode of optimiser/bgps-ppo: step, iteration, kind (training or deterministic), episode, env, total steps, return (= displacement along the baseline's direction), length, baseline return, status and reason, seconds",
+    schema = crate::bgps::episodes_schema
 );
 
 wriggler_lake::register_table!(
     "ppo_updates",
-    "one row per PPO update of optimiser/bgps-ppo: step, iteration, update, total steps, policy and value loss, entropy, approximate KL, clip fraction, explained variance, action std, reward normaliser std, seconds"
+    "one row per PPO update of optimiser/bgps-ppo: step, iteration, update, total steps, policy and value loss, entropy, approximate KL, clip fraction, explained variance, action std, reward normaliser std, seconds",
+    schema = crate::bgps::ppo_updates_schema
 );
 
 wriggler_lake::register_table!(
     "bgps_candidates",
-    "one row per BGPS candidate: step, iteration, the mean-action episode's objective against the baseline's, its last step repeated from rest, the fit (RMS and residual RMS), the line-search points' objectives on the training solver, the chosen point, its verification and acceptance"
+    "one row per BGPS candidate: step, iteration, the mean-action episode's objective against the baseline's, its last step repeated from rest, the fit (RMS and residual RMS), the line-search points' objectives on the training solver, the chosen point, its verification and acceptance",
+    schema = crate::bgps::bgps_candidates_schema
 );
 
 wriggler_lake::register_view!(wriggler_lake::View {

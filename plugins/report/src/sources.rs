@@ -225,7 +225,7 @@ pub fn step_filter(steps: &[&StepRef], step_column: &str) -> String {
 pub fn query_or_empty(lake: &Lake, query: &str) -> Result<Option<DataFrame>, ReportError> {
     match sql(lake, query) {
         Ok(frame) if frame.height() > 0 => Ok(Some(frame)),
-        Ok(_) | Err(LakeError::UnknownTable { .. } | LakeError::NoRows { .. }) => Ok(None),
+        Ok(_) | Err(LakeError::UnknownTable { .. }) => Ok(None),
         Err(e) => Err(e.into()),
     }
 }

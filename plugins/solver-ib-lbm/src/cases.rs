@@ -27,7 +27,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 use wriggler_lake::arrow::array::{ArrayRef, BooleanArray, Float64Array, StringArray, UInt64Array};
-use wriggler_lake::arrow::datatypes::{DataType, Field, Schema};
+use wriggler_lake::arrow::datatypes::{DataType, Field, Schema, SchemaRef};
 use wriggler_lake::arrow::record_batch::RecordBatch;
 use wriggler_lake::layout::META_CONFIG_HASH;
 use wriggler_lake::{Lake, LakeError};
@@ -1400,18 +1400,6 @@ impl CaseReport {
         let floats = |f: &dyn Fn(&ValidationRow) -> Option<f64>| {
             Arc::new(Float64Array::from(rows.iter().map(f).collect::<Vec<_>>())) as ArrayRef
         };
-        let schema = Schema::new(vec![
-            Field::new("step", DataType::Utf8, false),
-            Field::new("case", DataType::Utf8, false),
-            Field::new("quantity", DataType::Utf8, false),
-            Field::new("resolution", DataType::UInt64, false),
-            Field::new("value", DataType::Float64, false),
-            Field::new("reference", DataType::Float64, true),
-            Field::new("relative_error", DataType::Float64, true),
-            Field::new("lower", DataType::Float64, true),
-            Field::new("upper", DataType::Float64, true),
-            Field::new("within", DataType::Boolean, true),
-        ]);
         let columns = vec![
             strings(&|_| step_id.to_string()),
             strings(&|r| r.case.clone()),
@@ -1430,8 +1418,24 @@ impl CaseReport {
                 rows.iter().map(|r| r.within).collect::<Vec<_>>(),
             )) as ArrayRef,
         ];
-        RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
+        RecordBatch::try_new(validation_schema(), columns).expect("columns match the schema")
     }
+}
+
+/// The `validation` table's columns.
+fn validation_schema() -> SchemaRef {
+    Arc::new(Schema::new(vec![
+        Field::new("step", DataType::Utf8, false),
+        Field::new("case", DataType::Utf8, false),
+        Field::new("quantity", DataType::Utf8, false),
+        Field::new("resolution", DataType::UInt64, false),
+        Field::new("value", DataType::Float64, false),
+        Field::new("reference", DataType::Float64, true),
+        Field::new("relative_error", DataType::Float64, true),
+        Field::new("lower", DataType::Float64, true),
+        Field::new("upper", DataType::Float64, true),
+        Field::new("within", DataType::Boolean, true),
+    ]))
 }
 
 /// The lake table the plugin appends to.
@@ -1439,7 +1443,8 @@ pub const VALIDATION_TABLE: &str = "validation";
 
 wriggler_lake::register_table!(
     VALIDATION_TABLE,
-    "one row per quantity of a CFD validation case (analysis/lbm-validation): step, case, quantity, resolution, value, reference, relative error, acceptance interval lower/upper, within (quote \"case\" in SQL)"
+    "one row per quantity of a CFD validation case (analysis/lbm-validation): step, case, quantity, resolution, value, reference, relative error, acceptance interval lower/upper, within (quote \"case\" in SQL)",
+    schema = validation_schema
 );
 
 impl CaseReport {

@@ -8,7 +8,7 @@
 //! report and the `surrogate_accuracy` table.
 
 use arrow::array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt64Array};
-use arrow::datatypes::{DataType, Field, Schema};
+use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -28,6 +28,7 @@ use crate::speed::{bare_rollout_seconds, median, rollout_into};
 wriggler_lake::register_table!(
     "surrogate_accuracy",
     "one row per compared quantity of analysis/clone-vs-cfd: gait, quantity, cycles, CFD and surrogate values, error and its unit (relative or rad), within tolerance, both wall times",
+    schema = accuracy_schema,
     added_columns = ["error_unit"]
 );
 
@@ -642,10 +643,10 @@ fn markdown(
     md
 }
 
-fn batch(step: &str, rows: &[AccuracyRow], timing: &Timing) -> RecordBatch {
-    let n = rows.len();
+/// The `surrogate_accuracy` table's columns.
+fn accuracy_schema() -> SchemaRef {
     let f = |name: &str, t: DataType| Field::new(name, t, false);
-    let schema = Schema::new(vec![
+    Arc::new(Schema::new(vec![
         f("step", DataType::Utf8),
         f("gait", DataType::UInt64),
         f("quantity", DataType::Utf8),
@@ -659,7 +660,11 @@ fn batch(step: &str, rows: &[AccuracyRow], timing: &Timing) -> RecordBatch {
         f("surrogate_wall_seconds", DataType::Float64),
         f("cfd_solver_seconds", DataType::Float64),
         f("surrogate_solver_seconds", DataType::Float64),
-    ]);
+    ]))
+}
+
+fn batch(step: &str, rows: &[AccuracyRow], timing: &Timing) -> RecordBatch {
+    let n = rows.len();
     let columns: Vec<ArrayRef> = vec![
         Arc::new(StringArray::from(vec![step; n])),
         Arc::new(UInt64Array::from(
@@ -691,7 +696,7 @@ fn batch(step: &str, rows: &[AccuracyRow], timing: &Timing) -> RecordBatch {
         Arc::new(Float64Array::from(vec![timing.cfd_bare; n])),
         Arc::new(Float64Array::from(vec![timing.surrogate_bare; n])),
     ];
-    RecordBatch::try_new(Arc::new(schema), columns).expect("columns match the schema")
+    RecordBatch::try_new(accuracy_schema(), columns).expect("columns match the schema")
 }
 
 #[cfg(test)]
