@@ -287,3 +287,41 @@ fn a_bad_gait_parameter_is_reported_at_its_field() {
         "{e}"
     );
 }
+
+/// The error `load` gives for the committed pipeline `file` with `overrides`.
+fn refused(file: &str, overrides: &[&str]) -> String {
+    let options = LoadOptions {
+        overrides: overrides.iter().map(|s| s.to_string()).collect(),
+        ..LoadOptions::default()
+    };
+    match load(&root().join(file), registry(), &options) {
+        Err(err @ PipelineError::Invalid(_)) => err.to_string(),
+        Err(other) => panic!("{file}: expected an invalid-pipeline error, got {other}"),
+        Ok(_) => panic!("{file} with {overrides:?} was accepted"),
+    }
+}
+
+#[test]
+fn a_lattice_that_cannot_run_the_gait_is_refused_when_the_pipeline_is_read() {
+    // A gait so fast that no time step keeps the lattice stable: the gait is valid on its own, the CFD step
+    // that would run it is refused at its grid, before anything runs (it used to fail at t = 0).
+    let err = refused("pipelines/quickstart.yaml", &["gait.omega=1e308"]);
+    assert!(err.contains("steps.sim.config.solver.grid"), "{err}");
+    assert!(err.contains("quickstart.yaml:"), "{err}");
+    assert!(err.contains("omega 1.0000e308 rad/s"), "{err}");
+    assert!(err.contains("tau = 0.50000 is below"), "{err}");
+    // Too little viscosity for the grid: tau below its stable bound, with the settings to change.
+    let err = refused("pipelines/quickstart.yaml", &["sim.solver.fluid.viscosity=1e-12"]);
+    assert!(err.contains("steps.sim.config.solver.grid"), "{err}");
+    assert!(err.contains("is below"), "{err}");
+    assert!(err.contains("solver.grid.cells_per_length"), "{err}");
+    // A solver inside an optimiser is checked against the optimiser's start gait.
+    let err = refused(
+        "pipelines/examples/trust-region-quick.yaml",
+        &["gait.omega=1e308"],
+    );
+    assert!(err.contains("steps.search.config.truth.config.grid"), "{err}");
+    // The gait known only once a step has run (an optimiser's result) is checked when it runs: the
+    // resolution check after the loop is not refused here, only the loop's own CFD.
+    assert!(!err.contains("steps.resolutions"), "{err}");
+}

@@ -48,11 +48,15 @@ fn the_report_draws_every_figure_and_notes_what_is_missing() {
     // Every table these runs wrote has exactly the columns its writer registered (what an empty lake shows).
     let mut written = 0;
     for doc in wriggler_lake::tables() {
-        if wriggler_lake::query::table_files(&lake, doc.name).unwrap().is_empty() {
+        if wriggler_lake::query::table_files(&lake, doc.name)
+            .unwrap()
+            .is_empty()
+        {
             continue;
         }
         written += 1;
-        let frame = wriggler_lake::sql(&lake, &format!("SELECT * FROM {} LIMIT 0", doc.name)).unwrap();
+        let frame =
+            wriggler_lake::sql(&lake, &format!("SELECT * FROM {} LIMIT 0", doc.name)).unwrap();
         let mut found: Vec<String> = frame
             .get_column_names()
             .iter()

@@ -11,7 +11,7 @@ use serde_json::{Value, json};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use wriggler_plugin::hash::content_hash;
-use wriggler_plugin::{ConfigPath, DynPlugin, PluginKind, Registry, many_key};
+use wriggler_plugin::{ConfigPath, DynPlugin, Inputs, Outputs, PluginKind, Registry, many_key};
 
 /// How to load a pipeline.
 #[derive(Clone, Debug, Default)]
@@ -485,13 +485,7 @@ impl Context<'_> {
                 let connected: BTreeMap<String, usize> = step
                     .inputs
                     .iter()
-                    .map(|(slot, refs)| {
-                        let count = match refs {
-                            InputRefs::One(_) => 1,
-                            InputRefs::Many(list) => list.len(),
-                        };
-                        (slot.clone(), count)
-                    })
+                    .map(|(slot, refs)| (slot.clone(), refs.len()))
                     .collect();
                 if let Err(issue) = plugin.check_wiring(config, &connected) {
                     let path = steps_path.key(id.clone()).key("config").join(&issue.path);
@@ -515,6 +509,36 @@ impl Context<'_> {
                 Vec::new()
             }
         };
+        if !diagnostics.is_empty() {
+            return Err(diagnostics);
+        }
+        // What can be checked only against another step's output, when the producer's configuration alone
+        // determines it (a gait written in the file): the checks `run` would otherwise meet at the first step.
+        let mut known: BTreeMap<&str, Outputs> = BTreeMap::new();
+        for id in &order {
+            let (plugin, config) = (plugins[*id], &configs[*id]);
+            let mut inputs = Inputs::new();
+            for (slot, (producer, output)) in wiring.get(*id).into_iter().flatten() {
+                if let Some(artifact) = known.get(producer.as_str()).and_then(|o| o.get(output)) {
+                    inputs.insert(slot.clone(), artifact.clone());
+                }
+            }
+            let connected: BTreeMap<String, usize> = spec.steps[*id]
+                .inputs
+                .iter()
+                .map(|(slot, refs)| (slot.clone(), refs.len()))
+                .collect();
+            if let Err(issue) = plugin.check_inputs(config, &inputs, &connected) {
+                let path = steps_path
+                    .key(id.to_string())
+                    .key("config")
+                    .join(&issue.path);
+                diagnostics.push(self.diag(&path, issue.message, true));
+            }
+            if let Some(outputs) = plugin.known_outputs(config) {
+                known.insert(id, outputs);
+            }
+        }
         if !diagnostics.is_empty() {
             return Err(diagnostics);
         }

@@ -60,3 +60,18 @@ pub enum InputRefs {
     /// `slot: [a.output, b.output]`.
     Many(Vec<String>),
 }
+
+impl InputRefs {
+    /// How many references: 1, or the list's length.
+    pub fn len(&self) -> usize {
+        match self {
+            InputRefs::One(_) => 1,
+            InputRefs::Many(list) => list.len(),
+        }
+    }
+
+    /// Whether it is an empty list.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}

@@ -251,6 +251,24 @@ pub type Inputs = BTreeMap<String, Artifact>;
 /// The artifacts a step produces, by output slot name.
 pub type Outputs = BTreeMap<String, Artifact>;
 
+/// The gait a step will get at `slot`, if it is known before anything runs: the known artifact of a
+/// producing step ([`crate::Plugin::known_outputs`]), or the larva gait when the slot is not connected (what
+/// solver-like steps default to); `None` when the producer's gait is known only once it has run, or when
+/// the known gait is itself invalid (its own step reports that).
+pub fn known_gait(
+    known: &Inputs,
+    connected: &BTreeMap<String, usize>,
+    slot: &str,
+) -> Option<GaitParams> {
+    let gait = match known.get(slot) {
+        Some(Artifact::Gait { params, .. }) => params.clone(),
+        Some(_) => return None,
+        None if connected.contains_key(slot) => return None,
+        None => GaitParams::larva_default(),
+    };
+    gait.validate().ok().map(|()| gait)
+}
+
 /// How a path inside the lake is written in the lake's own records (step records, cache entries, content
 /// hashes): `lake:<path relative to the root>`, so that a lake can be moved or copied and its records and
 /// hashes do not depend on where it lies. Paths outside the lake (a committed dataset) stay as they are.

@@ -23,8 +23,8 @@ mod tool;
 
 pub use artifact::{
     Artifact, ArtifactType, Inputs, LAKE_PREFIX, Outputs, RolloutRef, SlotSpec,
-    artifacts_from_lake, artifacts_to_lake, from_lake_path, input_paths, json_to_lake, many_inputs,
-    many_key, slot_inputs, to_lake_path,
+    artifacts_from_lake, artifacts_to_lake, from_lake_path, input_paths, json_to_lake, known_gait,
+    many_inputs, many_key, slot_inputs, to_lake_path,
 };
 pub use context::{Interrupt, Shard, StepContext};
 pub use error::{ConfigIssue, SolverError, StepError};

@@ -13,6 +13,7 @@ use serde_json::{Value, json};
 use std::collections::{BTreeMap, BTreeSet};
 use std::marker::PhantomData;
 use std::sync::OnceLock;
+use wriggler_swimmer::GaitParams;
 
 /// A pipeline step plugin with a typed configuration.
 ///
@@ -52,6 +53,23 @@ pub trait Plugin: Send + Sync + 'static {
         Ok(())
     }
 
+    /// The step's outputs when its configuration alone determines them (a gait written in the file), so that
+    /// the steps that consume them are checked against them before anything runs ([`Plugin::check_inputs`]).
+    fn known_outputs(_config: &Self::Config) -> Option<Outputs> {
+        None
+    }
+
+    /// Checks against the inputs known before anything runs (`known`: the outputs of the producing steps that
+    /// have [`Plugin::known_outputs`]; `connected`: references per connected slot, so that a slot left at its
+    /// default is told from one whose artifact is not known yet); the issue's path is inside the config.
+    fn check_inputs(
+        _config: &Self::Config,
+        _known: &Inputs,
+        _connected: &BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        Ok(())
+    }
+
     /// Runs the step.
     fn run(
         config: &Self::Config,
@@ -73,6 +91,12 @@ pub trait SolverPlugin: Send + Sync + 'static {
 
     /// Checks that go beyond types (stability ranges), before anything runs.
     fn check(_config: &Self::Config) -> Result<(), ConfigIssue> {
+        Ok(())
+    }
+
+    /// Checks that depend on the gait as well as the settings (a lattice's stability for the gait's speeds),
+    /// run before anything runs whenever the gait is known then; the issue's path is inside the settings.
+    fn check_gait(_config: &Self::Config, _gait: &GaitParams) -> Result<(), ConfigIssue> {
         Ok(())
     }
 
@@ -107,6 +131,8 @@ pub trait SolverPlugin: Send + Sync + 'static {
 pub trait SolverFactory: Sync {
     /// Validates a solver configuration and returns it with defaults filled in.
     fn check_solver_config(&self, config: &Value) -> Result<Value, ConfigIssue>;
+    /// Checks a configuration against a gait ([`SolverPlugin::check_gait`]).
+    fn check_solver_gait(&self, config: &Value, gait: &GaitParams) -> Result<(), ConfigIssue>;
     /// Builds a solver from a configuration.
     fn build_solver(&self, config: &Value) -> Result<Box<dyn Solver>, StepError>;
     /// Completes a configuration from a step's inputs ([`SolverPlugin::bind`]: e.g. the model of a
@@ -144,6 +170,19 @@ pub trait DynPlugin: Sync {
     fn check_wiring(
         &self,
         _config: &Value,
+        _connected: &BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        Ok(())
+    }
+    /// The outputs the configuration alone determines ([`Plugin::known_outputs`]).
+    fn known_outputs(&self, _config: &Value) -> Option<Outputs> {
+        None
+    }
+    /// Checks a configuration against the inputs known before anything runs ([`Plugin::check_inputs`]).
+    fn check_inputs(
+        &self,
+        _config: &Value,
+        _known: &Inputs,
         _connected: &BTreeMap<String, usize>,
     ) -> Result<(), ConfigIssue> {
         Ok(())
@@ -224,6 +263,17 @@ impl<P: Plugin> DynPlugin for PluginAdapter<P> {
     ) -> Result<(), ConfigIssue> {
         P::check_wiring(&typed_config(config)?, connected)
     }
+    fn known_outputs(&self, config: &Value) -> Option<Outputs> {
+        P::known_outputs(&typed_config(config).ok()?)
+    }
+    fn check_inputs(
+        &self,
+        config: &Value,
+        known: &Inputs,
+        connected: &BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        P::check_inputs(&typed_config(config)?, known, connected)
+    }
     fn run(
         &self,
         config: &Value,
@@ -278,6 +328,20 @@ impl<S: SolverPlugin> DynPlugin for SolverAdapter<S> {
         S::check(&typed.solver).map_err(|issue| issue.under("solver"))?;
         Ok(normalised(&typed))
     }
+    fn check_inputs(
+        &self,
+        config: &Value,
+        known: &Inputs,
+        connected: &BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        let typed: SolverStepConfig<S::Config> = typed_config(config)?;
+        match crate::artifact::known_gait(known, connected, "gait") {
+            Some(gait) => {
+                S::check_gait(&typed.solver, &gait).map_err(|issue| issue.under("solver"))
+            }
+            None => Ok(()),
+        }
+    }
     fn run(
         &self,
         config: &Value,
@@ -297,6 +361,9 @@ impl<S: SolverPlugin> SolverFactory for SolverAdapter<S> {
         let typed: S::Config = typed_config(config)?;
         S::check(&typed)?;
         Ok(normalised(&typed))
+    }
+    fn check_solver_gait(&self, config: &Value, gait: &GaitParams) -> Result<(), ConfigIssue> {
+        S::check_gait(&typed_config(config)?, gait)
     }
     fn build_solver(&self, config: &Value) -> Result<Box<dyn Solver>, StepError> {
         let typed: S::Config = typed_config(config).map_err(StepError::Config)?;

@@ -79,6 +79,14 @@ impl SolverSpec {
         Ok(Self::new(self.uses.clone(), config))
     }
 
+    /// Checks the settings against `gait` ([`crate::SolverPlugin::check_gait`]: e.g. the lattice's stability
+    /// for its speeds); the issue is at `uses` or `config.<path>`.
+    pub fn check_gait(&self, gait: &wriggler_swimmer::GaitParams) -> Result<(), ConfigIssue> {
+        self.factory()?
+            .check_solver_gait(&self.config, gait)
+            .map_err(|issue| issue.under("config"))
+    }
+
     /// Whether this solver's pipeline step takes the input `slot` (e.g. a surrogate's `model`); false for a
     /// solver the registry does not have.
     pub fn takes_input(&self, slot: &str) -> bool {

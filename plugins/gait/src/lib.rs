@@ -67,11 +67,7 @@ impl Plugin for Parametric {
         config.params().validate().map_err(ConfigIssue::from)
     }
 
-    fn run(
-        config: &Self::Config,
-        _inputs: &Inputs,
-        _ctx: &mut StepContext<'_>,
-    ) -> Result<Outputs, StepError> {
+    fn known_outputs(config: &Self::Config) -> Option<Outputs> {
         let mut out = Outputs::new();
         out.insert(
             "gait".into(),
@@ -80,7 +76,15 @@ impl Plugin for Parametric {
                 label: config.label.clone(),
             },
         );
-        Ok(out)
+        Some(out)
+    }
+
+    fn run(
+        config: &Self::Config,
+        _inputs: &Inputs,
+        _ctx: &mut StepContext<'_>,
+    ) -> Result<Outputs, StepError> {
+        Ok(Self::known_outputs(config).expect("a parametric gait is known from its config"))
     }
 }
 

@@ -25,7 +25,7 @@ use wriggler_lake::arrow::record_batch::RecordBatch;
 use wriggler_lake::{BatchBuilder, Lake};
 use wriggler_optimise::bgps::{BgpsConfig, BgpsLog, BgpsPlugin, BgpsSearch, bgps_search};
 use wriggler_optimise::cmaes::{CmaesConfig, cmaes};
-use wriggler_optimise::evaluate::{Evaluation, Evaluator, Objective};
+use wriggler_optimise::evaluate::{Evaluation, Evaluator, Objective, check_solvers_for_start};
 use wriggler_optimise::hill_climb::{HillClimbConfig, SearchOutcome, hill_climb};
 use wriggler_optimise::plugins::{bind_solvers, model_slot};
 use wriggler_optimise::space::{GaitSpace, SearchConfig};
@@ -402,6 +402,14 @@ impl Plugin for TrustRegionPlugin {
             return Err(ConfigIssue::at("max_iterations", "must be at least 1"));
         }
         Ok(())
+    }
+
+    fn check_inputs(
+        config: &Self::Config,
+        known: &Inputs,
+        connected: &std::collections::BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        check_solvers_for_start(&[("truth", Some(&config.truth))], known, connected)
     }
 
     fn run(

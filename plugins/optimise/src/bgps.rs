@@ -23,6 +23,7 @@
 
 use crate::evaluate::{
     Evaluator, Objective, Verification, check_disagreement_weight, check_disagreement_wiring,
+    check_solvers_for_start,
 };
 use crate::fitter::{FitterConfig, fit_gait};
 use crate::ppo::env::{Env, Episode, VecEnv};
@@ -516,6 +517,21 @@ impl Plugin for BgpsPlugin {
             ));
         }
         Ok(())
+    }
+
+    fn check_inputs(
+        config: &Self::Config,
+        known: &Inputs,
+        connected: &std::collections::BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        check_solvers_for_start(
+            &[
+                ("solver", Some(&config.solver)),
+                ("verify", config.verify.as_ref()),
+            ],
+            known,
+            connected,
+        )
     }
 
     fn run(

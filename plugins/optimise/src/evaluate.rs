@@ -83,6 +83,25 @@ pub fn check_disagreement_weight(weight: Option<f64>) -> Result<(), wriggler_plu
     }
 }
 
+/// Checks each solver of an optimiser-like step (its key in the step's config, its spec) against the step's
+/// start gait (its `gait` input, or the larva gait), when that is known before anything runs: a lattice that
+/// cannot run the start gait is refused when the pipeline is read, not at its first rollout.
+pub fn check_solvers_for_start(
+    solvers: &[(&str, Option<&SolverSpec>)],
+    known: &wriggler_plugin::Inputs,
+    connected: &std::collections::BTreeMap<String, usize>,
+) -> Result<(), wriggler_plugin::ConfigIssue> {
+    let Some(start) = wriggler_plugin::known_gait(known, connected, "gait") else {
+        return Ok(());
+    };
+    for (key, solver) in solvers {
+        if let Some(solver) = solver {
+            solver.check_gait(&start).map_err(|i| i.under(key))?;
+        }
+    }
+    Ok(())
+}
+
 /// Refuses a `disagreement_weight` when the optimiser's `solver` will not be an ensemble in a step wired with
 /// `connected` references per input slot (the models of a surrogate).
 pub fn check_disagreement_wiring(

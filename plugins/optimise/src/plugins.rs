@@ -2,7 +2,10 @@
 //! (`fitter/gait`) and the comparison report (`analysis/optimiser-comparison`).
 
 use crate::cmaes::{CmaesConfig, cmaes};
-use crate::evaluate::{Evaluation, Evaluator, Objective, Verification, check_disagreement_wiring};
+use crate::evaluate::{
+    Evaluation, Evaluator, Objective, Verification, check_disagreement_wiring,
+    check_solvers_for_start,
+};
 use crate::fitter::{AngleSamples, FitterConfig, fit_gait};
 use crate::hill_climb::{HillClimbConfig, SearchOutcome, hill_climb};
 use crate::space::{GaitSpace, SearchConfig};
@@ -337,6 +340,21 @@ impl Plugin for HillClimbPlugin {
         check_disagreement_wiring(config.disagreement_weight, &config.solver, connected)
     }
 
+    fn check_inputs(
+        config: &Self::Config,
+        known: &Inputs,
+        connected: &BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        check_solvers_for_start(
+            &[
+                ("solver", Some(&config.solver)),
+                ("verify", config.verify.as_ref()),
+            ],
+            known,
+            connected,
+        )
+    }
+
     fn run(
         config: &Self::Config,
         inputs: &Inputs,
@@ -382,6 +400,21 @@ impl Plugin for CmaesPlugin {
         connected: &BTreeMap<String, usize>,
     ) -> Result<(), ConfigIssue> {
         check_disagreement_wiring(config.disagreement_weight, &config.solver, connected)
+    }
+
+    fn check_inputs(
+        config: &Self::Config,
+        known: &Inputs,
+        connected: &BTreeMap<String, usize>,
+    ) -> Result<(), ConfigIssue> {
+        check_solvers_for_start(
+            &[
+                ("solver", Some(&config.solver)),
+                ("verify", config.verify.as_ref()),
+            ],
+            known,
+            connected,
+        )
     }
 
     fn run(

@@ -15,7 +15,7 @@ use wriggler_lake::{FieldSnapshot, Frame, FrameSink};
 use wriggler_plugin::{
     ConfigIssue, Solver, SolverError, SolverPlugin, StartPose, body_frame, register_solver,
 };
-use wriggler_swimmer::{BodyConfig, Gait, Kinematics, RigidState, Vector2};
+use wriggler_swimmer::{BodyConfig, Gait, GaitParams, Kinematics, RigidState, Vector2};
 
 /// `solver/ib-lbm`.
 pub struct IbLbmPlugin;
@@ -523,6 +523,23 @@ impl SolverPlugin for IbLbmPlugin {
 
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
         config.check()
+    }
+
+    fn check_gait(config: &Self::Config, gait: &GaitParams) -> Result<(), ConfigIssue> {
+        let kinematics =
+            Kinematics::new(&config.body).map_err(|e| ConfigIssue::at("body", e.to_string()))?;
+        derive_lattice(config, &kinematics, gait)
+            .map(|_| ())
+            .map_err(|e| {
+                ConfigIssue::at(
+                    "grid",
+                    format!(
+                        "for the gait it will run (omega {:.4e} rad/s, period {:.4e} s): {e}",
+                        gait.omega,
+                        gait.period()
+                    ),
+                )
+            })
     }
 
     fn build(config: &Self::Config) -> Result<Box<dyn Solver>, SolverError> {
