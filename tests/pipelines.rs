@@ -311,7 +311,10 @@ fn a_lattice_that_cannot_run_the_gait_is_refused_when_the_pipeline_is_read() {
     assert!(err.contains("omega 1.0000e308 rad/s"), "{err}");
     assert!(err.contains("tau = 0.50000 is below"), "{err}");
     // Too little viscosity for the grid: tau below its stable bound, with the settings to change.
-    let err = refused("pipelines/quickstart.yaml", &["sim.solver.fluid.viscosity=1e-12"]);
+    let err = refused(
+        "pipelines/quickstart.yaml",
+        &["sim.solver.fluid.viscosity=1e-12"],
+    );
     assert!(err.contains("steps.sim.config.solver.grid"), "{err}");
     assert!(err.contains("is below"), "{err}");
     assert!(err.contains("solver.grid.cells_per_length"), "{err}");
@@ -320,8 +323,316 @@ fn a_lattice_that_cannot_run_the_gait_is_refused_when_the_pipeline_is_read() {
         "pipelines/examples/trust-region-quick.yaml",
         &["gait.omega=1e308"],
     );
-    assert!(err.contains("steps.search.config.truth.config.grid"), "{err}");
+    assert!(
+        err.contains("steps.search.config.truth.config.grid"),
+        "{err}"
+    );
     // The gait known only once a step has run (an optimiser's result) is checked when it runs: the
     // resolution check after the loop is not refused here, only the loop's own CFD.
     assert!(!err.contains("steps.resolutions"), "{err}");
+}
+
+/// A small seeded generator (splitmix64), so that a failing case is reproduced by its seed.
+struct Cases(u64);
+
+impl Cases {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+
+    fn pick<'a>(&mut self, items: &[&'a str]) -> &'a str {
+        items[self.below(items.len())]
+    }
+}
+
+/// Values that have broken YAML loaders, typed-config decoders or override parsers somewhere.
+const TOKENS: &[&str] = &[
+    "-1",
+    "0",
+    "-0",
+    "1e308",
+    "-1e308",
+    "1e-320",
+    ".nan",
+    ".inf",
+    "-.inf",
+    "~",
+    "null",
+    "[]",
+    "{}",
+    "[1, 2",
+    "{a: 1",
+    "\"x\"",
+    "'",
+    "\"",
+    "yes",
+    "1_000",
+    "0x10",
+    "18446744073709551616",
+    "ü名",
+    "\t",
+    ":",
+    "- a",
+    "&a",
+    "*a",
+    "*undefined",
+    "!!binary aGk=",
+    "? x",
+    "range(1,3",
+    "range(0, 3)",
+    "range(0, 100000000000)",
+    "gait.gait",
+    "solver/ib-lbm",
+    "optimiser/nope",
+    "a,b,c",
+    "[[[]]]",
+    "<<: *a",
+    "include: nope.yaml",
+    "''",
+    "--- x",
+    "...",
+    "%YAML 1.2",
+    "@",
+    "`",
+    "|",
+    ">",
+];
+
+/// Override texts: real paths, misspelt paths, indices, sweeps, and broken syntax.
+const OVERRIDE_PATHS: &[&str] = &[
+    "seed",
+    "name",
+    "gait.omega",
+    "gait.amplitude[2]",
+    "gait.amplitude[99]",
+    "sim.cycles",
+    "steps.sim.config.cycles",
+    "simm.x",
+    "sim.solver.grid.cells_per_length",
+    "sweep.seed",
+    "a[",
+    "a]",
+    "[0]",
+    "..",
+    "",
+    "steps",
+    "steps.gait.uses",
+    "sim.nope.deeper",
+];
+
+/// `text` with one random change: a value replaced, a line deleted, doubled, swapped or re-indented, a token
+/// inserted, or the file cut short. Returns the text and, for a value replaced by `.nan`, its 1-based line.
+fn mutate(text: &str, cases: &mut Cases) -> (String, Option<usize>) {
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    if lines.is_empty() {
+        lines.push(String::new());
+    }
+    let at = cases.below(lines.len());
+    let mut nan_line = None;
+    match cases.below(7) {
+        0 => {
+            let token = cases.pick(TOKENS);
+            let line = &lines[at];
+            if let Some(colon) = line.find(": ") {
+                let value = line[colon + 2..].trim_start();
+                let key = line[..colon].trim_start();
+                let plain_key = !key.is_empty()
+                    && !key.starts_with('#')
+                    && !key.starts_with("- ")
+                    && key
+                        .chars()
+                        .all(|c| c.is_alphanumeric() || c == '_' || c == '-');
+                if token == ".nan"
+                    && plain_key
+                    && !value.starts_with('#')
+                    && !value.starts_with('|')
+                    && !value.starts_with('>')
+                    && !value.starts_with('&')
+                    && !value.starts_with('*')
+                    && !value.is_empty()
+                {
+                    nan_line = Some(at + 1);
+                }
+                lines[at] = format!("{}: {token}", &line[..colon]);
+            }
+        }
+        1 => {
+            lines.remove(at);
+        }
+        2 => {
+            let copy = lines[at].clone();
+            lines.insert(at, copy);
+        }
+        3 => {
+            let other = cases.below(lines.len());
+            lines.swap(at, other);
+        }
+        4 => {
+            let line = &lines[at];
+            lines[at] = if cases.below(2) == 0 {
+                format!("  {line}")
+            } else {
+                line.strip_prefix("  ").unwrap_or(line).to_string()
+            };
+        }
+        5 => {
+            let line = &lines[at];
+            let cut = line
+                .char_indices()
+                .map(|(i, _)| i)
+                .nth(cases.below(line.chars().count() + 1))
+                .unwrap_or(line.len());
+            lines[at] = format!("{}{}{}", &line[..cut], cases.pick(TOKENS), &line[cut..]);
+        }
+        _ => lines.truncate(at),
+    }
+    (lines.join("\n") + "\n", nan_line)
+}
+
+#[test]
+fn random_changes_to_every_pipeline_and_random_overrides_never_panic_and_every_error_names_its_place()
+ {
+    // WRIGGLER_FUZZ_CASES raises the count for a longer campaign; WRIGGLER_FUZZ_SEED replays one.
+    let count: usize = std::env::var("WRIGGLER_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1500);
+    let seed: u64 = std::env::var("WRIGGLER_FUZZ_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20261218);
+    // The pipelines are changed in a copy of their folders, so that includes resolve as in the repository;
+    // committed datasets are named relative to the repository root, where the README runs pipelines.
+    std::env::set_current_dir(root()).unwrap();
+    let copy = tempfile::tempdir().unwrap();
+    let mut files = Vec::new();
+    for folder in ["pipelines", "tests/fixtures"] {
+        yaml_files(&root().join(folder), &mut files);
+    }
+    let sources: Vec<(PathBuf, String)> = files
+        .iter()
+        .map(|f| {
+            let rel = f.strip_prefix(root()).unwrap().to_path_buf();
+            let to = copy.path().join(&rel);
+            std::fs::create_dir_all(to.parent().unwrap()).unwrap();
+            let text = std::fs::read_to_string(f).unwrap();
+            std::fs::write(&to, &text).unwrap();
+            (to, text)
+        })
+        .collect();
+    // Where the file was valid before the change, a `.nan` put in must be the error, at its line.
+    let valid: Vec<bool> = sources
+        .iter()
+        .map(|(f, _)| {
+            let options = LoadOptions {
+                multirun: true,
+                ..LoadOptions::default()
+            };
+            load(f, registry(), &options).is_ok()
+        })
+        .collect();
+    let mut cases = Cases(seed);
+    let (mut refused, mut accepted) = (0usize, 0usize);
+    for case in 0..count {
+        let pick = cases.below(sources.len());
+        let (file, original) = &sources[pick];
+        let (text, nan_line) = mutate(original, &mut cases);
+        let nan_line = nan_line.filter(|_| valid[pick]);
+        let mutated = file.with_file_name(format!(
+            ".fuzz-{}",
+            file.file_name().unwrap().to_string_lossy()
+        ));
+        std::fs::write(&mutated, &text).unwrap();
+        let overrides: Vec<String> = (0..cases.below(3))
+            .map(|_| {
+                if cases.below(4) == 0 {
+                    // Raw characters of the override syntax in any order.
+                    let n = cases.below(14);
+                    (0..n)
+                        .map(|_| {
+                            cases.pick(&[
+                                "=", ",", "(", ")", "[", "]", "{", "}", ".", ":", "'", "\"", " ",
+                                "a", "1", "-", "é",
+                            ])
+                        })
+                        .collect()
+                } else {
+                    format!("{}={}", cases.pick(OVERRIDE_PATHS), cases.pick(TOKENS))
+                }
+            })
+            .collect();
+        let options = LoadOptions {
+            overrides: overrides.clone(),
+            multirun: cases.below(2) == 0,
+            ..LoadOptions::default()
+        };
+        let what = || {
+            format!(
+                "case {case} (seed {seed}): {} with {overrides:?}:\n{text}",
+                file.display()
+            )
+        };
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            load(&mutated, registry(), &options)
+        }))
+        .unwrap_or_else(|_| panic!("load panicked on {}", what()));
+        match outcome {
+            Ok(_) => {
+                accepted += 1;
+                assert!(
+                    nan_line.is_none(),
+                    "a .nan value was accepted in {}",
+                    what()
+                );
+            }
+            Err(PipelineError::Invalid(diagnostics)) => {
+                refused += 1;
+                assert!(!diagnostics.is_empty(), "no diagnostics for {}", what());
+                for d in &diagnostics {
+                    assert!(
+                        !d.message.trim().is_empty(),
+                        "an empty message for {}",
+                        what()
+                    );
+                    match &d.origin {
+                        wriggler_pipeline::Origin::File { line, column, .. } => {
+                            assert!(*line >= 1 && *column >= 1, "{d} for {}", what());
+                        }
+                        wriggler_pipeline::Origin::Override(o) => {
+                            assert!(
+                                overrides.contains(o),
+                                "{d} names no override given, for {}",
+                                what()
+                            );
+                        }
+                        wriggler_pipeline::Origin::Whole(_) => {}
+                    }
+                }
+                if let Some(line) = nan_line {
+                    assert!(
+                        diagnostics.iter().any(|d| matches!(&d.origin,
+                            wriggler_pipeline::Origin::File { path, line: l, .. }
+                                if path == &mutated && *l == line)),
+                        "the .nan at line {line} is not named: {diagnostics:?} for {}",
+                        what()
+                    );
+                }
+            }
+            Err(other) => panic!("{other} (not a diagnostic) for {}", what()),
+        }
+    }
+    eprintln!("{count} cases from seed {seed}: {refused} refused, {accepted} accepted");
+    // Most random changes break a pipeline; some (a doubled comment line) do not: both kinds were tried.
+    assert!(
+        refused > count / 4 && accepted > 0,
+        "{refused} refused, {accepted} accepted"
+    );
 }

@@ -95,6 +95,15 @@ impl Source {
             let included = dir.join(&file);
             let canonical = std::fs::canonicalize(&included)
                 .map_err(|e| invalid(&at, format!("cannot include {}: {e}", included.display())))?;
+            if !canonical.is_file() {
+                return Err(invalid(
+                    &at,
+                    format!(
+                        "cannot include {}: not a file (an include names a pipeline file)",
+                        included.display()
+                    ),
+                ));
+            }
             if chain.contains(&canonical) {
                 let names: Vec<String> = chain
                     .iter()
@@ -419,6 +428,13 @@ mod tests {
         let err = Source::load(&missing).unwrap_err().to_string();
         assert!(
             err.contains("m.yaml:2:5") && err.contains("nope.yaml"),
+            "{err}"
+        );
+        // An include that names a folder (an empty path) is refused at the entry, not read as a pipeline.
+        let folder = write(dir.path(), "f.yaml", "include: ''\nsteps: {}\n");
+        let err = Source::load(&folder).unwrap_err().to_string();
+        assert!(
+            err.contains("f.yaml:1:") && err.contains("not a file"),
             "{err}"
         );
     }
