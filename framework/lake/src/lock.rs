@@ -4,6 +4,11 @@
 //! killed or not, so a lock left by a dead process is never mistaken for a live one. The file also holds
 //! the holder's pid, host and start time, so a refused second process says who has the run. Different runs
 //! have different files and stay concurrent.
+//!
+//! On a shared file system the lock is as good as the file system's locking: Linux carries `flock` on NFS
+//! as a lock of the whole file through the NFS lock manager, so processes on different hosts exclude each
+//! other; a mount that refuses locks makes [`Lake::lock_run`] fail with that error (the run does not go on
+//! unlocked).
 
 use std::fs::{self, File, OpenOptions};
 use std::io::{Read, Seek, Write};
