@@ -269,10 +269,66 @@ pub struct Flow {
     pub reference_speed: f64,
     /// Iterations and residual slip of the last forcing.
     pub last_forcing: (u32, f64),
+    /// How the final forcing of every step so far converged.
+    pub forcing_stats: ForcingStats,
     /// Wall time spent so far in the lattice update and in everything else of the step (s).
     pub timing: StepTiming,
     last_lattice_seconds: f64,
     ib: ImmersedBoundary,
+}
+
+/// How the multi-direct forcing converged over the steps of a flow: each step's final forcing either
+/// brought the largest marker slip below `tolerance x reference speed` or stopped at the iteration cap.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct ForcingStats {
+    /// Steps whose final forcing ran.
+    pub steps: u64,
+    /// Steps whose slip fell below the tolerance within the iteration cap.
+    pub converged: u64,
+    /// Forcing iterations over all those steps.
+    pub iterations: u64,
+    /// The largest final slip of any step, relative to the reference speed (the tolerance is on this).
+    pub max_relative_slip: f64,
+    /// The final slips relative to the reference speed, summed over the steps (for the mean).
+    pub sum_relative_slip: f64,
+    /// The tolerance the steps were held to (relative to the reference speed).
+    pub tolerance: f64,
+    /// The iteration cap.
+    pub cap: u32,
+}
+
+impl ForcingStats {
+    /// Counts one step's final forcing: `iterations` run, final slip `residual` (lattice units).
+    fn record(&mut self, config: &IbConfig, reference_speed: f64, iterations: u32, residual: f64) {
+        let relative = residual / reference_speed.max(1e-12);
+        self.steps += 1;
+        self.iterations += u64::from(iterations);
+        if relative < config.tolerance {
+            self.converged += 1;
+        }
+        self.max_relative_slip = self.max_relative_slip.max(relative);
+        self.sum_relative_slip += relative;
+        self.tolerance = config.tolerance;
+        self.cap = config.iterations.max(1);
+    }
+
+    /// The mean final slip relative to the reference speed (0 before any step).
+    pub fn mean_relative_slip(&self) -> f64 {
+        if self.steps == 0 {
+            0.0
+        } else {
+            self.sum_relative_slip / self.steps as f64
+        }
+    }
+
+    /// The fraction of steps that converged (1 before any step).
+    pub fn converged_fraction(&self) -> f64 {
+        if self.steps == 0 {
+            1.0
+        } else {
+            self.converged as f64 / self.steps as f64
+        }
+    }
 }
 
 /// Where the wall time of the steps went.
@@ -299,6 +355,7 @@ impl Flow {
             ib_config,
             reference_speed: 0.05,
             last_forcing: (0, 0.0),
+            forcing_stats: ForcingStats::default(),
             timing: StepTiming::default(),
             last_lattice_seconds: 0.0,
             ib: ImmersedBoundary::default(),
@@ -571,6 +628,12 @@ impl Flow {
             .ib
             .solve(&markers, &self.ib_config, self.reference_speed, true);
         self.last_forcing = (forcing.iterations, forcing.residual);
+        self.forcing_stats.record(
+            &self.ib_config,
+            self.reference_speed,
+            forcing.iterations,
+            forcing.residual,
+        );
         if !forcing.residual.is_finite() {
             return Err(non_finite("immersed-boundary forcing".into()));
         }

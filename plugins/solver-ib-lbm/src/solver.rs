@@ -444,6 +444,20 @@ pub fn peak_surface_speed(kinematics: &Kinematics, gait: &dyn Gait, samples: usi
     peak
 }
 
+/// The forcing's convergence as a rollout's solver setup records it.
+fn forcing_record(stats: &crate::flow::ForcingStats) -> serde_json::Value {
+    serde_json::json!({
+        "steps": stats.steps,
+        "converged": stats.converged,
+        "converged_fraction": stats.converged_fraction(),
+        "mean_iterations": if stats.steps == 0 { 0.0 } else { stats.iterations as f64 / stats.steps as f64 },
+        "iteration_cap": stats.cap,
+        "tolerance": stats.tolerance,
+        "max_relative_slip": stats.max_relative_slip,
+        "mean_relative_slip": stats.mean_relative_slip(),
+    })
+}
+
 /// The lattice of a swimmer set-up for one gait.
 #[derive(Clone, Debug)]
 pub struct Derived {
@@ -793,6 +807,7 @@ impl Solver for IbLbmSolver {
                 "interior": interior,
             })),
             "timing": flow.timing,
+            "forcing": forcing_record(&flow.forcing_stats),
         }))
     }
 

@@ -218,3 +218,37 @@ fn obstacles_are_checked_and_feel_the_swimmer() {
     let speed = flow.bodies[1].state().state.velocity.norm();
     assert!(speed > 0.0 && speed.is_finite(), "{speed}");
 }
+
+#[test]
+fn the_rollout_records_how_its_forcing_converged_and_more_iterations_slip_less() {
+    let gait = GaitParams::larva_default();
+    let run = |iterations: u32| {
+        let mut config = coarse(Boundary::Periodic, [3.0, 3.0]);
+        config.ib.iterations = iterations;
+        let (_, solver) = swim(config, &gait, StartPose::default(), 0.25);
+        let setup = solver.setup().unwrap();
+        let steps = setup["steps_per_cycle"].as_u64().unwrap();
+        (setup["forcing"].clone(), steps)
+    };
+    let (capped, steps_per_cycle) = run(5);
+    let steps = capped["steps"].as_u64().unwrap();
+    // Every time step's final forcing is counted once: a quarter cycle, rounded to whole steps.
+    assert!(
+        steps.abs_diff(steps_per_cycle / 4) <= 1,
+        "{steps} of {steps_per_cycle}"
+    );
+    let converged = capped["converged"].as_u64().unwrap();
+    assert!(converged <= steps);
+    let mean_iterations = capped["mean_iterations"].as_f64().unwrap();
+    assert!((1.0..=5.0).contains(&mean_iterations), "{mean_iterations}");
+    assert_eq!(capped["iteration_cap"].as_u64(), Some(5));
+    let (relaxed, _) = run(40);
+    // More sweeps leave less slip on the markers, on average over the steps.
+    let slip = |r: &serde_json::Value| r["mean_relative_slip"].as_f64().unwrap();
+    assert!(slip(&relaxed) < slip(&capped), "{relaxed} vs {capped}");
+    assert!(
+        relaxed["converged"].as_u64().unwrap() >= converged,
+        "{relaxed} vs {capped}"
+    );
+    eprintln!("cap 5: {capped}\ncap 40: {relaxed}");
+}
