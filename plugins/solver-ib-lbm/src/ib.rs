@@ -64,7 +64,8 @@ impl Kernel {
 pub struct IbConfig {
     /// Delta kernel. Default `peskin4`.
     pub kernel: Kernel,
-    /// Most forcing iterations per time step. Default 5.
+    /// Most forcing iterations per time step. Default 5, at which the swimmer's forcing stops at the cap
+    /// in every step without reaching `tolerance` (each rollout's solver setup records by how much).
     pub iterations: u32,
     /// Stop iterating when the largest marker slip is below this fraction of the reference speed. Default 1e-3.
     pub tolerance: f64,
