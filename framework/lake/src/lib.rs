@@ -48,7 +48,7 @@ pub use query::{
     format_frame, list_tables, scan_table, sql, str_column, tables, views,
 };
 pub use rollout::{
-    CompleteRollout, RolloutMeta, RolloutStatus, RolloutSummary, RolloutWriter,
+    CompleteRollout, RolloutMeta, RolloutStatus, RolloutSummary, RolloutWriter, RunStatus,
     find_complete_rollout, recover_partial_rollouts, remove_stale_temporaries,
 };
 pub use table::BatchBuilder;

@@ -126,6 +126,51 @@ impl RolloutMeta {
     }
 }
 
+/// Where an attempt at a run, or a step of it, stands: the `status` of run and step records and of the
+/// `runs` and `steps` tables (written in lower case).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RunStatus {
+    /// Started and not closed: its process is running, or died (the next run of it closes it).
+    Running,
+    /// Every step done.
+    Complete,
+    /// A step failed.
+    Failed,
+    /// Stopped from outside (Ctrl-C, kill).
+    Interrupted,
+}
+
+impl RunStatus {
+    /// The status as the tables write it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RunStatus::Running => "running",
+            RunStatus::Complete => "complete",
+            RunStatus::Failed => "failed",
+            RunStatus::Interrupted => "interrupted",
+        }
+    }
+
+    /// The status a table wrote as `text`, if it is one.
+    pub fn parse(text: &str) -> Option<Self> {
+        [
+            RunStatus::Running,
+            RunStatus::Complete,
+            RunStatus::Failed,
+            RunStatus::Interrupted,
+        ]
+        .into_iter()
+        .find(|s| s.as_str() == text)
+    }
+}
+
+impl std::fmt::Display for RunStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// How a rollout ended.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum RolloutStatus {

@@ -20,8 +20,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
-use wriggler_lake::Lake;
 use wriggler_lake::table::{runs_schema, steps_schema};
+use wriggler_lake::{Lake, RunStatus};
 use wriggler_plugin::hash::content_hash;
 use wriggler_plugin::{
     Inputs, Interrupt, Outputs, Registry, Shard, StepContext, StepError, artifacts_from_lake,
@@ -50,8 +50,8 @@ pub struct Attempt {
     pub started_at: DateTime<Utc>,
     /// When it ended (missing if the process was killed).
     pub finished_at: Option<DateTime<Utc>>,
-    /// `running`, `complete`, `failed` or `interrupted`.
-    pub status: String,
+    /// Where it stands.
+    pub status: RunStatus,
 }
 
 /// The record of a run, `runs/<run>/run.json`.
@@ -75,8 +75,8 @@ pub struct RunRecord {
     pub assignments: Vec<(String, Value)>,
     /// The resolved steps (configs with defaults, inputs, seeds).
     pub resolved: Value,
-    /// Latest status: `running`, `complete`, `failed`, `interrupted`.
-    pub status: String,
+    /// The latest attempt's status.
+    pub status: RunStatus,
     /// Every attempt, oldest first.
     pub attempts: Vec<Attempt>,
 }
@@ -95,7 +95,7 @@ pub struct StepRecord {
     /// The step's seed.
     pub seed: u64,
     /// `complete`, `failed` or `interrupted`.
-    pub status: String,
+    pub status: RunStatus,
     /// The run that computed the outputs (differs from `run_id` when served from cache).
     pub source_run: String,
     /// The outputs.
@@ -152,12 +152,12 @@ pub fn run(
         && record
             .attempts
             .last()
-            .is_some_and(|a| a.status == "running")
+            .is_some_and(|a| a.status == RunStatus::Running)
     {
         close_killed_attempt(lake, record, options.shard.index)?;
     }
     if let Some(record) = &existing
-        && record.status == "complete"
+        && record.status == RunStatus::Complete
     {
         if !options.force {
             return served_from_cache(lake, record);
@@ -177,11 +177,11 @@ pub fn run(
         0
     };
     let mut record = existing.unwrap_or_else(|| new_record(resolved, &run_id));
-    record.status = "running".into();
+    record.status = RunStatus::Running;
     record.attempts.push(Attempt {
         started_at: Utc::now(),
         finished_at: None,
-        status: "running".into(),
+        status: RunStatus::Running,
     });
     let attempt = record.attempts.len();
     Lake::write_json_atomic(&run_file(lake, &run_id), &record)?;
@@ -250,7 +250,7 @@ pub fn run(
         };
         if !options.force
             && let Some(cached) = cached
-            && cached.status == "complete"
+            && cached.status == RunStatus::Complete
         {
             let rec = StepRecord {
                 run_id: run_id.clone(),
@@ -312,13 +312,13 @@ pub fn run(
         };
         let wall_seconds = clock.elapsed().as_secs_f64();
         let (status, error, out) = match &result {
-            Ok(out) => ("complete", None, out.clone()),
+            Ok(out) => (RunStatus::Complete, None, out.clone()),
             Err(StepError::Interrupted) => (
-                "interrupted",
+                RunStatus::Interrupted,
                 Some("interrupted".to_string()),
                 Outputs::new(),
             ),
-            Err(err) => ("failed", Some(err.to_string()), Outputs::new()),
+            Err(err) => (RunStatus::Failed, Some(err.to_string()), Outputs::new()),
         };
         let rec = StepRecord {
             run_id: run_id.clone(),
@@ -326,7 +326,7 @@ pub fn run(
             plugin: step.plugin.clone(),
             step_hash: step_hash.clone(),
             seed: step.seed,
-            status: status.into(),
+            status,
             source_run: run_id.clone(),
             outputs: out.clone(),
             error,
@@ -373,7 +373,7 @@ pub fn run(
     finish(
         lake,
         &mut record,
-        "complete",
+        RunStatus::Complete,
         attempt,
         options.shard.index,
         &step_records,
@@ -434,7 +434,7 @@ fn new_record(resolved: &ResolvedRun, run_id: &str) -> RunRecord {
         overrides: resolved.overrides.clone(),
         assignments: resolved.assignments.clone(),
         resolved: serde_json::to_value(&resolved.steps).expect("steps serialise"),
-        status: "running".into(),
+        status: RunStatus::Running,
         attempts: Vec::new(),
     }
 }
@@ -470,14 +470,14 @@ fn served_from_cache(lake: &Lake, record: &RunRecord) -> Result<RunOutcome> {
 fn finish(
     lake: &Lake,
     record: &mut RunRecord,
-    status: &str,
+    status: RunStatus,
     attempt: usize,
     shard: u32,
     steps: &[(StepRecord, bool)],
 ) -> Result<()> {
-    record.status = status.to_string();
+    record.status = status;
     let last = record.attempts.last_mut().expect("an attempt is open");
-    last.status = status.to_string();
+    last.status = status;
     last.finished_at = Some(Utc::now());
     // The rows first, the record last: a record that says an attempt ended always has its rows.
     write_attempt_tables(lake, record, attempt, shard, status, steps)?;
@@ -493,11 +493,11 @@ fn finish(
 fn close_killed_attempt(lake: &Lake, record: &mut RunRecord, shard: u32) -> Result<()> {
     let attempt = record.attempts.len();
     let written = attempt_row_status(lake, &record.run_id, attempt)?;
-    let status = written.clone().unwrap_or_else(|| "interrupted".into());
-    record.attempts[attempt - 1].status = status.clone();
-    record.status = status.clone();
+    let status = written.unwrap_or(RunStatus::Interrupted);
+    record.attempts[attempt - 1].status = status;
+    record.status = status;
     if written.is_none() {
-        write_attempt_tables(lake, record, attempt, shard, &status, &[])?;
+        write_attempt_tables(lake, record, attempt, shard, status, &[])?;
     }
     Ok(Lake::write_json_atomic(
         &run_file(lake, &record.run_id),
@@ -506,7 +506,7 @@ fn close_killed_attempt(lake: &Lake, record: &mut RunRecord, shard: u32) -> Resu
 }
 
 /// The status in the `runs` row of attempt `attempt` of the run, in whichever shard holds it.
-fn attempt_row_status(lake: &Lake, run_id: &str, attempt: usize) -> Result<Option<String>> {
+fn attempt_row_status(lake: &Lake, run_id: &str, attempt: usize) -> Result<Option<RunStatus>> {
     let run_dir = lake.table_root("runs").join(format!("run={run_id}"));
     let Ok(shards) = std::fs::read_dir(&run_dir) else {
         return Ok(None);
@@ -515,7 +515,11 @@ fn attempt_row_status(lake: &Lake, run_id: &str, attempt: usize) -> Result<Optio
         let file = shard.path().join(format!("attempt-{attempt}.parquet"));
         if file.exists() {
             let status = wriggler_lake::layout::read_string_column(&file, "status")?;
-            return Ok(status.into_iter().flatten().next());
+            return Ok(status
+                .into_iter()
+                .flatten()
+                .next()
+                .and_then(|s| RunStatus::parse(&s)));
         }
     }
     Ok(None)
@@ -527,7 +531,7 @@ fn write_attempt_tables(
     record: &RunRecord,
     attempt: usize,
     shard: u32,
-    status: &str,
+    status: RunStatus,
     steps: &[(StepRecord, bool)],
 ) -> Result<()> {
     let last = record.attempts[attempt - 1].clone();
@@ -548,7 +552,7 @@ fn write_attempt_tables(
             Arc::new(UInt64Array::from(vec![
                 record.seeds.get("pipeline").copied().unwrap_or(0),
             ])),
-            s(status),
+            s(status.as_str()),
             Arc::new(UInt64Array::from(vec![attempt as u64])),
             s(&last.started_at.to_rfc3339()),
             s(&last.finished_at.map(|t| t.to_rfc3339()).unwrap_or_default()),
@@ -570,7 +574,7 @@ fn write_attempt_tables(
                 Arc::new(UInt64Array::from(
                     steps.iter().map(|(r, _)| r.seed).collect::<Vec<_>>(),
                 )),
-                col(&|r| r.status.clone()),
+                col(&|r| r.status.to_string()),
                 Arc::new(BooleanArray::from(
                     steps.iter().map(|(_, c)| *c).collect::<Vec<_>>(),
                 )),

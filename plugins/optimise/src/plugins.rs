@@ -310,78 +310,87 @@ fn run_black_box<A>(
     ))
 }
 
-/// `optimiser/hill-climb`.
-pub struct HillClimbPlugin;
+/// The one thing a black-box optimiser step does its own way: its search. The step around it (inputs,
+/// checks, solvers, verification, records) is [`BlackBoxPlugin`]'s, the same for every search.
+pub trait BlackBoxSearch:
+    Default + Serialize + serde::de::DeserializeOwned + JsonSchema + Send + Sync + 'static
+{
+    /// The plugin's name (`optimiser/NAME`).
+    const NAME: &'static str;
+    /// One line saying what the search does.
+    const DESCRIPTION: &'static str;
 
-impl Plugin for HillClimbPlugin {
-    type Config = BlackBoxConfig<HillClimbConfig>;
-    const KIND: PluginKind = PluginKind::Optimiser;
+    /// Checks the search's own settings (`algorithm:`); the issue's path is inside them.
+    fn check_settings(&self) -> Result<(), ConfigIssue>;
+
+    /// Maximises `evaluate` from `start` inside the box of half-width `bound` in `budget` evaluations.
+    fn search(
+        &self,
+        start: &[f64],
+        bound: f64,
+        budget: usize,
+        seed: u64,
+        evaluate: &mut dyn FnMut(&[Vec<f64>]) -> Result<Vec<Option<f64>>, StepError>,
+    ) -> Result<SearchOutcome, StepError>;
+}
+
+impl BlackBoxSearch for HillClimbConfig {
     const NAME: &'static str = "hill-climb";
     const DESCRIPTION: &'static str =
         "finite-difference hill climbing over the gait parameters (the paper's baseline)";
 
-    fn inputs() -> Vec<SlotSpec> {
-        optimiser_slots().0
+    fn check_settings(&self) -> Result<(), ConfigIssue> {
+        self.check()
     }
 
-    fn outputs() -> Vec<SlotSpec> {
-        optimiser_slots().1
-    }
-
-    fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
-        config.check()?;
-        config.algorithm.check().map_err(|i| i.under("algorithm"))
-    }
-
-    fn check_wiring(
-        config: &Self::Config,
-        connected: &BTreeMap<String, usize>,
-    ) -> Result<(), ConfigIssue> {
-        check_disagreement_wiring(config.disagreement_weight, &config.solver, connected)
-    }
-
-    fn check_inputs(
-        config: &Self::Config,
-        known: &Inputs,
-        connected: &BTreeMap<String, usize>,
-    ) -> Result<(), ConfigIssue> {
-        check_solvers_for_start(
-            &[
-                ("solver", Some(&config.solver)),
-                ("verify", config.verify.as_ref()),
-            ],
-            known,
-            connected,
-        )
-    }
-
-    fn run(
-        config: &Self::Config,
-        inputs: &Inputs,
-        ctx: &mut StepContext<'_>,
-    ) -> Result<Outputs, StepError> {
-        run_black_box(
-            "optimiser/hill-climb",
-            config,
-            inputs,
-            ctx,
-            |x0, bound, budget, eval| hill_climb(&config.algorithm, x0, bound, budget, eval),
-        )
+    fn search(
+        &self,
+        start: &[f64],
+        bound: f64,
+        budget: usize,
+        _seed: u64,
+        evaluate: &mut dyn FnMut(&[Vec<f64>]) -> Result<Vec<Option<f64>>, StepError>,
+    ) -> Result<SearchOutcome, StepError> {
+        hill_climb(self, start, bound, budget, evaluate)
     }
 }
 
-register_plugin!(HillClimbPlugin);
-
-/// `optimiser/cmaes`.
-pub struct CmaesPlugin;
-
-impl Plugin for CmaesPlugin {
-    type Config = BlackBoxConfig<CmaesConfig>;
-    const KIND: PluginKind = PluginKind::Optimiser;
+impl BlackBoxSearch for CmaesConfig {
     const NAME: &'static str = "cmaes";
     const DESCRIPTION: &'static str =
         "CMA-ES over the gait parameters inside a box (the standard gait-optimisation baseline)";
 
+    fn check_settings(&self) -> Result<(), ConfigIssue> {
+        self.check()
+    }
+
+    fn search(
+        &self,
+        start: &[f64],
+        bound: f64,
+        budget: usize,
+        seed: u64,
+        evaluate: &mut dyn FnMut(&[Vec<f64>]) -> Result<Vec<Option<f64>>, StepError>,
+    ) -> Result<SearchOutcome, StepError> {
+        cmaes(self, start, bound, budget, seed, evaluate)
+    }
+}
+
+/// A black-box optimiser step, `optimiser/<A::NAME>`, over the search `A`.
+pub struct BlackBoxPlugin<A>(std::marker::PhantomData<fn() -> A>);
+
+/// `optimiser/hill-climb`.
+pub type HillClimbPlugin = BlackBoxPlugin<HillClimbConfig>;
+
+/// `optimiser/cmaes`.
+pub type CmaesPlugin = BlackBoxPlugin<CmaesConfig>;
+
+impl<A: BlackBoxSearch> Plugin for BlackBoxPlugin<A> {
+    type Config = BlackBoxConfig<A>;
+    const KIND: PluginKind = PluginKind::Optimiser;
+    const NAME: &'static str = A::NAME;
+    const DESCRIPTION: &'static str = A::DESCRIPTION;
+
     fn inputs() -> Vec<SlotSpec> {
         optimiser_slots().0
     }
@@ -392,7 +401,10 @@ impl Plugin for CmaesPlugin {
 
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
         config.check()?;
-        config.algorithm.check().map_err(|i| i.under("algorithm"))
+        config
+            .algorithm
+            .check_settings()
+            .map_err(|i| i.under("algorithm"))
     }
 
     fn check_wiring(
@@ -424,15 +436,16 @@ impl Plugin for CmaesPlugin {
     ) -> Result<Outputs, StepError> {
         let seed = ctx.seed;
         run_black_box(
-            "optimiser/cmaes",
+            &format!("optimiser/{}", A::NAME),
             config,
             inputs,
             ctx,
-            |x0, bound, budget, eval| cmaes(&config.algorithm, x0, bound, budget, seed, eval),
+            |x0, bound, budget, eval| config.algorithm.search(x0, bound, budget, seed, eval),
         )
     }
 }
 
+register_plugin!(HillClimbPlugin);
 register_plugin!(CmaesPlugin);
 
 /// `fitter/gait`.

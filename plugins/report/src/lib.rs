@@ -20,7 +20,7 @@ mod plugin;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use wriggler_lake::Lake;
+use wriggler_lake::{Lake, RunStatus};
 
 pub use plot::Figure;
 pub use plugin::{ReportConfig, ReportPlugin};
@@ -126,7 +126,7 @@ pub fn build_report(
             "| {} | {} | {} | {} |",
             run.run,
             run.pipeline,
-            run.status,
+            run.status.map_or("no record", RunStatus::as_str),
             steps.join(", ")
         );
     }

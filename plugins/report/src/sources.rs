@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 
 use wriggler_lake::polars::prelude::DataFrame;
-use wriggler_lake::{Lake, LakeError, f64_column, sql, str_column};
+use wriggler_lake::{Lake, LakeError, RunStatus, f64_column, sql, str_column};
 use wriggler_pipeline::{RunRecord, StepRecord};
 
 use crate::ReportError;
@@ -39,8 +39,8 @@ pub struct RunInfo {
     pub run: String,
     /// The pipeline file it came from.
     pub pipeline: String,
-    /// Status of its latest attempt.
-    pub status: String,
+    /// Status of its latest attempt (none: the run has no record).
+    pub status: Option<RunStatus>,
     /// Its steps, in step-id order.
     pub steps: Vec<StepRef>,
 }
@@ -111,7 +111,8 @@ pub fn resolve_runs(
     let mut out = Vec::new();
     for run in chosen {
         let record: Option<RunRecord> = Lake::read_json(&lake.run_dir(&run).join("run.json"))?;
-        let (pipeline, status) = record.map_or_else(Default::default, |r| (r.pipeline, r.status));
+        let (pipeline, status) =
+            record.map_or_else(Default::default, |r| (r.pipeline, Some(r.status)));
         let steps = steps_of(lake, &run)?;
         out.push(RunInfo {
             run,
