@@ -171,6 +171,36 @@ fn optimisers_improve_on_the_surrogate_and_record_their_progress() {
         assert!(residual[i].unwrap() > 0.0);
         assert!(fitted[i].is_some() && opposite[i].is_some());
     }
+
+    // A second run that changes only the comparison serves every optimiser from the first run's cache;
+    // its comparison still lists them all, from the rows the first run wrote.
+    let again = load(
+        Path::new(&repo("pipelines/examples/optimise-quick.yaml")),
+        registry(),
+        &LoadOptions {
+            overrides: vec![
+                format!("lstm.dataset={}", repo("datasets/larva-small")),
+                "compare.milestones=[0.5]".into(),
+            ],
+            ..LoadOptions::default()
+        },
+    )
+    .unwrap()
+    .remove(0);
+    assert_ne!(again.run_id, resolved.run_id);
+    let outcome = run(&again, &lake, registry(), &options).unwrap();
+    let Some(wriggler_plugin::Artifact::Report { path }) =
+        outcome.outputs.get("compare").and_then(|o| o.get("report"))
+    else {
+        panic!("no comparison report: {:?}", outcome.outputs.get("compare"));
+    };
+    let report = std::fs::read_to_string(path).unwrap();
+    for step in ["hill-climb", "cmaes", "bgps", "bgps-tangent"] {
+        assert!(
+            report.contains(&format!("| {step} | optimiser/")),
+            "{step} missing from the comparison of a run that reused it:\n{report}"
+        );
+    }
 }
 
 /// The model-exploitation guard: on an ensemble of two differently seeded clones, hill climbing's objective

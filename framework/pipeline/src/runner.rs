@@ -24,8 +24,8 @@ use wriggler_lake::table::{runs_schema, steps_schema};
 use wriggler_lake::{Lake, RunStatus};
 use wriggler_plugin::hash::content_hash;
 use wriggler_plugin::{
-    Inputs, Interrupt, Outputs, Registry, Shard, StepContext, StepError, artifacts_from_lake,
-    artifacts_to_lake,
+    InputSource, Inputs, Interrupt, Outputs, Registry, Shard, StepContext, StepError,
+    artifacts_from_lake, artifacts_to_lake,
 };
 
 /// How to run.
@@ -283,6 +283,21 @@ pub fn run(
         let result = if options.interrupt.is_raised() {
             Err(StepError::Interrupted)
         } else {
+            let input_sources: BTreeMap<String, InputSource> = step
+                .inputs
+                .iter()
+                .map(|(slot, (producer, _))| {
+                    let run = step_records
+                        .iter()
+                        .find(|(r, _)| &r.step_id == producer)
+                        .map_or_else(|| run_id.clone(), |(r, _)| r.source_run.clone());
+                    let source = InputSource {
+                        step: producer.clone(),
+                        run,
+                    };
+                    (slot.clone(), source)
+                })
+                .collect();
             let mut ctx = StepContext {
                 lake,
                 run_id: &run_id,
@@ -292,6 +307,7 @@ pub fn run(
                 force: options.force,
                 interrupt: &options.interrupt,
                 progress: &options.progress,
+                input_sources: &input_sources,
             };
             plugin.run(&step.config, &inputs, &mut ctx).and_then(|out| {
                 let missing: Vec<&str> = plugin

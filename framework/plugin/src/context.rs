@@ -1,6 +1,7 @@
 //! What a running step may touch: the lake, its run and shard, its seed, the interrupt flag and progress bars.
 
 use indicatif::MultiProgress;
+use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use wriggler_lake::Lake;
@@ -87,6 +88,18 @@ pub struct StepContext<'a> {
     pub interrupt: &'a Interrupt,
     /// Where steps add progress bars (hidden when stderr is not a terminal).
     pub progress: &'a MultiProgress,
+    /// For each connected input slot (`slot` or `slot[i]`), the step that produced it and the run whose
+    /// lake rows hold that step's records: another run when the step was served from that run's cache.
+    pub input_sources: &'a BTreeMap<String, InputSource>,
+}
+
+/// Where an input came from: the producing step, and the run that computed it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct InputSource {
+    /// The producing step's id.
+    pub step: String,
+    /// The run that computed the step's outputs (and wrote its table rows).
+    pub run: String,
 }
 
 #[cfg(test)]

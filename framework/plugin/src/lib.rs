@@ -26,7 +26,7 @@ pub use artifact::{
     artifacts_from_lake, artifacts_to_lake, from_lake_path, input_paths, json_to_lake, known_gait,
     many_inputs, many_key, slot_inputs, to_lake_path,
 };
-pub use context::{Interrupt, Shard, StepContext};
+pub use context::{InputSource, Interrupt, Shard, StepContext};
 pub use error::{ConfigIssue, SolverError, StepError};
 pub use kind::PluginKind;
 pub use path::{ConfigPath, PathSeg};

@@ -592,8 +592,7 @@ impl Plugin for OptimiserComparison {
     type Config = ComparisonConfig;
     const KIND: PluginKind = PluginKind::Analysis;
     const NAME: &'static str = "optimiser-comparison";
-    const DESCRIPTION: &'static str =
-        "displacement reached against rollouts spent and wall time, for the optimisers of this run";
+    const DESCRIPTION: &'static str = "displacement reached against rollouts spent and wall time, for the optimisers connected to `results` (or all of this run's)";
 
     fn inputs() -> Vec<SlotSpec> {
         vec![SlotSpec::many(
@@ -626,12 +625,25 @@ impl Plugin for OptimiserComparison {
         ctx: &mut StepContext<'_>,
     ) -> Result<Outputs, StepError> {
         let milestones = config.milestones.clone().unwrap_or_else(|| vec![0.5, 0.9]);
+        // The optimisers connected to `results`, each in the run that computed it (another run's when the
+        // step was served from that run's cache); without any, this run's optimisers.
+        let quote = |text: &str| format!("'{}'", text.replace('\'', "''"));
+        let sources: Vec<String> = ctx
+            .input_sources
+            .iter()
+            .filter(|(slot, _)| slot.starts_with("results"))
+            .map(|(_, s)| format!("(run = {} AND step = {})", quote(&s.run), quote(&s.step)))
+            .collect();
+        let filter = if sources.is_empty() {
+            format!("run = {}", quote(ctx.run_id))
+        } else {
+            sources.join(" OR ")
+        };
         let df = sql(
             ctx.lake,
             &format!(
                 "SELECT step, optimiser, iteration, evaluation, role, solver, objective, best, accepted, seconds FROM optimiser \
-                 WHERE run = '{}' ORDER BY step, evaluation",
-                ctx.run_id
+                 WHERE {filter} ORDER BY step, evaluation"
             ),
         )?;
         let err = StepError::Other;
