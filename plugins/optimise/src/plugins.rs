@@ -193,7 +193,7 @@ fn run_black_box<A>(
         &[f64],
         f64,
         usize,
-        &mut dyn FnMut(&[Vec<f64>]) -> Result<Vec<Option<f64>>, StepError>,
+        &mut BatchObjective<'_>,
     ) -> Result<SearchOutcome, StepError>,
 ) -> Result<Outputs, StepError> {
     let start = input_gait(inputs)?;
@@ -310,6 +310,9 @@ fn run_black_box<A>(
     ))
 }
 
+/// The objective a black-box search maximises: a batch of points in, one value each out (none: failed).
+pub type BatchObjective<'a> = dyn FnMut(&[Vec<f64>]) -> Result<Vec<Option<f64>>, StepError> + 'a;
+
 /// The one thing a black-box optimiser step does its own way: its search. The step around it (inputs,
 /// checks, solvers, verification, records) is [`BlackBoxPlugin`]'s, the same for every search.
 pub trait BlackBoxSearch:
@@ -330,7 +333,7 @@ pub trait BlackBoxSearch:
         bound: f64,
         budget: usize,
         seed: u64,
-        evaluate: &mut dyn FnMut(&[Vec<f64>]) -> Result<Vec<Option<f64>>, StepError>,
+        evaluate: &mut BatchObjective<'_>,
     ) -> Result<SearchOutcome, StepError>;
 }
 
@@ -349,7 +352,7 @@ impl BlackBoxSearch for HillClimbConfig {
         bound: f64,
         budget: usize,
         _seed: u64,
-        evaluate: &mut dyn FnMut(&[Vec<f64>]) -> Result<Vec<Option<f64>>, StepError>,
+        evaluate: &mut BatchObjective<'_>,
     ) -> Result<SearchOutcome, StepError> {
         hill_climb(self, start, bound, budget, evaluate)
     }
@@ -370,7 +373,7 @@ impl BlackBoxSearch for CmaesConfig {
         bound: f64,
         budget: usize,
         seed: u64,
-        evaluate: &mut dyn FnMut(&[Vec<f64>]) -> Result<Vec<Option<f64>>, StepError>,
+        evaluate: &mut BatchObjective<'_>,
     ) -> Result<SearchOutcome, StepError> {
         cmaes(self, start, bound, budget, seed, evaluate)
     }
