@@ -4,7 +4,7 @@
 
 use crate::overrides::{Override, parse_override, set_path, sweep_values};
 use crate::source::Source;
-use crate::spec::{InputRefs, PipelineSpec};
+use crate::spec::{InputRefs, PipelineSpec, StepSpec};
 use crate::{Diagnostic, Origin, PipelineError, Result};
 use serde::Serialize;
 use serde_json::{Value, json};
@@ -481,16 +481,11 @@ impl Context<'_> {
                     ));
                 }
             }
-            if let Some(config) = configs.get(id.as_str()) {
-                let connected: BTreeMap<String, usize> = step
-                    .inputs
-                    .iter()
-                    .map(|(slot, refs)| (slot.clone(), refs.len()))
-                    .collect();
-                if let Err(issue) = plugin.check_wiring(config, &connected) {
-                    let path = steps_path.key(id.clone()).key("config").join(&issue.path);
-                    diagnostics.push(self.diag(&path, issue.message, true));
-                }
+            if let Some(config) = configs.get(id.as_str())
+                && let Err(issue) = plugin.check_wiring(config, &connected(step))
+            {
+                let path = steps_path.key(id.clone()).key("config").join(&issue.path);
+                diagnostics.push(self.diag(&path, issue.message, true));
             }
             wiring.insert(id, wired);
         }
@@ -523,12 +518,7 @@ impl Context<'_> {
                     inputs.insert(slot.clone(), artifact.clone());
                 }
             }
-            let connected: BTreeMap<String, usize> = spec.steps[*id]
-                .inputs
-                .iter()
-                .map(|(slot, refs)| (slot.clone(), refs.len()))
-                .collect();
-            if let Err(issue) = plugin.check_inputs(config, &inputs, &connected) {
+            if let Err(issue) = plugin.check_inputs(config, &inputs, &connected(&spec.steps[*id])) {
                 let path = steps_path
                     .key(id.to_string())
                     .key("config")
@@ -603,6 +593,14 @@ impl Context<'_> {
         diagnostics.push(self.diag(path, message, false));
         None
     }
+}
+
+/// How many references each connected input slot of `step` has.
+fn connected(step: &StepSpec) -> BTreeMap<String, usize> {
+    step.inputs
+        .iter()
+        .map(|(slot, refs)| (slot.clone(), refs.len()))
+        .collect()
 }
 
 /// Steps ordered so that each comes after the steps it consumes; file order breaks ties. On a cycle, returns

@@ -189,12 +189,7 @@ fn run_black_box<A>(
     config: &BlackBoxConfig<A>,
     inputs: &Inputs,
     ctx: &mut StepContext<'_>,
-    search: impl FnOnce(
-        &[f64],
-        f64,
-        usize,
-        &mut BatchObjective<'_>,
-    ) -> Result<SearchOutcome, StepError>,
+    search: impl FnOnce(&[f64], f64, usize, &mut BatchObjective<'_>) -> Result<SearchOutcome, StepError>,
 ) -> Result<Outputs, StepError> {
     let start = input_gait(inputs)?;
     let (solver, verify) = bind_solvers(&config.solver, config.verify.as_ref(), inputs)?;
