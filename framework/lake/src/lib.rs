@@ -7,6 +7,7 @@
 //! - [`mcap_rec`]: the MCAP channels, writer and streaming reader.
 //! - [`table`]: the frames and rollouts table columns.
 //! - [`rollout`]: recording a rollout end to end, and recovering killed ones.
+//! - [`record`]: the records of runs and steps (`run.json`, `steps/<step>.json`).
 //! - [`query`]: the registry of tables and views ([`register_table!`], [`register_view!`]), SQL over them and
 //!   text rendering of results.
 //!
@@ -31,6 +32,7 @@ pub mod layout;
 pub mod lock;
 pub mod mcap_rec;
 pub mod query;
+pub mod record;
 pub mod rollout;
 pub mod table;
 

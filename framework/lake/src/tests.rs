@@ -1195,3 +1195,35 @@ fn errors_are_formatted_by_their_unit() {
     // Rows written before the error_unit column read it as null: the bare number.
     assert_eq!(crate::format_error(0.1234, ""), "0.123");
 }
+
+#[test]
+fn a_recording_written_into_memory_is_byte_for_byte_the_file_written_to_disk() {
+    use crate::mcap_rec::McapRecorder;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.mcap");
+    let metadata = meta("run-a", 0, "r").to_mcap_metadata();
+    let field = FieldSnapshot {
+        name: "vorticity".into(),
+        unit: "1/s".into(),
+        time: 0.02,
+        origin: [0.0, -0.5],
+        spacing: 0.25,
+        width: 3,
+        height: 2,
+        data: vec![0.5, -1.0, 2.0, 0.0, 1.5, -0.25],
+    };
+    let mut on_disk = McapRecorder::create(&path, &metadata).unwrap();
+    let mut in_memory =
+        McapRecorder::new(std::io::Cursor::new(Vec::new()), &path, &metadata).unwrap();
+    for recorder_frame in (0..4).map(|i| frame(i, 16)) {
+        on_disk.write_frame(&recorder_frame).unwrap();
+        in_memory.write_frame(&recorder_frame).unwrap();
+    }
+    on_disk.write_field(&field).unwrap();
+    in_memory.write_field(&field).unwrap();
+    on_disk.finish().unwrap();
+    let bytes = in_memory.finish_into().unwrap().into_inner();
+    assert_eq!(bytes, fs::read(&path).unwrap());
+    let (frames, end) = crate::mcap_rec::read_frames(&path).unwrap();
+    assert_eq!((frames.len(), end), (4, RecordingEnd::Complete));
+}

@@ -12,10 +12,9 @@
 use crate::{PipelineError, ResolvedRun, Result};
 use arrow::array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow::datatypes::SchemaRef;
-use chrono::{DateTime, Utc};
+use chrono::Utc;
 use indicatif::MultiProgress;
-use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
+use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
@@ -43,72 +42,10 @@ pub struct RunOptions {
     pub quiet: bool,
 }
 
-/// One attempt at a run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Attempt {
-    /// When it started.
-    pub started_at: DateTime<Utc>,
-    /// When it ended (missing if the process was killed).
-    pub finished_at: Option<DateTime<Utc>>,
-    /// Where it stands.
-    pub status: RunStatus,
-}
+pub use wriggler_lake::record::{Attempt, RunRecord};
 
-/// The record of a run, `runs/<run>/run.json`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RunRecord {
-    /// Run id.
-    pub run_id: String,
-    /// Pipeline name.
-    pub name: String,
-    /// The pipeline file.
-    pub pipeline: String,
-    /// Content hash of the resolved configuration.
-    pub config_hash: String,
-    /// Git revision of the project (`-dirty` when the work tree had changes), or `unknown`.
-    pub git_revision: String,
-    /// Master seed and each step's seed.
-    pub seeds: BTreeMap<String, u64>,
-    /// Overrides as typed.
-    pub overrides: Vec<String>,
-    /// This run's sweep values.
-    pub assignments: Vec<(String, Value)>,
-    /// The resolved steps (configs with defaults, inputs, seeds).
-    pub resolved: Value,
-    /// The latest attempt's status.
-    pub status: RunStatus,
-    /// Every attempt, oldest first.
-    pub attempts: Vec<Attempt>,
-}
-
-/// The record of one step of a run, `runs/<run>/steps/<step>.json`; completed ones double as cache entries.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct StepRecord {
-    /// Run id.
-    pub run_id: String,
-    /// Step id.
-    pub step_id: String,
-    /// Plugin id.
-    pub plugin: String,
-    /// Content hash of plugin, config, seed and inputs.
-    pub step_hash: String,
-    /// The step's seed.
-    pub seed: u64,
-    /// `complete`, `failed` or `interrupted`.
-    pub status: RunStatus,
-    /// The run that computed the outputs (differs from `run_id` when served from cache).
-    pub source_run: String,
-    /// The outputs.
-    pub outputs: Outputs,
-    /// Why it failed.
-    pub error: Option<String>,
-    /// Start time.
-    pub started_at: DateTime<Utc>,
-    /// End time.
-    pub finished_at: DateTime<Utc>,
-    /// Wall time spent (s); 0 when cached.
-    pub wall_seconds: f64,
-}
+/// The record of one step of a run with its outputs typed as artifacts (see [`wriggler_lake::record`]).
+pub type StepRecord = wriggler_lake::record::StepRecord<Outputs>;
 
 /// How a step was satisfied.
 #[derive(Clone, Debug, PartialEq)]
@@ -147,7 +84,7 @@ pub fn run(
     let mut run_id = resolved.run_id.clone();
     // One process per run: a second one stops here, naming the holder.
     let mut _lock = lake.lock_run(&run_id)?;
-    let mut existing: Option<RunRecord> = Lake::read_json(&run_file(lake, &run_id))?;
+    let mut existing: Option<RunRecord> = Lake::read_json(&lake.run_record_path(&run_id))?;
     if let Some(record) = existing.as_mut()
         && record
             .attempts
@@ -184,7 +121,7 @@ pub fn run(
         status: RunStatus::Running,
     });
     let attempt = record.attempts.len();
-    Lake::write_json_atomic(&run_file(lake, &run_id), &record)?;
+    Lake::write_json_atomic(&lake.run_record_path(&run_id), &record)?;
     say(
         options,
         &format!(
@@ -261,7 +198,7 @@ pub fn run(
                 outputs: artifacts_from_lake(&cached.outputs, lake.root()),
                 ..cached.clone()
             };
-            write_step_record(lake, &step_file(lake, &run_id, &step.id), &rec)?;
+            write_step_record(lake, &lake.step_record_path(&run_id, &step.id), &rec)?;
             say(
                 options,
                 &format!(
@@ -350,7 +287,7 @@ pub fn run(
             finished_at: Utc::now(),
             wall_seconds,
         };
-        write_step_record(lake, &step_file(lake, &run_id, &step.id), &rec)?;
+        write_step_record(lake, &lake.step_record_path(&run_id, &step.id), &rec)?;
         step_records.push((rec.clone(), false));
         match result {
             Ok(_) => {
@@ -419,16 +356,6 @@ fn say(options: &RunOptions, line: &str) {
     }
 }
 
-fn run_file(lake: &Lake, run_id: &str) -> std::path::PathBuf {
-    lake.run_dir(run_id).join("run.json")
-}
-
-fn step_file(lake: &Lake, run_id: &str, step_id: &str) -> std::path::PathBuf {
-    lake.run_dir(run_id)
-        .join("steps")
-        .join(format!("{step_id}.json"))
-}
-
 fn new_record(resolved: &ResolvedRun, run_id: &str) -> RunRecord {
     let mut seeds = BTreeMap::new();
     seeds.insert("pipeline".to_string(), resolved.seed);
@@ -461,7 +388,8 @@ fn served_from_cache(lake: &Lake, record: &RunRecord) -> Result<RunOutcome> {
     if let Some(resolved) = record.resolved.as_array() {
         for step in resolved {
             let id = step["id"].as_str().unwrap_or_default().to_string();
-            if let Some(rec) = Lake::read_json::<StepRecord>(&step_file(lake, &record.run_id, &id))?
+            if let Some(rec) =
+                Lake::read_json::<StepRecord>(&lake.step_record_path(&record.run_id, &id))?
             {
                 outputs.insert(id.clone(), artifacts_from_lake(&rec.outputs, lake.root()));
                 steps.push((
@@ -498,7 +426,7 @@ fn finish(
     // The rows first, the record last: a record that says an attempt ended always has its rows.
     write_attempt_tables(lake, record, attempt, shard, status, steps)?;
     Ok(Lake::write_json_atomic(
-        &run_file(lake, &record.run_id),
+        &lake.run_record_path(&record.run_id),
         record,
     )?)
 }
@@ -516,7 +444,7 @@ fn close_killed_attempt(lake: &Lake, record: &mut RunRecord, shard: u32) -> Resu
         write_attempt_tables(lake, record, attempt, shard, status, &[])?;
     }
     Ok(Lake::write_json_atomic(
-        &run_file(lake, &record.run_id),
+        &lake.run_record_path(&record.run_id),
         record,
     )?)
 }

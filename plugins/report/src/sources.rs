@@ -7,8 +7,8 @@
 use std::collections::BTreeMap;
 
 use wriggler_lake::polars::prelude::DataFrame;
+use wriggler_lake::record::StepRecord;
 use wriggler_lake::{Lake, LakeError, RunStatus, f64_column, sql, str_column};
-use wriggler_pipeline::{RunRecord, StepRecord};
 
 use crate::ReportError;
 
@@ -110,7 +110,7 @@ pub fn resolve_runs(
     }
     let mut out = Vec::new();
     for run in chosen {
-        let record: Option<RunRecord> = Lake::read_json(&lake.run_dir(&run).join("run.json"))?;
+        let record = lake.read_run_record(&run)?;
         let (pipeline, status) =
             record.map_or_else(Default::default, |r| (r.pipeline, Some(r.status)));
         let steps = steps_of(lake, &run)?;
@@ -149,41 +149,17 @@ pub fn matches(pattern: &str, text: &str) -> bool {
     true
 }
 
-/// The step records of a run, by step id (the file stem).
-fn step_records(lake: &Lake, run: &str) -> Result<Vec<(String, StepRecord)>, ReportError> {
-    let dir = lake.run_dir(run).join("steps");
-    let entries = match std::fs::read_dir(&dir) {
-        Ok(entries) => entries,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(source) => return Err(LakeError::Read { path: dir, source }.into()),
-    };
-    let mut out = Vec::new();
-    for entry in entries.filter_map(Result::ok) {
-        let path = entry.path();
-        let (Some(stem), Some("json")) = (
-            path.file_stem().map(|s| s.to_string_lossy().into_owned()),
-            path.extension().and_then(|e| e.to_str()),
-        ) else {
-            continue;
-        };
-        if let Some(record) = Lake::read_json::<StepRecord>(&path)? {
-            out.push((stem, record));
-        }
-    }
-    out.sort_by(|a, b| a.0.cmp(&b.0));
-    Ok(out)
-}
-
 fn steps_of(lake: &Lake, run: &str) -> Result<Vec<StepRef>, ReportError> {
     let mut out = Vec::new();
     // Several steps often come from one earlier run: its records are read once.
     let mut sources: BTreeMap<String, Vec<(String, StepRecord)>> = BTreeMap::new();
-    for (step, record) in step_records(lake, run)? {
+    let records: Vec<(String, StepRecord)> = lake.step_records(run)?;
+    for (step, record) in records {
         let (data_run, data_step) = if record.source_run == run {
             (run.to_string(), step.clone())
         } else {
             if !sources.contains_key(&record.source_run) {
-                let records = step_records(lake, &record.source_run)?;
+                let records = lake.step_records(&record.source_run)?;
                 sources.insert(record.source_run.clone(), records);
             }
             // The computing run's record of the same step hash names the step its rows are filed under.
