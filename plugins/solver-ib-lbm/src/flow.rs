@@ -11,7 +11,7 @@
 //!
 //! The rigid-body equations are the swimmer crate's [`RigidState`], shared with every other solver.
 
-use crate::ib::{IbConfig, ImmersedBoundary, InteriorMarker, Markers, OutsideDomain};
+use crate::ib::{Forcing, IbConfig, ImmersedBoundary, InteriorMarker, Markers, OutsideDomain};
 use crate::lattice::Lattice;
 use crate::units::Units;
 use wriggler_swimmer::{Gait, Kinematics, RigidState, Shape, Vector2, loads};
@@ -484,15 +484,39 @@ impl Flow {
     }
 
     fn coupled_step(&mut self, gait: Option<&dyn Gait>) -> Result<(), FlowError> {
-        let dt = self.units.dt;
-        self.time += dt;
+        self.time += self.units.dt;
         self.steps += 1;
-        let time = self.time;
-        let step = self.steps;
         self.last_lattice_seconds = 0.0;
-        let non_finite = |what: String| FlowError::NonFinite { time, step, what };
+        let old_states = self.predict_bodies(gait)?;
+        let (mut markers, predicted) = self.predicted_forcing()?;
+        let implicit = self.implicit_rigid_velocities(&mut markers, &predicted, &old_states)?;
+        let forcing = self.final_forcing(&markers, &implicit)?;
+        self.ib.commit(&mut self.lattice);
+        let lattice_started = std::time::Instant::now();
+        self.lattice.step();
+        self.last_lattice_seconds = lattice_started.elapsed().as_secs_f64();
+        self.timing.lattice += self.last_lattice_seconds;
+        self.surface_forces(&markers, &forcing)?;
+        if self.steps.is_multiple_of(200) && !self.lattice.all_finite() {
+            return Err(self.non_finite("lattice populations"));
+        }
+        self.follow_body();
+        Ok(())
+    }
 
-        // (1) New shapes; predicted states with last step's forces.
+    /// The error for a quantity that turned non-finite in the current step.
+    fn non_finite(&self, what: impl Into<String>) -> FlowError {
+        FlowError::NonFinite {
+            time: self.time,
+            step: self.steps,
+            what: what.into(),
+        }
+    }
+
+    /// Stage 1: the bodies' new shapes and their states predicted with the last step's forces; returns the
+    /// states before the step.
+    fn predict_bodies(&mut self, gait: Option<&dyn Gait>) -> Result<Vec<RigidState>, FlowError> {
+        let (dt, time) = (self.units.dt, self.time);
         let old_states: Vec<RigidState> = self.bodies.iter().map(|b| b.state().state).collect();
         for body in &mut self.bodies {
             match body {
@@ -517,7 +541,7 @@ impl Flow {
                         &mut s.rates,
                     );
                     if let Some(bad) = s.angles.iter().position(|a| !a.is_finite()) {
-                        return Err(non_finite(format!("joint angle {bad}")));
+                        return Err(self.non_finite(format!("joint angle {bad}")));
                     }
                     let b = &mut s.body;
                     s.kinematics.shape_into(&s.angles, &s.rates, &mut b.shape);
@@ -527,8 +551,14 @@ impl Flow {
             }
         }
 
-        // (2) Stencils at the predicted positions, forcing of the predicted targets.
-        let mut markers: Vec<Markers> = (0..self.bodies.len()).map(|i| self.markers(i)).collect();
+        Ok(old_states)
+    }
+
+    /// Stage 2: the interpolation stencils at the predicted marker positions and the forcing of the
+    /// predicted targets.
+    fn predicted_forcing(&mut self) -> Result<(Vec<Markers>, Forcing), FlowError> {
+        let time = self.time;
+        let markers: Vec<Markers> = (0..self.bodies.len()).map(|i| self.markers(i)).collect();
         let positions: Vec<&[[f64; 2]]> = markers.iter().map(|m| &m.position[..]).collect();
         self.ib
             .prepare(&self.lattice, &positions, self.ib_config.kernel)
@@ -537,7 +567,18 @@ impl Flow {
             .ib
             .solve(&markers, &self.ib_config, self.reference_speed, true);
 
-        // (3) Implicit rigid velocities of the free bodies.
+        Ok((markers, predicted))
+    }
+
+    /// Stage 3: the implicit rigid velocities of the free bodies (see [`Flow::step`]); moves each free
+    /// body to its corrected state and its markers' targets with it.
+    fn implicit_rigid_velocities(
+        &mut self,
+        markers: &mut [Markers],
+        predicted: &Forcing,
+        old_states: &[RigidState],
+    ) -> Result<Vec<Option<Implicit>>, FlowError> {
+        let (dt, step) = (self.units.dt, self.steps);
         let (dx, rho) = (self.units.dx, self.units.density);
         let (force_unit, torque_unit) = (
             self.units.force_to_physical(),
@@ -558,7 +599,7 @@ impl Flow {
             let jacobian = match cached {
                 Some((j, at)) if step - at < JACOBIAN_REFRESH => j,
                 _ => {
-                    let j = self.rigid_response(&markers, index, com);
+                    let j = self.rigid_response(markers, index, com);
                     self.bodies[index].state_mut().jacobian = Some((j, step));
                     j
                 }
@@ -603,7 +644,7 @@ impl Flow {
                 }
             }
             let x = loads::solve3(a, rhs)
-                .ok_or_else(|| non_finite("rigid-body coupling matrix".into()))?;
+                .ok_or_else(|| self.non_finite("rigid-body coupling matrix"))?;
             let interior_after: [f64; 3] = std::array::from_fn(|k| interior[k] * x[k]);
             let full = [mass, mass, inertia];
             let force =
@@ -623,10 +664,23 @@ impl Flow {
             });
         }
 
-        // (4) Final forcing with the corrected targets, then the fluid.
+        Ok(implicit)
+    }
+
+    /// Stage 4: the final forcing with the corrected targets, and each free body's momentum-exact load.
+    fn final_forcing(
+        &mut self,
+        markers: &[Markers],
+        implicit: &[Option<Implicit>],
+    ) -> Result<Forcing, FlowError> {
+        let dt = self.units.dt;
+        let (force_unit, torque_unit) = (
+            self.units.force_to_physical(),
+            self.units.torque_to_physical(),
+        );
         let forcing = self
             .ib
-            .solve(&markers, &self.ib_config, self.reference_speed, true);
+            .solve(markers, &self.ib_config, self.reference_speed, true);
         self.last_forcing = (forcing.iterations, forcing.residual);
         self.forcing_stats.record(
             &self.ib_config,
@@ -635,7 +689,7 @@ impl Flow {
             forcing.residual,
         );
         if !forcing.residual.is_finite() {
-            return Err(non_finite("immersed-boundary forcing".into()));
+            return Err(self.non_finite("immersed-boundary forcing"));
         }
         // The body takes exactly minus the force the fluid receives, plus the interior's inertia and the
         // weight, so that fluid and body momentum balance to rounding although J is refreshed only every few
@@ -668,15 +722,17 @@ impl Flow {
                 im.interior_after[2] * angular_unit,
             ];
         }
-        self.ib.commit(&mut self.lattice);
-        let lattice_started = std::time::Instant::now();
-        self.lattice.step();
-        self.last_lattice_seconds = lattice_started.elapsed().as_secs_f64();
-        self.timing.lattice += self.last_lattice_seconds;
 
-        // (5) Surface forces.
+        Ok(forcing)
+    }
+
+    /// Stage 5: the surface forces on every body from the final forcing, and the checks that the flow has
+    /// not run away.
+    fn surface_forces(&mut self, markers: &[Markers], forcing: &Forcing) -> Result<(), FlowError> {
+        let (time, step, dx) = (self.time, self.steps, self.units.dx);
+        let force_unit = self.units.force_to_physical();
         let free: Vec<bool> = (0..self.bodies.len()).map(|i| self.is_free(i)).collect();
-        for (index, (body, marks)) in self.bodies.iter_mut().zip(&markers).enumerate() {
+        for (index, (body, marks)) in self.bodies.iter_mut().zip(markers).enumerate() {
             let com = (body.state().state.position - self.origin) / dx;
             let com = [com.x, com.y];
             let b = body.state_mut();
@@ -703,7 +759,7 @@ impl Flow {
                 b.torque = torque;
             }
             if !(b.force.iter().all(|v| v.is_finite()) && b.torque.is_finite() && fx.is_finite()) {
-                return Err(non_finite(format!("hydrodynamic force on body {index}")));
+                return Err(self.non_finite(format!("hydrodynamic force on body {index}")));
             }
             let speed = marks
                 .position
@@ -728,11 +784,13 @@ impl Flow {
                 });
             }
         }
-        if step.is_multiple_of(200) && !self.lattice.all_finite() {
-            return Err(non_finite("lattice populations".into()));
-        }
 
-        // (6) Follow.
+        Ok(())
+    }
+
+    /// Stage 6: shifts the flow by whole cells to keep the followed body near the middle of the domain.
+    fn follow_body(&mut self) {
+        let dx = self.units.dx;
         if let Some(i) = self.follow {
             let com = self.to_lattice(&self.bodies[i].state().state.position);
             let centre = [
@@ -745,7 +803,6 @@ impl Flow {
                 self.origin += Vector2::new(sx, sy) * dx;
             }
         }
-        Ok(())
     }
 
     /// Total momentum of fluid and bodies (SI, per unit depth): the lattice momentum (sum of f c, which every

@@ -1,0 +1,123 @@
+//! What lies beyond the domain's edges (periodic, wall, inlet, outflow) and the general pull of a node's
+//! populations with those edge rules.
+
+use super::stencil::{C, OPPOSITE, Q, W, equilibrium_q, raw_moments};
+
+/// What lies beyond one edge of the domain.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Edge {
+    /// The opposite edge (must be periodic too).
+    Periodic,
+    /// No-slip wall halfway between the edge nodes and the ghost nodes, moving tangentially at `velocity`
+    /// (halfway bounce-back with the moving-wall correction).
+    Wall {
+        /// Wall velocity (lattice units).
+        velocity: [f64; 2],
+    },
+    /// Prescribed velocity, per edge node, imposed halfway outside by velocity bounce-back (Ladd).
+    Inlet {
+        /// Velocity at each node along the edge (lattice units), in edge order (x for south/north, y for
+        /// west/east).
+        velocity: Vec<[f64; 2]>,
+    },
+    /// Open edge at reference density 1: the ghost populations are the equilibrium at density 1 and the
+    /// edge node's velocity plus the edge node's non-equilibrium part (Guo's non-equilibrium extrapolation).
+    Outflow,
+}
+
+/// The four edges of the domain.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Edges {
+    /// x = 0 side.
+    pub west: Edge,
+    /// x = nx - 1 side.
+    pub east: Edge,
+    /// y = 0 side.
+    pub south: Edge,
+    /// y = ny - 1 side.
+    pub north: Edge,
+}
+
+impl Edges {
+    /// Fully periodic.
+    pub fn periodic() -> Self {
+        Self {
+            west: Edge::Periodic,
+            east: Edge::Periodic,
+            south: Edge::Periodic,
+            north: Edge::Periodic,
+        }
+    }
+
+    pub(super) fn y_periodic(&self) -> bool {
+        self.south == Edge::Periodic
+    }
+}
+
+/// The general pull of all nine populations into node (x, y), with the edge rules. A source beyond a
+/// south/north edge is resolved by that edge first, so corners follow the south/north rule.
+pub(super) fn gather(
+    src: &[f64],
+    nx: usize,
+    ny: usize,
+    edges: &Edges,
+    x: usize,
+    y: usize,
+) -> [f64; Q] {
+    let at = |x: usize, y: usize, q: usize| src[(y * Q + q) * nx + x];
+    if x > 0 && y > 0 && x + 1 < nx && y + 1 < ny {
+        // Every upstream neighbour is inside the domain.
+        return std::array::from_fn(|q| {
+            let sx = (x as i64 - i64::from(C[q][0])) as usize;
+            let sy = (y as i64 - i64::from(C[q][1])) as usize;
+            at(sx, sy, q)
+        });
+    }
+    std::array::from_fn(|q| {
+        let sx = x as i64 - i64::from(C[q][0]);
+        let sy = y as i64 - i64::from(C[q][1]);
+        let (nxi, nyi) = (nx as i64, ny as i64);
+        // Which edge, if any, the source lies beyond, and the coordinate along that edge.
+        let beyond = if sy < 0 {
+            Some((&edges.south, x))
+        } else if sy >= nyi {
+            Some((&edges.north, x))
+        } else {
+            None
+        };
+        let beyond = match beyond {
+            Some((Edge::Periodic, _)) | None => {
+                if sx < 0 {
+                    Some((&edges.west, y))
+                } else if sx >= nxi {
+                    Some((&edges.east, y))
+                } else {
+                    None
+                }
+            }
+            other => other,
+        };
+        let wrap = |s: i64, n: i64| s.rem_euclid(n) as usize;
+        match beyond {
+            None | Some((Edge::Periodic, _)) => at(wrap(sx, nxi), wrap(sy, nyi), q),
+            Some((Edge::Wall { velocity }, _)) => {
+                let cu = f64::from(C[q][0]) * velocity[0] + f64::from(C[q][1]) * velocity[1];
+                at(x, y, OPPOSITE[q]) + 6.0 * W[q] * cu
+            }
+            Some((Edge::Inlet { velocity }, along)) => {
+                let u = velocity[along];
+                let cu = f64::from(C[q][0]) * u[0] + f64::from(C[q][1]) * u[1];
+                at(x, y, OPPOSITE[q]) + 6.0 * W[q] * cu
+            }
+            Some((Edge::Outflow, _)) => {
+                // Ghost = equilibrium at density 1 with the neighbour's velocity + its non-equilibrium part.
+                let bx = sx.clamp(0, nxi - 1) as usize;
+                let by = sy.clamp(0, nyi - 1) as usize;
+                let fb: [f64; Q] = std::array::from_fn(|k| at(bx, by, k));
+                let (rho, jx, jy) = raw_moments(&fb);
+                let (ux, uy) = (jx / rho, jy / rho);
+                equilibrium_q(q, 1.0, ux, uy) + fb[q] - equilibrium_q(q, rho, ux, uy)
+            }
+        }
+    })
+}
