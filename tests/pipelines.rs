@@ -212,6 +212,31 @@ fn identical_configs_hash_identically_and_defaults_count() {
 }
 
 #[test]
+fn a_nested_solvers_defaults_are_in_the_resolved_config_and_the_hash() {
+    let dataset = root().join("pipelines/paper/dataset.yaml");
+    let with = |overrides: &[&str]| {
+        let options = LoadOptions {
+            overrides: overrides.iter().map(|o| o.to_string()).collect(),
+            ..LoadOptions::default()
+        };
+        load(&dataset, registry(), &options).unwrap().remove(0)
+    };
+    let plain = with(&[]);
+    let step = plain.steps.iter().find(|s| s.id == "dataset").unwrap();
+    // The file names only the grid and the recording of the IB-LBM inside the dataset step; the resolved
+    // config holds every setting the solver will run with.
+    let solver = &step.config["solver"]["config"];
+    assert_eq!(solver["fluid"]["density"], serde_json::json!(1000.0));
+    assert_eq!(solver["grid"]["cells_per_length"], serde_json::json!(48));
+    assert!(solver["ib"]["iterations"].is_u64(), "{solver}");
+    // Writing a nested default out changes nothing; changing it changes the run.
+    let explicit = with(&["dataset.solver.config.fluid.density=1000.0"]);
+    let changed = with(&["dataset.solver.config.fluid.density=1001.0"]);
+    assert_eq!(plain.config_hash, explicit.config_hash);
+    assert_ne!(plain.config_hash, changed.config_hash);
+}
+
+#[test]
 fn an_override_pins_or_replaces_a_sweep_axis_of_the_file() {
     let study = root().join("pipelines/validation/swimmer-convergence.yaml");
     let pinned = load(

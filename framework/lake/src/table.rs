@@ -240,7 +240,8 @@ pub fn steps_schema() -> SchemaRef {
     ]))
 }
 
-/// Builds a batch column by column, for steps that write their own tables (`optimiser`, `episodes`).
+/// Builds a batch column by column, for plugins that write their own tables (`optimiser`, `episodes`,
+/// `validation`, ...).
 #[derive(Default)]
 pub struct BatchBuilder {
     fields: Vec<Field>,
@@ -268,6 +269,26 @@ impl BatchBuilder {
         self
     }
 
+    /// A text column without nulls.
+    pub fn text_required<S: AsRef<str>>(
+        mut self,
+        name: &str,
+        values: impl IntoIterator<Item = S>,
+    ) -> Self {
+        let values: Vec<String> = values.into_iter().map(|s| s.as_ref().to_string()).collect();
+        self.fields.push(Field::new(name, DataType::Utf8, false));
+        self.columns.push(Arc::new(StringArray::from(values)));
+        self
+    }
+
+    /// A float column without nulls.
+    pub fn float_required(mut self, name: &str, values: impl IntoIterator<Item = f64>) -> Self {
+        self.fields.push(Field::new(name, DataType::Float64, false));
+        self.columns
+            .push(Arc::new(Float64Array::from_iter_values(values)));
+        self
+    }
+
     /// A nullable float column.
     pub fn float(mut self, name: &str, values: impl IntoIterator<Item = Option<f64>>) -> Self {
         self.fields.push(Field::new(name, DataType::Float64, true));
@@ -286,6 +307,19 @@ impl BatchBuilder {
     /// A boolean column.
     pub fn boolean(mut self, name: &str, values: impl IntoIterator<Item = bool>) -> Self {
         self.fields.push(Field::new(name, DataType::Boolean, false));
+        self.columns.push(Arc::new(arrow::array::BooleanArray::from(
+            values.into_iter().collect::<Vec<_>>(),
+        )));
+        self
+    }
+
+    /// A nullable boolean column.
+    pub fn boolean_nullable(
+        mut self,
+        name: &str,
+        values: impl IntoIterator<Item = Option<bool>>,
+    ) -> Self {
+        self.fields.push(Field::new(name, DataType::Boolean, true));
         self.columns.push(Arc::new(arrow::array::BooleanArray::from(
             values.into_iter().collect::<Vec<_>>(),
         )));

@@ -3,11 +3,17 @@
 
 use crate::{ConfigIssue, Inputs, Registry, Solver, SolverFactory, StepError};
 use schemars::JsonSchema;
-use serde::{Deserialize, Serialize};
+use serde::ser::SerializeStruct;
+use serde::{Deserialize, Serialize, Serializer};
 use serde_json::Value;
 
 /// A registered solver and its settings.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+///
+/// It serialises with the settings as they will run (defaults filled in by the solver, see
+/// [`SolverSpec::checked`]), so the resolved config of a step that names a solver, and the run's hash, cover
+/// the nested solver's defaults; settings the solver refuses (or an unknown solver) serialise as written, and
+/// resolution reports them.
+#[derive(Clone, Debug, PartialEq, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SolverSpec {
     /// The solver plugin, `solver/NAME` (see `wriggler plugins`).
@@ -19,6 +25,17 @@ pub struct SolverSpec {
 
 fn empty_object() -> Value {
     Value::Object(serde_json::Map::new())
+}
+
+impl Serialize for SolverSpec {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let completed = self.checked().ok();
+        let config = completed.as_ref().map_or(&self.config, |spec| &spec.config);
+        let mut out = serializer.serialize_struct("SolverSpec", 2)?;
+        out.serialize_field("uses", &self.uses)?;
+        out.serialize_field("config", config)?;
+        out.end()
+    }
 }
 
 impl SolverSpec {

@@ -25,13 +25,11 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::Instant;
-use wriggler_lake::arrow::array::{ArrayRef, BooleanArray, Float64Array, StringArray, UInt64Array};
-use wriggler_lake::arrow::datatypes::{DataType, Field, Schema, SchemaRef};
+use wriggler_lake::arrow::datatypes::SchemaRef;
 use wriggler_lake::arrow::record_batch::RecordBatch;
 use wriggler_lake::layout::META_CONFIG_HASH;
-use wriggler_lake::{Lake, LakeError};
+use wriggler_lake::{BatchBuilder, Lake, LakeError};
 use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, SlotSpec,
     StepContext, StepError, register_plugin,

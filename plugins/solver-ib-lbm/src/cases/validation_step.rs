@@ -339,49 +339,30 @@ impl CaseReport {
 
     /// The rows as a record batch of the `validation` table.
     pub fn batch(&self, step_id: &str) -> RecordBatch {
-        let rows = &self.rows;
-        let strings = |f: &dyn Fn(&ValidationRow) -> String| {
-            Arc::new(StringArray::from(rows.iter().map(f).collect::<Vec<_>>())) as ArrayRef
-        };
-        let floats = |f: &dyn Fn(&ValidationRow) -> Option<f64>| {
-            Arc::new(Float64Array::from(rows.iter().map(f).collect::<Vec<_>>())) as ArrayRef
-        };
-        let columns = vec![
-            strings(&|_| step_id.to_string()),
-            strings(&|r| r.case.clone()),
-            strings(&|r| r.quantity.clone()),
-            Arc::new(UInt64Array::from(
-                rows.iter().map(|r| r.resolution).collect::<Vec<_>>(),
-            )) as ArrayRef,
-            Arc::new(Float64Array::from(
-                rows.iter().map(|r| r.value).collect::<Vec<_>>(),
-            )) as ArrayRef,
-            floats(&|r| r.reference),
-            floats(&|r| r.relative_error),
-            floats(&|r| r.lower),
-            floats(&|r| r.upper),
-            Arc::new(BooleanArray::from(
-                rows.iter().map(|r| r.within).collect::<Vec<_>>(),
-            )) as ArrayRef,
-        ];
-        RecordBatch::try_new(validation_schema(), columns).expect("columns match the schema")
+        validation_batch(step_id, &self.rows)
     }
+}
+
+/// The `validation` table's rows of one step; with no rows, its columns.
+fn validation_batch(step_id: &str, rows: &[ValidationRow]) -> RecordBatch {
+    BatchBuilder::new()
+        .text_required("step", rows.iter().map(|_| step_id))
+        .text_required("case", rows.iter().map(|r| &r.case))
+        .text_required("quantity", rows.iter().map(|r| &r.quantity))
+        .uint("resolution", rows.iter().map(|r| r.resolution))
+        .float_required("value", rows.iter().map(|r| r.value))
+        .float("reference", rows.iter().map(|r| r.reference))
+        .float("relative_error", rows.iter().map(|r| r.relative_error))
+        .float("lower", rows.iter().map(|r| r.lower))
+        .float("upper", rows.iter().map(|r| r.upper))
+        .boolean_nullable("within", rows.iter().map(|r| r.within))
+        .build()
+        .expect("every column has one value per row")
 }
 
 /// The `validation` table's columns.
 fn validation_schema() -> SchemaRef {
-    Arc::new(Schema::new(vec![
-        Field::new("step", DataType::Utf8, false),
-        Field::new("case", DataType::Utf8, false),
-        Field::new("quantity", DataType::Utf8, false),
-        Field::new("resolution", DataType::UInt64, false),
-        Field::new("value", DataType::Float64, false),
-        Field::new("reference", DataType::Float64, true),
-        Field::new("relative_error", DataType::Float64, true),
-        Field::new("lower", DataType::Float64, true),
-        Field::new("upper", DataType::Float64, true),
-        Field::new("within", DataType::Boolean, true),
-    ]))
+    validation_batch("", &[]).schema()
 }
 
 /// The lake table the plugin appends to.
