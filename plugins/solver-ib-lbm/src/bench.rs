@@ -4,7 +4,7 @@
 //! The bound is bandwidth / 144 bytes per cell update (nine f64 loads and nine stores); the ratio of the
 //! measured MLUPS to it says how close the kernel comes to the machine's limit.
 
-use crate::lattice::{BYTES_PER_CELL_UPDATE, Edges, Lattice, Rates};
+use crate::lattice::{BYTES_PER_CELL_UPDATE, Edges, Isa, KernelChoice, Lattice, Rates, RowLoop};
 use serde::Serialize;
 use std::time::Instant;
 use wriggler_plugin::{ToolContext, ToolError, parse_args, print_report};
@@ -14,6 +14,8 @@ use wriggler_plugin::{ToolContext, ToolError, parse_args, print_report};
 pub struct BenchRow {
     /// Worker threads.
     pub threads: usize,
+    /// The interior loop that ran.
+    pub kernel: KernelChoice,
     /// Million lattice-cell updates per second (best of the repetitions).
     pub mlups: f64,
     /// Copy bandwidth (GB/s, 1e9 bytes, counting one read and one write per element as STREAM does).
@@ -37,7 +39,7 @@ pub struct BenchReport {
     pub repeats: usize,
     /// Bytes per cell update used for the bound.
     pub bytes_per_cell_update: f64,
-    /// One row per thread count.
+    /// One row per thread count and kernel.
     pub rows: Vec<BenchRow>,
 }
 
@@ -103,14 +105,21 @@ fn measure_lattice(lattice: &mut Lattice, steps: usize) -> f64 {
     (lattice.nx() * lattice.ny() * steps) as f64 / seconds / 1e6
 }
 
-/// Runs the benchmark for every thread count. The copy moves as many bytes as one lattice step (two arrays
-/// of 9 nx ny f64), so both numbers see the same memory level; copy and lattice alternate `repeats` times and
-/// the best of each counts, so that both are measured under the same conditions (these machines are shared
-/// and their bandwidth varies by tens of percent from second to second).
-pub fn run(nx: usize, ny: usize, steps: usize, repeats: usize, threads: &[usize]) -> BenchReport {
+/// Runs the benchmark for every thread count and kernel. The copy moves as many bytes as one lattice step
+/// (two arrays of 9 nx ny f64), so both numbers see the same memory level; the copy and every kernel
+/// alternate `repeats` times and the best of each counts, so that all are measured under the same conditions
+/// (these machines are shared and their bandwidth varies by tens of percent from second to second).
+pub fn run(
+    nx: usize,
+    ny: usize,
+    steps: usize,
+    repeats: usize,
+    threads: &[usize],
+    kernels: &[KernelChoice],
+) -> BenchReport {
     let rows = threads
         .iter()
-        .map(|&t| {
+        .flat_map(|&t| {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(t)
                 .build()
@@ -118,19 +127,28 @@ pub fn run(nx: usize, ny: usize, steps: usize, repeats: usize, threads: &[usize]
             pool.install(|| {
                 let mut copy = CopyProbe::new(9 * nx * ny);
                 let mut lattice = benchmark_lattice(nx, ny);
-                let (mut bandwidth, mut mlups) = (0.0f64, 0.0f64);
+                let mut bandwidth = 0.0f64;
+                let mut mlups = vec![0.0f64; kernels.len()];
                 for _ in 0..repeats.max(1) {
                     bandwidth = bandwidth.max(copy.measure()).max(copy.measure());
-                    mlups = mlups.max(measure_lattice(&mut lattice, steps));
+                    for (best, kernel) in mlups.iter_mut().zip(kernels) {
+                        lattice
+                            .set_kernel(*kernel)
+                            .expect("kernels are checked against the CPU before the run");
+                        *best = best.max(measure_lattice(&mut lattice, steps));
+                    }
                 }
                 let bound = bandwidth * 1e9 / BYTES_PER_CELL_UPDATE / 1e6;
-                BenchRow {
-                    threads: t,
-                    mlups,
-                    bandwidth_gb_s: bandwidth,
-                    bound_mlups: bound,
-                    ratio: mlups / bound,
-                }
+                (kernels.iter().zip(mlups))
+                    .map(|(kernel, mlups)| BenchRow {
+                        threads: t,
+                        kernel: *kernel,
+                        mlups,
+                        bandwidth_gb_s: bandwidth,
+                        bound_mlups: bound,
+                        ratio: mlups / bound,
+                    })
+                    .collect::<Vec<_>>()
             })
         })
         .collect();
@@ -163,6 +181,8 @@ pub struct SwimmerThroughput {
     pub mlups: f64,
     /// Fraction of the wall time spent outside the lattice update (immersed boundary, coupling, guards).
     pub body_fraction: f64,
+    /// Each stage's share of the stepping time, in the order a step runs them.
+    pub stages: Vec<(String, f64)>,
 }
 
 /// Runs the default larva for `cycles` gait cycles at `cells_per_length` and times it.
@@ -194,8 +214,56 @@ pub fn swimmer_throughput(
         steps_per_second: steps as f64 / wall,
         seconds_per_cycle: wall / (steps as f64 / derived.steps_per_cycle as f64),
         mlups: (nx * ny) as f64 * steps as f64 / flow.timing.lattice / 1e6,
-        body_fraction: flow.timing.bodies / (flow.timing.bodies + flow.timing.lattice),
+        body_fraction: flow.timing.bodies() / (flow.timing.bodies() + flow.timing.lattice),
+        stages: {
+            let total = flow.timing.bodies() + flow.timing.lattice;
+            (flow.timing.stages().iter())
+                .map(|(name, seconds)| (name.to_string(), seconds / total))
+                .collect()
+        },
     })
+}
+
+/// A kernel as `--kernel` names it: `isa/loop`.
+pub fn kernel_name(kernel: KernelChoice) -> String {
+    format!("{}/{}", kernel.isa.name(), kernel.row_loop.name())
+}
+
+/// The kernels `--kernel` asks for: `auto` (the one a solver runs), `all` (every one this CPU can run), or
+/// `ISA/LOOP` (`baseline`, `avx2`, `avx512` / `fused`, `pairs`).
+pub fn parse_kernels(values: &[String]) -> Result<Vec<KernelChoice>, String> {
+    let mut out = Vec::new();
+    let loops = [RowLoop::Fused, RowLoop::Pairs];
+    for value in values {
+        match value.as_str() {
+            "auto" => out.push(KernelChoice::detect()),
+            "all" => {
+                for isa in Isa::ALL.into_iter().filter(|isa| isa.available()) {
+                    out.extend(loops.map(|row_loop| KernelChoice { isa, row_loop }));
+                }
+            }
+            other => {
+                let (isa, row_loop) = other.split_once('/').ok_or_else(|| {
+                    format!("--kernel {other:?}: expected auto, all or ISA/LOOP such as avx2/pairs")
+                })?;
+                let isa = *Isa::ALL.iter().find(|i| i.name() == isa).ok_or_else(|| {
+                    format!("--kernel {other:?}: unknown instruction set {isa:?} (baseline, avx2, avx512)")
+                })?;
+                let row_loop = *loops.iter().find(|l| l.name() == row_loop).ok_or_else(|| {
+                    format!("--kernel {other:?}: unknown loop {row_loop:?} (fused, pairs)")
+                })?;
+                if !isa.available() {
+                    return Err(format!(
+                        "--kernel {other:?}: this CPU has no {}",
+                        isa.name()
+                    ));
+                }
+                out.push(KernelChoice { isa, row_loop });
+            }
+        }
+    }
+    out.dedup();
+    Ok(out)
 }
 
 /// The benchmark as a plain-text table.
@@ -209,14 +277,19 @@ pub fn format_report(report: &BenchReport, swimmer: Option<&SwimmerThroughput>) 
     );
     let _ = writeln!(
         out,
-        "{:>7} {:>10} {:>16} {:>12} {:>8}",
-        "threads", "MLUPS", "copy GB/s", "bound MLUPS", "ratio"
+        "{:>7} {:>16} {:>10} {:>16} {:>12} {:>8}",
+        "threads", "kernel", "MLUPS", "copy GB/s", "bound MLUPS", "ratio"
     );
     for r in &report.rows {
         let _ = writeln!(
             out,
-            "{:>7} {:>10.1} {:>16.2} {:>12.1} {:>8.3}",
-            r.threads, r.mlups, r.bandwidth_gb_s, r.bound_mlups, r.ratio
+            "{:>7} {:>16} {:>10.1} {:>16.2} {:>12.1} {:>8.3}",
+            r.threads,
+            kernel_name(r.kernel),
+            r.mlups,
+            r.bandwidth_gb_s,
+            r.bound_mlups,
+            r.ratio
         );
     }
     if let Some(s) = swimmer {
@@ -232,6 +305,10 @@ pub fn format_report(report: &BenchReport, swimmer: Option<&SwimmerThroughput>) 
             s.mlups,
             100.0 * s.body_fraction
         );
+        let shares: Vec<String> = (s.stages.iter())
+            .map(|(name, share)| format!("{name} {:.1}%", 100.0 * share))
+            .collect();
+        let _ = writeln!(out, "  per stage: {}", shares.join(", "));
     }
     out
 }
@@ -240,7 +317,11 @@ pub fn format_report(report: &BenchReport, swimmer: Option<&SwimmerThroughput>) 
 mod tests {
     #[test]
     fn small_benchmark_reports_consistent_numbers() {
-        let report = super::run(64, 32, 3, 1, &[1]);
+        let kernels = super::parse_kernels(&["all".to_string()]).unwrap();
+        let report = super::run(64, 32, 3, 1, &[1], &kernels);
+        assert_eq!(report.rows.len(), kernels.len());
+        assert!(super::parse_kernels(&["avx3/pairs".to_string()]).is_err());
+        assert!(super::parse_kernels(&["baseline/spiral".to_string()]).is_err());
         let row = &report.rows[0];
         assert!(row.mlups > 0.0 && row.bandwidth_gb_s > 0.0);
         assert!(
@@ -268,6 +349,10 @@ struct BenchArgs {
     /// Thread counts to measure, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     threads: Vec<usize>,
+    /// Interior loops to measure side by side, comma-separated: `auto` (what a solver runs), `all` (every one
+    /// this CPU can run) or ISA/LOOP with ISA baseline, avx2 or avx512 and LOOP fused or pairs.
+    #[arg(long, value_delimiter = ',', default_value = "all")]
+    kernel: Vec<String>,
     /// Cells per body length of the swimmer measurement (0 skips it).
     #[arg(long, default_value_t = 64)]
     swimmer_cells: u32,
@@ -293,7 +378,15 @@ fn run_bench(matches: &clap::ArgMatches, _: ToolContext<'_>) -> Result<(), ToolE
             "--nx and --ny must be at least 3, --steps and every --threads value at least 1".into(),
         ));
     }
-    let lattice = run(args.nx, args.ny, args.steps, args.repeats, &args.threads);
+    let kernels = parse_kernels(&args.kernel).map_err(ToolError::Invalid)?;
+    let lattice = run(
+        args.nx,
+        args.ny,
+        args.steps,
+        args.repeats,
+        &args.threads,
+        &kernels,
+    );
     let swimmer = (args.swimmer_cells > 0)
         .then(|| swimmer_throughput(args.swimmer_cells, args.swimmer_cycles))
         .transpose()

@@ -273,7 +273,6 @@ pub struct Flow {
     pub forcing_stats: ForcingStats,
     /// Wall time spent so far in the lattice update and in everything else of the step (s).
     pub timing: StepTiming,
-    last_lattice_seconds: f64,
     ib: ImmersedBoundary,
 }
 
@@ -334,10 +333,46 @@ impl ForcingStats {
 /// Where the wall time of the steps went.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct StepTiming {
+    /// Stage 1: the bodies' shapes and predicted states (s).
+    pub predict: f64,
+    /// Stage 2: the stencils at the predicted markers and the forcing of the predicted targets (s).
+    pub predicted_forcing: f64,
+    /// Stage 3: the implicit rigid velocities of the free bodies, with the refreshes of their rigid-mode
+    /// response (s).
+    pub rigid_coupling: f64,
+    /// Stage 4: the final forcing and the free bodies' loads, and writing the forcing into the lattice (s).
+    pub final_forcing: f64,
     /// Stream-collide of the lattice (s).
     pub lattice: f64,
-    /// Immersed boundary, body coupling, guards and following (s).
-    pub bodies: f64,
+    /// Stage 5: surface forces and the guards (s).
+    pub surface: f64,
+    /// Stage 6: following the body (s).
+    pub follow: f64,
+}
+
+impl StepTiming {
+    /// Everything but the lattice update: the immersed boundary, the body coupling, guards and following (s).
+    pub fn bodies(&self) -> f64 {
+        self.predict
+            + self.predicted_forcing
+            + self.rigid_coupling
+            + self.final_forcing
+            + self.surface
+            + self.follow
+    }
+
+    /// The stages by name, in the order a step runs them, with the lattice update among them.
+    pub fn stages(&self) -> [(&'static str, f64); 7] {
+        [
+            ("predict", self.predict),
+            ("predicted forcing", self.predicted_forcing),
+            ("rigid coupling", self.rigid_coupling),
+            ("final forcing", self.final_forcing),
+            ("lattice", self.lattice),
+            ("surface", self.surface),
+            ("follow", self.follow),
+        ]
+    }
 }
 
 impl Flow {
@@ -357,7 +392,6 @@ impl Flow {
             last_forcing: (0, 0.0),
             forcing_stats: ForcingStats::default(),
             timing: StepTiming::default(),
-            last_lattice_seconds: 0.0,
             ib: ImmersedBoundary::default(),
         }
     }
@@ -476,31 +510,34 @@ impl Flow {
     /// neutrally buoyant body, which then swims force-free) and W its weight minus buoyancy. An explicit update
     /// is unstable for a slender body whose added mass exceeds its own.
     pub fn step(&mut self, gait: Option<&dyn Gait>) -> Result<(), FlowError> {
-        let started = std::time::Instant::now();
-        let result = self.coupled_step(gait);
-        let total = started.elapsed().as_secs_f64();
-        self.timing.bodies += total - self.last_lattice_seconds;
-        result
-    }
-
-    fn coupled_step(&mut self, gait: Option<&dyn Gait>) -> Result<(), FlowError> {
         self.time += self.units.dt;
         self.steps += 1;
-        self.last_lattice_seconds = 0.0;
+        let mut clock = std::time::Instant::now();
+        let mut lap = |slot: &mut f64| {
+            let now = std::time::Instant::now();
+            *slot += (now - clock).as_secs_f64();
+            clock = now;
+        };
+        let mut timing = self.timing;
         let old_states = self.predict_bodies(gait)?;
+        lap(&mut timing.predict);
         let (mut markers, predicted) = self.predicted_forcing()?;
+        lap(&mut timing.predicted_forcing);
         let implicit = self.implicit_rigid_velocities(&mut markers, &predicted, &old_states)?;
+        lap(&mut timing.rigid_coupling);
         let forcing = self.final_forcing(&markers, &implicit)?;
         self.ib.commit(&mut self.lattice);
-        let lattice_started = std::time::Instant::now();
+        lap(&mut timing.final_forcing);
         self.lattice.step();
-        self.last_lattice_seconds = lattice_started.elapsed().as_secs_f64();
-        self.timing.lattice += self.last_lattice_seconds;
+        lap(&mut timing.lattice);
         self.surface_forces(&markers, &forcing)?;
         if self.steps.is_multiple_of(200) && !self.lattice.all_finite() {
             return Err(self.non_finite("lattice populations"));
         }
+        lap(&mut timing.surface);
         self.follow_body();
+        lap(&mut timing.follow);
+        self.timing = timing;
         Ok(())
     }
 

@@ -209,6 +209,9 @@ pub struct Forcing {
     pub residual: f64,
 }
 
+/// The widest kernel support along one axis (Peskin's 4-point).
+const MAX_KERNEL_WIDTH: usize = 4;
+
 /// Scratch space of the forcing, reused across steps.
 #[derive(Clone, Debug, Default)]
 pub struct ImmersedBoundary {
@@ -216,12 +219,15 @@ pub struct ImmersedBoundary {
     slot_of: Vec<u32>,
     nodes: Vec<usize>,
     rho: Vec<f64>,
+    /// 0.5 / rho per support node: the velocity change per unit force density (Guo's half-force shift).
+    half_inv_rho: Vec<f64>,
+    /// Per marker (flattened): the fluid density interpolated to it, fixed during the iterations.
+    marker_rho: Vec<f64>,
     base_ux: Vec<f64>,
     base_uy: Vec<f64>,
-    ux: Vec<f64>,
-    uy: Vec<f64>,
-    fx: Vec<f64>,
-    fy: Vec<f64>,
+    /// Per support node: the velocity the iterations have reached and the force density spread so far,
+    /// `[ux, uy, fx, fy]`, side by side so that a marker's spread touches one cache line per node.
+    nodal: Vec<[f64; 4]>,
     /// Per marker (all bodies, flattened): start of its stencil in `stencil`.
     stencil_start: Vec<usize>,
     stencil: Vec<(u32, f64)>,
@@ -316,11 +322,16 @@ impl ImmersedBoundary {
                     (p[1] - reach).floor() as i64 + 1,
                 );
                 let width = (2.0 * reach).ceil() as i64;
+                // The kernel is a product of one weight per axis: four evaluations per axis, not sixteen.
+                let mut wx = [0.0; MAX_KERNEL_WIDTH];
+                for (k, w) in wx.iter_mut().enumerate().take(width as usize) {
+                    *w = kernel.weight(p[0] - (x0 + k as i64) as f64);
+                }
                 for j in y0..y0 + width {
                     let wy = kernel.weight(p[1] - j as f64);
                     let yy = j.rem_euclid(ny as i64) as usize;
                     for i in x0..x0 + width {
-                        let w = wy * kernel.weight(p[0] - i as f64);
+                        let w = wy * wx[(i - x0) as usize];
                         if w == 0.0 {
                             continue;
                         }
@@ -338,11 +349,13 @@ impl ImmersedBoundary {
         self.stencil_start.push(self.stencil.len());
         let count = self.nodes.len();
         self.rho.resize(count, 0.0);
+        self.half_inv_rho.resize(count, 0.0);
         self.base_ux.resize(count, 0.0);
         self.base_uy.resize(count, 0.0);
         for (s, &node) in self.nodes.iter().enumerate() {
             let (rho, ux, uy) = lattice.unforced_velocity(node % nx, node / nx);
             self.rho[s] = rho;
+            self.half_inv_rho[s] = 0.5 / rho;
             self.base_ux[s] = ux;
             self.base_uy[s] = uy;
         }
@@ -361,19 +374,13 @@ impl ImmersedBoundary {
         with_fluid: bool,
     ) -> Forcing {
         let count = self.nodes.len();
-        self.ux.clear();
-        self.uy.clear();
+        self.nodal.clear();
         if with_fluid {
-            self.ux.extend_from_slice(&self.base_ux);
-            self.uy.extend_from_slice(&self.base_uy);
+            let base = self.base_ux.iter().zip(&self.base_uy);
+            self.nodal.extend(base.map(|(&ux, &uy)| [ux, uy, 0.0, 0.0]));
         } else {
-            self.ux.resize(count, 0.0);
-            self.uy.resize(count, 0.0);
+            self.nodal.resize(count, [0.0; 4]);
         }
-        self.fx.clear();
-        self.fx.resize(count, 0.0);
-        self.fy.clear();
-        self.fy.resize(count, 0.0);
         let mut marker_force: Vec<Vec<[f64; 2]>> = bodies
             .iter()
             .map(|b| vec![[0.0, 0.0]; b.position.len()])
@@ -384,49 +391,55 @@ impl ImmersedBoundary {
         // Jacobi sweeps: interpolate at every marker, then spread every correction. The result does not
         // depend on the order of the markers, so mirrored or rotated bodies get mirrored or rotated forces.
         let mut correction: Vec<[f64; 2]> = Vec::with_capacity(self.stencil_start.len());
+        self.marker_rho.clear();
+        for window in self.stencil_start.windows(2) {
+            let stencil = &self.stencil[window[0]..window[1]];
+            let rho: f64 = stencil.iter().map(|&(s, w)| w * self.rho[s as usize]).sum();
+            self.marker_rho.push(rho);
+        }
+        // Local borrows: the hot loops keep their slices in registers instead of reloading them through self.
+        let (stencil_all, starts) = (&self.stencil[..], &self.stencil_start[..]);
+        let (marker_rho, half_inv_rho) = (&self.marker_rho[..], &self.half_inv_rho[..]);
+        let nodal = &mut self.nodal[..];
         while iterations < config.iterations.max(1) {
             iterations += 1;
             residual = 0.0;
             correction.clear();
             let mut flat = 0;
             for body in bodies {
-                for m in 0..body.velocity.len() {
-                    let stencil =
-                        &self.stencil[self.stencil_start[flat]..self.stencil_start[flat + 1]];
+                for (target, weight) in body.velocity.iter().zip(&body.weight) {
+                    let stencil = &stencil_all[starts[flat]..starts[flat + 1]];
+                    let rho = marker_rho[flat];
                     flat += 1;
-                    let (mut u, mut v, mut rho) = (0.0, 0.0, 0.0);
+                    let mut u = 0.0;
+                    let mut v = 0.0;
                     for &(s, w) in stencil {
-                        let s = s as usize;
-                        u += w * self.ux[s];
-                        v += w * self.uy[s];
-                        rho += w * self.rho[s];
+                        let node = &nodal[s as usize];
+                        u += w * node[0];
+                        v += w * node[1];
                     }
-                    let target = body.velocity[m];
                     let (du, dv) = (target[0] - u, target[1] - v);
                     residual = f64::max(residual, du * du + dv * dv);
                     // Force density correcting the slip, times the arc length it acts on.
-                    correction.push([
-                        2.0 * rho * du * body.weight[m],
-                        2.0 * rho * dv * body.weight[m],
-                    ]);
+                    correction.push([2.0 * rho * du * weight, 2.0 * rho * dv * weight]);
                 }
             }
             let mut flat = 0;
             for forces in marker_force.iter_mut() {
                 for force in forces.iter_mut() {
                     let [gx, gy] = correction[flat];
-                    let stencil =
-                        &self.stencil[self.stencil_start[flat]..self.stencil_start[flat + 1]];
+                    let stencil = &stencil_all[starts[flat]..starts[flat + 1]];
                     flat += 1;
                     force[0] += gx;
                     force[1] += gy;
                     for &(s, w) in stencil {
                         let s = s as usize;
-                        self.fx[s] += w * gx;
-                        self.fy[s] += w * gy;
-                        let half = 0.5 * w / self.rho[s];
-                        self.ux[s] += half * gx;
-                        self.uy[s] += half * gy;
+                        let half = w * half_inv_rho[s];
+                        let node = &mut nodal[s];
+                        node[2] += w * gx;
+                        node[3] += w * gy;
+                        node[0] += half * gx;
+                        node[1] += half * gy;
                     }
                 }
             }
@@ -449,7 +462,7 @@ impl ImmersedBoundary {
         for (s, &node) in self.nodes.iter().enumerate() {
             lattice
                 .force
-                .add(node % nx, node / nx, self.fx[s], self.fy[s]);
+                .add(node % nx, node / nx, self.nodal[s][2], self.nodal[s][3]);
         }
     }
 }

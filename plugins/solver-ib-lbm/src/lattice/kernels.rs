@@ -1,7 +1,7 @@
 //! The fused stream-collide kernels: the branch-free interior row and its instruction-set dispatch.
 
 use super::collision::{Rates, collide};
-use super::stencil::{C, Q};
+use super::stencil::{C, Q, W, raw_moments};
 use super::{ForceField, RowSources};
 
 #[inline(always)]
@@ -17,44 +17,139 @@ pub(super) fn store(out: &mut [f64], nx: usize, x: usize, f: [f64; Q]) {
     }
 }
 
-/// Instruction-set dispatch of the interior loop. The loop is plain Rust; compiling a copy of it with AVX2+FMA
-/// or AVX-512 enabled lets LLVM vectorise it 4 or 8 doubles wide instead of the 2 of the x86-64 baseline,
-/// which makes the kernel memory-bound instead of compute-bound. Results are bit-identical across the
-/// copies: Rust never contracts a * b + c into an FMA on its own.
+/// Instruction-set dispatch of the interior loop. The loops are plain Rust; compiling a copy with AVX2+FMA or
+/// AVX-512 enabled lets LLVM vectorise them 4 or 8 doubles wide instead of the 2 of the x86-64 baseline.
+/// With AVX-512's 32 vector registers the fused loop ([`interior_row`]) keeps a node's nine populations and
+/// its moments in registers; with the 16 of AVX2 and the baseline it spills them to the stack on every node,
+/// which halved its speed, so those run the loop split by direction pairs ([`interior_row_by_pairs`]).
+/// Results are bit-identical across the copies and the two loops: both evaluate the collision's formulas in
+/// the same order, and Rust never contracts a * b + c into an FMA on its own.
 pub(super) mod simd {
-    use super::{Rates, RowSources};
+    use super::{Rates, RowMoments, RowSources};
 
-    /// The widest vector extension this CPU has.
-    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-    pub(crate) enum Isa {
+    /// The instruction set the interior loop is compiled for.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+    #[serde(rename_all = "lowercase")]
+    pub enum Isa {
+        /// The x86-64 baseline (SSE2) or the target's default.
         Baseline,
-        #[cfg(target_arch = "x86_64")]
+        /// AVX2 with FMA (x86-64).
         Avx2,
-        #[cfg(target_arch = "x86_64")]
+        /// AVX-512F (x86-64).
         Avx512,
     }
 
+    /// How the interior of a row is looped over.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+    #[serde(rename_all = "lowercase")]
+    pub enum RowLoop {
+        /// One pass, every node's nine populations collided at once (needs 32 vector registers to stay out of
+        /// the stack).
+        Fused,
+        /// Moments first, then the rest population and one pass per direction pair (few live values).
+        Pairs,
+    }
+
+    /// Which compiled interior loop a lattice runs.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+    pub struct KernelChoice {
+        /// The instruction set.
+        pub isa: Isa,
+        /// The loop.
+        pub row_loop: RowLoop,
+    }
+
     impl Isa {
-        pub(crate) fn detect() -> Self {
-            #[cfg(target_arch = "x86_64")]
-            {
-                if std::arch::is_x86_feature_detected!("avx512f") {
-                    return Isa::Avx512;
+        /// Every instruction set, narrowest first.
+        pub const ALL: [Isa; 3] = [Isa::Baseline, Isa::Avx2, Isa::Avx512];
+
+        /// Whether this CPU runs it.
+        pub fn available(self) -> bool {
+            match self {
+                Isa::Baseline => true,
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx2 => {
+                    std::arch::is_x86_feature_detected!("avx2")
+                        && std::arch::is_x86_feature_detected!("fma")
                 }
-                if std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("fma")
-                {
-                    return Isa::Avx2;
-                }
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+                #[cfg(not(target_arch = "x86_64"))]
+                _ => false,
             }
-            Isa::Baseline
+        }
+
+        /// The widest one this CPU has.
+        pub fn detect() -> Self {
+            *Isa::ALL
+                .iter()
+                .rev()
+                .find(|isa| isa.available())
+                .unwrap_or(&Isa::Baseline)
+        }
+
+        /// Its name as the benchmark takes it.
+        pub fn name(self) -> &'static str {
+            match self {
+                Isa::Baseline => "baseline",
+                Isa::Avx2 => "avx2",
+                Isa::Avx512 => "avx512",
+            }
         }
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
+    impl RowLoop {
+        /// Its name as the benchmark takes it.
+        pub fn name(self) -> &'static str {
+            match self {
+                RowLoop::Fused => "fused",
+                RowLoop::Pairs => "pairs",
+            }
+        }
+    }
+
+    impl KernelChoice {
+        /// The fastest on this CPU as measured: the fused loop with AVX-512 (0.90-0.94 of the bound), the
+        /// pair loop otherwise (the fused one spills to the stack with 16 vector registers).
+        pub fn detect() -> Self {
+            let isa = Isa::detect();
+            let row_loop = if isa == Isa::Avx512 {
+                RowLoop::Fused
+            } else {
+                RowLoop::Pairs
+            };
+            Self { isa, row_loop }
+        }
+    }
+
+    macro_rules! compiled_for {
+        ($name:ident, $features:literal) => {
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = $features)]
+            #[allow(clippy::too_many_arguments)]
+            fn $name<const FORCED: bool, const PAIRS: bool>(
+                scratch: &mut RowMoments,
+                src: &RowSources<'_>,
+                out: &mut [f64],
+                nx: usize,
+                rates: Rates,
+                body_force: [f64; 2],
+                force_x: &[f64],
+                force_y: &[f64],
+            ) {
+                portable::<FORCED, PAIRS>(
+                    scratch, src, out, nx, rates, body_force, force_x, force_y,
+                );
+            }
+        };
+    }
+    compiled_for!(row_avx2, "avx2,fma");
+    compiled_for!(row_avx512, "avx512f");
+
     #[allow(clippy::too_many_arguments)]
-    fn row_avx2<const FORCED: bool>(
+    #[inline(always)]
+    fn portable<const FORCED: bool, const PAIRS: bool>(
+        scratch: &mut RowMoments,
         src: &RowSources<'_>,
         out: &mut [f64],
         nx: usize,
@@ -63,29 +158,22 @@ pub(super) mod simd {
         force_x: &[f64],
         force_y: &[f64],
     ) {
-        super::interior_row::<FORCED>(src, out, nx, rates, body_force, force_x, force_y);
+        if PAIRS {
+            super::interior_row_by_pairs::<FORCED>(
+                scratch, src, out, nx, rates, body_force, force_x, force_y,
+            );
+        } else {
+            super::interior_row::<FORCED>(src, out, nx, rates, body_force, force_x, force_y);
+        }
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    #[allow(clippy::too_many_arguments)]
-    fn row_avx512<const FORCED: bool>(
-        src: &RowSources<'_>,
-        out: &mut [f64],
-        nx: usize,
-        rates: Rates,
-        body_force: [f64; 2],
-        force_x: &[f64],
-        force_y: &[f64],
-    ) {
-        super::interior_row::<FORCED>(src, out, nx, rates, body_force, force_x, force_y);
-    }
-
-    /// The interior loop compiled for `isa`.
+    /// The interior loop `kernel` names; its instruction set must be available (see
+    /// [`crate::lattice::Lattice::set_kernel`]).
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     pub(crate) fn interior_row<const FORCED: bool>(
-        isa: Isa,
+        kernel: KernelChoice,
+        scratch: &mut RowMoments,
         src: &RowSources<'_>,
         out: &mut [f64],
         nx: usize,
@@ -94,24 +182,189 @@ pub(super) mod simd {
         force_x: &[f64],
         force_y: &[f64],
     ) {
-        match isa {
-            Isa::Baseline => {
-                super::interior_row::<FORCED>(src, out, nx, rates, body_force, force_x, force_y)
+        let args = (scratch, src, out, nx, rates, body_force, force_x, force_y);
+        let (scratch, src, out, nx, rates, body_force, force_x, force_y) = args;
+        match (kernel.isa, kernel.row_loop) {
+            // SAFETY (every arm below): a lattice holds an AVX2 or AVX-512 choice only after `Isa::available`
+            // reported the features the functions are compiled for.
+            #[cfg(target_arch = "x86_64")]
+            #[allow(unsafe_code)]
+            (Isa::Avx2, RowLoop::Pairs) => unsafe {
+                row_avx2::<FORCED, true>(scratch, src, out, nx, rates, body_force, force_x, force_y)
+            },
+            #[cfg(target_arch = "x86_64")]
+            #[allow(unsafe_code)]
+            (Isa::Avx2, RowLoop::Fused) => unsafe {
+                row_avx2::<FORCED, false>(
+                    scratch, src, out, nx, rates, body_force, force_x, force_y,
+                )
+            },
+            #[cfg(target_arch = "x86_64")]
+            #[allow(unsafe_code)]
+            (Isa::Avx512, RowLoop::Pairs) => unsafe {
+                row_avx512::<FORCED, true>(
+                    scratch, src, out, nx, rates, body_force, force_x, force_y,
+                )
+            },
+            #[cfg(target_arch = "x86_64")]
+            #[allow(unsafe_code)]
+            (Isa::Avx512, RowLoop::Fused) => unsafe {
+                row_avx512::<FORCED, false>(
+                    scratch, src, out, nx, rates, body_force, force_x, force_y,
+                )
+            },
+            (_, RowLoop::Pairs) => {
+                portable::<FORCED, true>(scratch, src, out, nx, rates, body_force, force_x, force_y)
             }
-            // SAFETY: `Isa::detect` returned these variants only after the CPU reported the features the
-            // functions are compiled for.
-            #[cfg(target_arch = "x86_64")]
-            #[allow(unsafe_code)]
-            Isa::Avx2 => unsafe {
-                row_avx2::<FORCED>(src, out, nx, rates, body_force, force_x, force_y)
-            },
-            #[cfg(target_arch = "x86_64")]
-            #[allow(unsafe_code)]
-            Isa::Avx512 => unsafe {
-                row_avx512::<FORCED>(src, out, nx, rates, body_force, force_x, force_y)
-            },
+            (_, RowLoop::Fused) => portable::<FORCED, false>(
+                scratch, src, out, nx, rates, body_force, force_x, force_y,
+            ),
         }
     }
+}
+
+/// The moments and force density of every interior node of one row, for [`interior_row_by_pairs`]; one per
+/// worker, reused across its rows.
+#[derive(Default)]
+pub(super) struct RowMoments {
+    rho: Vec<f64>,
+    ux: Vec<f64>,
+    uy: Vec<f64>,
+    usq: Vec<f64>,
+    uf: Vec<f64>,
+    fx: Vec<f64>,
+    fy: Vec<f64>,
+}
+
+/// The same output row as [`interior_row`] in two passes with few live values each: first every node's
+/// moments and force, then the rest population and each pair (q, opposite q) over the whole row, which reads
+/// the pair's two source lanes and the moments and writes the pair's two output lanes. The collision is
+/// [`collide`]'s, formula for formula.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn interior_row_by_pairs<const FORCED: bool>(
+    m: &mut RowMoments,
+    src: &RowSources<'_>,
+    out: &mut [f64],
+    nx: usize,
+    rates: Rates,
+    body_force: [f64; 2],
+    force_x: &[f64],
+    force_y: &[f64],
+) {
+    let n = nx - 2;
+    let s = source_lanes(src, nx);
+    let mut o = output_lanes(out, nx);
+    for v in [
+        &mut m.rho, &mut m.ux, &mut m.uy, &mut m.usq, &mut m.uf, &mut m.fx, &mut m.fy,
+    ] {
+        v.resize(n, 0.0);
+    }
+    {
+        let (rho, ux, uy) = (&mut m.rho[..n], &mut m.ux[..n], &mut m.uy[..n]);
+        let (usq, uf) = (&mut m.usq[..n], &mut m.uf[..n]);
+        let (fxs, fys) = (&mut m.fx[..n], &mut m.fy[..n]);
+        let (gx, gy) = if FORCED {
+            (&force_x[1..nx - 1], &force_y[1..nx - 1])
+        } else {
+            (&[][..], &[][..])
+        };
+        for i in 0..n {
+            let f = [
+                s[0][i], s[1][i], s[2][i], s[3][i], s[4][i], s[5][i], s[6][i], s[7][i], s[8][i],
+            ];
+            let (fx, fy) = if FORCED {
+                (gx[i] + body_force[0], gy[i] + body_force[1])
+            } else {
+                (body_force[0], body_force[1])
+            };
+            let (r, jx, jy) = raw_moments(&f);
+            let inv_rho = 1.0 / r;
+            let x = (jx + 0.5 * fx) * inv_rho;
+            let y = (jy + 0.5 * fy) * inv_rho;
+            rho[i] = r;
+            ux[i] = x;
+            uy[i] = y;
+            usq[i] = 1.5 * (x * x + y * y);
+            uf[i] = x * fx + y * fy;
+            fxs[i] = fx;
+            fys[i] = fy;
+        }
+    }
+    let m = &*m;
+    let (wp, wm) = (rates.plus, rates.minus);
+    let (ap, am) = (1.0 - 0.5 * wp, 1.0 - 0.5 * wm);
+    let (f0, o0) = (&s[0][..n], &mut o[0][..n]);
+    let (rho, usq, uf) = (&m.rho[..n], &m.usq[..n], &m.uf[..n]);
+    for i in 0..n {
+        let eq0 = W[0] * rho[i] * (1.0 - usq[i]);
+        o0[i] = f0[i] - wp * (f0[i] - eq0) - ap * W[0] * 3.0 * uf[i];
+    }
+    let [_, o1, o2, o3, o4, o5, o6, o7, o8] = &mut o;
+    let rates = (wp, wm, ap, am);
+    pair_pass::<0>(m, n, (s[1], s[3]), (o1, o3), W[1], rates);
+    pair_pass::<1>(m, n, (s[2], s[4]), (o2, o4), W[2], rates);
+    pair_pass::<2>(m, n, (s[5], s[7]), (o5, o7), W[5], rates);
+    pair_pass::<3>(m, n, (s[6], s[8]), (o6, o8), W[6], rates);
+}
+
+/// One direction pair over a row: `PAIR` 0..3 is (E, W), (N, S), (NE, SW), (NW, SE), whose c . u and c . F
+/// are ux, uy, ux + uy, uy - ux (and the same of F), as in [`collide`].
+#[inline(always)]
+fn pair_pass<const PAIR: usize>(
+    m: &RowMoments,
+    n: usize,
+    (fq, fo): (&[f64], &[f64]),
+    (oq, oo): (&mut &mut [f64], &mut &mut [f64]),
+    w: f64,
+    (wp, wm, ap, am): (f64, f64, f64, f64),
+) {
+    let (fq, fo, oq, oo) = (&fq[..n], &fo[..n], &mut oq[..n], &mut oo[..n]);
+    let (rho, ux, uy, usq, uf) = (&m.rho[..n], &m.ux[..n], &m.uy[..n], &m.usq[..n], &m.uf[..n]);
+    let (fxs, fys) = (&m.fx[..n], &m.fy[..n]);
+    for i in 0..n {
+        let (cu, cf) = match PAIR {
+            0 => (ux[i], fxs[i]),
+            1 => (uy[i], fys[i]),
+            2 => (ux[i] + uy[i], fxs[i] + fys[i]),
+            _ => (uy[i] - ux[i], fys[i] - fxs[i]),
+        };
+        let eq_sym = w * rho[i] * (1.0 + 4.5 * cu * cu - usq[i]);
+        let eq_anti = w * rho[i] * 3.0 * cu;
+        let sym = 0.5 * (fq[i] + fo[i]);
+        let anti = 0.5 * (fq[i] - fo[i]);
+        let sym_new = sym - wp * (sym - eq_sym) + ap * w * (9.0 * cu * cf - 3.0 * uf[i]);
+        let anti_new = anti - wm * (anti - eq_anti) + am * w * 3.0 * cf;
+        oq[i] = sym_new + anti_new;
+        oo[i] = sym_new - anti_new;
+    }
+}
+
+/// The nine source lanes of an output row's interior nodes 1..nx-1: direction q's populations upstream of
+/// them, one contiguous slice of length nx - 2 each.
+#[inline(always)]
+fn source_lanes<'a>(src: &RowSources<'a>, nx: usize) -> [&'a [f64]; Q] {
+    std::array::from_fn(|q| {
+        // Upstream of x is x - c_x: the slice for output nodes 1..nx-1 starts at 1 - c_x.
+        let row = match C[q][1] {
+            0 => src.here,
+            1 => src.below,
+            _ => src.above,
+        };
+        let start = q * nx + (1 - C[q][0]) as usize;
+        &row[start..start + nx - 2]
+    })
+}
+
+/// The nine output lanes of a row's interior nodes 1..nx-1.
+#[inline(always)]
+fn output_lanes(out: &mut [f64], nx: usize) -> [&mut [f64]; Q] {
+    let mut rest = out;
+    std::array::from_fn(|_| {
+        let (head, tail) = std::mem::take(&mut rest).split_at_mut(nx);
+        rest = tail;
+        &mut head[1..nx - 1]
+    })
 }
 
 /// The branch-free interior of one output row: nodes 1..nx-1, whose upstream neighbours all lie inside the

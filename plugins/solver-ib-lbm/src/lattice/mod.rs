@@ -22,10 +22,11 @@ pub mod stencil;
 
 pub use boundaries::{Edge, Edges};
 pub use collision::{Rates, collide};
+pub use kernels::simd::{Isa, KernelChoice, RowLoop};
 pub use stencil::*;
 
 use boundaries::gather;
-use kernels::{force_at, simd, store};
+use kernels::{RowMoments, force_at, simd, store};
 
 /// A lattice problem that cannot be set up.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -53,6 +54,12 @@ pub enum LatticeError {
         got: usize,
         /// Nodes on the edge.
         expected: usize,
+    },
+    /// A kernel compiled for an instruction set this CPU does not have.
+    #[error("this CPU cannot run the {isa} kernel")]
+    UnavailableIsa {
+        /// The instruction set's name.
+        isa: &'static str,
     },
 }
 
@@ -131,6 +138,8 @@ pub struct Lattice {
     pub body_force: [f64; 2],
     /// Per-node force of the immersed boundaries for the next step (and, after it, the force that step used).
     pub force: ForceField,
+    /// The compiled interior loop the steps run.
+    kernel: KernelChoice,
 }
 
 /// The read-only view one output row needs.
@@ -179,9 +188,27 @@ impl Lattice {
             rates,
             body_force: [0.0, 0.0],
             force: ForceField::new(nx, ny),
+            kernel: KernelChoice::detect(),
         };
         lattice.fill_equilibrium(|_, _| (1.0, 0.0, 0.0));
         Ok(lattice)
+    }
+
+    /// The interior loop the steps run ([`KernelChoice::detect`] unless set).
+    pub fn kernel(&self) -> KernelChoice {
+        self.kernel
+    }
+
+    /// Runs `kernel` from now on (results are bit-identical whichever runs); refused when this CPU lacks its
+    /// instruction set.
+    pub fn set_kernel(&mut self, kernel: KernelChoice) -> Result<(), LatticeError> {
+        if !kernel.isa.available() {
+            return Err(LatticeError::UnavailableIsa {
+                isa: kernel.isa.name(),
+            });
+        }
+        self.kernel = kernel;
+        Ok(())
     }
 
     /// Nodes along x.
@@ -302,12 +329,12 @@ impl Lattice {
         let body_force = self.body_force;
         let forced_rows = force.rows();
         let y_periodic = edges.y_periodic();
-        let isa = simd::Isa::detect();
+        let kernel = self.kernel;
         self.spare
             .par_chunks_mut(Q * nx)
             .enumerate()
             .with_min_len(4)
-            .for_each(|(y, out)| {
+            .for_each_init(RowMoments::default, |scratch, (y, out)| {
                 let edge_row = !y_periodic && (y == 0 || y == ny - 1);
                 if edge_row {
                     for x in 0..nx {
@@ -326,7 +353,8 @@ impl Lattice {
                 if forced_rows.contains(&y) {
                     let span = y * nx..(y + 1) * nx;
                     simd::interior_row::<true>(
-                        isa,
+                        kernel,
+                        scratch,
                         &sources,
                         out,
                         nx,
@@ -337,7 +365,8 @@ impl Lattice {
                     );
                 } else {
                     simd::interior_row::<false>(
-                        isa,
+                        kernel,
+                        scratch,
                         &sources,
                         out,
                         nx,
@@ -467,16 +496,25 @@ mod tests {
                 collide(lattice.gather(x, y), fx, fy, lattice.rates)
             })
             .collect();
-        lattice.step();
-        for y in 0..ny {
-            for x in 0..nx {
-                assert_eq!(
-                    lattice.populations(x, y),
-                    expected[y * nx + x],
-                    "node {x} {y}"
-                );
+        let mut ran = 0;
+        for isa in Isa::ALL.into_iter().filter(|isa| isa.available()) {
+            for row_loop in [RowLoop::Fused, RowLoop::Pairs] {
+                let mut copy = lattice.clone();
+                copy.set_kernel(KernelChoice { isa, row_loop }).unwrap();
+                copy.step();
+                for y in 0..ny {
+                    for x in 0..nx {
+                        assert_eq!(
+                            copy.populations(x, y),
+                            expected[y * nx + x],
+                            "node {x} {y}, {isa:?} {row_loop:?}"
+                        );
+                    }
+                }
+                ran += 1;
             }
         }
+        assert!(ran >= 2, "the baseline loops at least");
     }
 
     #[test]
