@@ -381,33 +381,13 @@ fn interior_row<const FORCED: bool>(
     force_y: &[f64],
 ) {
     let n = nx - 2;
-    fn lane(row: &[f64], nx: usize, q: usize) -> &[f64] {
-        // Upstream of x is x - c_x: the slice for output nodes 1..nx-1 starts at 1 - c_x.
-        let start = (1 - C[q][0]) as usize;
-        &row[q * nx + start..q * nx + start + nx - 2]
-    }
-    let s0 = lane(src.here, nx, 0);
-    let s1 = lane(src.here, nx, 1);
-    let s2 = lane(src.below, nx, 2);
-    let s3 = lane(src.here, nx, 3);
-    let s4 = lane(src.above, nx, 4);
-    let s5 = lane(src.below, nx, 5);
-    let s6 = lane(src.below, nx, 6);
-    let s7 = lane(src.above, nx, 7);
-    let s8 = lane(src.above, nx, 8);
+    let [s0, s1, s2, s3, s4, s5, s6, s7, s8] = source_lanes(src, nx);
     let (fxs, fys) = if FORCED {
         (&force_x[1..nx - 1], &force_y[1..nx - 1])
     } else {
         (&[][..], &[][..])
     };
-    let mut outs: [&mut [f64]; Q] = {
-        let mut rest = out;
-        std::array::from_fn(|_| {
-            let (head, tail) = std::mem::take(&mut rest).split_at_mut(nx);
-            rest = tail;
-            &mut head[1..nx - 1]
-        })
-    };
+    let mut outs = output_lanes(out, nx);
     let [o0, o1, o2, o3, o4, o5, o6, o7, o8] = &mut outs;
     let (o0, o1, o2, o3, o4, o5, o6, o7, o8) = (
         &mut o0[..n],
