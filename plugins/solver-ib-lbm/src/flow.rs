@@ -261,8 +261,8 @@ pub struct Flow {
     pub steps: u64,
     /// Keep this body within one cell of the domain centre by shifting the flow field.
     pub follow: Option<usize>,
-    /// Gravity (m/s^2), acting on the bodies' excess weight.
-    pub gravity: [f64; 2],
+    /// Gravity (m/s^2), acting on the bodies' excess weight ([`Flow::set_gravity`]).
+    gravity: [f64; 2],
     /// Settings of the forcing.
     pub ib_config: IbConfig,
     /// Speed the forcing tolerance is relative to (lattice units).
@@ -396,8 +396,28 @@ impl Flow {
         }
     }
 
-    /// Adds a body; its weight minus buoyancy is fixed now from its density (a free cylinder's, the swimmer's
-    /// body density; held and towed cylinders count as neutrally buoyant).
+    /// Gravity (m/s^2).
+    pub fn gravity(&self) -> [f64; 2] {
+        self.gravity
+    }
+
+    /// Sets gravity (m/s^2) and every body's weight minus buoyancy with it, bodies added before included.
+    pub fn set_gravity(&mut self, gravity: [f64; 2]) {
+        self.gravity = gravity;
+        for body in &mut self.bodies {
+            Self::update_weight(body.state_mut(), gravity);
+        }
+    }
+
+    /// A body's weight minus buoyancy under `gravity`, from its density ratio and mass.
+    fn update_weight(b: &mut BodyState, gravity: [f64; 2]) {
+        let g = Vector2::new(gravity[0], gravity[1]);
+        b.weight = (1.0 - b.fluid_per_body) * b.shape.mass * g;
+    }
+
+    /// Adds a body; its weight minus buoyancy follows from its density (a free cylinder's, the swimmer's body
+    /// density; held and towed cylinders count as neutrally buoyant) and gravity, now and whenever
+    /// [`Flow::set_gravity`] changes it.
     pub fn add(&mut self, mut body: Body) -> usize {
         let density = match &body {
             Body::Cylinder(c) => match c.motion {
@@ -406,10 +426,9 @@ impl Flow {
             },
             Body::Swimmer(s) => s.kinematics.body().density,
         };
-        let g = Vector2::new(self.gravity[0], self.gravity[1]);
         let b = body.state_mut();
         b.fluid_per_body = self.units.density / density;
-        b.weight = (1.0 - b.fluid_per_body) * b.shape.mass * g;
+        Self::update_weight(b, self.gravity);
         self.bodies.push(body);
         let index = self.bodies.len() - 1;
         if self.is_free(index) {
@@ -942,7 +961,6 @@ mod tests {
             density: 1.0,
         };
         let mut flow = Flow::new(lattice, units, [0.0, 0.0], IbConfig::default());
-        flow.gravity = [0.0, -1e-5];
         flow.reference_speed = 0.01;
         let index = flow.add(Body::Cylinder(cylinder(
             [23.5, 31.5],
@@ -952,6 +970,15 @@ mod tests {
             1.0,
             0.0,
         )));
+        // Gravity set after the body was added still weighs it: (1 - 1/1.5) of its mass 1.5 pi 5^2.
+        assert_eq!(flow.bodies[index].state().weight.y, 0.0);
+        flow.set_gravity([0.0, -1e-5]);
+        let expected_weight = -(1.0 - 1.0 / 1.5) * 1.5 * std::f64::consts::PI * 25.0 * 1e-5;
+        let weight = flow.bodies[index].state().weight.y;
+        assert!(
+            (weight - expected_weight).abs() < 1e-3 * expected_weight.abs(),
+            "{weight} vs {expected_weight}"
+        );
         let steps = 400;
         for _ in 0..steps {
             flow.step(None).unwrap();

@@ -60,6 +60,8 @@ pub enum Boundary {
     Periodic,
     /// A closed box of no-slip walls.
     Wall,
+    /// A closed box of free-slip (symmetry) walls: nothing flows through them and they exert no shear.
+    FreeSlip,
 }
 
 /// The lattice around the swimmer.
@@ -657,6 +659,7 @@ impl Solver for IbLbmSolver {
             Boundary::Wall => Edge::Wall {
                 velocity: [0.0, 0.0],
             },
+            Boundary::FreeSlip => Edge::FreeSlip,
         };
         let edges = Edges {
             west: edge.clone(),
@@ -675,7 +678,7 @@ impl Solver for IbLbmSolver {
             start.y - centre[1] * units.dx,
         ];
         let mut flow = Flow::new(lattice, units, origin, self.config.ib.clone());
-        flow.gravity = self.config.fluid.gravity;
+        flow.set_gravity(self.config.fluid.gravity);
         flow.reference_speed = derived.report.peak_speed;
         flow.follow = self.config.grid.follow.then_some(0);
         let swimmer = Swimmer::new(

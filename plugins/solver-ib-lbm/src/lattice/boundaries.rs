@@ -1,7 +1,11 @@
-//! What lies beyond the domain's edges (periodic, wall, inlet, outflow) and the general pull of a node's
-//! populations with those edge rules.
+//! What lies beyond the domain's edges (periodic, wall, free-slip wall, inlet, outflow) and the general pull
+//! of a node's populations with those edge rules.
 
 use super::stencil::{C, OPPOSITE, Q, W, equilibrium_q, raw_moments};
+
+/// The direction mirrored in a horizontal wall (c_y -> -c_y) and in a vertical one (c_x -> -c_x).
+const MIRROR_Y: [usize; Q] = [0, 1, 4, 3, 2, 8, 7, 6, 5];
+const MIRROR_X: [usize; Q] = [0, 3, 2, 1, 4, 6, 5, 8, 7];
 
 /// What lies beyond one edge of the domain.
 #[derive(Clone, Debug, PartialEq)]
@@ -14,6 +18,12 @@ pub enum Edge {
         /// Wall velocity (lattice units).
         velocity: [f64; 2],
     },
+    /// Free-slip (symmetry) wall halfway between the edge nodes and the ghost nodes: no flow through it and no
+    /// shear on it, by specular reflection (a population leaving towards the wall comes back mirrored in the
+    /// wall's normal, one node further along it). An "unbounded" flow can use it for its sides instead of
+    /// periodic ones. In a corner against a non-periodic side a diagonal population comes back as from
+    /// bounce-back.
+    FreeSlip,
     /// Prescribed velocity, per edge node, imposed halfway outside by velocity bounce-back (Ladd).
     Inlet {
         /// Velocity at each node along the edge (lattice units), in edge order (x for south/north, y for
@@ -78,15 +88,17 @@ pub(super) fn gather(
         let sy = y as i64 - i64::from(C[q][1]);
         let (nxi, nyi) = (nx as i64, ny as i64);
         // Which edge, if any, the source lies beyond, and the coordinate along that edge.
-        let beyond = if sy < 0 {
+        let beyond_south_north = if sy < 0 {
             Some((&edges.south, x))
         } else if sy >= nyi {
             Some((&edges.north, x))
         } else {
             None
         };
-        let beyond = match beyond {
+        let mut across_y = true;
+        let beyond = match beyond_south_north {
             Some((Edge::Periodic, _)) | None => {
+                across_y = false;
                 if sx < 0 {
                     Some((&edges.west, y))
                 } else if sx >= nxi {
@@ -99,6 +111,20 @@ pub(super) fn gather(
         };
         let wrap = |s: i64, n: i64| s.rem_euclid(n) as usize;
         match beyond {
+            Some((Edge::FreeSlip, _)) => {
+                // The source along the wall is inside the domain or across a periodic side (wrapped).
+                let along_inside = (0..nxi).contains(&sx) || edges.west == Edge::Periodic;
+                if across_y && along_inside {
+                    // Left (x - c_x, y) towards the wall mirrored in y, arrives here.
+                    at(wrap(sx, nxi), y, MIRROR_Y[q])
+                } else if across_y {
+                    // A corner against a non-periodic side too: back from both walls, as bounce-back.
+                    at(x, y, OPPOSITE[q])
+                } else {
+                    // Across a west/east wall the source's y is inside or across a periodic side.
+                    at(x, wrap(sy, nyi), MIRROR_X[q])
+                }
+            }
             None | Some((Edge::Periodic, _)) => at(wrap(sx, nxi), wrap(sy, nyi), q),
             Some((Edge::Wall { velocity }, _)) => {
                 let cu = f64::from(C[q][0]) * velocity[0] + f64::from(C[q][1]) * velocity[1];

@@ -562,6 +562,60 @@ mod tests {
     }
 
     #[test]
+    fn free_slip_walls_keep_a_plug_flow_exactly_and_let_no_mass_through() {
+        // Uniform flow along free-slip walls is an exact solution: no shear, no flow through. No-slip walls
+        // under the same flow slow it down.
+        let mut edges = Edges::periodic();
+        edges.south = Edge::FreeSlip;
+        edges.north = Edge::FreeSlip;
+        let (nx, ny) = (12, 9);
+        let mut lattice = Lattice::new(nx, ny, edges.clone(), Rates::trt(0.7, 0.25)).unwrap();
+        lattice.fill_equilibrium(|_, _| (1.0, 0.05, 0.0));
+        for _ in 0..200 {
+            lattice.step();
+        }
+        for y in 0..ny {
+            for x in 0..nx {
+                let (rho, ux, uy) = lattice.moments(x, y);
+                assert!((rho - 1.0).abs() < 1e-13, "rho {rho} at {x} {y}");
+                assert!((ux - 0.05).abs() < 1e-13, "ux {ux} at {x} {y}");
+                assert!(uy.abs() < 1e-13, "uy {uy} at {x} {y}");
+            }
+        }
+        // Free-slip on every side: a swirling flow in a closed box keeps its mass exactly.
+        let mut closed = Edges::periodic();
+        closed.west = Edge::FreeSlip;
+        closed.east = Edge::FreeSlip;
+        closed.south = Edge::FreeSlip;
+        closed.north = Edge::FreeSlip;
+        let mut lattice = Lattice::new(nx, ny, closed, Rates::trt(0.7, 0.25)).unwrap();
+        lattice.fill_equilibrium(|x, y| {
+            let (sx, sy) = (x as f64 / nx as f64, y as f64 / ny as f64);
+            (
+                1.0,
+                0.02 * (std::f64::consts::TAU * sy).sin(),
+                -0.02 * (std::f64::consts::TAU * sx).sin(),
+            )
+        });
+        let mass = lattice.totals().0;
+        for _ in 0..200 {
+            lattice.step();
+        }
+        assert!((lattice.totals().0 - mass).abs() < 1e-10 * mass);
+        // The same plug flow between no-slip walls loses momentum to them.
+        edges.south = Edge::Wall {
+            velocity: [0.0, 0.0],
+        };
+        edges.north = edges.south.clone();
+        let mut lattice = Lattice::new(nx, ny, edges, Rates::trt(0.7, 0.25)).unwrap();
+        lattice.fill_equilibrium(|_, _| (1.0, 0.05, 0.0));
+        for _ in 0..200 {
+            lattice.step();
+        }
+        assert!(lattice.moments(nx / 2, 0).1 < 0.04);
+    }
+
+    #[test]
     fn bad_edges_are_rejected() {
         let mut edges = Edges::periodic();
         edges.west = Edge::Outflow;
