@@ -2,8 +2,8 @@
 # per body length (water, Re_f = L^2 f / nu = 245), one run per resolution, each summarised from the lake.
 #   cargo wriggler run pipelines/validation/swimmer-convergence.yaml --multirun
 #   cargo wriggler query "SELECT solver, cycles, displacement, displacement / cycles AS per_cycle, mean_speed FROM rollouts"
-# Add 128 (about 5 minutes) with
-#   -s steps.sim.config.solver.grid.cells_per_length=48,64,96,128 --multirun
+# Add 128 and 192 (about 2.5 and 8.5 minutes on 2 cores) with
+#   -s steps.sim.config.solver.grid.cells_per_length=48,64,96,128,192 --multirun
 name: swimmer-convergence
 description: larva swimming speed at 48, 64 and 96 cells per body length
 seed: 0
