@@ -182,8 +182,6 @@ pub(super) mod simd {
         force_x: &[f64],
         force_y: &[f64],
     ) {
-        let args = (scratch, src, out, nx, rates, body_force, force_x, force_y);
-        let (scratch, src, out, nx, rates, body_force, force_x, force_y) = args;
         match (kernel.isa, kernel.row_loop) {
             // SAFETY (every arm below): a lattice holds an AVX2 or AVX-512 choice only after `Isa::available`
             // reported the features the functions are compiled for.
