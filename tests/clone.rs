@@ -138,9 +138,9 @@ fn a_surrogates_answers_to_new_gaits_train_a_second_clone() {
     let answers = Path::new(more[0]["path"].as_str().unwrap());
     let (manifest, hash) = wriggler_dataset::Manifest::read(answers).unwrap();
     assert_eq!(more[0]["content_hash"], hash);
-    assert_eq!(manifest.solver.uses, "solver/surrogate");
+    assert_eq!(manifest.solver.uses(), "solver/surrogate");
     let teacher_file = models.column("checkpoint").unwrap().str().unwrap().get(1);
-    assert_eq!(manifest.solver.config["model"].as_str(), teacher_file);
+    assert_eq!(manifest.solver.config()["model"].as_str(), teacher_file);
     assert_eq!(manifest.gaits.len(), 3);
     assert!(
         manifest

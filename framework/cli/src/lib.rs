@@ -5,12 +5,14 @@
 //! parsed by clap, errors are printed once with their context as `wriggler: ...`, and the exit code says
 //! what kind of failure it was (2: invalid input, 1: a run failed, 130: interrupted).
 
+mod cluster;
+
 use anyhow::{Context, Result};
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use wriggler_lake::Lake;
 use wriggler_lake::query::{OutputFormat, format_frame, list_tables, sql};
+use wriggler_lake::{Lake, RunPart};
 use wriggler_pipeline::{LoadOptions, PipelineError, RunOptions, StepOutcome};
 use wriggler_plugin::{Interrupt, Registry, Shard, Tool, ToolContext, ToolError};
 
@@ -62,25 +64,46 @@ impl LoadArgs {
     }
 }
 
+/// What `run` takes besides the pipeline.
+#[derive(clap::Args)]
+struct RunArgs {
+    #[command(flatten)]
+    load: LoadArgs,
+    /// Recompute instead of reusing cached steps and rollouts.
+    #[arg(long)]
+    force: bool,
+    /// Run only shard I of N (`--shard 0/4`): of a multirun's runs, or of the units (rollouts) of a single
+    /// run's sharded step (dataset/cfd-sweep), as the run `<run>.shard-I-of-N`. Inside a Slurm job array
+    /// the task's shard is the default.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<String>,
+    /// Run only the steps before the sharded step, as the run `<run>.prepare`, so that the shards find them
+    /// cached (`wriggler submit` runs this first).
+    #[arg(long, conflicts_with = "shard")]
+    prepare_shards: bool,
+    /// Assemble the work of N shard runs: refuse to start unless all N are complete with this
+    /// configuration (`wriggler submit` runs this last).
+    #[arg(long, value_name = "N", conflicts_with_all = ["shard", "prepare_shards"])]
+    after_shards: Option<u32>,
+    /// Print no progress lines.
+    #[arg(short, long)]
+    quiet: bool,
+    /// When the runs end (failed ones too), write a Rerun recording of their rollouts to FILE, as
+    /// `wriggler view` does.
+    #[arg(long, value_name = "FILE")]
+    rerun: Option<PathBuf>,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run a pipeline (one run, or one per sweep combination with --multirun).
-    Run {
+    Run(RunArgs),
+    /// Submit a pipeline to a Slurm cluster as a job array over its independent units (or runs), into one lake.
+    Submit(cluster::SubmitArgs),
+    /// Where each run of a pipeline stands, and each of its parts (preparation, shards) when it was split.
+    Status {
         #[command(flatten)]
         load: LoadArgs,
-        /// Recompute instead of reusing cached steps and rollouts.
-        #[arg(long)]
-        force: bool,
-        /// Run only shard I of N of the independent runs (`--shard 0/4`).
-        #[arg(long, value_name = "I/N", default_value = "0/1")]
-        shard: String,
-        /// Print no progress lines.
-        #[arg(short, long)]
-        quiet: bool,
-        /// When the runs end (failed ones too), write a Rerun recording of their rollouts to FILE, as
-        /// `wriggler view` does.
-        #[arg(long, value_name = "FILE")]
-        rerun: Option<PathBuf>,
     },
     /// Check a pipeline and print the runs it expands to, without running anything.
     Check {
@@ -134,7 +157,11 @@ impl<E: Into<anyhow::Error>> From<E> for Failure {
     fn from(error: E) -> Self {
         let error = error.into();
         let code = match error.downcast_ref::<PipelineError>() {
-            Some(PipelineError::Invalid(_) | PipelineError::Read { .. }) => 2,
+            Some(
+                PipelineError::Invalid(_)
+                | PipelineError::Read { .. }
+                | PipelineError::Shards { .. },
+            ) => 2,
             Some(err) if err.is_interrupted() => 130,
             _ => 1,
         };
@@ -328,189 +355,246 @@ fn registry() -> Result<&'static Registry> {
 
 fn execute(cli: Cli) -> std::result::Result<(), Failure> {
     match cli.command {
-        Command::Run {
-            load,
-            force,
-            shard,
-            quiet,
-            rerun,
-        } => {
-            let registry = registry()?;
-            let shard = Shard::parse(&shard).map_err(|m| Failure {
-                code: 2,
-                error: anyhow::anyhow!(m),
-            })?;
-            let runs = load.load(registry)?;
-            let pipeline = load.pipeline;
-            let lake = Lake::open(&cli.lake)?;
-            let interrupt = Interrupt::new();
-            let handler = interrupt.clone();
-            ctrlc::set_handler(move || {
-                if handler.is_raised() {
-                    std::process::exit(130);
-                }
-                eprintln!("wriggler: interrupting; partial results are kept (Ctrl-C again to quit at once)");
-                handler.raise();
-            })
-            .context("cannot install the Ctrl-C handler")?;
-            let options = RunOptions {
-                force,
-                shard,
-                interrupt,
-                quiet,
-                ..RunOptions::default()
-            };
-            if !(0..runs.len()).any(|unit| shard.owns(unit)) {
-                // Not an error: a job array may have more tasks than a sweep has runs.
-                eprintln!(
-                    "wriggler: shard {}/{} owns none of the {} run(s) of {}; only shards 0 to {} have work",
-                    shard.index,
-                    shard.count,
-                    runs.len(),
-                    pipeline.display(),
-                    (shard.count as usize).min(runs.len()).saturating_sub(1)
-                );
-                return Ok(());
-            }
-            let mut failures = Vec::new();
-            let mut failure = None;
-            let mut ran = Vec::new();
-            for (unit, run) in runs.iter().enumerate() {
-                if !shard.owns(unit) {
-                    continue;
-                }
-                ran.push(run.run_id.clone());
-                match wriggler_pipeline::run(run, &lake, registry, &options) {
-                    Ok(outcome) => {
-                        let cached = outcome
-                            .steps
-                            .iter()
-                            .filter(|(_, o)| matches!(o, StepOutcome::Cached { .. }))
-                            .count();
-                        if outcome.served_from_cache {
-                            println!(
-                                "{}: complete (served from cache; --force to recompute)",
-                                outcome.run_id
-                            );
-                        } else {
-                            println!(
-                                "{}: complete ({} steps, {cached} from cache)",
-                                outcome.run_id,
-                                outcome.steps.len()
-                            );
-                        }
-                    }
-                    Err(err) if err.is_interrupted() => return Err(err.into()),
-                    Err(err) if runs.len() > 1 => {
-                        eprintln!("wriggler: {err:#}");
-                        failures.push(run.run_id.clone());
-                    }
-                    Err(err) => failure = Some(err),
-                }
-            }
-            if let Some(path) = rerun
-                && let Err(e) = view(&cli.lake, &ran, Some(path), false)
-            {
-                eprintln!("wriggler: no complete Rerun recording: {:#}", e.error);
-            }
-            if let Some(err) = failure {
-                return Err(err.into());
-            }
-            if !failures.is_empty() {
-                return Err(anyhow::anyhow!(
-                    "{} of {} runs failed: {}",
-                    failures.len(),
-                    runs.len(),
-                    failures.join(", ")
-                )
-                .into());
-            }
-            Ok(())
-        }
-        Command::Check { load } => {
-            let runs = load.load(registry()?)?;
-            println!("{}: {} run(s)", load.pipeline.display(), runs.len());
-            for run in &runs {
-                let sweep: Vec<String> = run
-                    .assignments
-                    .iter()
-                    .map(|(p, v)| format!("{p}={v}"))
-                    .collect();
-                println!(
-                    "{} [{}/{}] {}",
-                    run.run_id,
-                    run.index + 1,
-                    run.total,
-                    sweep.join(" ")
-                );
-                for step in &run.steps {
-                    let inputs: Vec<String> = step
-                        .inputs
-                        .iter()
-                        .map(|(s, (t, o))| format!("{s}<-{t}.{o}"))
-                        .collect();
-                    println!("  {:<12} {:<24} {}", step.id, step.plugin, inputs.join(" "));
-                }
-            }
-            Ok(())
-        }
-        Command::Plugins { json } => {
-            let registry = registry()?;
-            if json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&registry.describe())
-                        .context("serialising plugins")?
-                );
-            } else {
-                println!("{:<22} {:<26} DESCRIPTION", "PLUGIN", "CRATE");
-                for p in registry.plugins() {
-                    let id = p.id();
-                    println!(
-                        "{:<22} {:<26} {}",
-                        id,
-                        registry.crate_of(&id).unwrap_or("?"),
-                        p.description()
-                    );
-                }
-            }
-            Ok(())
-        }
-        Command::Query { sql: query, format } => {
-            let lake = Lake::open_read_only(&cli.lake)?;
-            let frame = sql(&lake, &query)?;
-            let format = match format {
-                Format::Table => OutputFormat::Table,
-                Format::Csv => OutputFormat::Csv,
-                Format::Json => OutputFormat::Json,
-            };
-            print!("{}", format_frame(&frame, format)?);
-            Ok(())
-        }
+        Command::Run(args) => run_pipeline(&cli.lake, args),
+        Command::Submit(args) => cluster::submit(&cli.lake, args, registry()?),
+        Command::Status { load } => cluster::status(&cli.lake, &load, registry()?),
+        Command::Check { load } => check_pipeline(&load),
+        Command::Plugins { json } => list_plugins(json),
+        Command::Query { sql, format } => query_lake(&cli.lake, &sql, format),
         Command::View {
             targets,
             out,
             spawn,
         } => view(&cli.lake, &targets, out, spawn),
-        Command::Tables => {
-            let lake = Lake::open_read_only(&cli.lake)?;
-            for table in list_tables(&lake)? {
-                println!(
-                    "{:<10} {:>5} files  {}",
-                    table.name, table.files, table.description
-                );
+        Command::Tables => list_lake_tables(&cli.lake),
+    }
+}
+
+/// `wriggler run`: the runs of a pipeline this shard owns, one after the other.
+fn run_pipeline(lake_dir: &std::path::Path, args: RunArgs) -> std::result::Result<(), Failure> {
+    let RunArgs {
+        load,
+        force,
+        shard,
+        prepare_shards,
+        after_shards,
+        quiet,
+        rerun,
+    } = args;
+    let registry = registry()?;
+    let invalid = |message: String| Failure {
+        code: 2,
+        error: anyhow::anyhow!(message),
+    };
+    let shard = match &shard {
+        Some(text) => Shard::parse(text).map_err(invalid)?,
+        None if !prepare_shards && after_shards.is_none() => cluster::slurm_array_shard()
+            .map_err(invalid)?
+            .unwrap_or_default(),
+        None => Shard::default(),
+    };
+    let runs = load.load(registry)?;
+    let pipeline = load.pipeline;
+    if runs.len() > 1 && (prepare_shards || after_shards.is_some()) {
+        return Err(invalid(format!(
+            "{} expands to {} runs: a multirun's shards are its runs (`--shard I/N` alone); --prepare-shards \
+             and --after-shards split the units of a single run",
+            pipeline.display(),
+            runs.len()
+        )));
+    }
+    // One run split by its units, or a multirun dealt by runs.
+    let part = if prepare_shards {
+        RunPart::Prepare
+    } else if runs.len() == 1 && shard.count > 1 {
+        RunPart::Shard {
+            index: shard.index,
+            count: shard.count,
+        }
+    } else {
+        RunPart::Whole
+    };
+    for run in &runs {
+        wriggler_pipeline::check_part(run, registry, part)?;
+    }
+    let lake = Lake::open(lake_dir)?;
+    let interrupt = Interrupt::new();
+    let handler = interrupt.clone();
+    ctrlc::set_handler(move || {
+        if handler.is_raised() {
+            std::process::exit(130);
+        }
+        eprintln!(
+            "wriggler: interrupting; partial results are kept (Ctrl-C again to quit at once)"
+        );
+        handler.raise();
+    })
+    .context("cannot install the Ctrl-C handler")?;
+    let options = RunOptions {
+        force,
+        shard,
+        part,
+        after_shards,
+        interrupt,
+        quiet,
+        ..RunOptions::default()
+    };
+    let deals_runs = part.is_whole();
+    if deals_runs && !(0..runs.len()).any(|unit| shard.owns(unit)) {
+        // Not an error: a job array may have more tasks than a sweep has runs.
+        eprintln!(
+            "wriggler: shard {}/{} owns none of the {} run(s) of {}; only shards 0 to {} have work",
+            shard.index,
+            shard.count,
+            runs.len(),
+            pipeline.display(),
+            (shard.count as usize).min(runs.len()).saturating_sub(1)
+        );
+        return Ok(());
+    }
+    let mut failures = Vec::new();
+    let mut failure = None;
+    let mut ran = Vec::new();
+    for (unit, run) in runs.iter().enumerate() {
+        if deals_runs && !shard.owns(unit) {
+            continue;
+        }
+        ran.push(part.run_id(&run.run_id));
+        match wriggler_pipeline::run(run, &lake, registry, &options) {
+            Ok(outcome) => {
+                let cached = outcome
+                    .steps
+                    .iter()
+                    .filter(|(_, o)| matches!(o, StepOutcome::Cached { .. }))
+                    .count();
+                if outcome.served_from_cache {
+                    println!(
+                        "{}: complete (served from cache; --force to recompute)",
+                        outcome.run_id
+                    );
+                } else {
+                    println!(
+                        "{}: complete ({} steps, {cached} from cache)",
+                        outcome.run_id,
+                        outcome.steps.len()
+                    );
+                }
             }
-            for view in wriggler_lake::views() {
-                println!(
-                    "{:<18} view over {}: {}",
-                    view.name,
-                    view.tables.join(", "),
-                    view.description
-                );
+            Err(err) if err.is_interrupted() => return Err(err.into()),
+            Err(err) if runs.len() > 1 => {
+                eprintln!("wriggler: {err:#}");
+                failures.push(run.run_id.clone());
             }
-            Ok(())
+            Err(err) => failure = Some(err),
         }
     }
+    if let Some(path) = rerun
+        && let Err(e) = view(lake_dir, &ran, Some(path), false)
+    {
+        eprintln!("wriggler: no complete Rerun recording: {:#}", e.error);
+    }
+    if let Some(err) = failure {
+        return Err(err.into());
+    }
+    if !failures.is_empty() {
+        return Err(anyhow::anyhow!(
+            "{} of {} runs failed: {}",
+            failures.len(),
+            runs.len(),
+            failures.join(", ")
+        )
+        .into());
+    }
+    Ok(())
+}
+
+/// `wriggler check`: the runs a pipeline expands to and their steps, without running anything.
+fn check_pipeline(load: &LoadArgs) -> std::result::Result<(), Failure> {
+    let runs = load.load(registry()?)?;
+    println!("{}: {} run(s)", load.pipeline.display(), runs.len());
+    for run in &runs {
+        let sweep: Vec<String> = run
+            .assignments
+            .iter()
+            .map(|(p, v)| format!("{p}={v}"))
+            .collect();
+        println!(
+            "{} [{}/{}] {}",
+            run.run_id,
+            run.index + 1,
+            run.total,
+            sweep.join(" ")
+        );
+        for step in &run.steps {
+            let inputs: Vec<String> = step
+                .inputs
+                .iter()
+                .map(|(s, (t, o))| format!("{s}<-{t}.{o}"))
+                .collect();
+            println!("  {:<12} {:<24} {}", step.id, step.plugin, inputs.join(" "));
+        }
+    }
+    Ok(())
+}
+
+/// `wriggler plugins`: every registered plugin, as a table or as JSON.
+fn list_plugins(json: bool) -> std::result::Result<(), Failure> {
+    let registry = registry()?;
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&registry.describe()).context("serialising plugins")?
+        );
+    } else {
+        println!("{:<22} {:<26} DESCRIPTION", "PLUGIN", "CRATE");
+        for p in registry.plugins() {
+            let id = p.id();
+            println!(
+                "{:<22} {:<26} {}",
+                id,
+                registry.crate_of(&id).unwrap_or("?"),
+                p.description()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `wriggler query`: polars SQL over the lake's tables.
+fn query_lake(
+    lake_dir: &std::path::Path,
+    query: &str,
+    format: Format,
+) -> std::result::Result<(), Failure> {
+    let lake = Lake::open_read_only(lake_dir)?;
+    let frame = sql(&lake, query)?;
+    let format = match format {
+        Format::Table => OutputFormat::Table,
+        Format::Csv => OutputFormat::Csv,
+        Format::Json => OutputFormat::Json,
+    };
+    print!("{}", format_frame(&frame, format)?);
+    Ok(())
+}
+
+/// `wriggler tables`: the lake's tables and the registered views.
+fn list_lake_tables(lake_dir: &std::path::Path) -> std::result::Result<(), Failure> {
+    let lake = Lake::open_read_only(lake_dir)?;
+    for table in list_tables(&lake)? {
+        println!(
+            "{:<10} {:>5} files  {}",
+            table.name, table.files, table.description
+        );
+    }
+    for view in wriggler_lake::views() {
+        println!(
+            "{:<18} view over {}: {}",
+            view.name,
+            view.tables.join(", "),
+            view.description
+        );
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -44,11 +44,12 @@ mod tests;
 pub use error::{LakeError, Result};
 pub use frame::{DiscardFrames, FieldSnapshot, Frame, FrameSink};
 pub use layout::Lake;
-pub use lock::RunLock;
+pub use lock::{RunLock, host_name};
 pub use query::{
     OutputFormat, RELATIVE_ERROR, TableDoc, TableInfo, View, f64_column, format_error,
     format_frame, list_tables, scan_table, sql, str_column, tables, views,
 };
+pub use record::{RunPart, ShardSource};
 pub use rollout::{
     CompleteRollout, RolloutMeta, RolloutStatus, RolloutSummary, RolloutWriter, RunStatus,
     find_complete_rollout, recover_partial_rollouts, remove_stale_temporaries,

@@ -38,8 +38,8 @@ impl Drop for RunLock {
     }
 }
 
-/// This machine's host name, as the holder line records it.
-fn host_name() -> String {
+/// This machine's host name, as the holder line and the run records record it.
+pub fn host_name() -> String {
     fs::read_to_string("/proc/sys/kernel/hostname")
         .ok()
         .map(|h| h.trim().to_string())
@@ -49,6 +49,28 @@ fn host_name() -> String {
 }
 
 impl Lake {
+    /// Whether a live process holds the run's lock now (its holder line when it does); the lock is not taken.
+    pub fn run_holder(&self, run_id: &str) -> Result<Option<String>> {
+        let path = self.run_dir(run_id).join("lock");
+        let mut file = match File::open(&path) {
+            Ok(file) => file,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(source) => return Err(LakeError::Read { path, source }),
+        };
+        match file.try_lock_shared() {
+            Ok(()) => {
+                let _ = file.unlock();
+                Ok(None)
+            }
+            Err(fs::TryLockError::WouldBlock) => {
+                let mut holder = String::new();
+                let _ = file.read_to_string(&mut holder);
+                Ok(Some(holder.trim().to_string()))
+            }
+            Err(fs::TryLockError::Error(source)) => Err(LakeError::Read { path, source }),
+        }
+    }
+
     /// Takes the run's lock, or fails at once with [`LakeError::RunLocked`] naming the process that holds
     /// it.
     pub fn lock_run(&self, run_id: &str) -> Result<RunLock> {

@@ -21,6 +21,69 @@ pub struct Attempt {
     pub finished_at: Option<DateTime<Utc>>,
     /// Where it stands.
     pub status: RunStatus,
+    /// The machine it ran on (missing in records written before hosts were recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub host: Option<String>,
+}
+
+/// Which part of a pipeline's run a run is: the whole of it, or one of the parts a cluster job array splits it
+/// into. The parts are runs of their own (own id, lock, record and lake partition), so that no two processes
+/// write the same file; a following whole run finds their work in the caches.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "part", rename_all = "snake_case")]
+pub enum RunPart {
+    /// Every step (the default).
+    #[default]
+    Whole,
+    /// The steps before the first one that deals its units to shards, so that the shards find them cached.
+    Prepare,
+    /// Shard `index` of `count` of the units (rollouts) of the first step that deals them to shards.
+    Shard {
+        /// This shard, `0 <= index < count`.
+        index: u32,
+        /// Number of shards.
+        count: u32,
+    },
+}
+
+impl RunPart {
+    /// Whether this is the whole run.
+    pub fn is_whole(&self) -> bool {
+        *self == RunPart::Whole
+    }
+
+    /// The id of this part of the run `run_id`: `run_id` itself, `<run>.prepare` or `<run>.shard-<i>-of-<n>`.
+    pub fn run_id(&self, run_id: &str) -> String {
+        match self {
+            RunPart::Whole => run_id.to_string(),
+            RunPart::Prepare => format!("{run_id}.prepare"),
+            RunPart::Shard { index, count } => format!("{run_id}.shard-{index}-of-{count}"),
+        }
+    }
+
+    /// The run and part an id names (the inverse of [`RunPart::run_id`]).
+    pub fn of_run_id(id: &str) -> (&str, RunPart) {
+        if let Some(run) = id.strip_suffix(".prepare") {
+            return (run, RunPart::Prepare);
+        }
+        if let Some((run, rest)) = id.rsplit_once(".shard-")
+            && let Some((i, n)) = rest.split_once("-of-")
+            && let (Ok(index), Ok(count)) = (i.parse(), n.parse())
+        {
+            return (run, RunPart::Shard { index, count });
+        }
+        (id, RunPart::Whole)
+    }
+}
+
+impl std::fmt::Display for RunPart {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunPart::Whole => write!(f, "whole run"),
+            RunPart::Prepare => write!(f, "preparation"),
+            RunPart::Shard { index, count } => write!(f, "shard {index}/{count}"),
+        }
+    }
 }
 
 /// The record of a run, `runs/<run>/run.json`.
@@ -48,6 +111,22 @@ pub struct RunRecord {
     pub status: RunStatus,
     /// Every attempt, oldest first.
     pub attempts: Vec<Attempt>,
+    /// Which part of the pipeline's run this run is (missing: the whole run).
+    #[serde(default, skip_serializing_if = "RunPart::is_whole")]
+    pub part: RunPart,
+    /// The shard runs whose work a whole run assembled (`wriggler run --after-shards N`), each with the host
+    /// it ran on.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub assembled_from: Vec<ShardSource>,
+}
+
+/// A shard run a whole run took work from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ShardSource {
+    /// The shard run's id.
+    pub run_id: String,
+    /// The host its last attempt ran on.
+    pub host: Option<String>,
 }
 
 /// The record of one step of a run, `runs/<run>/steps/<step>.json`; completed ones double as cache entries
@@ -91,6 +170,23 @@ impl Lake {
         self.run_dir(run_id)
             .join("steps")
             .join(format!("{step_id}.json"))
+    }
+
+    /// The ids of the runs that have records, sorted.
+    pub fn run_ids(&self) -> Result<Vec<String>> {
+        let dir = self.root().join("runs");
+        let entries = match std::fs::read_dir(&dir) {
+            Ok(entries) => entries,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+            Err(source) => return Err(LakeError::Read { path: dir, source }),
+        };
+        let mut ids: Vec<String> = entries
+            .filter_map(std::result::Result::ok)
+            .filter(|e| e.path().join("run.json").is_file())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        ids.sort();
+        Ok(ids)
     }
 
     /// A run's record, `None` when the run has none (yet).

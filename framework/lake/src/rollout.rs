@@ -492,9 +492,9 @@ impl Recovered {
             RecordingItem::Message(m) if m.channel.topic == TOPIC_STATE => {
                 match serde_json::from_slice::<StateMessage>(&m.data) {
                     Ok(s) => {
-                        self.rows
-                            .push(FrameRow::from_state(u64::from(m.sequence), &s));
                         self.track.push(s.time, s.x, s.y, s.heading);
+                        self.rows
+                            .push(FrameRow::from_state(u64::from(m.sequence), s));
                     }
                     Err(e) => {
                         self.bad_state

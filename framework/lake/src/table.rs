@@ -18,57 +18,25 @@ pub const FRAMES: &str = "frames";
 /// Table of every rollout: one row per rollout, whatever its status.
 pub const ROLLOUTS: &str = "rollouts";
 
-/// The per-frame numbers that go into the frames table.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// One row of the frames table: a frame's index and its rigid-body state (the state message it is recorded
+/// as, so that a killed rollout's rows are recovered from its recording unchanged).
+#[derive(Clone, Debug, PartialEq)]
 pub struct FrameRow {
     /// Frame index within the rollout, from 0.
     pub frame: u64,
-    /// Simulation time (s).
-    pub time: f64,
-    /// Centre of mass x (m).
-    pub x: f64,
-    /// Centre of mass y (m).
-    pub y: f64,
-    /// Velocity x (m/s).
-    pub vx: f64,
-    /// Velocity y (m/s).
-    pub vy: f64,
-    /// Heading (rad).
-    pub heading: f64,
-    /// Heading rate (rad/s).
-    pub heading_rate: f64,
-    /// |v| (m/s).
-    pub speed: f64,
-    /// Net force x (N per unit depth).
-    pub fx: f64,
-    /// Net force y (N per unit depth).
-    pub fy: f64,
-    /// Torque (N m per unit depth).
-    pub torque: f64,
+    /// Time, pose, velocities and net load.
+    pub state: StateMessage,
 }
 
 impl FrameRow {
     /// The row for frame number `frame`.
     pub fn from_frame(frame: u64, f: &Frame) -> Self {
-        Self::from_state(frame, &StateMessage::from_frame(f))
+        Self::from_state(frame, StateMessage::from_frame(f))
     }
 
     /// The row for a recorded state message (used when recovering a killed rollout).
-    pub fn from_state(frame: u64, s: &StateMessage) -> Self {
-        FrameRow {
-            frame,
-            time: s.time,
-            x: s.x,
-            y: s.y,
-            vx: s.vx,
-            vy: s.vy,
-            heading: s.heading,
-            heading_rate: s.heading_rate,
-            speed: s.vx.hypot(s.vy),
-            fx: s.net_force[0],
-            fy: s.net_force[1],
-            torque: s.torque,
-        }
+    pub fn from_state(frame: u64, state: StateMessage) -> Self {
+        FrameRow { frame, state }
     }
 }
 
@@ -103,8 +71,10 @@ pub fn frames_schema() -> SchemaRef {
 
 /// The frames table rows of one rollout.
 pub fn frames_batch(rollout_id: &str, rows: &[FrameRow]) -> Result<RecordBatch, ArrowError> {
-    let col = |get: fn(&FrameRow) -> f64| -> ArrayRef {
-        Arc::new(Float64Array::from_iter_values(rows.iter().map(get)))
+    let col = |get: fn(&StateMessage) -> f64| -> ArrayRef {
+        Arc::new(Float64Array::from_iter_values(
+            rows.iter().map(|r| get(&r.state)),
+        ))
     };
     RecordBatch::try_new(
         frames_schema(),
@@ -121,10 +91,10 @@ pub fn frames_batch(rollout_id: &str, rows: &[FrameRow]) -> Result<RecordBatch, 
             col(|r| r.vy),
             col(|r| r.heading),
             col(|r| r.heading_rate),
-            col(|r| r.speed),
-            col(|r| r.fx),
-            col(|r| r.fy),
-            col(|r| r.torque),
+            col(StateMessage::speed),
+            col(|s| s.net_force[0]),
+            col(|s| s.net_force[1]),
+            col(|s| s.torque),
         ],
     )
 }
@@ -293,6 +263,14 @@ impl BatchBuilder {
     pub fn float(mut self, name: &str, values: impl IntoIterator<Item = Option<f64>>) -> Self {
         self.fields.push(Field::new(name, DataType::Float64, true));
         self.columns.push(Arc::new(Float64Array::from_iter(values)));
+        self
+    }
+
+    /// A signed integer column without nulls.
+    pub fn int(mut self, name: &str, values: impl IntoIterator<Item = i64>) -> Self {
+        self.fields.push(Field::new(name, DataType::Int64, false));
+        self.columns
+            .push(Arc::new(arrow::array::Int64Array::from_iter_values(values)));
         self
     }
 

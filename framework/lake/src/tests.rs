@@ -318,12 +318,15 @@ fn parquet_round_trip_via_polars_and_parquet_metadata() {
         .collect();
     assert_eq!(
         f64s(&df, "time"),
-        rows.iter().map(|r| r.time).collect::<Vec<_>>()
+        rows.iter().map(|r| r.state.time).collect::<Vec<_>>()
     );
-    assert_eq!(f64s(&df, "x"), rows.iter().map(|r| r.x).collect::<Vec<_>>());
+    assert_eq!(
+        f64s(&df, "x"),
+        rows.iter().map(|r| r.state.x).collect::<Vec<_>>()
+    );
     assert_eq!(
         f64s(&df, "speed"),
-        rows.iter().map(|r| r.speed).collect::<Vec<_>>()
+        frames.iter().map(Frame::speed).collect::<Vec<_>>()
     );
     assert_eq!(
         f64s(&df, "fx"),

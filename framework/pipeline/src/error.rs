@@ -79,6 +79,15 @@ pub enum PipelineError {
         /// Why.
         source: Box<StepError>,
     },
+    /// A part of the run (`--prepare-shards`, `--shard` of a single run) or the assembly of shards
+    /// (`--after-shards`) cannot be done as asked; nothing ran.
+    #[error("run {run_id}: {message}")]
+    Shards {
+        /// The run.
+        run_id: String,
+        /// Why.
+        message: String,
+    },
     /// The plugin registry is broken (a plugin registered twice).
     #[error(transparent)]
     Registry(#[from] wriggler_plugin::RegistryError),

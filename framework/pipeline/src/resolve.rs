@@ -10,8 +10,11 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use wriggler_plugin::hash::content_hash;
-use wriggler_plugin::{ConfigPath, DynPlugin, Inputs, Outputs, PluginKind, Registry, many_key};
+use wriggler_plugin::{
+    ConfigPath, DynPlugin, Inputs, Outputs, PluginKind, PreparedStep, Registry, many_key,
+};
 
 /// How to load a pipeline.
 #[derive(Clone, Debug, Default)]
@@ -27,8 +30,9 @@ pub struct LoadOptions {
 /// The most runs a sweep expands to unless `--max-runs` says otherwise.
 pub const DEFAULT_MAX_RUNS: usize = 10_000;
 
-/// One step, resolved: plugin found, config typed and defaulted, inputs wired.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+/// One step, resolved: plugin found, config typed, checked and defaulted (once: the runner runs the prepared
+/// step), inputs wired.
+#[derive(Clone, Serialize)]
 pub struct ResolvedStep {
     /// Step id.
     pub id: String,
@@ -42,6 +46,34 @@ pub struct ResolvedStep {
     pub inputs: BTreeMap<String, (String, String)>,
     /// The step's seed.
     pub seed: u64,
+    /// The config in its plugin's type, checked: what the runner runs.
+    #[serde(skip)]
+    pub prepared: Arc<dyn PreparedStep>,
+}
+
+impl std::fmt::Debug for ResolvedStep {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ResolvedStep")
+            .field("id", &self.id)
+            .field("plugin", &self.plugin)
+            .field("description", &self.description)
+            .field("config", &self.config)
+            .field("inputs", &self.inputs)
+            .field("seed", &self.seed)
+            .finish()
+    }
+}
+
+/// Steps are equal when their plugin, config, wiring and seed are: the prepared step is the config, typed.
+impl PartialEq for ResolvedStep {
+    fn eq(&self, other: &Self) -> bool {
+        self.id == other.id
+            && self.plugin == other.plugin
+            && self.description == other.description
+            && self.config == other.config
+            && self.inputs == other.inputs
+            && self.seed == other.seed
+    }
 }
 
 /// One run of a pipeline: one combination of the sweep, fully checked.
@@ -302,7 +334,7 @@ impl Context<'_> {
 
         let steps_path = ConfigPath::root().key("steps");
         let mut plugins: HashMap<&str, &'static dyn DynPlugin> = HashMap::new();
-        let mut configs: HashMap<&str, Value> = HashMap::new();
+        let mut prepared: HashMap<&str, Arc<dyn PreparedStep>> = HashMap::new();
         for (id, step) in &spec.steps {
             let step_path = steps_path.key(id.clone());
             if id.is_empty()
@@ -321,9 +353,9 @@ impl Context<'_> {
                 continue;
             };
             plugins.insert(id, plugin);
-            match plugin.check_config(&step.config) {
-                Ok(config) => {
-                    configs.insert(id, config);
+            match plugin.prepare(&step.config) {
+                Ok(step) => {
+                    prepared.insert(id, step);
                 }
                 Err(issue) => {
                     let path = step_path.key("config").join(&issue.path);
@@ -481,8 +513,8 @@ impl Context<'_> {
                     ));
                 }
             }
-            if let Some(config) = configs.get(id.as_str())
-                && let Err(issue) = plugin.check_wiring(config, &connected(step))
+            if let Some(prepared) = prepared.get(id.as_str())
+                && let Err(issue) = prepared.check_wiring(&connected(step))
             {
                 let path = steps_path.key(id.clone()).key("config").join(&issue.path);
                 diagnostics.push(self.diag(&path, issue.message, true));
@@ -511,21 +543,21 @@ impl Context<'_> {
         // determines it (a gait written in the file): the checks `run` would otherwise meet at the first step.
         let mut known: BTreeMap<&str, Outputs> = BTreeMap::new();
         for id in &order {
-            let (plugin, config) = (plugins[*id], &configs[*id]);
+            let step = &prepared[*id];
             let mut inputs = Inputs::new();
             for (slot, (producer, output)) in wiring.get(*id).into_iter().flatten() {
                 if let Some(artifact) = known.get(producer.as_str()).and_then(|o| o.get(output)) {
                     inputs.insert(slot.clone(), artifact.clone());
                 }
             }
-            if let Err(issue) = plugin.check_inputs(config, &inputs, &connected(&spec.steps[*id])) {
+            if let Err(issue) = step.check_inputs(&inputs, &connected(&spec.steps[*id])) {
                 let path = steps_path
                     .key(id.to_string())
                     .key("config")
                     .join(&issue.path);
                 diagnostics.push(self.diag(&path, issue.message, true));
             }
-            if let Some(outputs) = plugin.known_outputs(config) {
+            if let Some(outputs) = step.known_outputs() {
                 known.insert(id, outputs);
             }
         }
@@ -541,9 +573,10 @@ impl Context<'_> {
                     id: id.to_string(),
                     plugin: plugins[*id].id(),
                     description: step.description.clone(),
-                    config: configs[*id].clone(),
+                    config: prepared[*id].config().clone(),
                     inputs: wiring.remove(*id).unwrap_or_default(),
                     seed: step.seed.unwrap_or_else(|| derive_seed(spec.seed, id)),
+                    prepared: prepared[*id].clone(),
                 }
             })
             .collect();

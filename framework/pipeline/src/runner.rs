@@ -20,7 +20,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 use wriggler_lake::table::{runs_schema, steps_schema};
-use wriggler_lake::{Lake, RunStatus};
+use wriggler_lake::{Lake, RunPart, RunStatus, ShardSource};
 use wriggler_plugin::hash::content_hash;
 use wriggler_plugin::{
     InputSource, Inputs, Interrupt, Outputs, Registry, Shard, StepContext, StepError,
@@ -32,8 +32,15 @@ use wriggler_plugin::{
 pub struct RunOptions {
     /// Recompute every step and rollout instead of reusing cached results.
     pub force: bool,
-    /// Which shard of the independent units this process runs.
+    /// The lake partition this process writes (the shard of a multirun, or of a sharded step).
     pub shard: Shard,
+    /// Which part of the run this process does: the whole run, the steps before the sharded step
+    /// ([`RunPart::Prepare`]), or one shard of that step's units ([`RunPart::Shard`]); each part is a run of its
+    /// own, `<run>.prepare` or `<run>.shard-<i>-of-<n>`.
+    pub part: RunPart,
+    /// For a whole run: the number of shard runs whose work it assembles; each must be complete, with the
+    /// same configuration, or nothing runs.
+    pub after_shards: Option<u32>,
     /// Raised by Ctrl-C.
     pub interrupt: Interrupt,
     /// Where progress bars go.
@@ -81,7 +88,13 @@ pub fn run(
     registry: &Registry,
     options: &RunOptions,
 ) -> Result<RunOutcome> {
-    let mut run_id = resolved.run_id.clone();
+    check_part(resolved, registry, options.part)?;
+    let sharded = sharded_step(resolved, registry);
+    let assembled_from = match options.after_shards {
+        Some(count) => shards_done(resolved, lake, count)?,
+        None => Vec::new(),
+    };
+    let mut run_id = options.part.run_id(&resolved.run_id);
     // One process per run: a second one stops here, naming the holder.
     let mut _lock = lake.lock_run(&run_id)?;
     let mut existing: Option<RunRecord> = Lake::read_json(&lake.run_record_path(&run_id))?;
@@ -113,12 +126,14 @@ pub fn run(
     } else {
         0
     };
-    let mut record = existing.unwrap_or_else(|| new_record(resolved, &run_id));
+    let mut record = existing.unwrap_or_else(|| new_record(resolved, &run_id, options.part));
     record.status = RunStatus::Running;
+    record.assembled_from = assembled_from;
     record.attempts.push(Attempt {
         started_at: Utc::now(),
         finished_at: None,
         status: RunStatus::Running,
+        host: Some(wriggler_lake::host_name()),
     });
     let attempt = record.attempts.len();
     Lake::write_json_atomic(&lake.run_record_path(&run_id), &record)?;
@@ -142,10 +157,22 @@ pub fn run(
     let mut outputs: BTreeMap<String, Outputs> = BTreeMap::new();
     let mut outcomes = Vec::new();
     let mut step_records = Vec::new();
-    for step in &resolved.steps {
+    for (index, step) in resolved.steps.iter().enumerate() {
         let plugin = registry
             .get(&step.plugin)
             .expect("resolved plugins are registered");
+        let at_sharded_step = sharded == Some(index);
+        if at_sharded_step && options.part == RunPart::Prepare {
+            say(
+                options,
+                &format!("  {:<12} {:<24} left to the shards", step.id, step.plugin),
+            );
+            break;
+        }
+        let unit_shard = match options.part {
+            RunPart::Shard { index, count } if at_sharded_step => Some(Shard { index, count }),
+            _ => None,
+        };
         let mut inputs = Inputs::new();
         for (slot, (producer, output)) in &step.inputs {
             let artifact = outputs
@@ -214,6 +241,9 @@ pub fn run(
                 },
             ));
             step_records.push((rec, true));
+            if at_sharded_step && unit_shard.is_some() {
+                break;
+            }
             continue;
         }
         let clock = Instant::now();
@@ -240,13 +270,18 @@ pub fn run(
                 run_id: &run_id,
                 step_id: &step.id,
                 shard: options.shard,
+                unit_shard,
                 seed: step.seed,
                 force: options.force,
                 interrupt: &options.interrupt,
                 progress: &options.progress,
                 input_sources: &input_sources,
             };
-            plugin.run(&step.config, &inputs, &mut ctx).and_then(|out| {
+            step.prepared.run(&inputs, &mut ctx).and_then(|out| {
+                if unit_shard.is_some() {
+                    // A shard's share of the units: the whole run assembles the outputs.
+                    return Ok(out);
+                }
                 let missing: Vec<&str> = plugin
                     .outputs()
                     .iter()
@@ -290,8 +325,23 @@ pub fn run(
         write_step_record(lake, &lake.step_record_path(&run_id, &step.id), &rec)?;
         step_records.push((rec.clone(), false));
         match result {
+            Ok(_) if unit_shard.is_some() => {
+                say(
+                    options,
+                    &format!(
+                        "  {:<12} {:<24} {} done in {wall_seconds:.2} s; a whole run assembles the step",
+                        step.id, step.plugin, options.part
+                    ),
+                );
+                outcomes.push((step.id.clone(), StepOutcome::Ran));
+                break;
+            }
             Ok(_) => {
-                write_step_record(lake, &cache_path, &rec)?;
+                // Only whole runs and preparations fill the step cache: shard runs would write the same entry
+                // from several processes.
+                if !matches!(options.part, RunPart::Shard { .. }) {
+                    write_step_record(lake, &cache_path, &rec)?;
+                }
                 say(
                     options,
                     &format!(
@@ -356,7 +406,108 @@ fn say(options: &RunOptions, line: &str) {
     }
 }
 
-fn new_record(resolved: &ResolvedRun, run_id: &str) -> RunRecord {
+/// Refuses a part of `resolved` that does not exist: a preparation or a shard of a run none of whose steps
+/// deals its units to shards.
+pub fn check_part(resolved: &ResolvedRun, registry: &Registry, part: RunPart) -> Result<()> {
+    if part.is_whole() || sharded_step(resolved, registry).is_some() {
+        return Ok(());
+    }
+    Err(PipelineError::Shards {
+        run_id: resolved.run_id.clone(),
+        message: format!(
+            "no step deals its units to shards, so there is no {part} to run (steps that do: {})",
+            sharding_plugins(registry)
+        ),
+    })
+}
+
+/// The first step whose units shard runs deal among themselves ([`wriggler_plugin::Plugin::SHARDS_UNITS`]).
+fn sharded_step(resolved: &ResolvedRun, registry: &Registry) -> Option<usize> {
+    resolved.steps.iter().position(|step| {
+        registry
+            .get(&step.plugin)
+            .is_some_and(|plugin| plugin.shards_units())
+    })
+}
+
+fn sharding_plugins(registry: &Registry) -> String {
+    let ids: Vec<String> = registry
+        .plugins()
+        .filter(|p| p.shards_units())
+        .map(|p| p.id())
+        .collect();
+    if ids.is_empty() {
+        "none is linked".into()
+    } else {
+        ids.join(", ")
+    }
+}
+
+/// The `count` shard runs of `resolved`, each complete; otherwise which are not, and whether shards of the
+/// same pipeline ran with another configuration.
+fn shards_done(resolved: &ResolvedRun, lake: &Lake, count: u32) -> Result<Vec<ShardSource>> {
+    let refuse = |message: String| PipelineError::Shards {
+        run_id: resolved.run_id.clone(),
+        message,
+    };
+    if count == 0 {
+        return Err(refuse("--after-shards needs at least 1 shard".into()));
+    }
+    let mut sources = Vec::new();
+    let mut missing = Vec::new();
+    for index in 0..count {
+        let shard_run = RunPart::Shard { index, count }.run_id(&resolved.run_id);
+        match lake.read_run_record(&shard_run)? {
+            Some(record) if record.status == RunStatus::Complete => sources.push(ShardSource {
+                host: record.attempts.last().and_then(|a| a.host.clone()),
+                run_id: shard_run,
+            }),
+            Some(record) => {
+                let held = lake.run_holder(&shard_run)?.is_some();
+                missing.push(match record.status {
+                    _ if held => format!("shard {index} is running"),
+                    RunStatus::Running => format!("shard {index} was killed"),
+                    status => format!("shard {index} is {status}"),
+                });
+            }
+            None => missing.push(format!("shard {index} has not run")),
+        }
+    }
+    if missing.is_empty() {
+        return Ok(sources);
+    }
+    // Shards of the same pipeline under another run id ran another configuration.
+    let others: Vec<String> = lake
+        .run_ids()?
+        .into_iter()
+        .filter(|id| {
+            let (run, part) = RunPart::of_run_id(id);
+            run != resolved.run_id
+                && matches!(part, RunPart::Shard { count: c, .. } if c == count)
+                && lake
+                    .read_run_record(id)
+                    .ok()
+                    .flatten()
+                    .is_some_and(|r| r.name == resolved.name)
+        })
+        .collect();
+    let changed = match others.first() {
+        Some(other) => format!(
+            "; shards of pipeline `{}` ran with another configuration ({}): the pipeline or its overrides \
+             changed since they ran",
+            resolved.name,
+            RunPart::of_run_id(other).0
+        ),
+        None => String::new(),
+    };
+    Err(refuse(format!(
+        "{} of {count} shard runs are not complete ({}){changed}; nothing ran",
+        missing.len(),
+        missing.join(", ")
+    )))
+}
+
+fn new_record(resolved: &ResolvedRun, run_id: &str, part: RunPart) -> RunRecord {
     let mut seeds = BTreeMap::new();
     seeds.insert("pipeline".to_string(), resolved.seed);
     for step in &resolved.steps {
@@ -379,6 +530,8 @@ fn new_record(resolved: &ResolvedRun, run_id: &str) -> RunRecord {
         resolved: serde_json::to_value(&resolved.steps).expect("steps serialise"),
         status: RunStatus::Running,
         attempts: Vec::new(),
+        part,
+        assembled_from: Vec::new(),
     }
 }
 

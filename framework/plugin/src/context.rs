@@ -78,8 +78,12 @@ pub struct StepContext<'a> {
     pub run_id: &'a str,
     /// The step's id in the pipeline.
     pub step_id: &'a str,
-    /// Which shard of the work this process runs.
+    /// Which shard of the work this process runs: its lake partition.
     pub shard: Shard,
+    /// In a shard run, at the step whose units the shards deal among themselves ([`crate::Plugin::SHARDS_UNITS`]):
+    /// which of them this process runs. The step runs those, records them, and returns without assembling its
+    /// outputs (the runner stops the shard run there); `None` everywhere else.
+    pub unit_shard: Option<Shard>,
     /// The step's seed (derived from the pipeline seed and the step id unless the step sets one).
     pub seed: u64,
     /// Recompute instead of reusing cached rollouts.
@@ -91,6 +95,15 @@ pub struct StepContext<'a> {
     /// For each connected input slot (`slot` or `slot[i]`), the step that produced it and the run whose
     /// lake rows hold that step's records: another run when the step was served from that run's cache.
     pub input_sources: &'a BTreeMap<String, InputSource>,
+}
+
+impl StepContext<'_> {
+    /// The units of `total` this process runs: all of them, or its shard's ([`StepContext::unit_shard`]).
+    pub fn owned_units(&self, total: usize) -> Vec<usize> {
+        (0..total)
+            .filter(|unit| self.unit_shard.is_none_or(|shard| shard.owns(*unit)))
+            .collect()
+    }
 }
 
 /// Where an input came from: the producing step, and the run that computed it.

@@ -3,6 +3,8 @@
 //! - [`PluginKind`]: what a plugin is for (solver, model, optimiser, ...).
 //! - [`Plugin`] and [`SolverPlugin`]: the typed traits a plugin implements; [`register_plugin!`] and
 //!   [`register_solver!`] put it into the global [`Registry`] (via `inventory`) from the plugin's own crate.
+//! - [`PreparedStep`] and [`PreparedSolver`]: a configuration deserialised into its plugin's type and checked
+//!   once, at resolution, then held typed until it runs.
 //! - [`Artifact`]: what steps hand to each other (a gait, rollouts in the lake, a dataset, a model, a report).
 //! - [`Solver`]: the step-wise interface shared by every solver (reset, advance under a joint-angle source,
 //!   read state) and [`run_rollout`], the one whole-rollout driver built on it.
@@ -16,6 +18,7 @@ mod error;
 pub mod hash;
 mod kind;
 mod path;
+mod prepared;
 mod registry;
 pub mod solver;
 mod solver_spec;
@@ -30,6 +33,7 @@ pub use context::{InputSource, Interrupt, Shard, StepContext};
 pub use error::{ConfigIssue, SolverError, StepError};
 pub use kind::PluginKind;
 pub use path::{ConfigPath, PathSeg};
+pub use prepared::{PreparedSolver, PreparedStep};
 pub use registry::{
     DynPlugin, Plugin, PluginAdapter, Registration, Registry, RegistryError, SolverAdapter,
     SolverFactory, SolverPlugin,

@@ -1,10 +1,11 @@
 //! The plugin registry: typed plugin traits, their type-erased form, and the global list that
 //! `inventory` assembles from every linked plugin crate.
 
-use crate::solver::{SolverStepConfig, run_solver_step};
+use crate::prepared::{PreparedPlugin, PreparedSettings, PreparedSolverStep};
+use crate::solver::SolverStepConfig;
 use crate::{
-    ArtifactType, ConfigIssue, ConfigPath, Inputs, Outputs, PluginKind, SlotSpec, Solver,
-    SolverError, StepContext, StepError,
+    ArtifactType, ConfigIssue, Inputs, Outputs, PluginKind, PreparedSolver, PreparedStep, SlotSpec,
+    Solver, SolverError, StepContext, StepError,
 };
 use schemars::JsonSchema;
 use serde::Serialize;
@@ -12,7 +13,7 @@ use serde::de::DeserializeOwned;
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, BTreeSet};
 use std::marker::PhantomData;
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 use wriggler_swimmer::GaitParams;
 
 /// A pipeline step plugin with a typed configuration.
@@ -21,13 +22,17 @@ use wriggler_swimmer::GaitParams;
 /// comments on every field (they become the descriptions in `wriggler plugins --json`).
 pub trait Plugin: Send + Sync + 'static {
     /// The step's configuration (the `config:` block of the step).
-    type Config: DeserializeOwned + Serialize + JsonSchema;
+    type Config: DeserializeOwned + Serialize + JsonSchema + Send + Sync;
     /// The plugin's kind.
     const KIND: PluginKind;
     /// The plugin's name within its kind.
     const NAME: &'static str;
     /// One line saying what the plugin does.
     const DESCRIPTION: &'static str;
+    /// Whether the step's work is independent units (the rollouts of a sweep) that shard runs deal among
+    /// themselves ([`StepContext::unit_shard`]); a following whole run finds them cached and assembles the
+    /// step's outputs.
+    const SHARDS_UNITS: bool = false;
 
     /// Input slots the step may connect.
     fn inputs() -> Vec<SlotSpec> {
@@ -83,7 +88,7 @@ pub trait Plugin: Send + Sync + 'static {
 /// optimisers and dataset builders instantiate through [`DynPlugin::solver_factory`].
 pub trait SolverPlugin: Send + Sync + 'static {
     /// The solver's own configuration (the `solver:` block of a solver step).
-    type Config: DeserializeOwned + Serialize + JsonSchema + Default + Clone;
+    type Config: DeserializeOwned + Serialize + JsonSchema + Default + Clone + Send + Sync;
     /// The solver's name (the plugin id is `solver/NAME`).
     const NAME: &'static str;
     /// One line saying what the solver simulates.
@@ -127,25 +132,10 @@ pub trait SolverPlugin: Send + Sync + 'static {
     }
 }
 
-/// Builds solvers from an untyped solver configuration (the `solver:` block).
+/// Prepares solvers from an untyped solver configuration (the `solver:` block).
 pub trait SolverFactory: Sync {
-    /// Validates a solver configuration and returns it with defaults filled in.
-    fn check_solver_config(&self, config: &Value) -> Result<Value, ConfigIssue>;
-    /// Checks a configuration against a gait ([`SolverPlugin::check_gait`]).
-    fn check_solver_gait(&self, config: &Value, gait: &GaitParams) -> Result<(), ConfigIssue>;
-    /// Builds a solver from a configuration.
-    fn build_solver(&self, config: &Value) -> Result<Box<dyn Solver>, StepError>;
-    /// Completes a configuration from a step's inputs ([`SolverPlugin::bind`]: e.g. the model of a
-    /// surrogate) and checks the result.
-    fn bind_solver_config(&self, config: &Value, inputs: &Inputs) -> Result<Value, StepError>;
-    /// The configurations of an ensemble's members ([`SolverPlugin::members`]).
-    fn member_configs(&self, config: &Value) -> Result<Vec<Value>, StepError>;
-    /// The ensemble's size once bound ([`SolverPlugin::ensemble_size`]).
-    fn ensemble_size(
-        &self,
-        config: &Value,
-        connected: &BTreeMap<String, usize>,
-    ) -> Result<usize, ConfigIssue>;
+    /// Deserialises and checks a solver configuration into its typed, defaulted form.
+    fn prepare_solver(&self, config: &Value) -> Result<Arc<dyn PreparedSolver>, ConfigIssue>;
 }
 
 /// A plugin with its types erased, as the registry holds it.
@@ -162,38 +152,14 @@ pub trait DynPlugin: Sync {
     fn inputs(&self) -> Vec<SlotSpec>;
     /// Output slots.
     fn outputs(&self) -> Vec<SlotSpec>;
-    /// Deserialises and checks a step configuration; returns it with every default filled in (what gets hashed
-    /// and stored), or the first problem with its path inside the config.
-    fn check_config(&self, config: &Value) -> Result<Value, ConfigIssue>;
-    /// Checks a configuration accepted by [`DynPlugin::check_config`] against the step's wiring
-    /// ([`Plugin::check_wiring`]).
-    fn check_wiring(
-        &self,
-        _config: &Value,
-        _connected: &BTreeMap<String, usize>,
-    ) -> Result<(), ConfigIssue> {
-        Ok(())
+    /// Whether shard runs deal the step's units among themselves ([`Plugin::SHARDS_UNITS`]).
+    fn shards_units(&self) -> bool {
+        false
     }
-    /// The outputs the configuration alone determines ([`Plugin::known_outputs`]).
-    fn known_outputs(&self, _config: &Value) -> Option<Outputs> {
-        None
-    }
-    /// Checks a configuration against the inputs known before anything runs ([`Plugin::check_inputs`]).
-    fn check_inputs(
-        &self,
-        _config: &Value,
-        _known: &Inputs,
-        _connected: &BTreeMap<String, usize>,
-    ) -> Result<(), ConfigIssue> {
-        Ok(())
-    }
-    /// Runs the step with a configuration previously accepted by [`DynPlugin::check_config`].
-    fn run(
-        &self,
-        config: &Value,
-        inputs: &Inputs,
-        ctx: &mut StepContext<'_>,
-    ) -> Result<Outputs, StepError>;
+    /// Deserialises and checks a step configuration into the plugin's type, once: the prepared step holds it
+    /// with every default filled in (what gets hashed and stored) and runs it; or the first problem with its
+    /// path inside the config.
+    fn prepare(&self, config: &Value) -> Result<Arc<dyn PreparedStep>, ConfigIssue>;
     /// For solvers: the factory that builds solver instances.
     fn solver_factory(&self) -> Option<&dyn SolverFactory> {
         None
@@ -203,21 +169,6 @@ pub trait DynPlugin: Sync {
     fn id(&self) -> String {
         format!("{}/{}", self.kind(), self.name())
     }
-}
-
-/// Deserialises a typed configuration, reporting the path of the first bad value.
-fn typed_config<C: DeserializeOwned>(value: &Value) -> Result<C, ConfigIssue> {
-    serde_path_to_error::deserialize(value).map_err(|err| {
-        let path = ConfigPath::from_serde(err.path());
-        ConfigIssue {
-            path,
-            message: err.into_inner().to_string(),
-        }
-    })
-}
-
-fn normalised<C: Serialize>(config: &C) -> Value {
-    serde_json::to_value(config).expect("plugin configs serialise to JSON")
 }
 
 fn schema_of<C: JsonSchema>() -> Value {
@@ -251,37 +202,11 @@ impl<P: Plugin> DynPlugin for PluginAdapter<P> {
     fn outputs(&self) -> Vec<SlotSpec> {
         P::outputs()
     }
-    fn check_config(&self, config: &Value) -> Result<Value, ConfigIssue> {
-        let typed: P::Config = typed_config(config)?;
-        P::check(&typed)?;
-        Ok(normalised(&typed))
+    fn shards_units(&self) -> bool {
+        P::SHARDS_UNITS
     }
-    fn check_wiring(
-        &self,
-        config: &Value,
-        connected: &BTreeMap<String, usize>,
-    ) -> Result<(), ConfigIssue> {
-        P::check_wiring(&typed_config(config)?, connected)
-    }
-    fn known_outputs(&self, config: &Value) -> Option<Outputs> {
-        P::known_outputs(&typed_config(config).ok()?)
-    }
-    fn check_inputs(
-        &self,
-        config: &Value,
-        known: &Inputs,
-        connected: &BTreeMap<String, usize>,
-    ) -> Result<(), ConfigIssue> {
-        P::check_inputs(&typed_config(config)?, known, connected)
-    }
-    fn run(
-        &self,
-        config: &Value,
-        inputs: &Inputs,
-        ctx: &mut StepContext<'_>,
-    ) -> Result<Outputs, StepError> {
-        let typed: P::Config = typed_config(config).map_err(StepError::Config)?;
-        P::run(&typed, inputs, ctx)
+    fn prepare(&self, config: &Value) -> Result<Arc<dyn PreparedStep>, ConfigIssue> {
+        PreparedPlugin::<P>::prepare(config)
     }
 }
 
@@ -322,34 +247,8 @@ impl<S: SolverPlugin> DynPlugin for SolverAdapter<S> {
             "the rollout, in the lake",
         )]
     }
-    fn check_config(&self, config: &Value) -> Result<Value, ConfigIssue> {
-        let typed: SolverStepConfig<S::Config> = typed_config(config)?;
-        typed.check()?;
-        S::check(&typed.solver).map_err(|issue| issue.under("solver"))?;
-        Ok(normalised(&typed))
-    }
-    fn check_inputs(
-        &self,
-        config: &Value,
-        known: &Inputs,
-        connected: &BTreeMap<String, usize>,
-    ) -> Result<(), ConfigIssue> {
-        let typed: SolverStepConfig<S::Config> = typed_config(config)?;
-        match crate::artifact::known_gait(known, connected, "gait") {
-            Some(gait) => {
-                S::check_gait(&typed.solver, &gait).map_err(|issue| issue.under("solver"))
-            }
-            None => Ok(()),
-        }
-    }
-    fn run(
-        &self,
-        config: &Value,
-        inputs: &Inputs,
-        ctx: &mut StepContext<'_>,
-    ) -> Result<Outputs, StepError> {
-        let typed: SolverStepConfig<S::Config> = typed_config(config).map_err(StepError::Config)?;
-        run_solver_step::<S>(&typed, inputs, ctx)
+    fn prepare(&self, config: &Value) -> Result<Arc<dyn PreparedStep>, ConfigIssue> {
+        PreparedSolverStep::<S>::prepare(config)
     }
     fn solver_factory(&self) -> Option<&dyn SolverFactory> {
         Some(self)
@@ -357,34 +256,8 @@ impl<S: SolverPlugin> DynPlugin for SolverAdapter<S> {
 }
 
 impl<S: SolverPlugin> SolverFactory for SolverAdapter<S> {
-    fn check_solver_config(&self, config: &Value) -> Result<Value, ConfigIssue> {
-        let typed: S::Config = typed_config(config)?;
-        S::check(&typed)?;
-        Ok(normalised(&typed))
-    }
-    fn check_solver_gait(&self, config: &Value, gait: &GaitParams) -> Result<(), ConfigIssue> {
-        S::check_gait(&typed_config(config)?, gait)
-    }
-    fn build_solver(&self, config: &Value) -> Result<Box<dyn Solver>, StepError> {
-        let typed: S::Config = typed_config(config).map_err(StepError::Config)?;
-        Ok(S::build(&typed)?)
-    }
-    fn bind_solver_config(&self, config: &Value, inputs: &Inputs) -> Result<Value, StepError> {
-        let mut typed: S::Config = typed_config(config).map_err(StepError::Config)?;
-        S::bind(&mut typed, inputs)?;
-        S::check(&typed).map_err(StepError::Config)?;
-        Ok(normalised(&typed))
-    }
-    fn member_configs(&self, config: &Value) -> Result<Vec<Value>, StepError> {
-        let typed: S::Config = typed_config(config).map_err(StepError::Config)?;
-        Ok(S::members(&typed).iter().map(normalised).collect())
-    }
-    fn ensemble_size(
-        &self,
-        config: &Value,
-        connected: &BTreeMap<String, usize>,
-    ) -> Result<usize, ConfigIssue> {
-        Ok(S::ensemble_size(&typed_config(config)?, connected))
+    fn prepare_solver(&self, config: &Value) -> Result<Arc<dyn PreparedSolver>, ConfigIssue> {
+        PreparedSettings::<S>::prepare(config)
     }
 }
 

@@ -1,36 +1,59 @@
 //! A solver named inside another plugin's config (`solver: {uses: solver/ib-lbm, config: {...}}`), so that
 //! datasets, optimisers and comparisons run on any registered solver.
 
-use crate::{ConfigIssue, Inputs, Registry, Solver, SolverFactory, StepError};
+use crate::{ConfigIssue, Inputs, PreparedSolver, Registry, Solver, SolverFactory, StepError};
 use schemars::JsonSchema;
 use serde::ser::SerializeStruct;
 use serde::{Deserialize, Serialize, Serializer};
 use serde_json::Value;
+use std::sync::{Arc, OnceLock};
 
 /// A registered solver and its settings.
 ///
-/// It serialises with the settings as they will run (defaults filled in by the solver, see
-/// [`SolverSpec::checked`]), so the resolved config of a step that names a solver, and the run's hash, cover
-/// the nested solver's defaults; settings the solver refuses (or an unknown solver) serialise as written, and
-/// resolution reports them.
-#[derive(Clone, Debug, PartialEq, Deserialize, JsonSchema)]
+/// The settings are deserialised into the solver's type and checked once, the first time they are needed (the
+/// resolution of the step that names them), and held prepared from then on: building a solver for each rollout
+/// does not parse or check them again. It serialises with the settings as they will run (defaults filled in by
+/// the solver), so the resolved config of a step that names a solver, and the run's hash, cover the nested
+/// solver's defaults; settings the solver refuses (or an unknown solver) serialise as written, and resolution
+/// reports them.
+#[derive(Clone, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SolverSpec {
     /// The solver plugin, `solver/NAME` (see `wriggler plugins`).
-    pub uses: String,
+    uses: String,
     /// The solver's own settings (what goes under `solver:` in its pipeline step); defaults where omitted.
     #[serde(default = "empty_object")]
-    pub config: Value,
+    config: Value,
+    #[serde(skip)]
+    #[schemars(skip)]
+    prepared: OnceLock<Result<Arc<dyn PreparedSolver>, ConfigIssue>>,
 }
 
 fn empty_object() -> Value {
     Value::Object(serde_json::Map::new())
 }
 
+impl std::fmt::Debug for SolverSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SolverSpec")
+            .field("uses", &self.uses)
+            .field("config", &self.config)
+            .finish()
+    }
+}
+
+/// Two specs are equal when they name the same solver with the same settings as written.
+impl PartialEq for SolverSpec {
+    fn eq(&self, other: &Self) -> bool {
+        self.uses == other.uses && self.config == other.config
+    }
+}
+
 impl Serialize for SolverSpec {
     fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        let completed = self.checked().ok();
-        let config = completed.as_ref().map_or(&self.config, |spec| &spec.config);
+        let config = self
+            .prepared()
+            .map_or(&self.config, |prepared| prepared.settings());
         let mut out = serializer.serialize_struct("SolverSpec", 2)?;
         out.serialize_field("uses", &self.uses)?;
         out.serialize_field("config", config)?;
@@ -44,7 +67,25 @@ impl SolverSpec {
         Self {
             uses: uses.into(),
             config,
+            prepared: OnceLock::new(),
         }
+    }
+
+    fn from_prepared(uses: &str, prepared: Arc<dyn PreparedSolver>) -> Self {
+        let spec = Self::new(uses, prepared.settings().clone());
+        let _ = spec.prepared.set(Ok(prepared));
+        spec
+    }
+
+    /// The solver plugin, `solver/NAME`.
+    pub fn uses(&self) -> &str {
+        &self.uses
+    }
+
+    /// The settings as held: as written, or with every default filled in for a spec from
+    /// [`SolverSpec::checked`] or [`SolverSpec::bound`].
+    pub fn config(&self) -> &Value {
+        &self.config
     }
 
     /// The solver's factory from the global registry; the issue is at `uses`.
@@ -70,37 +111,42 @@ impl SolverSpec {
             .ok_or_else(|| ConfigIssue::at("uses", format!("`{}` is not a solver", self.uses)))
     }
 
-    /// This spec with the settings checked and defaults filled in; issues are at `uses` or `config.<path>`.
-    pub fn checked(&self) -> Result<SolverSpec, ConfigIssue> {
-        let config = self
-            .factory()?
-            .check_solver_config(&self.config)
-            .map_err(|issue| issue.under("config"))?;
-        Ok(Self::new(self.uses.clone(), config))
+    /// The settings prepared by the solver (deserialised into its type and checked, the first time only);
+    /// issues are at `uses` or `config.<path>`.
+    fn prepared(&self) -> Result<&Arc<dyn PreparedSolver>, ConfigIssue> {
+        self.prepared
+            .get_or_init(|| {
+                self.factory()?
+                    .prepare_solver(&self.config)
+                    .map_err(|issue| issue.under("config"))
+            })
+            .as_ref()
+            .map_err(Clone::clone)
     }
 
-    /// This spec checked and completed from a step's inputs (a surrogate's `model` input); issues are at
+    /// This spec with the settings checked and defaults filled in; issues are at `uses` or `config.<path>`.
+    pub fn checked(&self) -> Result<SolverSpec, ConfigIssue> {
+        Ok(Self::from_prepared(&self.uses, self.prepared()?.clone()))
+    }
+
+    /// This spec completed from a step's inputs (a surrogate's `model` input) and checked; issues are at
     /// `<key>.uses` or `<key>.config.<path>`.
     pub fn bound(&self, key: &str, inputs: &Inputs) -> Result<SolverSpec, StepError> {
-        let checked = self
-            .checked()
+        let prepared = self
+            .prepared()
             .map_err(|i| StepError::Config(i.under(key)))?;
-        let config = checked
-            .factory()
-            .map_err(|i| StepError::Config(i.under(key)))?
-            .bind_solver_config(&checked.config, inputs)
-            .map_err(|e| match e {
-                StepError::Config(i) => StepError::Config(i.under("config").under(key)),
-                other => other,
-            })?;
-        Ok(Self::new(self.uses.clone(), config))
+        let bound = prepared.bind(inputs).map_err(|e| match e {
+            StepError::Config(i) => StepError::Config(i.under("config").under(key)),
+            other => other,
+        })?;
+        Ok(Self::from_prepared(&self.uses, bound))
     }
 
     /// Checks the settings against `gait` ([`crate::SolverPlugin::check_gait`]: e.g. the lattice's stability
     /// for its speeds); the issue is at `uses` or `config.<path>`.
     pub fn check_gait(&self, gait: &wriggler_swimmer::GaitParams) -> Result<(), ConfigIssue> {
-        self.factory()?
-            .check_solver_gait(&self.config, gait)
+        self.prepared()?
+            .check_gait(gait)
             .map_err(|issue| issue.under("config"))
     }
 
@@ -115,9 +161,7 @@ impl SolverSpec {
 
     /// A new solver instance.
     pub fn build(&self) -> Result<Box<dyn Solver>, StepError> {
-        self.factory()
-            .map_err(StepError::Config)?
-            .build_solver(&self.config)
+        Ok(self.prepared().map_err(StepError::Config)?.build()?)
     }
 
     /// How many models the solver's ensemble will have in a step wired with `connected` references per input
@@ -126,19 +170,17 @@ impl SolverSpec {
         &self,
         connected: &std::collections::BTreeMap<String, usize>,
     ) -> Result<usize, ConfigIssue> {
-        self.factory()?
-            .ensemble_size(&self.config, connected)
-            .map_err(|issue| issue.under("config"))
+        Ok(self.prepared()?.ensemble_size(connected))
     }
 
     /// The members of an ensemble solver, each a solver of its own (empty: not an ensemble).
     pub fn members(&self) -> Result<Vec<SolverSpec>, StepError> {
         Ok(self
-            .factory()
+            .prepared()
             .map_err(StepError::Config)?
-            .member_configs(&self.config)?
+            .members()?
             .into_iter()
-            .map(|config| Self::new(self.uses.clone(), config))
+            .map(|member| Self::from_prepared(&self.uses, member))
             .collect())
     }
 }

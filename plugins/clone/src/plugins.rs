@@ -5,14 +5,14 @@
 use crate::checkpoint::{self, CheckpointMeta, DatasetRef};
 use crate::model::Architecture;
 use crate::train::{EpochRow, TrainConfig, Trained, train};
-use arrow::array::{ArrayRef, Float64Array, Int64Array, RecordBatch, StringArray, UInt64Array};
-use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
+use arrow::array::RecordBatch;
+use arrow::datatypes::SchemaRef;
 use indicatif::{ProgressBar, ProgressStyle};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 use wriggler_dataset::Dataset;
+use wriggler_lake::BatchBuilder;
 use wriggler_plugin::hash::content_hash;
 use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, SlotSpec,
@@ -342,60 +342,19 @@ fn train_step(
     Ok(out)
 }
 
-fn text(name: &str) -> Field {
-    Field::new(name, DataType::Utf8, false)
-}
-
-fn float(name: &str) -> Field {
-    Field::new(name, DataType::Float64, false)
-}
-
-fn int(name: &str) -> Field {
-    Field::new(name, DataType::Int64, false)
-}
-
 /// The `training` table's columns.
 pub(crate) fn training_schema() -> SchemaRef {
-    Arc::new(Schema::new(vec![
-        text("step"),
-        text("attempt"),
-        text("model"),
-        text("kind"),
-        int("layers"),
-        int("width"),
-        Field::new("epoch", DataType::UInt64, false),
-        float("train_loss"),
-        float("validation_loss"),
-        float("test_loss"),
-        float("seconds"),
-    ]))
+    // No rows: the architecture only fills them.
+    let any = Architecture::Lstm {
+        layers: 1,
+        hidden: 1,
+    };
+    training_batch("", "", &any, &[]).schema()
 }
 
 /// The `models` table's columns.
 pub(crate) fn models_schema() -> SchemaRef {
-    Arc::new(Schema::new(vec![
-        text("step"),
-        text("attempt"),
-        text("model"),
-        text("kind"),
-        int("layers"),
-        int("width"),
-        int("history"),
-        int("parameters"),
-        Field::new("epochs", DataType::UInt64, false),
-        Field::new("best_epoch", DataType::UInt64, false),
-        float("test_loss"),
-        float("test_mse"),
-        float("test_mse_physical"),
-        float("cosine_similarity"),
-        float("net_force_relative_error"),
-        float("torque_relative_error"),
-        float("train_seconds"),
-        text("device"),
-        text("dataset_hash"),
-        text("checkpoint"),
-        Field::new("parent", DataType::Utf8, true),
-    ]))
+    models_rows(&[]).schema()
 }
 
 /// The `training` table's rows for `rows` of one attempt at training step `step`.
@@ -406,30 +365,21 @@ fn training_batch(
     rows: &[EpochRow],
 ) -> RecordBatch {
     let n = rows.len();
-    let columns: Vec<ArrayRef> = vec![
-        Arc::new(StringArray::from(vec![step; n])),
-        Arc::new(StringArray::from(vec![attempt; n])),
-        Arc::new(StringArray::from(vec![architecture.to_string(); n])),
-        Arc::new(StringArray::from(vec![architecture.kind(); n])),
-        Arc::new(Int64Array::from(vec![architecture.layers(); n])),
-        Arc::new(Int64Array::from(vec![architecture.width(); n])),
-        Arc::new(UInt64Array::from(
-            rows.iter().map(|r| r.epoch as u64).collect::<Vec<_>>(),
-        )),
-        Arc::new(Float64Array::from(
-            rows.iter().map(|r| r.train_loss).collect::<Vec<_>>(),
-        )),
-        Arc::new(Float64Array::from(
-            rows.iter().map(|r| r.validation_loss).collect::<Vec<_>>(),
-        )),
-        Arc::new(Float64Array::from(
-            rows.iter().map(|r| r.test_loss).collect::<Vec<_>>(),
-        )),
-        Arc::new(Float64Array::from(
-            rows.iter().map(|r| r.seconds).collect::<Vec<_>>(),
-        )),
-    ];
-    RecordBatch::try_new(training_schema(), columns).expect("columns match the schema")
+    let each = |value: String| std::iter::repeat_n(value, n);
+    BatchBuilder::new()
+        .text_required("step", each(step.to_string()))
+        .text_required("attempt", each(attempt.to_string()))
+        .text_required("model", each(architecture.to_string()))
+        .text_required("kind", each(architecture.kind().to_string()))
+        .int("layers", std::iter::repeat_n(architecture.layers(), n))
+        .int("width", std::iter::repeat_n(architecture.width(), n))
+        .uint("epoch", rows.iter().map(|r| r.epoch as u64))
+        .float_required("train_loss", rows.iter().map(|r| r.train_loss))
+        .float_required("validation_loss", rows.iter().map(|r| r.validation_loss))
+        .float_required("test_loss", rows.iter().map(|r| r.test_loss))
+        .float_required("seconds", rows.iter().map(|r| r.seconds))
+        .build()
+        .expect("columns of one length")
 }
 
 /// Where a row of the `models` table goes and what it is derived from.
@@ -488,34 +438,70 @@ fn models_batch(
     file: &std::path::Path,
     parent: Option<&str>,
 ) -> RecordBatch {
-    let t = &meta.test;
-    let a = &meta.architecture;
-    let history = match a {
-        Architecture::Resnet { history, .. } => *history,
-        _ => 0,
-    };
-    let columns: Vec<ArrayRef> = vec![
-        Arc::new(StringArray::from(vec![step])),
-        Arc::new(StringArray::from(vec![attempt])),
-        Arc::new(StringArray::from(vec![a.to_string()])),
-        Arc::new(StringArray::from(vec![a.kind()])),
-        Arc::new(Int64Array::from(vec![a.layers()])),
-        Arc::new(Int64Array::from(vec![a.width()])),
-        Arc::new(Int64Array::from(vec![history])),
-        Arc::new(Int64Array::from(vec![meta.parameters])),
-        Arc::new(UInt64Array::from(vec![meta.epochs as u64])),
-        Arc::new(UInt64Array::from(vec![meta.best_epoch as u64])),
-        Arc::new(Float64Array::from(vec![t.loss])),
-        Arc::new(Float64Array::from(vec![t.mse])),
-        Arc::new(Float64Array::from(vec![t.mse_physical])),
-        Arc::new(Float64Array::from(vec![t.cosine_similarity])),
-        Arc::new(Float64Array::from(vec![t.net_force_relative_error])),
-        Arc::new(Float64Array::from(vec![t.torque_relative_error])),
-        Arc::new(Float64Array::from(vec![seconds])),
-        Arc::new(StringArray::from(vec![format!("{device:?}")])),
-        Arc::new(StringArray::from(vec![meta.dataset.content_hash.clone()])),
-        Arc::new(StringArray::from(vec![file.display().to_string()])),
-        Arc::new(StringArray::from(vec![parent])),
-    ];
-    RecordBatch::try_new(models_schema(), columns).expect("columns match the schema")
+    models_rows(&[ModelRow {
+        step,
+        attempt,
+        meta,
+        seconds,
+        device: format!("{device:?}"),
+        checkpoint: file.display().to_string(),
+        parent,
+    }])
+}
+
+/// One row of the `models` table.
+struct ModelRow<'a> {
+    step: &'a str,
+    attempt: &'a str,
+    meta: &'a CheckpointMeta,
+    seconds: f64,
+    device: String,
+    checkpoint: String,
+    parent: Option<&'a str>,
+}
+
+fn models_rows(rows: &[ModelRow<'_>]) -> RecordBatch {
+    let test = |f: fn(&ModelRow<'_>) -> f64| rows.iter().map(f).collect::<Vec<_>>();
+    BatchBuilder::new()
+        .text_required("step", rows.iter().map(|r| r.step))
+        .text_required("attempt", rows.iter().map(|r| r.attempt))
+        .text_required(
+            "model",
+            rows.iter().map(|r| r.meta.architecture.to_string()),
+        )
+        .text_required("kind", rows.iter().map(|r| r.meta.architecture.kind()))
+        .int("layers", rows.iter().map(|r| r.meta.architecture.layers()))
+        .int("width", rows.iter().map(|r| r.meta.architecture.width()))
+        .int(
+            "history",
+            rows.iter().map(|r| match r.meta.architecture {
+                Architecture::Resnet { history, .. } => history,
+                _ => 0,
+            }),
+        )
+        .int("parameters", rows.iter().map(|r| r.meta.parameters))
+        .uint("epochs", rows.iter().map(|r| r.meta.epochs as u64))
+        .uint("best_epoch", rows.iter().map(|r| r.meta.best_epoch as u64))
+        .float_required("test_loss", test(|r| r.meta.test.loss))
+        .float_required("test_mse", test(|r| r.meta.test.mse))
+        .float_required("test_mse_physical", test(|r| r.meta.test.mse_physical))
+        .float_required("cosine_similarity", test(|r| r.meta.test.cosine_similarity))
+        .float_required(
+            "net_force_relative_error",
+            test(|r| r.meta.test.net_force_relative_error),
+        )
+        .float_required(
+            "torque_relative_error",
+            test(|r| r.meta.test.torque_relative_error),
+        )
+        .float_required("train_seconds", rows.iter().map(|r| r.seconds))
+        .text_required("device", rows.iter().map(|r| r.device.as_str()))
+        .text_required(
+            "dataset_hash",
+            rows.iter().map(|r| r.meta.dataset.content_hash.as_str()),
+        )
+        .text_required("checkpoint", rows.iter().map(|r| r.checkpoint.as_str()))
+        .text("parent", rows.iter().map(|r| r.parent))
+        .build()
+        .expect("columns of one length")
 }

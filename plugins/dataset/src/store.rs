@@ -820,7 +820,7 @@ mod tests {
         let body: BodyConfig = data
             .manifest
             .solver
-            .config
+            .config()
             .get("body")
             .map(|b| serde_json::from_value(b.clone()).unwrap())
             .unwrap_or_default();

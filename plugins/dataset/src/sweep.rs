@@ -58,6 +58,7 @@ impl Plugin for CfdSweep {
     const KIND: PluginKind = PluginKind::Dataset;
     const NAME: &'static str = "cfd-sweep";
     const DESCRIPTION: &'static str = "gaits sampled around a centre gait, run through a solver in parallel, assembled into a force dataset";
+    const SHARDS_UNITS: bool = true;
 
     fn inputs() -> Vec<SlotSpec> {
         vec![
@@ -109,8 +110,10 @@ impl Plugin for CfdSweep {
             cycles: config.cycles,
             start: StartPose::default(),
         };
+        // A shard run takes its share of the gaits; the whole run after it finds them in the rollout cache.
+        let owned = ctx.owned_units(gaits.len());
         let pool = wriggler_plugin::rollout_pool(config.parallel)?;
-        let overall = ctx.progress.add(ProgressBar::new(gaits.len() as u64));
+        let overall = ctx.progress.add(ProgressBar::new(owned.len() as u64));
         overall.set_style(
             ProgressStyle::with_template(
                 "{prefix:>12} [{bar:30}] {pos}/{len} gaits {elapsed_precise} eta {eta}",
@@ -121,15 +124,15 @@ impl Plugin for CfdSweep {
         overall.set_prefix(format!("{} gaits", ctx.step_id));
         let target = RecordTarget::of(ctx);
         let outcomes: Vec<Result<wriggler_plugin::RolloutRef, StepError>> = pool.install(|| {
-            gaits
+            owned
                 .par_iter()
-                .map(|gait| {
+                .map(|&unit| {
                     let result = record_rollout(
                         &target,
-                        &solver.uses,
-                        &solver.config,
+                        solver.uses(),
+                        solver.config(),
                         || solver.build(),
-                        gait,
+                        &gaits[unit],
                         &plan,
                     );
                     overall.inc(1);
@@ -140,6 +143,13 @@ impl Plugin for CfdSweep {
         overall.finish_and_clear();
         if ctx.interrupt.is_raised() {
             return Err(StepError::Interrupted);
+        }
+        if ctx.unit_shard.is_some() {
+            // Failed rollouts are in the lake as failed; the whole run retries them, as a rerun would.
+            return match outcomes.into_iter().find_map(Result::err) {
+                Some(StepError::RolloutFailed { .. }) | None => Ok(Outputs::new()),
+                Some(other) => Err(other),
+            };
         }
 
         let mut entries = Vec::new();

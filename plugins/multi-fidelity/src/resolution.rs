@@ -55,7 +55,7 @@ impl ResolutionGainConfig {
     /// The solver at `cells` cells per body length.
     fn at(&self, cells: u32) -> Result<SolverSpec, ConfigIssue> {
         let checked = self.solver.checked().map_err(|i| i.under("solver"))?;
-        let mut config = checked.config;
+        let mut config = checked.config().clone();
         match config
             .get_mut("grid")
             .and_then(|g| g.get_mut("cells_per_length"))
@@ -66,12 +66,12 @@ impl ResolutionGainConfig {
                     "solver.uses",
                     format!(
                         "{} has no grid.cells_per_length to vary: name a lattice CFD (solver/ib-lbm)",
-                        checked.uses
+                        checked.uses()
                     ),
                 ));
             }
         }
-        SolverSpec::new(checked.uses, config)
+        SolverSpec::new(checked.uses(), config)
             .checked()
             .map_err(|i| i.under("solver"))
     }
@@ -182,8 +182,8 @@ impl Plugin for ResolutionGain {
                     let solver = &solvers[r].1;
                     record_rollout(
                         &target,
-                        &solver.uses,
-                        &solver.config,
+                        solver.uses(),
+                        solver.config(),
                         || solver.build(),
                         &gaits[g].1,
                         &plan,
@@ -249,7 +249,10 @@ impl Plugin for ResolutionGain {
             md,
             "Objective: displacement over periods {}-{} of a {}-period rollout from rest, in {}; the gain is \
              against the start gait at the same resolution. The finest resolution's gain is the one that counts.\n",
-            config.transient_cycles, config.cycles, config.cycles, config.solver.uses
+            config.transient_cycles,
+            config.cycles,
+            config.cycles,
+            config.solver.uses()
         );
         let mut header = "| gait |".to_string();
         for (n, _) in &solvers {

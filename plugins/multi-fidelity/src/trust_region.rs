@@ -25,9 +25,9 @@ use wriggler_lake::arrow::record_batch::RecordBatch;
 use wriggler_lake::{BatchBuilder, Lake};
 use wriggler_optimise::bgps::{BgpsConfig, BgpsLog, BgpsPlugin, BgpsSearch, bgps_search};
 use wriggler_optimise::cmaes::{CmaesConfig, cmaes};
-use wriggler_optimise::evaluate::{Evaluation, Evaluator, Objective, check_solvers_for_start};
+use wriggler_optimise::evaluate::{Evaluation, Evaluator, Objective, StepSolvers};
 use wriggler_optimise::hill_climb::{HillClimbConfig, SearchOutcome, hill_climb};
-use wriggler_optimise::plugins::{bind_solvers, model_slot};
+use wriggler_optimise::plugins::model_slot;
 use wriggler_optimise::space::{GaitSpace, SearchConfig};
 use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget,
@@ -239,6 +239,13 @@ impl Default for TrustRegionConfig {
 }
 
 impl TrustRegionConfig {
+    fn solvers(&self) -> StepSolvers<'_> {
+        StepSolvers {
+            first: ("clone", &self.clone),
+            second: ("truth", Some(&self.truth)),
+        }
+    }
+
     fn objective(&self) -> Objective {
         Objective {
             cycles: self.cycles,
@@ -364,14 +371,13 @@ impl Plugin for TrustRegionPlugin {
     }
 
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
-        config.clone.checked().map_err(|i| i.under("clone"))?;
-        config.truth.checked().map_err(|i| i.under("truth"))?;
-        if config.clone.uses != "solver/surrogate" {
+        config.solvers().check()?;
+        if config.clone.uses() != "solver/surrogate" {
             return Err(ConfigIssue::at(
                 "clone.uses",
                 format!(
                     "the loop fine-tunes its clone, so it must be solver/surrogate, got {}",
-                    config.clone.uses
+                    config.clone.uses()
                 ),
             ));
         }
@@ -409,7 +415,7 @@ impl Plugin for TrustRegionPlugin {
         known: &Inputs,
         connected: &std::collections::BTreeMap<String, usize>,
     ) -> Result<(), ConfigIssue> {
-        check_solvers_for_start(&[("truth", Some(&config.truth))], known, connected)
+        config.solvers().check_start(known, connected)
     }
 
     fn run(
@@ -425,7 +431,7 @@ register_plugin!(TrustRegionPlugin);
 
 /// The clone's members (checkpoint paths) from its bound settings.
 fn members_of(clone: &SolverSpec) -> Result<(SurrogateConfig, Vec<String>), StepError> {
-    let settings: SurrogateConfig = serde_json::from_value(clone.config.clone())
+    let settings: SurrogateConfig = serde_json::from_value(clone.config().clone())
         .map_err(|e| StepError::Config(ConfigIssue::at("clone.config", e.to_string())))?;
     if settings.model.is_empty() {
         return Err(StepError::Input {
@@ -459,9 +465,9 @@ fn check_compatible(
     truth: &SolverSpec,
 ) -> Result<(), StepError> {
     let issue = |field: &str, message: String| StepError::Config(ConfigIssue::at(field, message));
-    let clone_body = dataset_body(&meta.dataset.solver.config, file)
+    let clone_body = dataset_body(meta.dataset.solver.config(), file)
         .map_err(|e| StepError::Other(e.to_string()))?;
-    let truth_body = dataset_body(&truth.config, Path::new("truth"))
+    let truth_body = dataset_body(truth.config(), Path::new("truth"))
         .map_err(|e| StepError::Other(e.to_string()))?;
     if clone_body != truth_body {
         return Err(issue(
@@ -475,7 +481,7 @@ fn check_compatible(
         ));
     }
     if let Some(rate) = truth
-        .config
+        .config()
         .pointer("/record/frames_per_cycle")
         .and_then(|v| v.as_f64())
         && (rate / meta.dataset.frames_per_cycle - 1.0).abs() > FRAME_RATE_TOLERANCE
@@ -542,8 +548,8 @@ fn run_loop(
         .resolve(config.cycles, config.transient_cycles, &config.search)
         .map_err(|i| StepError::Config(i.under("inner")))?;
     let start = input_gait(inputs)?;
-    let (clone0, truth) = bind_solvers(&config.clone, Some(&config.truth), inputs)?;
-    let truth = truth.expect("truth is given");
+    let (clone0, truth) = config.solvers().bind(inputs)?;
+    let truth = truth.expect("the loop always has its truth");
     let (settings, mut members) = members_of(&clone0)?;
     let first = checkpoint::checkpoint_file(Path::new(&members[0]));
     let (_, meta) = checkpoint::read_meta(&first).map_err(|e| StepError::Other(e.to_string()))?;
@@ -612,7 +618,7 @@ fn run_loop(
             evaluator.finish()?;
             return Err(StepError::Other(format!(
                 "{ID}: the start gait fails in {} ({}): nothing to improve on",
-                truth.uses,
+                truth.uses(),
                 e[0].reason.as_deref().unwrap_or("no displacement")
             )));
         };
@@ -908,7 +914,7 @@ fn run_loop(
             params: best,
             label: format!(
                 "{ID} best confirmed in {} after {cfd_spent} CFD rollouts ({:+.2}%)",
-                truth.uses,
+                truth.uses(),
                 100.0 * (centre_cfd / state.start_cfd - 1.0)
             ),
         },

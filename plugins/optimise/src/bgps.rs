@@ -22,8 +22,8 @@
 //! trust region.
 
 use crate::evaluate::{
-    Evaluator, Objective, Verification, check_disagreement_weight, check_disagreement_wiring,
-    check_solvers_for_start,
+    Evaluator, Objective, StepSolvers, Verification, check_disagreement_weight,
+    check_disagreement_wiring,
 };
 use crate::fitter::{FitterConfig, fit_gait};
 use crate::ppo::env::{Env, Episode, VecEnv};
@@ -128,6 +128,10 @@ impl Default for BgpsConfig {
 }
 
 impl BgpsConfig {
+    fn solvers(&self) -> StepSolvers<'_> {
+        StepSolvers::optimiser(&self.solver, self.verify.as_ref())
+    }
+
     fn objective(&self) -> Objective {
         Objective {
             cycles: self.env.cycles,
@@ -415,10 +419,7 @@ impl Plugin for BgpsPlugin {
     }
 
     fn check(config: &Self::Config) -> Result<(), ConfigIssue> {
-        config.solver.checked().map_err(|i| i.under("solver"))?;
-        if let Some(v) = &config.verify {
-            v.checked().map_err(|i| i.under("verify"))?;
-        }
+        config.solvers().check()?;
         config.env.check().map_err(|i| i.under("env"))?;
         config.search.check().map_err(|i| i.under("search"))?;
         config.ppo.check().map_err(|i| i.under("ppo"))?;
@@ -524,14 +525,7 @@ impl Plugin for BgpsPlugin {
         known: &Inputs,
         connected: &std::collections::BTreeMap<String, usize>,
     ) -> Result<(), ConfigIssue> {
-        check_solvers_for_start(
-            &[
-                ("solver", Some(&config.solver)),
-                ("verify", config.verify.as_ref()),
-            ],
-            known,
-            connected,
-        )
+        config.solvers().check_start(known, connected)
     }
 
     fn run(
@@ -540,8 +534,7 @@ impl Plugin for BgpsPlugin {
         ctx: &mut StepContext<'_>,
     ) -> Result<Outputs, StepError> {
         let start = input_gait(inputs)?;
-        let (solver, verify) =
-            crate::plugins::bind_solvers(&config.solver, config.verify.as_ref(), inputs)?;
+        let (solver, verify) = config.solvers().bind(inputs)?;
         let space = GaitSpace::new(&start, &config.search)
             .map_err(|e| StepError::Config(ConfigIssue::at("search.vary", e)))?;
         let target = RecordTarget::of(ctx);
@@ -715,7 +708,7 @@ pub fn bgps_search(
     else {
         return Err(StepError::Other(format!(
             "the starting gait fails on {}: {}",
-            solver.uses,
+            solver.uses(),
             first[0].reason.clone().unwrap_or_default()
         )));
     };

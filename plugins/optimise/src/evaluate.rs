@@ -83,23 +83,70 @@ pub fn check_disagreement_weight(weight: Option<f64>) -> Result<(), wriggler_plu
     }
 }
 
-/// Checks each solver of an optimiser-like step (its key in the step's config, its spec) against the step's
-/// start gait (its `gait` input, or the larva gait), when that is known before anything runs: a lattice that
-/// cannot run the start gait is refused when the pipeline is read, not at its first rollout.
-pub fn check_solvers_for_start(
-    solvers: &[(&str, Option<&SolverSpec>)],
-    known: &wriggler_plugin::Inputs,
-    connected: &std::collections::BTreeMap<String, usize>,
-) -> Result<(), wriggler_plugin::ConfigIssue> {
-    let Some(start) = wriggler_plugin::known_gait(known, connected, "gait") else {
-        return Ok(());
-    };
-    for (key, solver) in solvers {
-        if let Some(solver) = solver {
-            solver.check_gait(&start).map_err(|i| i.under(key))?;
+/// The solvers a search step names, each under its key in the step's config: an optimiser's `solver` and
+/// optional `verify`, the trust-region loop's `clone` and `truth`. They are checked, checked against the start
+/// gait and bound to the step's inputs here, with issues at their own keys.
+pub struct StepSolvers<'a> {
+    /// The solver that scores candidates, with its key.
+    pub first: (&'static str, &'a SolverSpec),
+    /// The solver that re-scores them (if any), with its key.
+    pub second: (&'static str, Option<&'a SolverSpec>),
+}
+
+impl<'a> StepSolvers<'a> {
+    /// An optimiser's `solver` and `verify`.
+    pub fn optimiser(solver: &'a SolverSpec, verify: Option<&'a SolverSpec>) -> Self {
+        Self {
+            first: ("solver", solver),
+            second: ("verify", verify),
         }
     }
-    Ok(())
+
+    fn each(&self) -> impl Iterator<Item = (&'static str, &'a SolverSpec)> + use<'a> {
+        let (second_key, second) = self.second;
+        std::iter::once(self.first).chain(second.map(|s| (second_key, s)))
+    }
+
+    /// Checks each solver's settings (defaults filled in once, kept by the spec).
+    pub fn check(&self) -> Result<(), wriggler_plugin::ConfigIssue> {
+        for (key, solver) in self.each() {
+            solver.checked().map_err(|i| i.under(key))?;
+        }
+        Ok(())
+    }
+
+    /// Checks each solver against the step's start gait (its `gait` input, or the larva gait) when that is
+    /// known before anything runs: a lattice that cannot run the start gait is refused when the pipeline is
+    /// read, not at its first rollout.
+    pub fn check_start(
+        &self,
+        known: &wriggler_plugin::Inputs,
+        connected: &std::collections::BTreeMap<String, usize>,
+    ) -> Result<(), wriggler_plugin::ConfigIssue> {
+        let Some(start) = wriggler_plugin::known_gait(known, connected, "gait") else {
+            return Ok(());
+        };
+        for (key, solver) in self.each() {
+            solver.check_gait(&start).map_err(|i| i.under(key))?;
+        }
+        Ok(())
+    }
+
+    /// Both solvers completed from the step's inputs (the `model` of a surrogate); a `model` connected while
+    /// neither takes one is an input error.
+    pub fn bind(
+        &self,
+        inputs: &wriggler_plugin::Inputs,
+    ) -> Result<(SolverSpec, Option<SolverSpec>), StepError> {
+        let (first_key, first) = self.first;
+        let (second_key, second) = self.second;
+        let first = first.bound(first_key, inputs)?;
+        let second = second.map(|s| s.bound(second_key, inputs)).transpose()?;
+        let mut used = vec![(first_key, &first)];
+        used.extend(second.as_ref().map(|s| (second_key, s)));
+        wriggler_plugin::check_input_used(inputs, "model", &used)?;
+        Ok((first, second))
+    }
 }
 
 /// Refuses a `disagreement_weight` when the optimiser's `solver` will not be an ensemble in a step wired with
@@ -120,7 +167,7 @@ pub fn check_disagreement_wiring(
             "disagreement_weight",
             format!(
                 "{} here is not an ensemble ({size} model): connect several models to `model`, or leave the penalty out",
-                solver.uses
+                solver.uses()
             ),
         ));
     }
@@ -387,7 +434,7 @@ impl<'a> Evaluator<'a> {
                 iteration: iteration as u64,
                 evaluation: self.spent,
                 role: role.to_string(),
-                solver: solver.uses.clone(),
+                solver: solver.uses().to_string(),
                 objective: evaluation.objective,
                 best: self.best,
                 reason: evaluation.reason.clone(),
@@ -423,8 +470,8 @@ impl<'a> Evaluator<'a> {
                 .map(|gait| {
                     record_rollout(
                         &target,
-                        &solver.uses,
-                        &solver.config,
+                        solver.uses(),
+                        solver.config(),
                         || solver.build(),
                         gait,
                         plan,
@@ -447,7 +494,7 @@ impl<'a> Evaluator<'a> {
         if members.len() < 2 {
             return Err(format!(
                 "{} here is not an ensemble (one model): connect several models, or leave the penalty out",
-                solver.uses
+                solver.uses()
             ));
         }
         self.disagreement = Some(Disagreement {
@@ -604,7 +651,7 @@ impl Verification {
 
     /// The verifying solver's plugin id.
     pub fn uses(&self) -> &str {
-        &self.solver.uses
+        self.solver.uses()
     }
 
     /// Checks left.

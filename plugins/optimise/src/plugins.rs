@@ -3,8 +3,7 @@
 
 use crate::cmaes::{CmaesConfig, cmaes};
 use crate::evaluate::{
-    Evaluation, Evaluator, Objective, Verification, check_disagreement_wiring,
-    check_solvers_for_start,
+    Evaluation, Evaluator, Objective, StepSolvers, Verification, check_disagreement_wiring,
 };
 use crate::fitter::{AngleSamples, FitterConfig, fit_gait};
 use crate::hill_climb::{HillClimbConfig, SearchOutcome, hill_climb};
@@ -85,11 +84,12 @@ impl<A> BlackBoxConfig<A> {
         }
     }
 
+    fn solvers(&self) -> StepSolvers<'_> {
+        StepSolvers::optimiser(&self.solver, self.verify.as_ref())
+    }
+
     fn check(&self) -> Result<(), ConfigIssue> {
-        self.solver.checked().map_err(|i| i.under("solver"))?;
-        if let Some(v) = &self.verify {
-            v.checked().map_err(|i| i.under("verify"))?;
-        }
+        self.solvers().check()?;
         if !(self.cycles.is_finite() && self.cycles > 0.0 && self.cycles <= 100.0) {
             return Err(ConfigIssue::at("cycles", "must be in (0, 100]"));
         }
@@ -139,21 +139,6 @@ pub fn model_slot() -> SlotSpec {
     )
 }
 
-/// An optimiser's `solver` and `verify` completed from its inputs (the `model` of a surrogate); a `model`
-/// connected while neither takes one is an input error.
-pub fn bind_solvers(
-    solver: &SolverSpec,
-    verify: Option<&SolverSpec>,
-    inputs: &Inputs,
-) -> Result<(SolverSpec, Option<SolverSpec>), StepError> {
-    let solver = solver.bound("solver", inputs)?;
-    let verify = verify.map(|v| v.bound("verify", inputs)).transpose()?;
-    let mut used = vec![("solver", &solver)];
-    used.extend(verify.as_ref().map(|v| ("verify", v)));
-    wriggler_plugin::check_input_used(inputs, "model", &used)?;
-    Ok((solver, verify))
-}
-
 fn optimiser_slots() -> (Vec<SlotSpec>, Vec<SlotSpec>) {
     (
         vec![
@@ -192,7 +177,7 @@ fn run_black_box<A>(
     search: impl FnOnce(&[f64], f64, usize, &mut BatchObjective<'_>) -> Result<SearchOutcome, StepError>,
 ) -> Result<Outputs, StepError> {
     let start = input_gait(inputs)?;
-    let (solver, verify) = bind_solvers(&config.solver, config.verify.as_ref(), inputs)?;
+    let (solver, verify) = config.solvers().bind(inputs)?;
     let space = GaitSpace::new(&start, &config.search)
         .map_err(|e| StepError::Config(ConfigIssue::at("search.vary", e)))?;
     let started = std::time::Instant::now();
@@ -260,7 +245,7 @@ fn run_black_box<A>(
         evaluator.finish()?;
         return Err(StepError::Other(format!(
             "{id}: no gait could be evaluated (the start gait fails on {})",
-            solver.uses
+            solver.uses()
         )));
     };
     let mut chosen = best_eval.clone();
@@ -417,14 +402,7 @@ impl<A: BlackBoxSearch> Plugin for BlackBoxPlugin<A> {
         known: &Inputs,
         connected: &BTreeMap<String, usize>,
     ) -> Result<(), ConfigIssue> {
-        check_solvers_for_start(
-            &[
-                ("solver", Some(&config.solver)),
-                ("verify", config.verify.as_ref()),
-            ],
-            known,
-            connected,
-        )
+        config.solvers().check_start(known, connected)
     }
 
     fn run(

@@ -464,6 +464,10 @@ impl Flow {
                 .map(|v| [v.x * to_lu, v.y * to_lu])
                 .collect(),
         );
+        if matches!(self.bodies[index], Body::Swimmer(_)) && self.ib_config.swimmer_retraction > 0.0
+        {
+            markers.retract_along_chords(self.ib_config.swimmer_retraction);
+        }
         markers.add_interior(&body.interior);
         markers
     }

@@ -73,6 +73,16 @@ pub struct IbConfig {
     /// the outward smearing of the kernel that makes the effective body larger (Breugem, J. Comput. Phys.
     /// 231, 2012, uses 0.3 with multi-direct forcing). Default 0.
     pub retraction: f64,
+    /// The same for the swimmer's outline: each outline marker moves this many lattice spacings towards the
+    /// opposite side of the body (along the chord to the marker at the same arc length on the other side),
+    /// by at most a quarter of the body's thickness there. Default 0 (left out of the settings' hash then, so
+    /// rollouts recorded before it existed stay cached).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub swimmer_retraction: f64,
+}
+
+fn is_zero(value: &f64) -> bool {
+    *value == 0.0
 }
 
 impl Default for IbConfig {
@@ -82,6 +92,7 @@ impl Default for IbConfig {
             iterations: 5,
             tolerance: 1e-3,
             retraction: 0.0,
+            swimmer_retraction: 0.0,
         }
     }
 }
@@ -118,6 +129,25 @@ impl Markers {
             velocity,
             weight,
             surface: n,
+        }
+    }
+
+    /// Moves each outline marker `by` lattice units towards the opposite side of the body, along the chord to
+    /// marker n - k (the chords of [`Markers::interior_layout`]), by at most a quarter of that chord, so that
+    /// the kernel's smearing does not make a thin body thicker than it is. The tips (markers 0 and n / 2)
+    /// stay. Only the surface markers move; call before adding the interior.
+    pub fn retract_along_chords(&mut self, by: f64) {
+        let n = self.surface;
+        let original = self.position[..n].to_vec();
+        for k in 1..n {
+            let (p, q) = (original[k], original[n - k]);
+            let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
+            let chord = dx.hypot(dy);
+            if chord == 0.0 {
+                continue;
+            }
+            let step = by.min(0.25 * chord) / chord;
+            self.position[k] = [p[0] + step * dx, p[1] + step * dy];
         }
     }
 
@@ -556,6 +586,34 @@ mod tests {
             assert!((v[0] + 0.01 * p[1]).abs() < 1e-12 && (v[1] - 0.01 * p[0]).abs() < 1e-12);
             assert!(p[0].hypot(p[1]) < r);
         }
+    }
+
+    #[test]
+    fn retraction_thins_a_slender_body_by_twice_its_step_and_keeps_its_tips_and_midline() {
+        // A slender ellipse, 40 x 6 lattice units: marker k and n - k are the two sides at one x.
+        let (a, b, n) = (20.0, 3.0, 96);
+        let position: Vec<[f64; 2]> = (0..n)
+            .map(|k| {
+                let t = std::f64::consts::TAU * k as f64 / n as f64;
+                [a * t.cos(), b * t.sin()]
+            })
+            .collect();
+        let mut markers = Markers::closed_polygon(position.clone(), vec![[0.0; 2]; n]);
+        markers.retract_along_chords(0.5);
+        for (k, (before, after)) in position.iter().zip(&markers.position).enumerate() {
+            assert!(
+                (before[0] - after[0]).abs() < 1e-12,
+                "marker {k} moves across the body only"
+            );
+            let half = before[1].abs();
+            let expected = half - 0.5f64.min(0.5 * half);
+            assert!(
+                (after[1].abs() - expected).abs() < 1e-12,
+                "marker {k}: {after:?}"
+            );
+        }
+        assert_eq!(markers.position[0], position[0]);
+        assert_eq!(markers.position[n / 2], position[n / 2]);
     }
 
     #[test]

@@ -370,6 +370,17 @@ impl IbLbmConfig {
             ));
         }
         positive("ib.tolerance", self.ib.tolerance)?;
+        for (field, value) in [
+            ("ib.retraction", self.ib.retraction),
+            ("ib.swimmer_retraction", self.ib.swimmer_retraction),
+        ] {
+            if !(0.0..=2.0).contains(&value) {
+                return Err(ConfigIssue::at(
+                    field,
+                    format!("must be in [0, 2] lattice spacings, got {value}"),
+                ));
+            }
+        }
         if self.record.frames_per_cycle == 0 {
             return Err(ConfigIssue::at(
                 "record.frames_per_cycle",

@@ -7,15 +7,14 @@
 //! time discretisation at the dataset's frame interval, which no clone can go below. Writes a Markdown
 //! report and the `surrogate_accuracy` table.
 
-use arrow::array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt64Array};
-use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
+use arrow::array::RecordBatch;
+use arrow::datatypes::SchemaRef;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
-use std::sync::Arc;
 use std::time::Instant;
 use wriggler_dataset::{Dataset, Split};
-use wriggler_lake::Frame;
+use wriggler_lake::{BatchBuilder, Frame};
 use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, RecordTarget,
     RolloutPlan, RolloutRef, SlotSpec, SolverError, SolverSpec, StartPose, StepContext, StepError,
@@ -383,8 +382,8 @@ impl Plugin for CloneVsCfd {
             let target = RecordTarget { force, ..target };
             let r = record_rollout(
                 &target,
-                &spec.uses,
-                &spec.config,
+                spec.uses(),
+                spec.config(),
                 || spec.build(),
                 gait,
                 &plan,
@@ -414,7 +413,7 @@ impl Plugin for CloneVsCfd {
         // The floor needs the dataset's own CFD rollouts, as long as the comparison's.
         let replay = (config.cfd.is_none() && data.manifest.cycles >= config.cycles as f64)
             .then(|| -> Result<_, StepError> {
-                let body = crate::dataset_body(&data.manifest.solver.config, &data.dir)?;
+                let body = crate::dataset_body(data.manifest.solver.config(), &data.dir)?;
                 let sequences: std::collections::HashMap<u32, &wriggler_dataset::Sequence> = data
                     .sequences
                     .iter()
@@ -472,7 +471,7 @@ impl Plugin for CloneVsCfd {
                 meta.architecture
             ),
         };
-        let md = markdown(config, &clone, &cfd.uses, &rows, &timing, &gaits);
+        let md = markdown(config, &clone, cfd.uses(), &rows, &timing, &gaits);
         let report = ctx.lake.write_report(ctx.run_id, ctx.step_id, &md)?;
         ctx.lake.write_table(
             "surrogate_accuracy",
@@ -498,8 +497,8 @@ fn same_body_and_interval(
     data: &Dataset,
 ) -> Result<(), StepError> {
     let here = data.dir.join(wriggler_dataset::store::MANIFEST);
-    let model_body = crate::dataset_body(&meta.dataset.solver.config, std::path::Path::new(path))?;
-    let body = crate::dataset_body(&data.manifest.solver.config, &here)?;
+    let model_body = crate::dataset_body(meta.dataset.solver.config(), std::path::Path::new(path))?;
+    let body = crate::dataset_body(data.manifest.solver.config(), &here)?;
     let problem = if body != model_body {
         Some(format!(
             "{}: another body than the model {path} was trained on",
@@ -645,58 +644,35 @@ fn markdown(
 
 /// The `surrogate_accuracy` table's columns.
 fn accuracy_schema() -> SchemaRef {
-    let f = |name: &str, t: DataType| Field::new(name, t, false);
-    Arc::new(Schema::new(vec![
-        f("step", DataType::Utf8),
-        f("gait", DataType::UInt64),
-        f("quantity", DataType::Utf8),
-        f("cycles", DataType::UInt64),
-        f("cfd", DataType::Float64),
-        f("surrogate", DataType::Float64),
-        f("error", DataType::Float64),
-        f("error_unit", DataType::Utf8),
-        Field::new("within", DataType::Boolean, true),
-        f("cfd_wall_seconds", DataType::Float64),
-        f("surrogate_wall_seconds", DataType::Float64),
-        f("cfd_solver_seconds", DataType::Float64),
-        f("surrogate_solver_seconds", DataType::Float64),
-    ]))
+    let no_time = Timing {
+        cfd_wall: 0.0,
+        surrogate_wall: 0.0,
+        cfd_bare: 0.0,
+        surrogate_bare: 0.0,
+        repeats: 0,
+    };
+    batch("", &[], &no_time).schema()
 }
 
 fn batch(step: &str, rows: &[AccuracyRow], timing: &Timing) -> RecordBatch {
     let n = rows.len();
-    let columns: Vec<ArrayRef> = vec![
-        Arc::new(StringArray::from(vec![step; n])),
-        Arc::new(UInt64Array::from(
-            rows.iter().map(|r| r.gait as u64).collect::<Vec<_>>(),
-        )),
-        Arc::new(StringArray::from(
-            rows.iter().map(|r| r.quantity.as_str()).collect::<Vec<_>>(),
-        )),
-        Arc::new(UInt64Array::from(
-            rows.iter().map(|r| r.cycles as u64).collect::<Vec<_>>(),
-        )),
-        Arc::new(Float64Array::from(
-            rows.iter().map(|r| r.cfd).collect::<Vec<_>>(),
-        )),
-        Arc::new(Float64Array::from(
-            rows.iter().map(|r| r.surrogate).collect::<Vec<_>>(),
-        )),
-        Arc::new(Float64Array::from(
-            rows.iter().map(|r| r.error).collect::<Vec<_>>(),
-        )),
-        Arc::new(StringArray::from(
-            rows.iter().map(AccuracyRow::error_unit).collect::<Vec<_>>(),
-        )),
-        Arc::new(BooleanArray::from(
-            rows.iter().map(|r| r.within).collect::<Vec<_>>(),
-        )),
-        Arc::new(Float64Array::from(vec![timing.cfd_wall; n])),
-        Arc::new(Float64Array::from(vec![timing.surrogate_wall; n])),
-        Arc::new(Float64Array::from(vec![timing.cfd_bare; n])),
-        Arc::new(Float64Array::from(vec![timing.surrogate_bare; n])),
-    ];
-    RecordBatch::try_new(accuracy_schema(), columns).expect("columns match the schema")
+    let each = |value: f64| std::iter::repeat_n(value, n);
+    BatchBuilder::new()
+        .text_required("step", std::iter::repeat_n(step, n))
+        .uint("gait", rows.iter().map(|r| r.gait as u64))
+        .text_required("quantity", rows.iter().map(|r| r.quantity.as_str()))
+        .uint("cycles", rows.iter().map(|r| r.cycles as u64))
+        .float_required("cfd", rows.iter().map(|r| r.cfd))
+        .float_required("surrogate", rows.iter().map(|r| r.surrogate))
+        .float_required("error", rows.iter().map(|r| r.error))
+        .text_required("error_unit", rows.iter().map(AccuracyRow::error_unit))
+        .boolean_nullable("within", rows.iter().map(|r| r.within))
+        .float_required("cfd_wall_seconds", each(timing.cfd_wall))
+        .float_required("surrogate_wall_seconds", each(timing.surrogate_wall))
+        .float_required("cfd_solver_seconds", each(timing.cfd_bare))
+        .float_required("surrogate_solver_seconds", each(timing.surrogate_bare))
+        .build()
+        .expect("columns of one length")
 }
 
 #[cfg(test)]

@@ -241,7 +241,7 @@ impl ForceModel for SteppedClone {
             "architecture": meta.architecture,
             "sees_motion": meta.normalisation.motion_scale.is_some(),
             "dataset": meta.dataset.content_hash,
-            "trained_on": meta.dataset.solver.uses,
+            "trained_on": meta.dataset.solver.uses(),
         })
     }
 }
@@ -323,7 +323,7 @@ impl SurrogateSolver {
                 .map_err(|e| SolverError::Invalid(format!("solver/surrogate: {e}")))
         };
         let model = load(&config.model)?;
-        let body = dataset_body(&model.meta.dataset.solver.config, &model.path)?;
+        let body = dataset_body(model.meta.dataset.solver.config(), &model.path)?;
         let kinematics = Kinematics::new(&body)?;
         let outline_points = kinematics.straight_shape().outline.len();
         // Every model, the first and the ensemble's, must see the body's outline.
@@ -343,7 +343,7 @@ impl SurrogateSolver {
         let mut members = vec![SteppedClone::new(model)];
         for other in &config.ensemble {
             let other = load(other)?;
-            let other_body = dataset_body(&other.meta.dataset.solver.config, &other.path)?;
+            let other_body = dataset_body(other.meta.dataset.solver.config(), &other.path)?;
             let mismatch = if other_body != body {
                 Some("another body".to_string())
             } else if other.meta.dataset.frames_per_cycle != frames_per_cycle {

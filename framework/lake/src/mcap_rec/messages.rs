@@ -51,6 +51,35 @@ impl StateMessage {
             torque: frame.torque,
         }
     }
+
+    /// The frame this state belongs to, given its per-point parts (the inverse of [`StateMessage::from_frame`]
+    /// with the joints and surface messages).
+    pub fn into_frame(
+        self,
+        joint_angles: Vec<f64>,
+        outline: Vec<[f64; 2]>,
+        forces: Vec<[f64; 2]>,
+    ) -> Frame {
+        Frame {
+            time: self.time,
+            x: self.x,
+            y: self.y,
+            vx: self.vx,
+            vy: self.vy,
+            heading: self.heading,
+            heading_rate: self.heading_rate,
+            joint_angles,
+            outline,
+            forces,
+            net_force: self.net_force,
+            torque: self.torque,
+        }
+    }
+
+    /// Magnitude of the centre-of-mass velocity (m/s).
+    pub fn speed(&self) -> f64 {
+        self.vx.hypot(self.vy)
+    }
 }
 
 /// A message on [`TOPIC_JOINTS`].

@@ -226,20 +226,7 @@ impl FrameAssembler {
             .filter_map(|(sequence, s)| {
                 let j = self.joints.remove(&sequence)?;
                 let f = self.surface.remove(&sequence)?;
-                Some(Frame {
-                    time: s.time,
-                    x: s.x,
-                    y: s.y,
-                    vx: s.vx,
-                    vy: s.vy,
-                    heading: s.heading,
-                    heading_rate: s.heading_rate,
-                    joint_angles: j.angles,
-                    outline: f.points,
-                    forces: f.forces,
-                    net_force: s.net_force,
-                    torque: s.torque,
-                })
+                Some(s.into_frame(j.angles, f.points, f.forces))
             })
             .collect()
     }

@@ -262,27 +262,32 @@ mod tests {
     fn config_selects_a_case_and_rejects_unknown_fields() {
         let registry = wriggler_plugin::Registry::global().unwrap();
         let plugin = registry.get("analysis/lbm-validation").expect("registered");
-        let normalised = plugin
-            .check_config(&serde_json::json!({ "case": "dfg-2d-1" }))
-            .unwrap();
-        assert_eq!(normalised["cells_per_diameter"], serde_json::json!([10]));
-        let err = plugin
-            .check_config(&serde_json::json!({ "case": "poiseuille", "nx": 3 }))
-            .unwrap_err();
+        let prepared = plugin
+            .prepare(&serde_json::json!({ "case": "dfg-2d-1" }))
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(
+            prepared.config()["cells_per_diameter"],
+            serde_json::json!([10])
+        );
+        let Err(err) = plugin.prepare(&serde_json::json!({ "case": "poiseuille", "nx": 3 })) else {
+            panic!("an unknown field is refused");
+        };
         assert!(err.message.contains("nx"), "{err}");
         assert!(
             plugin
-                .check_config(&serde_json::json!({ "case": "lid-driven" }))
+                .prepare(&serde_json::json!({ "case": "lid-driven" }))
                 .is_err()
         );
-        let err = plugin
-            .check_config(&serde_json::json!({ "case": "taylor-green", "resolutions": [16] }))
-            .unwrap_err();
+        let Err(err) =
+            plugin.prepare(&serde_json::json!({ "case": "taylor-green", "resolutions": [16] }))
+        else {
+            panic!("a single resolution is refused");
+        };
         assert_eq!(err.path.to_string(), "resolutions");
         for case in ["taylor-green", "poiseuille", "dfg-2d-1", "towed-cylinder"] {
-            plugin
-                .check_config(&serde_json::json!({ "case": case }))
-                .unwrap_or_else(|e| panic!("{case}: {e}"));
+            if let Err(e) = plugin.prepare(&serde_json::json!({ "case": case })) {
+                panic!("{case}: {e}");
+            }
         }
     }
 
