@@ -2,11 +2,11 @@
 # per body length, one cycle each, about 3 s per rollout on one core), then a small LSTM trained on them. On one machine:
 #   cargo wriggler run pipelines/examples/sweep-sharded.yaml
 # On Slurm, the 8 rollouts dealt to 4 array tasks, the training after them (see the README's cluster section):
-#   wriggler submit pipelines/examples/sweep-sharded.yaml --slurm --array 4
+#   cargo wriggler submit pipelines/examples/sweep-sharded.yaml --slurm --array 4
 # By hand, the same parts:
-#   wriggler run pipelines/examples/sweep-sharded.yaml --prepare-shards
-#   wriggler run pipelines/examples/sweep-sharded.yaml --shard 0/4     # ... up to 3/4, anywhere
-#   wriggler run pipelines/examples/sweep-sharded.yaml --after-shards 4
+#   cargo wriggler run pipelines/examples/sweep-sharded.yaml --prepare-shards
+#   cargo wriggler run pipelines/examples/sweep-sharded.yaml --shard 0/4     # ... up to 3/4, anywhere
+#   cargo wriggler run pipelines/examples/sweep-sharded.yaml --after-shards 4
 name: sweep-sharded
 description: 8-gait coarse CFD sweep (shardable) and a small LSTM on it
 seed: 3
