@@ -525,6 +525,33 @@ fn a_slurm_job_array_of_four_shards_writes_the_lake_one_process_writes() {
     };
     let tmp = tempfile::tempdir().unwrap();
     let lake = tmp.path().join("lake");
+    // Slurm refuses the array (more tasks than MaxArraySize) after the preparation was queued: that job is
+    // cancelled, nothing is left queued.
+    let refused = command(
+        &lake,
+        &[
+            "submit",
+            SWEEP,
+            "--slurm",
+            "--array",
+            "100000",
+            "--",
+            "--begin=now+1hour",
+        ],
+    )
+    .env("SLURM_CONF", cluster.conf())
+    .output()
+    .unwrap();
+    let message = text(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(1), "{message}");
+    assert!(
+        message.contains("sbatch refused the shards job")
+            && message.contains("cancelled the jobs submitted before it"),
+        "{message}"
+    );
+    let queued = cluster.client("squeue", &["-h", "-t", "PENDING,RUNNING"]);
+    assert_eq!(text(&queued.stdout).trim(), "", "nothing left queued");
+
     let submitted = ok(
         &command(&lake, &["submit", SWEEP, "--slurm", "--array", "4"])
             .env("SLURM_CONF", cluster.conf())
