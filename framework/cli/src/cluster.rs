@@ -256,12 +256,7 @@ fn scripts(plan: &ScriptPlan<'_>) -> Result<Vec<Job>, String> {
         ]);
     }
     let run = &plan.runs[0];
-    let sharded = run.steps.iter().any(|step| {
-        plan.registry
-            .get(&step.plugin)
-            .is_some_and(|p| p.shards_units())
-    });
-    if !sharded {
+    if wriggler_pipeline::sharded_step(run, plan.registry).is_none() {
         return Err(format!(
             "{} is one run and none of its steps deals its units to shards (dataset/cfd-sweep does): there \
              is nothing to spread over a job array (a sweep of runs, --multirun, spreads its runs)",

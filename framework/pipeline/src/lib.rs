@@ -20,7 +20,9 @@ pub mod spec;
 
 pub use error::{Diagnostic, Origin, PipelineError};
 pub use resolve::{DEFAULT_MAX_RUNS, LoadOptions, ResolvedRun, ResolvedStep, load};
-pub use runner::{RunOptions, RunOutcome, RunRecord, StepOutcome, StepRecord, check_part, run};
+pub use runner::{
+    RunOptions, RunOutcome, RunRecord, StepOutcome, StepRecord, check_part, run, sharded_step,
+};
 
 /// Result of pipeline operations.
 pub type Result<T> = std::result::Result<T, PipelineError>;

@@ -88,8 +88,7 @@ pub fn run(
     registry: &Registry,
     options: &RunOptions,
 ) -> Result<RunOutcome> {
-    check_part(resolved, registry, options.part)?;
-    let sharded = sharded_step(resolved, registry);
+    let sharded = check_part(resolved, registry, options.part)?;
     let assembled_from = match options.after_shards {
         Some(count) => shards_done(resolved, lake, count)?,
         None => Vec::new(),
@@ -407,10 +406,15 @@ fn say(options: &RunOptions, line: &str) {
 }
 
 /// Refuses a part of `resolved` that does not exist: a preparation or a shard of a run none of whose steps
-/// deals its units to shards.
-pub fn check_part(resolved: &ResolvedRun, registry: &Registry, part: RunPart) -> Result<()> {
-    if part.is_whole() || sharded_step(resolved, registry).is_some() {
-        return Ok(());
+/// deals its units to shards. Returns the index of the sharded step, if any ([`sharded_step`]).
+pub fn check_part(
+    resolved: &ResolvedRun,
+    registry: &Registry,
+    part: RunPart,
+) -> Result<Option<usize>> {
+    let sharded = sharded_step(resolved, registry);
+    if part.is_whole() || sharded.is_some() {
+        return Ok(sharded);
     }
     Err(PipelineError::Shards {
         run_id: resolved.run_id.clone(),
@@ -422,7 +426,7 @@ pub fn check_part(resolved: &ResolvedRun, registry: &Registry, part: RunPart) ->
 }
 
 /// The first step whose units shard runs deal among themselves ([`wriggler_plugin::Plugin::SHARDS_UNITS`]).
-fn sharded_step(resolved: &ResolvedRun, registry: &Registry) -> Option<usize> {
+pub fn sharded_step(resolved: &ResolvedRun, registry: &Registry) -> Option<usize> {
     resolved.steps.iter().position(|step| {
         registry
             .get(&step.plugin)
@@ -477,21 +481,17 @@ fn shards_done(resolved: &ResolvedRun, lake: &Lake, count: u32) -> Result<Vec<Sh
         return Ok(sources);
     }
     // Shards of the same pipeline under another run id ran another configuration.
-    let others: Vec<String> = lake
-        .run_ids()?
-        .into_iter()
-        .filter(|id| {
-            let (run, part) = RunPart::of_run_id(id);
-            run != resolved.run_id
-                && matches!(part, RunPart::Shard { count: c, .. } if c == count)
-                && lake
-                    .read_run_record(id)
-                    .ok()
-                    .flatten()
-                    .is_some_and(|r| r.name == resolved.name)
-        })
-        .collect();
-    let changed = match others.first() {
+    let other = lake.run_ids()?.into_iter().find(|id| {
+        let (run, part) = RunPart::of_run_id(id);
+        run != resolved.run_id
+            && matches!(part, RunPart::Shard { count: c, .. } if c == count)
+            && lake
+                .read_run_record(id)
+                .ok()
+                .flatten()
+                .is_some_and(|r| r.name == resolved.name)
+    });
+    let changed = match &other {
         Some(other) => format!(
             "; shards of pipeline `{}` ran with another configuration ({}): the pipeline or its overrides \
              changed since they ran",
