@@ -11,7 +11,10 @@
 //!
 //! The rigid-body equations are the swimmer crate's [`RigidState`], shared with every other solver.
 
-use crate::ib::{Forcing, IbConfig, ImmersedBoundary, InteriorMarker, Markers, OutsideDomain};
+use crate::ib::{
+    Forcing, IbConfig, ImmersedBoundary, InteriorMarker, Markers, OutsideDomain, resample_closed,
+    share_resampled_forces,
+};
 use crate::lattice::Lattice;
 use crate::units::Units;
 use wriggler_swimmer::{Gait, Kinematics, RigidState, Shape, Vector2, loads};
@@ -104,8 +107,14 @@ pub struct BodyState {
     pub interior: Vec<InteriorMarker>,
     /// Rigid-mode response of the forcing (lattice units) and the step it was computed at.
     jacobian: Option<([[f64; 3]; 3], u64)>,
+    /// The marker forces of the last rigid-mode responses, one set per mode: the next refresh's starting
+    /// guess.
+    mode_forces: [Vec<Vec<[f64; 2]>>; 3],
     /// Buoyancy-corrected weight (N per unit depth).
     weight: Vector2<f64>,
+    /// How many markers are resampled along the outline ([`IbConfig::swimmer_marker_spacing`]), fixed when
+    /// the body is added; 0: one per outline point.
+    pub marker_count: usize,
 }
 
 impl BodyState {
@@ -121,8 +130,10 @@ impl BodyState {
             fluid_per_body: 1.0,
             interior_momentum: [0.0; 3],
             jacobian: None,
+            mode_forces: Default::default(),
             interior: Vec::new(),
             weight: Vector2::zeros(),
+            marker_count: 0,
         }
     }
 
@@ -274,6 +285,8 @@ pub struct Flow {
     /// Wall time spent so far in the lattice update and in everything else of the step (s).
     pub timing: StepTiming,
     ib: ImmersedBoundary,
+    /// The last step's final marker forces, the conjugate-gradient forcing's starting guess.
+    last_marker_force: Vec<Vec<[f64; 2]>>,
 }
 
 /// How the multi-direct forcing converged over the steps of a flow: each step's final forcing either
@@ -286,6 +299,8 @@ pub struct ForcingStats {
     pub converged: u64,
     /// Forcing iterations over all those steps.
     pub iterations: u64,
+    /// Iterations of the predicted forcing (at the predicted rigid velocities) over all those steps.
+    pub predicted_iterations: u64,
     /// The largest final slip of any step, relative to the reference speed (the tolerance is on this).
     pub max_relative_slip: f64,
     /// The final slips relative to the reference speed, summed over the steps (for the mean).
@@ -393,6 +408,7 @@ impl Flow {
             forcing_stats: ForcingStats::default(),
             timing: StepTiming::default(),
             ib: ImmersedBoundary::default(),
+            last_marker_force: Vec::new(),
         }
     }
 
@@ -429,6 +445,17 @@ impl Flow {
         let b = body.state_mut();
         b.fluid_per_body = self.units.density / density;
         Self::update_weight(b, self.gravity);
+        let spacing = self.ib_config.swimmer_marker_spacing;
+        if matches!(body, Body::Swimmer(_)) && spacing > 0.0 {
+            let b = body.state_mut();
+            let outline = &b.shape.outline;
+            let perimeter: f64 = (0..outline.len())
+                .map(|k| (outline[(k + 1) % outline.len()] - outline[k]).norm())
+                .sum();
+            // Even, so that the resampled outline keeps its chords m <-> count - m.
+            let count = 2 * ((perimeter / self.units.dx / spacing / 2.0).round() as usize).max(4);
+            b.marker_count = count;
+        }
         self.bodies.push(body);
         let index = self.bodies.len() - 1;
         if self.is_free(index) {
@@ -457,13 +484,16 @@ impl Flow {
         let mut velocity = Vec::new();
         body.state.surface_velocity(&body.shape, &mut velocity);
         let to_lu = self.units.dt / self.units.dx;
-        let mut markers = Markers::closed_polygon(
-            world.iter().map(|p| self.to_lattice(p)).collect(),
-            velocity
-                .iter()
-                .map(|v| [v.x * to_lu, v.y * to_lu])
-                .collect(),
-        );
+        let mut position: Vec<[f64; 2]> = world.iter().map(|p| self.to_lattice(p)).collect();
+        let mut velocity: Vec<[f64; 2]> = velocity
+            .iter()
+            .map(|v| [v.x * to_lu, v.y * to_lu])
+            .collect();
+        if body.marker_count > 0 {
+            position = resample_closed(&position, body.marker_count);
+            velocity = resample_closed(&velocity, body.marker_count);
+        }
+        let mut markers = Markers::closed_polygon(position, velocity);
         if matches!(self.bodies[index], Body::Swimmer(_)) && self.ib_config.swimmer_retraction > 0.0
         {
             markers.retract_along_chords(self.ib_config.swimmer_retraction);
@@ -503,14 +533,20 @@ impl Flow {
                     _ => [-(p[1] - com[1]), p[0] - com[0]],
                 };
             }
-            let response = self
-                .ib
-                .solve(&probe, &self.ib_config, self.reference_speed, false);
+            let guess = std::mem::take(&mut self.bodies[index].state_mut().mode_forces[mode]);
+            let response = self.ib.solve(
+                &probe,
+                &self.ib_config,
+                self.reference_speed,
+                false,
+                Some(&guess),
+            );
             let column =
                 loads::net_load(&markers[index].position, &response.marker_force[index], com);
             for (row, value) in column.iter().enumerate() {
                 jacobian[row][mode] = *value;
             }
+            self.bodies[index].state_mut().mode_forces[mode] = response.marker_force;
         }
         jacobian
     }
@@ -550,7 +586,7 @@ impl Flow {
         lap(&mut timing.predicted_forcing);
         let implicit = self.implicit_rigid_velocities(&mut markers, &predicted, &old_states)?;
         lap(&mut timing.rigid_coupling);
-        let forcing = self.final_forcing(&markers, &implicit)?;
+        let forcing = self.final_forcing(&markers, &predicted, &implicit)?;
         self.ib.commit(&mut self.lattice);
         lap(&mut timing.final_forcing);
         self.lattice.step();
@@ -627,9 +663,14 @@ impl Flow {
         self.ib
             .prepare(&self.lattice, &positions, self.ib_config.kernel)
             .map_err(|source| FlowError::Outside { time, source })?;
-        let predicted = self
-            .ib
-            .solve(&markers, &self.ib_config, self.reference_speed, true);
+        let predicted = self.ib.solve(
+            &markers,
+            &self.ib_config,
+            self.reference_speed,
+            true,
+            Some(&self.last_marker_force),
+        );
+        self.forcing_stats.predicted_iterations += u64::from(predicted.iterations);
 
         Ok((markers, predicted))
     }
@@ -735,6 +776,7 @@ impl Flow {
     fn final_forcing(
         &mut self,
         markers: &[Markers],
+        predicted: &Forcing,
         implicit: &[Option<Implicit>],
     ) -> Result<Forcing, FlowError> {
         let dt = self.units.dt;
@@ -742,9 +784,14 @@ impl Flow {
             self.units.force_to_physical(),
             self.units.torque_to_physical(),
         );
-        let forcing = self
-            .ib
-            .solve(markers, &self.ib_config, self.reference_speed, true);
+        let forcing = self.ib.solve(
+            markers,
+            &self.ib_config,
+            self.reference_speed,
+            true,
+            Some(&predicted.marker_force),
+        );
+        self.last_marker_force.clone_from(&forcing.marker_force);
         self.last_forcing = (forcing.iterations, forcing.residual);
         self.forcing_stats.record(
             &self.ib_config,
@@ -801,19 +848,32 @@ impl Flow {
             let com = [com.x, com.y];
             let b = body.state_mut();
             let (mut fx, mut fy, mut torque) = (0.0, 0.0, 0.0);
-            for (k, (p, f)) in marks
+            let mut on_body = Vec::with_capacity(marks.surface);
+            for (p, f) in marks
                 .position
                 .iter()
                 .zip(&forcing.marker_force[index])
                 .take(marks.surface)
-                .enumerate()
             {
                 // The body feels minus the force the markers put on the fluid.
                 let (gx, gy) = (-f[0] * force_unit, -f[1] * force_unit);
-                b.surface_force[k] = [gx, gy];
+                on_body.push([gx, gy]);
                 fx += gx;
                 fy += gy;
                 torque += ((p[0] - com[0]) * gy - (p[1] - com[1]) * gx) * dx;
+            }
+            if b.marker_count > 0 {
+                let outline = &b.shape.outline;
+                let n = outline.len();
+                let arc: Vec<f64> = (0..n)
+                    .map(|k| {
+                        0.5 * ((outline[k] - outline[(k + n - 1) % n]).norm()
+                            + (outline[(k + 1) % n] - outline[k]).norm())
+                    })
+                    .collect();
+                share_resampled_forces(&on_body, &arc, &mut b.surface_force);
+            } else {
+                b.surface_force.copy_from_slice(&on_body);
             }
             b.surface_total = [fx, fy, torque];
             if !free[index] {

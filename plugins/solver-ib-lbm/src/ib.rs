@@ -58,6 +58,27 @@ impl Kernel {
     }
 }
 
+/// How the forcing's marker equations are solved.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum ForcingMethod {
+    /// Multi-direct forcing: Jacobi sweeps that add each marker's slip correction, 2 rho (U - u) times its
+    /// weight, every iteration (Wang, Fan & Luo 2008).
+    #[default]
+    MultiDirect,
+    /// The same marker equations (interpolated velocity of the spread forces = target) solved by
+    /// preconditioned conjugate gradients, with the multi-direct correction as the preconditioner, started
+    /// from the last step's marker forces (the final forcing from the predicted one's): an iteration costs
+    /// what a sweep does, and the swimmer's final forcing reaches the tolerance in most steps in a few.
+    ConjugateGradient,
+}
+
+impl ForcingMethod {
+    fn is_default(&self) -> bool {
+        *self == ForcingMethod::MultiDirect
+    }
+}
+
 /// Settings of the immersed-boundary forcing.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -79,6 +100,18 @@ pub struct IbConfig {
     /// rollouts recorded before it existed stay cached).
     #[serde(skip_serializing_if = "is_zero")]
     pub swimmer_retraction: f64,
+    /// Place the swimmer's markers along its outline this many lattice spacings apart (on average, resampled
+    /// evenly along the outline's points when the body is added), instead of one marker per outline point;
+    /// the force of each marker is shared among the outline points near it ([`share_resampled_forces`]), so
+    /// the lake still gets one force per point. The 400 outline points are a quarter of a spacing apart at 48
+    /// cells per body length and one spacing at 192: markers denser than the kernel resolves make the marker
+    /// equations nearly singular, and a spacing that changes with resolution changes the discretisation.
+    /// Default 0: every outline point is a marker (left out of the settings' hash then).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub swimmer_marker_spacing: f64,
+    /// How the marker equations are solved. Default `multi-direct` (left out of the settings' hash then).
+    #[serde(skip_serializing_if = "ForcingMethod::is_default")]
+    pub method: ForcingMethod,
 }
 
 fn is_zero(value: &f64) -> bool {
@@ -93,7 +126,49 @@ impl Default for IbConfig {
             tolerance: 1e-3,
             retraction: 0.0,
             swimmer_retraction: 0.0,
+            swimmer_marker_spacing: 0.0,
+            method: ForcingMethod::MultiDirect,
         }
+    }
+}
+
+impl IbConfig {
+    /// Checks the settings; the issue's path is relative to the settings (`iterations`, ...).
+    pub fn check(&self) -> Result<(), wriggler_plugin::ConfigIssue> {
+        use wriggler_plugin::ConfigIssue;
+        if !(1..=100).contains(&self.iterations) {
+            return Err(ConfigIssue::at(
+                "iterations",
+                format!("must be in 1..=100, got {}", self.iterations),
+            ));
+        }
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+            return Err(ConfigIssue::at(
+                "tolerance",
+                format!("must be positive, got {}", self.tolerance),
+            ));
+        }
+        for (field, value, range) in [
+            ("retraction", self.retraction, 0.0..=2.0),
+            ("swimmer_retraction", self.swimmer_retraction, 0.0..=2.0),
+            (
+                "swimmer_marker_spacing",
+                self.swimmer_marker_spacing,
+                0.0..=4.0,
+            ),
+        ] {
+            if !range.contains(&value) {
+                return Err(ConfigIssue::at(
+                    field,
+                    format!(
+                        "must be in [{}, {}] lattice spacings, got {value}",
+                        range.start(),
+                        range.end()
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -216,6 +291,57 @@ impl Markers {
     }
 }
 
+/// `count` points along the closed polygon `points`, evenly spaced in its index: point m sits at index
+/// m n / count, linearly interpolated between its neighbours. The polygon's pairs k <-> n - k (its chords)
+/// map to the resampled pairs m <-> count - m.
+pub fn resample_closed(points: &[[f64; 2]], count: usize) -> Vec<[f64; 2]> {
+    let n = points.len();
+    (0..count)
+        .map(|m| {
+            let t = (m * n) as f64 / count as f64;
+            let (k, fraction) = (t.floor() as usize, t.fract());
+            let (a, b) = (points[k % n], points[(k + 1) % n]);
+            [
+                a[0] + fraction * (b[0] - a[0]),
+                a[1] + fraction * (b[1] - a[1]),
+            ]
+        })
+        .collect()
+}
+
+/// Shares the forces of markers resampled from a closed outline ([`resample_closed`]) among the outline's
+/// points: marker m, at index t = m n / count, gives point k the hat weight 1 - |k - t| / r (r the larger of
+/// one point and the markers' spacing in points) times the point's arc length `point_weight`, normalised
+/// over the points it reaches, so the markers' total force is kept exactly. `out` gets one force per point.
+pub fn share_resampled_forces(
+    marker_force: &[[f64; 2]],
+    point_weight: &[f64],
+    out: &mut [[f64; 2]],
+) {
+    let (n, count) = (point_weight.len(), marker_force.len());
+    out.iter_mut().for_each(|f| *f = [0.0, 0.0]);
+    let reach = (n as f64 / count as f64).max(1.0);
+    let mut shares: Vec<(usize, f64)> = Vec::new();
+    for (m, force) in marker_force.iter().enumerate() {
+        let t = (m * n) as f64 / count as f64;
+        shares.clear();
+        let first = (t - reach).floor() as i64 + 1;
+        let last = (t + reach).ceil() as i64 - 1;
+        for k in first..=last {
+            let hat = 1.0 - (k as f64 - t).abs() / reach;
+            if hat > 0.0 {
+                let point = k.rem_euclid(n as i64) as usize;
+                shares.push((point, hat * point_weight[point]));
+            }
+        }
+        let norm: f64 = shares.iter().map(|(_, w)| w).sum();
+        for &(point, w) in &shares {
+            out[point][0] += w / norm * force[0];
+            out[point][1] += w / norm * force[1];
+        }
+    }
+}
+
 /// One marker inside a body: on the chord between outline markers `chord` and n - `chord`, at `fraction` of
 /// the way, standing for `area` (lattice units).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -263,6 +389,18 @@ pub struct ImmersedBoundary {
     stencil: Vec<(u32, f64)>,
 }
 
+/// The kernel-weighted sum of `field` over a marker's stencil.
+#[inline]
+fn interpolate(stencil: &[(u32, f64)], field: impl Fn(usize) -> [f64; 2]) -> [f64; 2] {
+    let mut u = [0.0, 0.0];
+    for &(s, w) in stencil {
+        let value = field(s as usize);
+        u[0] += w * value[0];
+        u[1] += w * value[1];
+    }
+    u
+}
+
 /// A body whose support leaves a non-periodic domain.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error(
@@ -302,7 +440,7 @@ impl ImmersedBoundary {
     ) -> Result<Forcing, OutsideDomain> {
         let positions: Vec<&[[f64; 2]]> = bodies.iter().map(|b| &b.position[..]).collect();
         self.prepare(lattice, &positions, config.kernel)?;
-        let forcing = self.solve(bodies, config, reference_speed, true);
+        let forcing = self.solve(bodies, config, reference_speed, true, None);
         self.commit(lattice);
         Ok(forcing)
     }
@@ -395,13 +533,16 @@ impl ImmersedBoundary {
     /// Runs the forcing iterations for marker targets `bodies[b].velocity` (and weights) on the stencils of
     /// the last [`Self::prepare`]. With `with_fluid` the iterations start from the fluid's velocity; without
     /// it from rest, which gives the linear response of the forcing to the targets alone (used for the
-    /// implicit body coupling; the iteration count is then fixed so that the map is exactly linear).
+    /// implicit body coupling; the sweeps' count is then fixed so that the map is exactly linear).
+    /// [`ForcingMethod::ConjugateGradient`] starts from the marker forces `guess` when given (one per
+    /// marker of every body, e.g. the last step's), so that it only solves for the change.
     pub fn solve(
         &mut self,
         bodies: &[Markers],
         config: &IbConfig,
         reference_speed: f64,
         with_fluid: bool,
+        guess: Option<&[Vec<[f64; 2]>]>,
     ) -> Forcing {
         let count = self.nodes.len();
         self.nodal.clear();
@@ -426,6 +567,18 @@ impl ImmersedBoundary {
             let stencil = &self.stencil[window[0]..window[1]];
             let rho: f64 = stencil.iter().map(|&(s, w)| w * self.rho[s as usize]).sum();
             self.marker_rho.push(rho);
+        }
+        if config.method == ForcingMethod::ConjugateGradient {
+            let guess = guess.filter(|g| {
+                g.len() == bodies.len()
+                    && g.iter()
+                        .zip(bodies)
+                        .all(|(f, b)| f.len() == b.position.len())
+            });
+            if let Some(guess) = guess {
+                marker_force = guess.to_vec();
+            }
+            return self.solve_conjugate_gradient(bodies, config, scale, with_fluid, marker_force);
         }
         // Local borrows: the hot loops keep their slices in registers instead of reloading them through self.
         let (stencil_all, starts) = (&self.stencil[..], &self.stencil_start[..]);
@@ -477,6 +630,150 @@ impl ImmersedBoundary {
             if with_fluid && residual < config.tolerance * scale {
                 break;
             }
+        }
+        Forcing {
+            marker_force,
+            iterations,
+            residual,
+        }
+    }
+
+    /// [`ForcingMethod::ConjugateGradient`]: the marker equations A g = U - E u0, with A = E S / (2 rho) the
+    /// interpolated velocity change per spread force (symmetric, positive semi-definite) and u0 the fluid's
+    /// velocity (or rest), solved by preconditioned conjugate gradients on x and y together (A acts on each
+    /// alike), preconditioned by the multi-direct correction 2 rho w. The slip r = U - E u is updated
+    /// with the iterate, so the stopping test is the same as the sweeps': the largest marker slip below
+    /// `tolerance x scale` (from rest: `tolerance` x the largest target speed). Starts from `marker_force`
+    /// (zero, or a guess).
+    fn solve_conjugate_gradient(
+        &mut self,
+        bodies: &[Markers],
+        config: &IbConfig,
+        scale: f64,
+        with_fluid: bool,
+        mut marker_force: Vec<Vec<[f64; 2]>>,
+    ) -> Forcing {
+        let (stencil_all, starts) = (&self.stencil[..], &self.stencil_start[..]);
+        let (marker_rho, half_inv_rho) = (&self.marker_rho[..], &self.half_inv_rho[..]);
+        let stencil = |flat: usize| &stencil_all[starts[flat]..starts[flat + 1]];
+        // Per marker: slip r, preconditioner 2 rho w, search direction p; per node: the spread of p, and the
+        // force so far in `nodal[s][2..4]`.
+        let mut slip: Vec<[f64; 2]> = Vec::with_capacity(marker_rho.len());
+        let mut precondition: Vec<f64> = Vec::with_capacity(marker_rho.len());
+        let (base_ux, base_uy) = (&self.base_ux[..], &self.base_uy[..]);
+        let mut flat = 0;
+        let mut largest_target: f64 = 0.0;
+        for body in bodies {
+            for (target, weight) in body.velocity.iter().zip(&body.weight) {
+                let u = if with_fluid {
+                    interpolate(stencil(flat), |s| [base_ux[s], base_uy[s]])
+                } else {
+                    [0.0, 0.0]
+                };
+                slip.push([target[0] - u[0], target[1] - u[1]]);
+                precondition.push(2.0 * marker_rho[flat] * weight);
+                largest_target = largest_target.max(target[0].hypot(target[1]));
+                flat += 1;
+            }
+        }
+        let threshold = if with_fluid {
+            config.tolerance * scale
+        } else {
+            config.tolerance * largest_target.max(1e-300)
+        };
+        let largest_slip = |slip: &[[f64; 2]]| {
+            slip.iter()
+                .map(|r| r[0] * r[0] + r[1] * r[1])
+                .fold(0.0, f64::max)
+                .sqrt()
+        };
+        // One scalar product over both components, so that the iterates do not depend on the axes: a
+        // rotated body gets the rotated forces.
+        let dot = |a: &[[f64; 2]], b: &[[f64; 2]]| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| x[0] * y[0] + x[1] * y[1])
+                .sum::<f64>()
+        };
+        let nodal = &mut self.nodal[..];
+        if marker_force.iter().flatten().any(|f| *f != [0.0, 0.0]) {
+            // The guess's velocity at the markers: spread it and interpolate the half-force velocity back.
+            for (flat, f) in marker_force.iter().flatten().enumerate() {
+                for &(s, w) in stencil(flat) {
+                    let node = &mut nodal[s as usize];
+                    node[2] += w * f[0];
+                    node[3] += w * f[1];
+                }
+            }
+            for (flat, r) in slip.iter_mut().enumerate() {
+                let u = interpolate(stencil(flat), |s| {
+                    let h = half_inv_rho[s];
+                    [h * nodal[s][2], h * nodal[s][3]]
+                });
+                r[0] -= u[0];
+                r[1] -= u[1];
+            }
+        }
+        let mut direction: Vec<[f64; 2]> = slip
+            .iter()
+            .zip(&precondition)
+            .map(|(r, p)| [p * r[0], p * r[1]])
+            .collect();
+        let mut rz = dot(&slip, &direction);
+        let mut response = vec![[0.0, 0.0]; slip.len()];
+        let mut residual = largest_slip(&slip);
+        let mut iterations = 0;
+        while residual >= threshold && iterations < config.iterations.max(1) {
+            iterations += 1;
+            for node in nodal.iter_mut() {
+                node[0] = 0.0;
+                node[1] = 0.0;
+            }
+            for (flat, p) in direction.iter().enumerate() {
+                for &(s, w) in stencil(flat) {
+                    let node = &mut nodal[s as usize];
+                    node[0] += w * p[0];
+                    node[1] += w * p[1];
+                }
+            }
+            for (flat, q) in response.iter_mut().enumerate() {
+                *q = interpolate(stencil(flat), |s| {
+                    let h = half_inv_rho[s];
+                    [h * nodal[s][0], h * nodal[s][1]]
+                });
+            }
+            let curvature = dot(&direction, &response);
+            if !(curvature > 0.0 && rz > 0.0) {
+                break;
+            }
+            let alpha = rz / curvature;
+            for node in nodal.iter_mut() {
+                node[2] += alpha * node[0];
+                node[3] += alpha * node[1];
+            }
+            let mut flat = 0;
+            for forces in marker_force.iter_mut() {
+                for force in forces.iter_mut() {
+                    let (p, q, r) = (direction[flat], response[flat], &mut slip[flat]);
+                    force[0] += alpha * p[0];
+                    force[1] += alpha * p[1];
+                    r[0] -= alpha * q[0];
+                    r[1] -= alpha * q[1];
+                    flat += 1;
+                }
+            }
+            residual = largest_slip(&slip);
+            let rz_next: f64 = slip
+                .iter()
+                .zip(&precondition)
+                .map(|(r, p)| p * (r[0] * r[0] + r[1] * r[1]))
+                .sum();
+            let beta = rz_next / rz;
+            for ((r, p), d) in slip.iter().zip(&precondition).zip(direction.iter_mut()) {
+                d[0] = p * r[0] + beta * d[0];
+                d[1] = p * r[1] + beta * d[1];
+            }
+            rz = rz_next;
         }
         Forcing {
             marker_force,
@@ -559,6 +856,114 @@ mod tests {
                 && (spread.1 - total.1).abs() < 1e-12 * scale
         );
         assert!(total.0 > 0.0 && total.1 < 0.0);
+    }
+
+    #[test]
+    fn conjugate_gradients_meet_the_slip_tolerance_the_sweeps_do_not() {
+        // A disc at rest in still fluid told to translate and rotate: outline markers one spacing apart,
+        // filled with interior markers, as a free body is.
+        let (cx, cy, r, n) = (23.3, 24.1, 6.0, 38);
+        let position: Vec<[f64; 2]> = (0..n)
+            .map(|k| {
+                let a = std::f64::consts::TAU * k as f64 / n as f64;
+                [cx + r * a.cos(), cy + r * a.sin()]
+            })
+            .collect();
+        let velocity = position
+            .iter()
+            .map(|p| [0.01 - 0.002 * (p[1] - cy), -0.004 + 0.002 * (p[0] - cx)])
+            .collect();
+        let mut markers = Markers::closed_polygon(position, velocity);
+        markers.add_interior(&markers.interior_layout(2.0));
+        let solve = |method: ForcingMethod| {
+            let mut lattice =
+                Lattice::new(48, 48, Edges::periodic(), Rates::trt(0.8, 0.25)).unwrap();
+            let config = IbConfig {
+                iterations: 100,
+                tolerance: 1e-4,
+                method,
+                ..IbConfig::default()
+            };
+            let forcing = ImmersedBoundary::default()
+                .apply(&mut lattice, std::slice::from_ref(&markers), &config, 0.01)
+                .unwrap();
+            // The slip recomputed from the force written to the lattice, not from the solver's own
+            // bookkeeping: the half-force velocity F / (2 rho) at rest, interpolated with the kernel.
+            let slip = markers
+                .position
+                .iter()
+                .zip(&markers.velocity)
+                .map(|(p, target)| {
+                    let mut u = [0.0, 0.0];
+                    for j in 0..48 {
+                        for i in 0..48 {
+                            let w = Kernel::Peskin4.weight(p[0] - i as f64)
+                                * Kernel::Peskin4.weight(p[1] - j as f64);
+                            u[0] += w * 0.5 * lattice.force.fx[j * 48 + i];
+                            u[1] += w * 0.5 * lattice.force.fy[j * 48 + i];
+                        }
+                    }
+                    (target[0] - u[0]).hypot(target[1] - u[1])
+                })
+                .fold(0.0, f64::max);
+            (forcing.iterations, forcing.residual, slip)
+        };
+        let (iterations, residual, slip) = solve(ForcingMethod::ConjugateGradient);
+        assert!(
+            iterations < 100 && residual < 1e-6,
+            "{iterations}: {residual}"
+        );
+        assert!(
+            (slip - residual).abs() < 1e-8,
+            "recomputed slip {slip} vs {residual}"
+        );
+        // The sweeps stall at a slip of a few percent of the target speed.
+        let (sweeps, _, sweep_slip) = solve(ForcingMethod::MultiDirect);
+        assert!(sweeps == 100 && sweep_slip > 100.0 * slip, "{sweep_slip}");
+    }
+
+    #[test]
+    fn resampled_markers_keep_the_chords_and_share_their_forces_keeping_the_total() {
+        // A slender ellipse of 40 points, read back at 24 (sparser) and 56 (denser) markers.
+        let n = 40;
+        let points: Vec<[f64; 2]> = (0..n)
+            .map(|k| {
+                let t = std::f64::consts::TAU * k as f64 / n as f64;
+                [20.0 * t.cos(), 3.0 * t.sin()]
+            })
+            .collect();
+        let arc: Vec<f64> = (0..n).map(|k| 1.0 + 0.5 * (k as f64 * 0.7).sin()).collect();
+        for count in [24, 56] {
+            let markers = resample_closed(&points, count);
+            assert_eq!(markers[0], points[0]);
+            for m in 1..count {
+                // Marker m and count - m are mirror images, as points k and n - k are.
+                let (a, b) = (markers[m], markers[count - m]);
+                assert!((a[0] - b[0]).abs() < 1e-12 && (a[1] + b[1]).abs() < 1e-12);
+            }
+            let force: Vec<[f64; 2]> = (0..count)
+                .map(|m| [1.0 + m as f64, -2.0 + 0.1 * m as f64])
+                .collect();
+            let mut out = vec![[9.0, 9.0]; n];
+            share_resampled_forces(&force, &arc, &mut out);
+            for c in 0..2 {
+                let total: f64 = force.iter().map(|f| f[c]).sum();
+                let shared: f64 = out.iter().map(|f| f[c]).sum();
+                assert!(
+                    (total - shared).abs() < 1e-10,
+                    "{count}: {total} vs {shared}"
+                );
+            }
+            assert!(out.iter().all(|f| f[0] > 0.0), "every point gets a share");
+        }
+        // Every other point, uniform force density on even arcs: stays uniform.
+        let uniform = vec![[2.0, -1.0]; n / 2];
+        let mut out = vec![[0.0; 2]; n];
+        share_resampled_forces(&uniform, &vec![0.5; n], &mut out);
+        assert!(
+            out.iter()
+                .all(|f| (f[0] - 1.0).abs() < 1e-12 && (f[1] + 0.5).abs() < 1e-12)
+        );
     }
 
     #[test]

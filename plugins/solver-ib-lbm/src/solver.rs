@@ -363,24 +363,7 @@ impl IbLbmConfig {
         self.collision
             .check()
             .map_err(|e| prefixed("collision", e))?;
-        if self.ib.iterations == 0 || self.ib.iterations > 100 {
-            return Err(ConfigIssue::at(
-                "ib.iterations",
-                format!("must be in 1..=100, got {}", self.ib.iterations),
-            ));
-        }
-        positive("ib.tolerance", self.ib.tolerance)?;
-        for (field, value) in [
-            ("ib.retraction", self.ib.retraction),
-            ("ib.swimmer_retraction", self.ib.swimmer_retraction),
-        ] {
-            if !(0.0..=2.0).contains(&value) {
-                return Err(ConfigIssue::at(
-                    field,
-                    format!("must be in [0, 2] lattice spacings, got {value}"),
-                ));
-            }
-        }
+        self.ib.check().map_err(|e| prefixed("ib", e))?;
         if self.record.frames_per_cycle == 0 {
             return Err(ConfigIssue::at(
                 "record.frames_per_cycle",
@@ -464,6 +447,7 @@ fn forcing_record(stats: &crate::flow::ForcingStats) -> serde_json::Value {
         "converged": stats.converged,
         "converged_fraction": stats.converged_fraction(),
         "mean_iterations": if stats.steps == 0 { 0.0 } else { stats.iterations as f64 / stats.steps as f64 },
+        "mean_predicted_iterations": if stats.steps == 0 { 0.0 } else { stats.predicted_iterations as f64 / stats.steps as f64 },
         "iteration_cap": stats.cap,
         "tolerance": stats.tolerance,
         "max_relative_slip": stats.max_relative_slip,
@@ -810,14 +794,21 @@ impl Solver for IbLbmSolver {
         let flow = self.flow.as_ref()?;
         let markers = flow.bodies.first().map(|b| {
             let s = b.state();
-            (s.shape.outline.len(), s.interior.len())
+            let outline = s.shape.outline.len();
+            let on_outline = if s.marker_count > 0 {
+                s.marker_count
+            } else {
+                outline
+            };
+            (outline, on_outline, s.interior.len())
         });
         Some(serde_json::json!({
             "lattice": derived.report,
             "viscosity": derived.viscosity,
             "steps_per_cycle": derived.steps_per_cycle,
-            "markers": markers.map(|(surface, interior)| serde_json::json!({
-                "surface": surface,
+            "markers": markers.map(|(points, outline, interior)| serde_json::json!({
+                "surface": points,
+                "outline": outline,
                 "interior": interior,
             })),
             "timing": flow.timing,

@@ -5,6 +5,7 @@
 
 use wriggler_lake::Frame;
 use wriggler_plugin::{Solver, SolverError, StartPose};
+use wriggler_solver_ib_lbm::ib::ForcingMethod;
 use wriggler_solver_ib_lbm::solver::Boundary;
 use wriggler_solver_ib_lbm::{IbLbmConfig, IbLbmSolver};
 use wriggler_swimmer::GaitParams;
@@ -151,6 +152,12 @@ fn unstable_set_ups_are_refused_before_a_step_runs() {
     config.fluid.reynolds = Some(100.0);
     let issue = config.check().unwrap_err();
     assert_eq!(issue.path.to_string(), "fluid");
+
+    let mut config = IbLbmConfig::default();
+    config.ib.swimmer_marker_spacing = -0.5;
+    let issue = config.check().unwrap_err();
+    assert_eq!(issue.path.to_string(), "ib.swimmer_marker_spacing");
+    assert!(issue.message.contains("[0, 4]"), "{}", issue.message);
 }
 
 #[test]
@@ -224,6 +231,8 @@ fn the_rollout_records_how_its_forcing_converged_and_more_iterations_slip_less()
     let gait = GaitParams::larva_default();
     let run = |iterations: u32| {
         let mut config = coarse(Boundary::Periodic, [3.0, 3.0]);
+        config.ib.method = ForcingMethod::MultiDirect;
+        config.ib.swimmer_marker_spacing = 0.0;
         config.ib.iterations = iterations;
         let (_, solver) = swim(config, &gait, StartPose::default(), 0.25);
         let setup = solver.setup().unwrap();
@@ -251,4 +260,29 @@ fn the_rollout_records_how_its_forcing_converged_and_more_iterations_slip_less()
         "{relaxed} vs {capped}"
     );
     eprintln!("cap 5: {capped}\ncap 40: {relaxed}");
+}
+
+#[test]
+fn conjugate_gradients_from_the_last_step_bring_the_swimmer_to_its_slip_tolerance() {
+    let gait = GaitParams::larva_default();
+    let run = |method: ForcingMethod, marker_spacing: f64| {
+        let mut config = coarse(Boundary::Periodic, [3.0, 3.0]);
+        config.ib.method = method;
+        config.ib.swimmer_marker_spacing = marker_spacing;
+        config.ib.iterations = 30;
+        let (_, solver) = swim(config, &gait, StartPose::default(), 0.25);
+        solver.setup().unwrap()["forcing"].clone()
+    };
+    let solved = run(ForcingMethod::ConjugateGradient, 1.0);
+    let fraction = solved["converged_fraction"].as_f64().unwrap();
+    let mean = solved["mean_iterations"].as_f64().unwrap();
+    let predicted = solved["mean_predicted_iterations"].as_f64().unwrap();
+    eprintln!("conjugate gradients, markers one spacing apart: {solved}");
+    assert!(fraction > 0.9, "{solved}");
+    assert!(mean < 5.0 && predicted < 30.0, "{solved}");
+    // The sweeps with the same markers and cap stop short of the tolerance in most steps.
+    let swept = run(ForcingMethod::MultiDirect, 1.0);
+    eprintln!("sweeps, same markers: {swept}");
+    let slip = |r: &serde_json::Value| r["mean_relative_slip"].as_f64().unwrap();
+    assert!(slip(&solved) < slip(&swept), "{solved} vs {swept}");
 }

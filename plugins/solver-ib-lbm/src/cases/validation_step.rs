@@ -59,13 +59,8 @@ impl ValidationConfig {
             }
         };
         let ib = |ib: &IbConfig| {
-            if !(1..=100).contains(&ib.iterations) {
-                return Err(ConfigIssue::at(
-                    "ib.iterations",
-                    format!("must be in 1..=100, got {}", ib.iterations),
-                ));
-            }
-            positive("ib.tolerance", ib.tolerance)
+            ib.check()
+                .map_err(|e| ConfigIssue::at(&format!("ib.{}", e.path), e.message))
         };
         match self {
             ValidationConfig::TaylorGreen(s) => {

@@ -18,6 +18,13 @@ pub struct CoefficientScales {
     pub viscosity: f64,
 }
 
+impl CoefficientScales {
+    /// The reference time: reference length over reference velocity (s).
+    pub fn reference_time(&self) -> f64 {
+        self.length / self.velocity
+    }
+}
+
 /// The samples the coefficients are taken over: time in [start, end] (s).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct CoefficientWindow {

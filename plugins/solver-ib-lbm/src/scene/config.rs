@@ -571,24 +571,9 @@ impl SceneConfig {
         self.collision
             .check()
             .map_err(|e| ConfigIssue::at(&format!("collision.{}", e.path), e.message))?;
-        if !(1..=100).contains(&self.ib.iterations) {
-            return Err(ConfigIssue::at(
-                "ib.iterations",
-                format!("must be in 1..=100, got {}", self.ib.iterations),
-            ));
-        }
-        positive("ib.tolerance", self.ib.tolerance)?;
-        for (field, value) in [
-            ("ib.retraction", self.ib.retraction),
-            ("ib.swimmer_retraction", self.ib.swimmer_retraction),
-        ] {
-            if !(0.0..=2.0).contains(&value) {
-                return Err(ConfigIssue::at(
-                    field,
-                    format!("must be in [0, 2] lattice spacings, got {value}"),
-                ));
-            }
-        }
+        self.ib
+            .check()
+            .map_err(|e| ConfigIssue::at(&format!("ib.{}", e.path), e.message))?;
         let interval = self.sample.interval;
         let reference_time = self.reference.length / self.reference.velocity;
         let duration = self.time.duration * self.time_scale() / reference_time;

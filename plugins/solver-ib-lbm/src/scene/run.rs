@@ -33,7 +33,7 @@ pub struct BodySample {
 }
 
 /// The lattice a scene ran on and how the run went.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct SceneSetup {
     /// Lattice nodes [x, y].
     pub nodes: [usize; 2],
@@ -71,7 +71,7 @@ pub struct SceneSetup {
 }
 
 /// What a scene run records: its set-up, its bodies, and their samples in time order.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct SceneRecord {
     /// The lattice and the run.
     pub setup: SceneSetup,

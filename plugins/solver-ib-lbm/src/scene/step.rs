@@ -94,37 +94,12 @@ fn scene_bodies_batch(step: &str, record: &SceneRecord) -> RecordBatch {
         .expect("every column has one value per row")
 }
 
-fn empty_record() -> SceneRecord {
-    SceneRecord {
-        setup: super::run::SceneSetup {
-            nodes: [0, 0],
-            dx: 1.0,
-            dt: 0.0,
-            tau: 0.0,
-            viscosity: 0.0,
-            density: 0.0,
-            reference_length: 0.0,
-            reference_velocity: 0.0,
-            reynolds: 0.0,
-            steps: 0,
-            time: 0.0,
-            steady: None,
-            failure: None,
-            forcing: Default::default(),
-            timing: Default::default(),
-            wall_seconds: 0.0,
-        },
-        bodies: Vec::new(),
-        samples: Vec::new(),
-    }
-}
-
 fn body_forces_schema() -> SchemaRef {
-    body_forces_batch("", &empty_record()).schema()
+    body_forces_batch("", &SceneRecord::default()).schema()
 }
 
 fn scene_bodies_schema() -> SchemaRef {
-    scene_bodies_batch("", &empty_record()).schema()
+    scene_bodies_batch("", &SceneRecord::default()).schema()
 }
 
 wriggler_lake::register_table!(
@@ -590,7 +565,7 @@ impl Plugin for ForceCoefficientsStep {
             let (t, fx, fy, u, v) = (col("time")?, col("fx")?, col("fy")?, col("u")?, col("v")?);
             let forces: Vec<[f64; 2]> = fx.iter().zip(&fy).map(|(a, b)| [*a, *b]).collect();
             let motion: Vec<[f64; 2]> = u.iter().zip(&v).map(|(a, b)| [*a, *b]).collect();
-            let reference_time = s.length_time();
+            let reference_time = s.reference_time();
             let window = CoefficientWindow {
                 start: config.transient * reference_time,
                 end: config
@@ -667,13 +642,6 @@ impl Plugin for ForceCoefficientsStep {
         )?;
         let path = ctx.lake.write_report(ctx.run_id, ctx.step_id, &md)?;
         Ok(Artifact::report_outputs(&path))
-    }
-}
-
-impl CoefficientScales {
-    /// The reference time length / velocity (s).
-    fn length_time(&self) -> f64 {
-        self.length / self.velocity
     }
 }
 
