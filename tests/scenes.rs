@@ -258,4 +258,44 @@ fn two_swimmers_with_mirrored_gaits_swim_mirrored_paths() {
             "heading at sample {k}"
         );
     }
+    // Each swimmer is also a rollout, as a `solver/ib-lbm` one: t = 0 and every sample as a frame with its
+    // outline and the force on each of its 400 points, the net force the sample's mean in `body_forces`.
+    let rollouts = sql(
+        &lake,
+        "SELECT rollout_id, status, frames, mcap, solver_setup FROM rollouts WHERE solver = 'solver/ib-lbm-scene'",
+    )
+    .unwrap();
+    assert_eq!(rollouts.height(), 2, "{rollouts}");
+    let texts = |name: &str| wriggler_lake::query::str_column(&rollouts, name).unwrap();
+    let (status, mcap, setup) = (texts("status"), texts("mcap"), texts("solver_setup"));
+    assert!(
+        status.iter().all(|s| s.as_deref() == Some("complete")),
+        "{status:?}"
+    );
+    let upper_row = setup
+        .iter()
+        .position(|s| s.as_deref().unwrap().contains(r#""body":"upper""#))
+        .expect("the upper swimmer's rollout names its body");
+    let mcap_path = lake.root().join(mcap[upper_row].as_deref().unwrap());
+    let (frames, _) = wriggler_lake::mcap_rec::reader::read_frames(&mcap_path).unwrap();
+    assert_eq!(frames.len(), upper.0.len() + 1);
+    let forces = sql(
+        &lake,
+        "SELECT fx, fy FROM body_forces WHERE body = 'upper' ORDER BY sample",
+    )
+    .unwrap();
+    let fx = f64_column(&forces, "fx").unwrap();
+    for (k, frame) in frames.iter().enumerate().skip(1) {
+        assert_eq!(frame.outline.len(), 400);
+        assert_eq!(frame.forces.len(), 400);
+        assert!(frame.forces.iter().flatten().all(|f| f.is_finite()));
+        assert!((frame.x - upper.0[k - 1]).abs() < 1e-15, "frame {k}");
+        assert_eq!(frame.net_force[0], fx[k - 1].unwrap(), "frame {k}");
+    }
+    assert!(
+        frames[1..]
+            .iter()
+            .any(|f| f.forces.iter().any(|p| p[0] != 0.0)),
+        "the outline points carry force"
+    );
 }

@@ -40,7 +40,7 @@ pub use registry::{
 };
 pub use solver::{
     RecordTarget, RolloutPlan, Solver, SolverStepConfig, StartPose, body_frame, input_gait,
-    record_rollout, rollout_pool, run_rollout,
+    record_rollout, rollout_pool, run_rollout, unique_rollout_id,
 };
 pub use solver_spec::{SolverSpec, check_input_used};
 pub use tool::{Tool, ToolContext, ToolError, parse_args, print_report, tools};

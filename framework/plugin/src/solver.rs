@@ -434,7 +434,9 @@ pub(crate) fn run_solver_step<S: SolverPlugin>(
 
 /// A rollout id not yet used anywhere in the lake: `base`, or `base-2`, `base-3`, ... when an identical
 /// rollout was recorded before (a forced recomputation, or a retry after a failed or interrupted attempt).
-fn unique_rollout_id(lake: &wriggler_lake::Lake, base: &str) -> String {
+/// `base`, or `base` with the first free suffix `-2`, `-3`, ... when a recording of that name is in the lake
+/// already, so that a rollout recorded again (forced) keeps the earlier one.
+pub fn unique_rollout_id(lake: &wriggler_lake::Lake, base: &str) -> String {
     let mcap_root = lake.root().join("mcap");
     let taken: Vec<String> = std::fs::read_dir(&mcap_root)
         .into_iter()

@@ -3,10 +3,13 @@
 use super::build::{SceneBodyInfo, build_scene, ramped};
 use super::config::SceneConfig;
 use crate::cases::CaseError;
+use crate::flow::Body;
 use crate::flow::{ForcingStats, StepTiming};
 use serde::Serialize;
 use std::time::Instant;
-use wriggler_swimmer::Gait;
+use wriggler_lake::Frame;
+use wriggler_plugin::body_frame;
+use wriggler_swimmer::{Gait, GaitParams};
 
 /// One body at one sample time; force and torque are the means over the steps since the previous sample
 /// (a single step's force flickers as markers cross lattice cells), the motion is the state at the time.
@@ -71,7 +74,7 @@ pub struct SceneSetup {
 }
 
 /// What a scene run records: its set-up, its bodies, and their samples in time order.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, Serialize)]
 pub struct SceneRecord {
     /// The lattice and the run.
     pub setup: SceneSetup,
@@ -79,6 +82,43 @@ pub struct SceneRecord {
     pub bodies: Vec<SceneBodyInfo>,
     /// Every body's samples, sample by sample.
     pub samples: Vec<BodySample>,
+    /// Each swimmer's frames, one per sample, as a `solver/ib-lbm` rollout records them.
+    #[serde(skip)]
+    pub swimmers: Vec<SwimmerRecord>,
+}
+
+/// A swimmer's recording in a scene: its lake frames (outline, joint angles, the force on every outline
+/// point and the net load, each a mean over the steps since the previous sample) at t = 0 and every sample.
+#[derive(Clone, Debug)]
+pub struct SwimmerRecord {
+    /// Index of the body in the scene.
+    pub body: usize,
+    /// Its gait.
+    pub gait: GaitParams,
+    /// Its frames in time order.
+    pub frames: Vec<Frame>,
+}
+
+/// The frame of swimmer body `index` of `flow`, with the given mean loads.
+fn swimmer_frame(
+    flow: &crate::flow::Flow,
+    index: usize,
+    surface: Vec<[f64; 2]>,
+    force: [f64; 2],
+    torque: f64,
+) -> Option<Frame> {
+    match &flow.bodies[index] {
+        Body::Swimmer(s) => Some(body_frame(
+            flow.time,
+            &s.body.state,
+            &s.body.shape,
+            &s.angles,
+            surface,
+            force,
+            torque,
+        )),
+        Body::Cylinder(_) => None,
+    }
 }
 
 /// Runs `config` for its duration (or until steady), calling `progress(steps done, steps in all)` every
@@ -105,6 +145,24 @@ pub fn run_scene(
     let gaits: Vec<&dyn Gait> = scene.gaits.iter().map(|g| g as &dyn Gait).collect();
     let n = flow.bodies.len();
     let mut sums = vec![([0.0f64; 2], 0.0f64); n];
+    // Per swimmer: its body index, the sums of its outline points' forces since the last sample, its frames.
+    let mut swimmers: Vec<(usize, Vec<[f64; 2]>, SwimmerRecord)> = flow
+        .bodies
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| matches!(b, Body::Swimmer(_)))
+        .zip(&scene.gaits)
+        .map(|((index, body), gait)| {
+            let points = body.state().surface_force.len();
+            let first = swimmer_frame(flow, index, vec![[0.0; 2]; points], [0.0; 2], 0.0);
+            let record = SwimmerRecord {
+                body: index,
+                gait: gait.clone(),
+                frames: first.into_iter().collect(),
+            };
+            (index, vec![[0.0; 2]; points], record)
+        })
+        .collect();
     let mut summed = 0u64;
     let mut samples = Vec::new();
     let mut last_forces: Option<Vec<[f64; 2]>> = None;
@@ -125,6 +183,15 @@ pub fn run_scene(
             sum.0[1] += b.force[1];
             sum.1 += b.torque;
         }
+        for (index, surface, _) in &mut swimmers {
+            for (sum, f) in surface
+                .iter_mut()
+                .zip(&flow.bodies[*index].state().surface_force)
+            {
+                sum[0] += f[0];
+                sum[1] += f[1];
+            }
+        }
         summed += 1;
         if flow.steps.is_multiple_of(every) {
             let sample = flow.steps / every;
@@ -143,6 +210,16 @@ pub fn run_scene(
                     angular_velocity: s.angular_velocity,
                 });
                 *sum = ([0.0; 2], 0.0);
+            }
+            let k = summed as f64;
+            for (index, surface, record) in &mut swimmers {
+                let mean = surface.iter().map(|f| [f[0] / k, f[1] / k]).collect();
+                let last = samples.iter().rev().find(|s| s.body == *index);
+                let (force, torque) = last.map_or(([0.0; 2], 0.0), |s| (s.force, s.torque));
+                record
+                    .frames
+                    .extend(swimmer_frame(flow, *index, mean, force, torque));
+                surface.iter_mut().for_each(|f| *f = [0.0; 2]);
             }
             summed = 0;
         }
@@ -203,5 +280,6 @@ pub fn run_scene(
         },
         bodies: scene.bodies,
         samples,
+        swimmers: swimmers.into_iter().map(|(_, _, record)| record).collect(),
     })
 }

@@ -6,7 +6,7 @@ use super::coefficients::{
     CoefficientScales, CoefficientWindow, ForceCoefficients, force_coefficients,
 };
 use super::config::SceneConfig;
-use super::run::{SceneRecord, run_scene};
+use super::run::{SceneRecord, SwimmerRecord, run_scene};
 use crate::cases::CaseError;
 use indicatif::{ProgressBar, ProgressStyle};
 use schemars::JsonSchema;
@@ -14,10 +14,13 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use wriggler_lake::arrow::datatypes::SchemaRef;
 use wriggler_lake::arrow::record_batch::RecordBatch;
-use wriggler_lake::{BatchBuilder, Lake, f64_column, sql, str_column};
+use wriggler_lake::{
+    BatchBuilder, FrameSink, Lake, RolloutMeta, RolloutStatus, RolloutWriter, f64_column, sql,
+    str_column,
+};
 use wriggler_plugin::{
     Artifact, ArtifactType, ConfigIssue, Inputs, Outputs, Plugin, PluginKind, SlotSpec,
-    StepContext, StepError, register_plugin,
+    StepContext, StepError, register_plugin, unique_rollout_id,
 };
 
 /// One row per body per sample of a scene.
@@ -251,6 +254,9 @@ impl Plugin for SceneStep {
             &scene_bodies_batch(ctx.step_id, &record),
             &hash,
         )?;
+        for swimmer in &record.swimmers {
+            write_swimmer_rollout(ctx, &hash, &record, swimmer)?;
+        }
         let path = ctx.lake.write_report(
             ctx.run_id,
             ctx.step_id,
@@ -265,6 +271,42 @@ impl Plugin for SceneStep {
         }
         Ok(Artifact::report_outputs(&path))
     }
+}
+
+/// Records a swimmer of a scene as a rollout, as `solver/ib-lbm` records its own: an MCAP recording of its
+/// frames (outline, surface forces, net load) and a row of `rollouts` and `frames`, failed with the scene's
+/// reason when the scene failed; its solver setup is the scene's lattice and the body's id.
+fn write_swimmer_rollout(
+    ctx: &StepContext<'_>,
+    scene_hash: &str,
+    record: &SceneRecord,
+    swimmer: &SwimmerRecord,
+) -> Result<(), StepError> {
+    let id = &record.bodies[swimmer.body].id;
+    let config_hash =
+        wriggler_plugin::hash::content_hash(&serde_json::json!({"scene": scene_hash, "body": id}));
+    let meta = RolloutMeta {
+        run_id: ctx.run_id.to_string(),
+        shard: ctx.shard.index,
+        rollout_id: unique_rollout_id(ctx.lake, &format!("r{}", &config_hash[..16])),
+        step_id: ctx.step_id.to_string(),
+        solver: "solver/ib-lbm-scene".into(),
+        config_hash,
+        gait: swimmer.gait.to_vector(),
+        cycles: record.setup.time / swimmer.gait.period(),
+        started_at: chrono::Utc::now(),
+    };
+    let mut writer = RolloutWriter::create(ctx.lake, meta)?;
+    writer.set_solver_setup(serde_json::json!({"scene": record.setup, "body": id}).to_string());
+    for frame in &swimmer.frames {
+        writer.record(frame)?;
+    }
+    let status = match &record.setup.failure {
+        Some(reason) => RolloutStatus::Failed(reason.clone()),
+        None => RolloutStatus::Complete,
+    };
+    writer.finish(status, record.setup.wall_seconds)?;
+    Ok(())
 }
 
 register_plugin!(SceneStep);
