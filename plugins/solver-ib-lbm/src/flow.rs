@@ -12,8 +12,8 @@
 //! The rigid-body equations are the swimmer crate's [`RigidState`], shared with every other solver.
 
 use crate::ib::{
-    Forcing, IbConfig, ImmersedBoundary, InteriorMarker, Markers, OutsideDomain, resample_closed,
-    share_resampled_forces,
+    Forcing, IbConfig, ImmersedBoundary, InteriorMarker, Markers, OutsideDomain, arc_weights,
+    resample_closed, share_resampled_forces,
 };
 use crate::lattice::Lattice;
 use crate::units::Units;
@@ -142,6 +142,46 @@ impl BodyState {
         let mut out = Vec::new();
         self.state.world_outline(&self.shape, &mut out);
         out
+    }
+}
+
+/// Sums of a body's loads over the steps since they were last read: its outline points' forces, its net force
+/// and torque, for their means over a recording interval.
+#[derive(Clone, Debug, Default)]
+pub struct LoadSums {
+    steps: u64,
+    surface: Vec<[f64; 2]>,
+    force: [f64; 2],
+    torque: f64,
+}
+
+impl LoadSums {
+    /// Adds the loads of `body`'s last step.
+    pub fn add(&mut self, body: &BodyState) {
+        if self.surface.len() != body.surface_force.len() {
+            self.surface = vec![[0.0; 2]; body.surface_force.len()];
+        }
+        for (sum, f) in self.surface.iter_mut().zip(&body.surface_force) {
+            sum[0] += f[0];
+            sum[1] += f[1];
+        }
+        self.force[0] += body.force[0];
+        self.force[1] += body.force[1];
+        self.torque += body.torque;
+        self.steps += 1;
+    }
+
+    /// The means (surface forces, net force, torque), or None before the first step.
+    pub fn means(&self) -> Option<(Vec<[f64; 2]>, [f64; 2], f64)> {
+        if self.steps == 0 {
+            return None;
+        }
+        let n = self.steps as f64;
+        Some((
+            self.surface.iter().map(|f| [f[0] / n, f[1] / n]).collect(),
+            [self.force[0] / n, self.force[1] / n],
+            self.torque / n,
+        ))
     }
 }
 
@@ -448,10 +488,7 @@ impl Flow {
         let spacing = self.ib_config.swimmer_marker_spacing;
         if matches!(body, Body::Swimmer(_)) && spacing > 0.0 {
             let b = body.state_mut();
-            let outline = &b.shape.outline;
-            let perimeter: f64 = (0..outline.len())
-                .map(|k| (outline[(k + 1) % outline.len()] - outline[k]).norm())
-                .sum();
+            let perimeter: f64 = arc_weights(&outline_points(&b.shape)).iter().sum();
             // Even, so that the resampled outline keeps its chords m <-> count - m.
             let count = 2 * ((perimeter / self.units.dx / spacing / 2.0).round() as usize).max(4);
             b.marker_count = count;
@@ -863,14 +900,7 @@ impl Flow {
                 torque += ((p[0] - com[0]) * gy - (p[1] - com[1]) * gx) * dx;
             }
             if b.marker_count > 0 {
-                let outline = &b.shape.outline;
-                let n = outline.len();
-                let arc: Vec<f64> = (0..n)
-                    .map(|k| {
-                        0.5 * ((outline[k] - outline[(k + n - 1) % n]).norm()
-                            + (outline[(k + 1) % n] - outline[k]).norm())
-                    })
-                    .collect();
+                let arc = arc_weights(&outline_points(&b.shape));
                 share_resampled_forces(&on_body, &arc, &mut b.surface_force);
             } else {
                 b.surface_force.copy_from_slice(&on_body);
@@ -991,6 +1021,11 @@ pub struct VorticityField {
     pub height: usize,
     /// Row-major samples (1/s).
     pub data: Vec<f32>,
+}
+
+/// A shape's outline points (body frame).
+fn outline_points(shape: &Shape) -> Vec<[f64; 2]> {
+    shape.outline.iter().map(|p| [p.x, p.y]).collect()
 }
 
 /// Spacing of the markers that fill a free body (lattice units): dense enough for the 4-point kernel to

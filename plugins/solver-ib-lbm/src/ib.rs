@@ -186,24 +186,15 @@ pub struct Markers {
 }
 
 impl Markers {
-    /// Markers on a closed polygon: weight = half the distance to each neighbour.
+    /// Markers on a closed polygon, weighted by [`arc_weights`].
     pub fn closed_polygon(position: Vec<[f64; 2]>, velocity: Vec<[f64; 2]>) -> Self {
-        let n = position.len();
-        let weight = (0..n)
-            .map(|i| {
-                let (a, b, c) = (
-                    position[(i + n - 1) % n],
-                    position[i],
-                    position[(i + 1) % n],
-                );
-                0.5 * ((b[0] - a[0]).hypot(b[1] - a[1]) + (c[0] - b[0]).hypot(c[1] - b[1]))
-            })
-            .collect();
+        let weight = arc_weights(&position);
+        let surface = position.len();
         Self {
             position,
             velocity,
             weight,
-            surface: n,
+            surface,
         }
     }
 
@@ -289,6 +280,17 @@ impl Markers {
             self.weight.push(m.area);
         }
     }
+}
+
+/// The arc length each vertex of the closed polygon `points` stands for: half the distance to each neighbour.
+pub fn arc_weights(points: &[[f64; 2]]) -> Vec<f64> {
+    let n = points.len();
+    (0..n)
+        .map(|i| {
+            let (a, b, c) = (points[(i + n - 1) % n], points[i], points[(i + 1) % n]);
+            0.5 * ((b[0] - a[0]).hypot(b[1] - a[1]) + (c[0] - b[0]).hypot(c[1] - b[1]))
+        })
+        .collect()
 }
 
 /// `count` points along the closed polygon `points`, evenly spaced in its index: point m sits at index

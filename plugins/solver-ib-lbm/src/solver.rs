@@ -196,44 +196,6 @@ pub enum ForceRecording {
     Instant,
 }
 
-/// Sums of the swimmer's loads over the steps since the last recorded frame.
-#[derive(Clone, Debug, Default)]
-struct LoadSums {
-    steps: u64,
-    surface: Vec<[f64; 2]>,
-    force: [f64; 2],
-    torque: f64,
-}
-
-impl LoadSums {
-    fn add(&mut self, body: &crate::flow::BodyState) {
-        if self.surface.len() != body.surface_force.len() {
-            self.surface = vec![[0.0; 2]; body.surface_force.len()];
-        }
-        for (sum, f) in self.surface.iter_mut().zip(&body.surface_force) {
-            sum[0] += f[0];
-            sum[1] += f[1];
-        }
-        self.force[0] += body.force[0];
-        self.force[1] += body.force[1];
-        self.torque += body.torque;
-        self.steps += 1;
-    }
-
-    /// The means (surface forces, net force, torque), or None before the first step.
-    fn means(&self) -> Option<(Vec<[f64; 2]>, [f64; 2], f64)> {
-        if self.steps == 0 {
-            return None;
-        }
-        let n = self.steps as f64;
-        Some((
-            self.surface.iter().map(|f| [f[0] / n, f[1] / n]).collect(),
-            [self.force[0] / n, self.force[1] / n],
-            self.torque / n,
-        ))
-    }
-}
-
 impl Default for RecordConfig {
     fn default() -> Self {
         Self {
@@ -569,7 +531,7 @@ pub struct IbLbmSolver {
     record_every: u64,
     vorticity_every: u64,
     fallback_state: RigidState,
-    loads: LoadSums,
+    loads: crate::flow::LoadSums,
 }
 
 impl IbLbmSolver {
@@ -587,7 +549,7 @@ impl IbLbmSolver {
             record_every: 1,
             vorticity_every: 0,
             fallback_state: RigidState::at_rest(Vector2::zeros(), 0.0),
-            loads: LoadSums::default(),
+            loads: crate::flow::LoadSums::default(),
         })
     }
 
@@ -645,7 +607,7 @@ impl Solver for IbLbmSolver {
     }
 
     fn reset(&mut self, gait: &dyn Gait, start: &StartPose) -> Result<(), SolverError> {
-        self.loads = LoadSums::default();
+        self.loads = crate::flow::LoadSums::default();
         let derived = derive_lattice(&self.config, &self.kinematics, gait)?;
         let [nx, ny] = derived.report.nodes;
         let edge = match self.config.grid.boundary {
@@ -779,7 +741,7 @@ impl Solver for IbLbmSolver {
             }
             if n.is_multiple_of(self.record_every) {
                 sink.record(&self.frame())?;
-                self.loads = LoadSums::default();
+                self.loads = crate::flow::LoadSums::default();
             }
         }
         Ok(())

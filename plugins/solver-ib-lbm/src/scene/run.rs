@@ -3,8 +3,7 @@
 use super::build::{SceneBodyInfo, build_scene, ramped};
 use super::config::SceneConfig;
 use crate::cases::CaseError;
-use crate::flow::Body;
-use crate::flow::{ForcingStats, StepTiming};
+use crate::flow::{Body, ForcingStats, LoadSums, StepTiming};
 use serde::Serialize;
 use std::time::Instant;
 use wriggler_lake::Frame;
@@ -144,9 +143,8 @@ pub fn run_scene(
     let per_reference_time = (reference_time / dt).round().max(1.0) as u64;
     let gaits: Vec<&dyn Gait> = scene.gaits.iter().map(|g| g as &dyn Gait).collect();
     let n = flow.bodies.len();
-    let mut sums = vec![([0.0f64; 2], 0.0f64); n];
-    // Per swimmer: its body index, the sums of its outline points' forces since the last sample, its frames.
-    let mut swimmers: Vec<(usize, Vec<[f64; 2]>, SwimmerRecord)> = flow
+    let mut loads = vec![LoadSums::default(); n];
+    let mut swimmers: Vec<SwimmerRecord> = flow
         .bodies
         .iter()
         .enumerate()
@@ -155,15 +153,13 @@ pub fn run_scene(
         .map(|((index, body), gait)| {
             let points = body.state().surface_force.len();
             let first = swimmer_frame(flow, index, vec![[0.0; 2]; points], [0.0; 2], 0.0);
-            let record = SwimmerRecord {
+            SwimmerRecord {
                 body: index,
                 gait: gait.clone(),
                 frames: first.into_iter().collect(),
-            };
-            (index, vec![[0.0; 2]; points], record)
+            }
         })
         .collect();
-    let mut summed = 0u64;
     let mut samples = Vec::new();
     let mut last_forces: Option<Vec<[f64; 2]>> = None;
     let mut steady = config.time.steady.as_ref().map(|_| false);
@@ -177,51 +173,35 @@ pub fn run_scene(
             failure = Some(e.to_string());
             break;
         }
-        for (sum, body) in sums.iter_mut().zip(&flow.bodies) {
-            let b = body.state();
-            sum.0[0] += b.force[0];
-            sum.0[1] += b.force[1];
-            sum.1 += b.torque;
+        for (sum, body) in loads.iter_mut().zip(&flow.bodies) {
+            sum.add(body.state());
         }
-        for (index, surface, _) in &mut swimmers {
-            for (sum, f) in surface
-                .iter_mut()
-                .zip(&flow.bodies[*index].state().surface_force)
-            {
-                sum[0] += f[0];
-                sum[1] += f[1];
-            }
-        }
-        summed += 1;
         if flow.steps.is_multiple_of(every) {
             let sample = flow.steps / every;
-            for (index, (sum, body)) in sums.iter_mut().zip(&flow.bodies).enumerate() {
+            let means: Vec<_> = loads.iter().map(LoadSums::means).collect();
+            for (index, (mean, body)) in means.iter().zip(&flow.bodies).enumerate() {
                 let s = &body.state().state;
-                let k = summed as f64;
+                let (_, force, torque) = mean.as_ref().expect("a step was summed");
                 samples.push(BodySample {
                     body: index,
                     sample,
                     time: flow.time,
-                    force: [sum.0[0] / k, sum.0[1] / k],
-                    torque: sum.1 / k,
+                    force: *force,
+                    torque: *torque,
                     position: [s.position.x, s.position.y],
                     heading: s.heading,
                     velocity: [s.velocity.x, s.velocity.y],
                     angular_velocity: s.angular_velocity,
                 });
-                *sum = ([0.0; 2], 0.0);
             }
-            let k = summed as f64;
-            for (index, surface, record) in &mut swimmers {
-                let mean = surface.iter().map(|f| [f[0] / k, f[1] / k]).collect();
-                let last = samples.iter().rev().find(|s| s.body == *index);
-                let (force, torque) = last.map_or(([0.0; 2], 0.0), |s| (s.force, s.torque));
+            for record in &mut swimmers {
+                let (surface, force, torque) =
+                    means[record.body].clone().expect("a step was summed");
                 record
                     .frames
-                    .extend(swimmer_frame(flow, *index, mean, force, torque));
-                surface.iter_mut().for_each(|f| *f = [0.0; 2]);
+                    .extend(swimmer_frame(flow, record.body, surface, force, torque));
             }
-            summed = 0;
+            loads.iter_mut().for_each(|sum| *sum = LoadSums::default());
         }
         if flow.steps.is_multiple_of(per_reference_time) {
             if !flow.lattice.all_finite() {
@@ -280,6 +260,6 @@ pub fn run_scene(
         },
         bodies: scene.bodies,
         samples,
-        swimmers: swimmers.into_iter().map(|(_, _, record)| record).collect(),
+        swimmers,
     })
 }
