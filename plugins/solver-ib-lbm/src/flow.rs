@@ -13,7 +13,7 @@
 
 use crate::ib::{
     Forcing, IbConfig, ImmersedBoundary, InteriorMarker, Markers, OutsideDomain, arc_weights,
-    resample_closed, share_resampled_forces,
+    interior_values, resample_closed, share_resampled_forces,
 };
 use crate::lattice::Lattice;
 use crate::units::Units;
@@ -513,24 +513,33 @@ impl Flow {
         self.origin + Vector2::new(q[0], q[1]) * self.units.dx
     }
 
+    /// The velocity (lattice units) of the outline markers of body `index` in its current state.
+    fn outline_marker_velocity(&self, index: usize) -> Vec<[f64; 2]> {
+        let body = self.bodies[index].state();
+        let mut velocity = Vec::new();
+        body.state.surface_velocity(&body.shape, &mut velocity);
+        let to_lu = self.units.dt / self.units.dx;
+        let velocity: Vec<[f64; 2]> = velocity
+            .iter()
+            .map(|v| [v.x * to_lu, v.y * to_lu])
+            .collect();
+        if body.marker_count > 0 {
+            resample_closed(&velocity, body.marker_count)
+        } else {
+            velocity
+        }
+    }
+
     /// The markers of body `index`: its outline, and for a free body the inside too.
     fn markers(&self, index: usize) -> Markers {
         let body = self.bodies[index].state();
         let mut world = Vec::new();
         body.state.world_outline(&body.shape, &mut world);
-        let mut velocity = Vec::new();
-        body.state.surface_velocity(&body.shape, &mut velocity);
-        let to_lu = self.units.dt / self.units.dx;
         let mut position: Vec<[f64; 2]> = world.iter().map(|p| self.to_lattice(p)).collect();
-        let mut velocity: Vec<[f64; 2]> = velocity
-            .iter()
-            .map(|v| [v.x * to_lu, v.y * to_lu])
-            .collect();
         if body.marker_count > 0 {
             position = resample_closed(&position, body.marker_count);
-            velocity = resample_closed(&velocity, body.marker_count);
         }
-        let mut markers = Markers::closed_polygon(position, velocity);
+        let mut markers = Markers::closed_polygon(position, self.outline_marker_velocity(index));
         if matches!(self.bodies[index], Body::Swimmer(_)) && self.ib_config.swimmer_retraction > 0.0
         {
             markers.retract_along_chords(self.ib_config.swimmer_retraction);
@@ -796,7 +805,12 @@ impl Flow {
             let mut state = old;
             state.advance(force, torque, dt, &body.shape);
             body.state = state;
-            markers[index].velocity = self.markers(index).velocity;
+            // The markers stay where the stencils were built; only their targets follow the correction.
+            let mut velocity = self.outline_marker_velocity(index);
+            let interior: Vec<[f64; 2]> =
+                interior_values(&self.bodies[index].state().interior, &velocity).collect();
+            velocity.extend(interior);
+            markers[index].velocity = velocity;
             implicit[index] = Some(Implicit {
                 old,
                 com,

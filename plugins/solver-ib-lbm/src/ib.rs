@@ -31,6 +31,47 @@ impl Kernel {
         }
     }
 
+    /// The first node of the support of a marker at coordinate `x` along one axis and the weights of the
+    /// support's nodes `first, first + 1, ...` (`MAX_KERNEL_WIDTH` of them, those past the kernel's width
+    /// zero): [`Kernel::weight`] of each node's distance. For Peskin's function the four distances 1 + d, d,
+    /// 1 - d and 2 - d (d the offset from the node below) share one square root, sqrt(1 + 4 d - 4 d^2), so an
+    /// axis costs one root instead of four.
+    pub fn weights(self, x: f64) -> (i64, [f64; MAX_KERNEL_WIDTH]) {
+        match self {
+            Kernel::Peskin4 => {
+                let below = x.floor();
+                let d = x - below;
+                let root = (1.0 + 4.0 * d * (1.0 - d)).sqrt();
+                let eighth = 0.125;
+                (
+                    below as i64 - 1,
+                    [
+                        eighth * (3.0 - 2.0 * d - root),
+                        eighth * (3.0 - 2.0 * d + root),
+                        eighth * (1.0 + 2.0 * d + root),
+                        eighth * (1.0 + 2.0 * d - root),
+                    ],
+                )
+            }
+            Kernel::Roma3 => {
+                let first = (x - self.radius()).floor() as i64 + 1;
+                let mut w = [0.0; MAX_KERNEL_WIDTH];
+                for (k, w) in w.iter_mut().enumerate().take(3) {
+                    *w = self.weight(x - (first + k as i64) as f64);
+                }
+                (first, w)
+            }
+        }
+    }
+
+    /// Nodes of the support along one axis.
+    fn width(self) -> usize {
+        match self {
+            Kernel::Peskin4 => 4,
+            Kernel::Roma3 => 3,
+        }
+    }
+
     /// phi(r).
     pub fn weight(self, r: f64) -> f64 {
         let r = r.abs();
@@ -266,20 +307,30 @@ impl Markers {
     }
 
     /// Appends the interior markers of `layout`, their velocities interpolated linearly between the chord's
-    /// ends, which is exact for rigid motion and for the slices of the swimmer's deformation.
+    /// ends ([`interior_values`]), which is exact for rigid motion and for the slices of the swimmer's
+    /// deformation.
     pub fn add_interior(&mut self, layout: &[InteriorMarker]) {
         let n = self.surface;
-        for m in layout {
-            let (a, b) = (self.position[m.chord], self.position[n - m.chord]);
-            let (va, vb) = (self.velocity[m.chord], self.velocity[n - m.chord]);
-            let t = m.fraction;
-            self.position
-                .push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
-            self.velocity
-                .push([va[0] + t * (vb[0] - va[0]), va[1] + t * (vb[1] - va[1])]);
-            self.weight.push(m.area);
-        }
+        let position: Vec<[f64; 2]> = interior_values(layout, &self.position[..n]).collect();
+        let velocity: Vec<[f64; 2]> = interior_values(layout, &self.velocity[..n]).collect();
+        self.position.extend(position);
+        self.velocity.extend(velocity);
+        self.weight.extend(layout.iter().map(|m| m.area));
     }
+}
+
+/// A quantity given at the outline markers `surface` (positions, velocities) interpolated linearly along the
+/// chords to the interior markers of `layout`.
+pub fn interior_values<'a>(
+    layout: &'a [InteriorMarker],
+    surface: &'a [[f64; 2]],
+) -> impl Iterator<Item = [f64; 2]> + 'a {
+    let n = surface.len();
+    layout.iter().map(move |m| {
+        let (a, b) = (surface[m.chord], surface[n - m.chord]);
+        let t = m.fraction;
+        [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]
+    })
 }
 
 /// The arc length each vertex of the closed polygon `points` stands for: half the distance to each neighbour.
@@ -288,7 +339,11 @@ pub fn arc_weights(points: &[[f64; 2]]) -> Vec<f64> {
     (0..n)
         .map(|i| {
             let (a, b, c) = (points[(i + n - 1) % n], points[i], points[(i + 1) % n]);
-            0.5 * ((b[0] - a[0]).hypot(b[1] - a[1]) + (c[0] - b[0]).hypot(c[1] - b[1]))
+            // sqrt of the sum of squares, not hypot: lattice distances cannot overflow, and hypot's care
+            // costs a tenth of a swimmer's step here.
+            let length =
+                |p: [f64; 2], q: [f64; 2]| ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2)).sqrt();
+            0.5 * (length(a, b) + length(b, c))
         })
         .collect()
 }
@@ -368,7 +423,68 @@ pub struct Forcing {
 }
 
 /// The widest kernel support along one axis (Peskin's 4-point).
-const MAX_KERNEL_WIDTH: usize = 4;
+pub const MAX_KERNEL_WIDTH: usize = 4;
+
+/// A marker's support: [`MAX_KERNEL_WIDTH`]^2 nodes, each weighted by the product of one weight per axis.
+/// Fixed-size, so that the loops over it unroll; a narrower kernel's extra entries weigh zero and point at
+/// the support's first node.
+#[derive(Clone, Copy, Debug, Default)]
+struct Stencil {
+    /// Local slot of support node (i, j), at `slot[MAX_KERNEL_WIDTH * j + i]`.
+    slot: [u32; MAX_KERNEL_WIDTH * MAX_KERNEL_WIDTH],
+    /// Weights along x, of columns i.
+    wx: [f64; MAX_KERNEL_WIDTH],
+    /// Weights along y, of rows j.
+    wy: [f64; MAX_KERNEL_WIDTH],
+    /// Per entry: its weight times 0.5 / rho at its node, the velocity change of Guo's half-force shift per
+    /// unit marker force, so that a forcing iteration spreads velocity only.
+    half_weight: [f64; MAX_KERNEL_WIDTH * MAX_KERNEL_WIDTH],
+}
+
+impl Stencil {
+    /// The kernel-weighted sum of `field` over the support. One partial sum per column, so that the sixteen
+    /// products form four short dependency chains instead of one long one.
+    #[inline(always)]
+    fn interpolate(&self, field: impl Fn(usize) -> [f64; 2]) -> [f64; 2] {
+        let mut column = [[0.0; 2]; MAX_KERNEL_WIDTH];
+        for (j, &wy) in self.wy.iter().enumerate() {
+            for (i, sum) in column.iter_mut().enumerate() {
+                let value = field(self.slot[MAX_KERNEL_WIDTH * j + i] as usize);
+                sum[0] += wy * value[0];
+                sum[1] += wy * value[1];
+            }
+        }
+        let mut u = [0.0, 0.0];
+        for (sum, &wx) in column.iter().zip(&self.wx) {
+            u[0] += wx * sum[0];
+            u[1] += wx * sum[1];
+        }
+        u
+    }
+
+    /// Adds the force density of the marker force `g` to `force` at every node of the support.
+    #[inline(always)]
+    fn spread_force(&self, g: [f64; 2], force: &mut [[f64; 2]]) {
+        for (j, &wy) in self.wy.iter().enumerate() {
+            let row = [wy * g[0], wy * g[1]];
+            for (i, &wx) in self.wx.iter().enumerate() {
+                let node = &mut force[self.slot[MAX_KERNEL_WIDTH * j + i] as usize];
+                node[0] += wx * row[0];
+                node[1] += wx * row[1];
+            }
+        }
+    }
+
+    /// Adds the half-force velocity change of the marker force `g` to `velocity` at every node of the support.
+    #[inline(always)]
+    fn spread_velocity(&self, g: [f64; 2], velocity: &mut [[f64; 2]]) {
+        for (&slot, &h) in self.slot.iter().zip(&self.half_weight) {
+            let node = &mut velocity[slot as usize];
+            node[0] += h * g[0];
+            node[1] += h * g[1];
+        }
+    }
+}
 
 /// Scratch space of the forcing, reused across steps.
 #[derive(Clone, Debug, Default)]
@@ -377,30 +493,17 @@ pub struct ImmersedBoundary {
     slot_of: Vec<u32>,
     nodes: Vec<usize>,
     rho: Vec<f64>,
-    /// 0.5 / rho per support node: the velocity change per unit force density (Guo's half-force shift).
-    half_inv_rho: Vec<f64>,
     /// Per marker (flattened): the fluid density interpolated to it, fixed during the iterations.
     marker_rho: Vec<f64>,
     base_ux: Vec<f64>,
     base_uy: Vec<f64>,
-    /// Per support node: the velocity the iterations have reached and the force density spread so far,
-    /// `[ux, uy, fx, fy]`, side by side so that a marker's spread touches one cache line per node.
-    nodal: Vec<[f64; 4]>,
-    /// Per marker (all bodies, flattened): start of its stencil in `stencil`.
-    stencil_start: Vec<usize>,
-    stencil: Vec<(u32, f64)>,
-}
-
-/// The kernel-weighted sum of `field` over a marker's stencil.
-#[inline]
-fn interpolate(stencil: &[(u32, f64)], field: impl Fn(usize) -> [f64; 2]) -> [f64; 2] {
-    let mut u = [0.0, 0.0];
-    for &(s, w) in stencil {
-        let value = field(s as usize);
-        u[0] += w * value[0];
-        u[1] += w * value[1];
-    }
-    u
+    /// Per support node: the velocity the iterations have reached (the conjugate gradients: the velocity
+    /// change of the spread search direction).
+    velocity: Vec<[f64; 2]>,
+    /// Per support node: the force density of the last solve's marker forces, for [`Self::commit`].
+    force: Vec<[f64; 2]>,
+    /// Per marker (all bodies, flattened): its support and weights.
+    stencil: Vec<Stencil>,
 }
 
 /// A body whose support leaves a non-periodic domain.
@@ -466,10 +569,9 @@ impl ImmersedBoundary {
         }
         self.nodes.clear();
         self.stencil.clear();
-        self.stencil_start.clear();
+        let width = kernel.width();
         for (b, body) in positions.iter().enumerate() {
             for (m, p) in body.iter().enumerate() {
-                self.stencil_start.push(self.stencil.len());
                 let inside = |v: f64, n: usize, wraps: bool| {
                     wraps || (v - reach >= -0.5 && v + reach <= n as f64 - 0.5)
                 };
@@ -487,47 +589,57 @@ impl ImmersedBoundary {
                         ny,
                     });
                 }
-                let (x0, y0) = (
-                    (p[0] - reach).floor() as i64 + 1,
-                    (p[1] - reach).floor() as i64 + 1,
-                );
-                let width = (2.0 * reach).ceil() as i64;
-                // The kernel is a product of one weight per axis: four evaluations per axis, not sixteen.
-                let mut wx = [0.0; MAX_KERNEL_WIDTH];
-                for (k, w) in wx.iter_mut().enumerate().take(width as usize) {
-                    *w = kernel.weight(p[0] - (x0 + k as i64) as f64);
-                }
-                for j in y0..y0 + width {
-                    let wy = kernel.weight(p[1] - j as f64);
-                    let yy = j.rem_euclid(ny as i64) as usize;
-                    for i in x0..x0 + width {
-                        let w = wy * wx[(i - x0) as usize];
-                        if w == 0.0 {
-                            continue;
-                        }
-                        let xx = i.rem_euclid(nx as i64) as usize;
-                        let node = yy * nx + xx;
+                let (x0, wx) = kernel.weights(p[0]);
+                let (y0, wy) = kernel.weights(p[1]);
+                let mut stencil = Stencil {
+                    slot: [0; MAX_KERNEL_WIDTH * MAX_KERNEL_WIDTH],
+                    wx,
+                    wy,
+                    half_weight: [0.0; MAX_KERNEL_WIDTH * MAX_KERNEL_WIDTH],
+                };
+                let column: [usize; MAX_KERNEL_WIDTH] =
+                    std::array::from_fn(|i| (x0 + i as i64).rem_euclid(nx as i64) as usize);
+                for j in 0..width {
+                    let row = (y0 + j as i64).rem_euclid(ny as i64) as usize * nx;
+                    for (i, &x) in column.iter().enumerate().take(width) {
+                        let node = row + x;
                         if self.slot_of[node] == 0 {
                             self.nodes.push(node);
                             self.slot_of[node] = self.nodes.len() as u32;
                         }
-                        self.stencil.push((self.slot_of[node] - 1, w));
+                        stencil.slot[MAX_KERNEL_WIDTH * j + i] = self.slot_of[node] - 1;
                     }
                 }
+                if width < MAX_KERNEL_WIDTH {
+                    // The unused entries weigh zero; any valid slot will do.
+                    for (k, slot) in stencil.slot.iter_mut().enumerate() {
+                        if k % MAX_KERNEL_WIDTH >= width || k / MAX_KERNEL_WIDTH >= width {
+                            *slot = 0;
+                        }
+                    }
+                }
+                self.stencil.push(stencil);
             }
         }
-        self.stencil_start.push(self.stencil.len());
         let count = self.nodes.len();
         self.rho.resize(count, 0.0);
-        self.half_inv_rho.resize(count, 0.0);
         self.base_ux.resize(count, 0.0);
         self.base_uy.resize(count, 0.0);
         for (s, &node) in self.nodes.iter().enumerate() {
             let (rho, ux, uy) = lattice.unforced_velocity(node % nx, node / nx);
             self.rho[s] = rho;
-            self.half_inv_rho[s] = 0.5 / rho;
             self.base_ux[s] = ux;
             self.base_uy[s] = uy;
+        }
+        let rho = &self.rho;
+        self.marker_rho.clear();
+        for stencil in &mut self.stencil {
+            self.marker_rho
+                .push(stencil.interpolate(|s| [rho[s], 0.0])[0]);
+            for (k, h) in stencil.half_weight.iter_mut().enumerate() {
+                let (i, j) = (k % MAX_KERNEL_WIDTH, k / MAX_KERNEL_WIDTH);
+                *h = stencil.wx[i] * stencil.wy[j] * 0.5 / rho[stencil.slot[k] as usize];
+            }
         }
         Ok(())
     }
@@ -546,87 +658,80 @@ impl ImmersedBoundary {
         with_fluid: bool,
         guess: Option<&[Vec<[f64; 2]>]>,
     ) -> Forcing {
-        let count = self.nodes.len();
-        self.nodal.clear();
-        if with_fluid {
-            let base = self.base_ux.iter().zip(&self.base_uy);
-            self.nodal.extend(base.map(|(&ux, &uy)| [ux, uy, 0.0, 0.0]));
-        } else {
-            self.nodal.resize(count, [0.0; 4]);
-        }
         let mut marker_force: Vec<Vec<[f64; 2]>> = bodies
             .iter()
             .map(|b| vec![[0.0, 0.0]; b.position.len()])
             .collect();
         let scale = reference_speed.max(1e-12);
+        let forcing = match config.method {
+            ForcingMethod::MultiDirect => {
+                self.solve_multi_direct(bodies, config, scale, with_fluid, marker_force)
+            }
+            ForcingMethod::ConjugateGradient => {
+                let guess = guess.filter(|g| {
+                    g.len() == bodies.len()
+                        && g.iter()
+                            .zip(bodies)
+                            .all(|(f, b)| f.len() == b.position.len())
+                });
+                if let Some(guess) = guess {
+                    marker_force = guess.to_vec();
+                }
+                self.solve_conjugate_gradient(bodies, config, scale, with_fluid, marker_force)
+            }
+        };
+        self.force.clear();
+        self.force.resize(self.nodes.len(), [0.0, 0.0]);
+        for (g, stencil) in forcing.marker_force.iter().flatten().zip(&self.stencil) {
+            stencil.spread_force(*g, &mut self.force);
+        }
+        forcing
+    }
+
+    /// [`ForcingMethod::MultiDirect`]: Jacobi sweeps that interpolate at every marker, then spread every
+    /// correction. The result does not depend on the order of the markers, so mirrored or rotated bodies get
+    /// mirrored or rotated forces.
+    fn solve_multi_direct(
+        &mut self,
+        bodies: &[Markers],
+        config: &IbConfig,
+        scale: f64,
+        with_fluid: bool,
+        mut marker_force: Vec<Vec<[f64; 2]>>,
+    ) -> Forcing {
+        self.velocity.clear();
+        if with_fluid {
+            let base = self.base_ux.iter().zip(&self.base_uy);
+            self.velocity.extend(base.map(|(&ux, &uy)| [ux, uy]));
+        } else {
+            self.velocity.resize(self.nodes.len(), [0.0, 0.0]);
+        }
         let mut residual = f64::INFINITY;
         let mut iterations = 0;
-        // Jacobi sweeps: interpolate at every marker, then spread every correction. The result does not
-        // depend on the order of the markers, so mirrored or rotated bodies get mirrored or rotated forces.
-        let mut correction: Vec<[f64; 2]> = Vec::with_capacity(self.stencil_start.len());
-        self.marker_rho.clear();
-        for window in self.stencil_start.windows(2) {
-            let stencil = &self.stencil[window[0]..window[1]];
-            let rho: f64 = stencil.iter().map(|&(s, w)| w * self.rho[s as usize]).sum();
-            self.marker_rho.push(rho);
-        }
-        if config.method == ForcingMethod::ConjugateGradient {
-            let guess = guess.filter(|g| {
-                g.len() == bodies.len()
-                    && g.iter()
-                        .zip(bodies)
-                        .all(|(f, b)| f.len() == b.position.len())
-            });
-            if let Some(guess) = guess {
-                marker_force = guess.to_vec();
-            }
-            return self.solve_conjugate_gradient(bodies, config, scale, with_fluid, marker_force);
-        }
+        let mut correction: Vec<[f64; 2]> = Vec::with_capacity(self.stencil.len());
         // Local borrows: the hot loops keep their slices in registers instead of reloading them through self.
-        let (stencil_all, starts) = (&self.stencil[..], &self.stencil_start[..]);
-        let (marker_rho, half_inv_rho) = (&self.marker_rho[..], &self.half_inv_rho[..]);
-        let nodal = &mut self.nodal[..];
+        let (stencils, marker_rho) = (&self.stencil[..], &self.marker_rho[..]);
+        let velocity = &mut self.velocity[..];
         while iterations < config.iterations.max(1) {
             iterations += 1;
             residual = 0.0;
             correction.clear();
-            let mut flat = 0;
-            for body in bodies {
-                for (target, weight) in body.velocity.iter().zip(&body.weight) {
-                    let stencil = &stencil_all[starts[flat]..starts[flat + 1]];
-                    let rho = marker_rho[flat];
-                    flat += 1;
-                    let mut u = 0.0;
-                    let mut v = 0.0;
-                    for &(s, w) in stencil {
-                        let node = &nodal[s as usize];
-                        u += w * node[0];
-                        v += w * node[1];
-                    }
-                    let (du, dv) = (target[0] - u, target[1] - v);
-                    residual = f64::max(residual, du * du + dv * dv);
-                    // Force density correcting the slip, times the arc length it acts on.
-                    correction.push([2.0 * rho * du * weight, 2.0 * rho * dv * weight]);
-                }
+            let targets = bodies.iter().flat_map(|b| b.velocity.iter().zip(&b.weight));
+            for (((target, weight), stencil), rho) in targets.zip(stencils).zip(marker_rho) {
+                let [u, v] = stencil.interpolate(|s| velocity[s]);
+                let (du, dv) = (target[0] - u, target[1] - v);
+                residual = f64::max(residual, du * du + dv * dv);
+                // Force density correcting the slip, times the arc length it acts on.
+                correction.push([2.0 * rho * du * weight, 2.0 * rho * dv * weight]);
             }
-            let mut flat = 0;
-            for forces in marker_force.iter_mut() {
-                for force in forces.iter_mut() {
-                    let [gx, gy] = correction[flat];
-                    let stencil = &stencil_all[starts[flat]..starts[flat + 1]];
-                    flat += 1;
-                    force[0] += gx;
-                    force[1] += gy;
-                    for &(s, w) in stencil {
-                        let s = s as usize;
-                        let half = w * half_inv_rho[s];
-                        let node = &mut nodal[s];
-                        node[2] += w * gx;
-                        node[3] += w * gy;
-                        node[0] += half * gx;
-                        node[1] += half * gy;
-                    }
-                }
+            for (force, (&g, stencil)) in marker_force
+                .iter_mut()
+                .flatten()
+                .zip(correction.iter().zip(stencils))
+            {
+                force[0] += g[0];
+                force[1] += g[1];
+                stencil.spread_velocity(g, velocity);
             }
             residual = residual.sqrt();
             if with_fluid && residual < config.tolerance * scale {
@@ -655,28 +760,23 @@ impl ImmersedBoundary {
         with_fluid: bool,
         mut marker_force: Vec<Vec<[f64; 2]>>,
     ) -> Forcing {
-        let (stencil_all, starts) = (&self.stencil[..], &self.stencil_start[..]);
-        let (marker_rho, half_inv_rho) = (&self.marker_rho[..], &self.half_inv_rho[..]);
-        let stencil = |flat: usize| &stencil_all[starts[flat]..starts[flat + 1]];
-        // Per marker: slip r, preconditioner 2 rho w, search direction p; per node: the spread of p, and the
-        // force so far in `nodal[s][2..4]`.
+        let (stencils, marker_rho) = (&self.stencil[..], &self.marker_rho[..]);
+        // Per marker: slip r, preconditioner 2 rho w, search direction p; per node: the velocity change
+        // A p spreads.
         let mut slip: Vec<[f64; 2]> = Vec::with_capacity(marker_rho.len());
         let mut precondition: Vec<f64> = Vec::with_capacity(marker_rho.len());
         let (base_ux, base_uy) = (&self.base_ux[..], &self.base_uy[..]);
-        let mut flat = 0;
         let mut largest_target: f64 = 0.0;
-        for body in bodies {
-            for (target, weight) in body.velocity.iter().zip(&body.weight) {
-                let u = if with_fluid {
-                    interpolate(stencil(flat), |s| [base_ux[s], base_uy[s]])
-                } else {
-                    [0.0, 0.0]
-                };
-                slip.push([target[0] - u[0], target[1] - u[1]]);
-                precondition.push(2.0 * marker_rho[flat] * weight);
-                largest_target = largest_target.max(target[0].hypot(target[1]));
-                flat += 1;
-            }
+        let targets = bodies.iter().flat_map(|b| b.velocity.iter().zip(&b.weight));
+        for (((target, weight), stencil), rho) in targets.zip(stencils).zip(marker_rho) {
+            let u = if with_fluid {
+                stencil.interpolate(|s| [base_ux[s], base_uy[s]])
+            } else {
+                [0.0, 0.0]
+            };
+            slip.push([target[0] - u[0], target[1] - u[1]]);
+            precondition.push(2.0 * rho * weight);
+            largest_target = largest_target.max(target[0].hypot(target[1]));
         }
         let threshold = if with_fluid {
             config.tolerance * scale
@@ -697,21 +797,16 @@ impl ImmersedBoundary {
                 .map(|(x, y)| x[0] * y[0] + x[1] * y[1])
                 .sum::<f64>()
         };
-        let nodal = &mut self.nodal[..];
+        self.velocity.clear();
+        self.velocity.resize(self.nodes.len(), [0.0, 0.0]);
+        let velocity = &mut self.velocity[..];
         if marker_force.iter().flatten().any(|f| *f != [0.0, 0.0]) {
-            // The guess's velocity at the markers: spread it and interpolate the half-force velocity back.
-            for (flat, f) in marker_force.iter().flatten().enumerate() {
-                for &(s, w) in stencil(flat) {
-                    let node = &mut nodal[s as usize];
-                    node[2] += w * f[0];
-                    node[3] += w * f[1];
-                }
+            // The guess's velocity at the markers: spread its half-force velocity and interpolate it back.
+            for (f, stencil) in marker_force.iter().flatten().zip(stencils) {
+                stencil.spread_velocity(*f, velocity);
             }
-            for (flat, r) in slip.iter_mut().enumerate() {
-                let u = interpolate(stencil(flat), |s| {
-                    let h = half_inv_rho[s];
-                    [h * nodal[s][2], h * nodal[s][3]]
-                });
+            for (r, stencil) in slip.iter_mut().zip(stencils) {
+                let u = stencil.interpolate(|s| velocity[s]);
                 r[0] -= u[0];
                 r[1] -= u[1];
             }
@@ -727,42 +822,29 @@ impl ImmersedBoundary {
         let mut iterations = 0;
         while residual >= threshold && iterations < config.iterations.max(1) {
             iterations += 1;
-            for node in nodal.iter_mut() {
-                node[0] = 0.0;
-                node[1] = 0.0;
+            velocity.fill([0.0, 0.0]);
+            for (p, stencil) in direction.iter().zip(stencils) {
+                stencil.spread_velocity(*p, velocity);
             }
-            for (flat, p) in direction.iter().enumerate() {
-                for &(s, w) in stencil(flat) {
-                    let node = &mut nodal[s as usize];
-                    node[0] += w * p[0];
-                    node[1] += w * p[1];
-                }
-            }
-            for (flat, q) in response.iter_mut().enumerate() {
-                *q = interpolate(stencil(flat), |s| {
-                    let h = half_inv_rho[s];
-                    [h * nodal[s][0], h * nodal[s][1]]
-                });
+            for (q, stencil) in response.iter_mut().zip(stencils) {
+                *q = stencil.interpolate(|s| velocity[s]);
             }
             let curvature = dot(&direction, &response);
             if !(curvature > 0.0 && rz > 0.0) {
                 break;
             }
             let alpha = rz / curvature;
-            for node in nodal.iter_mut() {
-                node[2] += alpha * node[0];
-                node[3] += alpha * node[1];
-            }
-            let mut flat = 0;
-            for forces in marker_force.iter_mut() {
-                for force in forces.iter_mut() {
-                    let (p, q, r) = (direction[flat], response[flat], &mut slip[flat]);
-                    force[0] += alpha * p[0];
-                    force[1] += alpha * p[1];
-                    r[0] -= alpha * q[0];
-                    r[1] -= alpha * q[1];
-                    flat += 1;
-                }
+            for (((force, p), q), r) in marker_force
+                .iter_mut()
+                .flatten()
+                .zip(&direction)
+                .zip(&response)
+                .zip(slip.iter_mut())
+            {
+                force[0] += alpha * p[0];
+                force[1] += alpha * p[1];
+                r[0] -= alpha * q[0];
+                r[1] -= alpha * q[1];
             }
             residual = largest_slip(&slip);
             let rz_next: f64 = slip
@@ -788,10 +870,8 @@ impl ImmersedBoundary {
     pub fn commit(&self, lattice: &mut Lattice) {
         let nx = lattice.nx();
         lattice.force.clear();
-        for (s, &node) in self.nodes.iter().enumerate() {
-            lattice
-                .force
-                .add(node % nx, node / nx, self.nodal[s][2], self.nodal[s][3]);
+        for (&node, f) in self.nodes.iter().zip(&self.force) {
+            lattice.force.add(node % nx, node / nx, f[0], f[1]);
         }
     }
 }
@@ -814,6 +894,27 @@ mod tests {
                 }
                 assert!((sum - 1.0).abs() < 1e-14, "{kernel:?} {offset}: {sum}");
                 assert!(first.abs() < 1e-14, "{kernel:?} {offset}: {first}");
+            }
+        }
+    }
+
+    #[test]
+    fn one_axis_weights_are_the_kernel_at_each_support_node() {
+        for kernel in [Kernel::Peskin4, Kernel::Roma3] {
+            for x in [3.0, 3.13, 3.5, 3.77, -2.31, 0.999_999] {
+                let (first, weights) = kernel.weights(x);
+                // Every node within the kernel's reach is in the support, in order, with its weight.
+                for (k, w) in weights.iter().enumerate() {
+                    let r = x - (first + k as i64) as f64;
+                    assert!(
+                        (w - kernel.weight(r)).abs() < 1e-15,
+                        "{kernel:?} x {x} node {k}: {w} against {}",
+                        kernel.weight(r)
+                    );
+                }
+                for outside in [first - 1, first + MAX_KERNEL_WIDTH as i64] {
+                    assert_eq!(kernel.weight(x - outside as f64), 0.0, "{kernel:?} x {x}");
+                }
             }
         }
     }
