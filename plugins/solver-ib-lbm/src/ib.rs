@@ -36,6 +36,7 @@ impl Kernel {
     /// zero): [`Kernel::weight`] of each node's distance. For Peskin's function the four distances 1 + d, d,
     /// 1 - d and 2 - d (d the offset from the node below) share one square root, sqrt(1 + 4 d - 4 d^2), so an
     /// axis costs one root instead of four.
+    #[inline]
     pub fn weights(self, x: f64) -> (i64, [f64; MAX_KERNEL_WIDTH]) {
         match self {
             Kernel::Peskin4 => {
@@ -492,7 +493,11 @@ pub struct ImmersedBoundary {
     /// Node index -> local slot + 1 (0: not in any support).
     slot_of: Vec<u32>,
     nodes: Vec<usize>,
+    /// The support nodes in memory order, for reading the fluid.
+    read_order: Vec<usize>,
     rho: Vec<f64>,
+    /// 0.5 / rho per support node: the velocity change per unit force density (Guo's half-force shift).
+    half_inv_rho: Vec<f64>,
     /// Per marker (flattened): the fluid density interpolated to it, fixed during the iterations.
     marker_rho: Vec<f64>,
     base_ux: Vec<f64>,
@@ -570,6 +575,8 @@ impl ImmersedBoundary {
         self.nodes.clear();
         self.stencil.clear();
         let width = kernel.width();
+        // The box of rows and columns the supports cover (of wrapped node coordinates).
+        let (mut rows, mut columns) = ((usize::MAX, 0), (usize::MAX, 0));
         for (b, body) in positions.iter().enumerate() {
             for (m, p) in body.iter().enumerate() {
                 let inside = |v: f64, n: usize, wraps: bool| {
@@ -599,8 +606,14 @@ impl ImmersedBoundary {
                 };
                 let column: [usize; MAX_KERNEL_WIDTH] =
                     std::array::from_fn(|i| (x0 + i as i64).rem_euclid(nx as i64) as usize);
+                for &x in &column[..width] {
+                    // Each column on its own: a support that wraps around a periodic edge spans the box.
+                    columns = (columns.0.min(x), columns.1.max(x + 1));
+                }
                 for j in 0..width {
-                    let row = (y0 + j as i64).rem_euclid(ny as i64) as usize * nx;
+                    let y = (y0 + j as i64).rem_euclid(ny as i64) as usize;
+                    let row = y * nx;
+                    rows = (rows.0.min(y), rows.1.max(y + 1));
                     for (i, &x) in column.iter().enumerate().take(width) {
                         let node = row + x;
                         if self.slot_of[node] == 0 {
@@ -625,20 +638,43 @@ impl ImmersedBoundary {
         self.rho.resize(count, 0.0);
         self.base_ux.resize(count, 0.0);
         self.base_uy.resize(count, 0.0);
-        for (s, &node) in self.nodes.iter().enumerate() {
+        // Read the fluid at the support nodes in memory order, so that the nodes of a row share the
+        // populations' cache lines: the reads are a third of the forcing's time at 128 cells per body length
+        // (60 ns a node, the lines just written by the lattice update's other threads), and 15% faster in
+        // this order than in the order the markers first touch the nodes. The nodes in order come from a
+        // scan of the box the supports cover when it is small, else from a sort.
+        self.read_order.clear();
+        let area = rows.1.saturating_sub(rows.0) * columns.1.saturating_sub(columns.0);
+        if area <= 8 * count {
+            for y in rows.0..rows.1 {
+                let row = &self.slot_of[y * nx..(y + 1) * nx];
+                let found = (columns.0..columns.1).filter(|&x| row[x] != 0);
+                self.read_order.extend(found.map(|x| y * nx + x));
+            }
+        } else {
+            self.read_order.extend_from_slice(&self.nodes);
+            self.read_order.sort_unstable();
+        }
+        debug_assert_eq!(self.read_order.len(), count);
+        for &node in &self.read_order {
+            let s = self.slot_of[node] as usize - 1;
             let (rho, ux, uy) = lattice.unforced_velocity(node % nx, node / nx);
             self.rho[s] = rho;
             self.base_ux[s] = ux;
             self.base_uy[s] = uy;
         }
-        let rho = &self.rho;
+        // Guo's half-force shift per unit force density, 0.5 / rho, once per node rather than per entry.
+        self.half_inv_rho.clear();
+        self.half_inv_rho
+            .extend(self.rho.iter().map(|rho| 0.5 / rho));
+        let (rho, half_inv_rho) = (&self.rho, &self.half_inv_rho);
         self.marker_rho.clear();
         for stencil in &mut self.stencil {
             self.marker_rho
                 .push(stencil.interpolate(|s| [rho[s], 0.0])[0]);
             for (k, h) in stencil.half_weight.iter_mut().enumerate() {
                 let (i, j) = (k % MAX_KERNEL_WIDTH, k / MAX_KERNEL_WIDTH);
-                *h = stencil.wx[i] * stencil.wy[j] * 0.5 / rho[stencil.slot[k] as usize];
+                *h = stencil.wx[i] * stencil.wy[j] * half_inv_rho[stencil.slot[k] as usize];
             }
         }
         Ok(())
@@ -1122,6 +1158,38 @@ mod tests {
         }
         assert_eq!(markers.position[0], position[0]);
         assert_eq!(markers.position[n / 2], position[n / 2]);
+    }
+
+    #[test]
+    fn a_body_across_a_periodic_edge_gets_the_forces_it_gets_inside() {
+        // Fluid at rest is the same everywhere, so a disc whose supports wrap around the periodic corner
+        // must get the same marker forces as the same disc in the middle.
+        let forces = |cx: f64, cy: f64| {
+            let mut lattice =
+                Lattice::new(32, 24, Edges::periodic(), Rates::trt(0.8, 0.25)).unwrap();
+            let n = 40;
+            let position: Vec<[f64; 2]> = (0..n)
+                .map(|k| {
+                    let a = std::f64::consts::TAU * k as f64 / n as f64;
+                    [cx + 5.0 * a.cos(), cy + 5.0 * a.sin()]
+                })
+                .collect();
+            let markers = Markers::closed_polygon(position, vec![[0.01, -0.005]; n]);
+            let mut ib = ImmersedBoundary::default();
+            let forcing = ib
+                .apply(&mut lattice, &[markers], &IbConfig::default(), 0.01)
+                .unwrap();
+            forcing.marker_force[0].clone()
+        };
+        let (wrapped, inside) = (forces(0.3, 0.6), forces(16.3, 12.6));
+        let scale = inside.iter().map(|f| f[0].hypot(f[1])).fold(0.0, f64::max);
+        assert!(scale > 0.0);
+        for (a, b) in wrapped.iter().zip(&inside) {
+            assert!(
+                (a[0] - b[0]).abs() < 1e-12 * scale && (a[1] - b[1]).abs() < 1e-12 * scale,
+                "{a:?} against {b:?}"
+            );
+        }
     }
 
     #[test]

@@ -85,12 +85,15 @@ fn available(kernel: KernelChoice) -> Result<KernelChoice, LatticeError> {
 #[derive(Clone, Debug)]
 pub struct ForceField {
     nx: usize,
-    /// Force x per node, full domain.
-    pub fx: Vec<f64>,
+    /// Force x per node, full domain (written through [`ForceField::add`] only).
+    pub(crate) fx: Vec<f64>,
     /// Force y per node, full domain.
-    pub fy: Vec<f64>,
+    pub(crate) fy: Vec<f64>,
     /// Rows [start, end) that may hold nonzero force; other rows are exactly zero.
     rows: std::ops::Range<usize>,
+    /// Nodes written since the last clear, so that clearing costs the bodies' supports, not the band of
+    /// rows they span (a swimmer's band at 128 cells per body length is a megabyte).
+    written: Vec<usize>,
 }
 
 impl ForceField {
@@ -101,14 +104,17 @@ impl ForceField {
             fx: vec![0.0; nx * ny],
             fy: vec![0.0; nx * ny],
             rows: 0..0,
+            written: Vec::new(),
         }
     }
 
-    /// Zeros the active band.
+    /// Zeros every node written since the last clear.
     pub fn clear(&mut self) {
-        let span = self.rows.start * self.nx..self.rows.end * self.nx;
-        self.fx[span.clone()].fill(0.0);
-        self.fy[span].fill(0.0);
+        for &i in &self.written {
+            self.fx[i] = 0.0;
+            self.fy[i] = 0.0;
+        }
+        self.written.clear();
         self.rows = 0..0;
     }
 
@@ -118,6 +124,7 @@ impl ForceField {
         let i = y * self.nx + x;
         self.fx[i] += fx;
         self.fy[i] += fy;
+        self.written.push(i);
         if self.rows.is_empty() {
             self.rows = y..y + 1;
         } else {
@@ -613,6 +620,21 @@ mod tests {
             lattice.step();
         }
         assert!(lattice.moments(nx / 2, 0).1 < 0.04);
+    }
+
+    #[test]
+    fn clearing_the_force_field_zeros_every_written_node_and_its_band() {
+        let mut force = ForceField::new(9, 8);
+        force.add(2, 1, 1.0, -1.0);
+        force.add(8, 6, 0.5, 0.25);
+        force.add(2, 1, 1.0, 1.0);
+        assert_eq!(force.rows(), 1..7);
+        assert_eq!(force.at(2, 1), (2.0, 0.0));
+        force.clear();
+        assert!(force.fx.iter().chain(&force.fy).all(|&f| f == 0.0));
+        assert!(force.rows().is_empty());
+        force.add(0, 3, 1.0, 2.0);
+        assert_eq!((force.rows(), force.at(0, 3)), (3..4, (1.0, 2.0)));
     }
 
     #[test]
