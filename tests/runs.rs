@@ -513,3 +513,88 @@ fn a_run_held_by_another_process_is_refused_and_other_runs_go_on() {
     drop(held);
     run(&resolved, &lake, registry(), &quiet()).unwrap();
 }
+
+#[test]
+fn the_convergence_pipeline_gives_each_period_at_each_resolution_from_the_frames() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path().join("lake")).unwrap();
+    wriggler_tests::run_pipeline(
+        &lake,
+        "pipelines/validation/swimmer-convergence.yaml",
+        &[
+            "steps.convergence.config.cells_per_length=[28, 24, 32]",
+            "steps.convergence.config.cycles=1",
+        ],
+    )
+    .unwrap();
+    let table = sql(
+        &lake,
+        "SELECT cells_per_length, quantity, value, change_to_finer, extrapolated, \"order\", status \
+         FROM convergence ORDER BY cells_per_length, quantity",
+    )
+    .unwrap();
+    assert_eq!(table.height(), 6, "{table}");
+    let floats = |name: &str| -> Vec<Option<f64>> {
+        let column = table.column(name).unwrap().f64().unwrap();
+        (0..column.len()).map(|i| column.get(i)).collect()
+    };
+    let cells: Vec<Option<u64>> = {
+        let column = table.column("cells_per_length").unwrap().u64().unwrap();
+        (0..column.len()).map(|i| column.get(i)).collect()
+    };
+    assert_eq!(
+        cells,
+        [24, 24, 28, 28, 32, 32].map(Some).to_vec(),
+        "sorted coarse to fine"
+    );
+    let (value, change) = (floats("value"), floats("change_to_finer"));
+    let rollouts = sql(
+        &lake,
+        "SELECT displacement FROM rollouts ORDER BY displacement",
+    )
+    .unwrap();
+    assert_eq!(rollouts.height(), 3);
+    for r in 0..3 {
+        // One period from rest: the period's displacement, from the frames at t = 0 and t = T, is the
+        // rollout's net displacement.
+        let (period, net) = (value[2 * r].unwrap(), value[2 * r + 1].unwrap());
+        assert!(
+            (period - net).abs() < 1e-12 * net && net > 0.0,
+            "{period} {net}"
+        );
+    }
+    for q in 0..2 {
+        let expected = (value[q].unwrap() - value[2 + q].unwrap()) / value[2 + q].unwrap();
+        assert!((change[q].unwrap() - expected).abs() < 1e-12);
+        assert_eq!(change[4 + q], None, "the finest has no finer resolution");
+    }
+    // The extrapolation is the same for every resolution of a quantity, with its order, or absent for both.
+    let (extrapolated, order) = (floats("extrapolated"), floats("order"));
+    for q in 0..2 {
+        assert!(extrapolated[q] == extrapolated[2 + q] && extrapolated[q] == extrapolated[4 + q]);
+        assert_eq!(extrapolated[q].is_some(), order[q].is_some());
+    }
+}
+
+#[test]
+fn the_convergence_analysis_refuses_a_resolution_named_twice() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path().join("lake")).unwrap();
+    let options = LoadOptions {
+        overrides: vec!["steps.convergence.config.cells_per_length=[16, 24, 16]".into()],
+        ..LoadOptions::default()
+    };
+    let file = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../pipelines/validation/swimmer-convergence.yaml");
+    let message = match load(&file, registry(), &options) {
+        Err(e) => e.to_string(),
+        Ok(runs) => match run(&runs[0], &lake, registry(), &quiet()) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("a repeated resolution ran"),
+        },
+    };
+    assert!(
+        message.contains("cells_per_length[2]") && message.contains("named twice"),
+        "{message}"
+    );
+}

@@ -1,29 +1,29 @@
-# Swimming speed of the default larva gait against resolution: the same 3-cycle rollout at 48, 64 and 96 cells
-# per body length (water, Re_f = L^2 f / nu = 245), one run per resolution, each summarised from the lake.
-#   cargo wriggler run pipelines/validation/swimmer-convergence.yaml --multirun
-#   cargo wriggler query "SELECT solver, cycles, displacement, displacement / cycles AS per_cycle, mean_speed FROM rollouts"
+# Swimming speed of the default larva gait against resolution: the same 3-cycle rollout from rest at 48, 64
+# and 96 cells per body length (water, Re_f = L^2 f / nu = 245), each gait period's displacement and the net
+# one, the change from each resolution to the next, the observed order and the Richardson estimate of the
+# converged value from the three finest (analysis/convergence: a Markdown report and the `convergence` table).
+#   cargo wriggler run pipelines/validation/swimmer-convergence.yaml
+#   cargo wriggler query "SELECT cells_per_length, quantity, value, change_to_finer, extrapolated, \"order\", error_to_extrapolated FROM convergence ORDER BY quantity, cells_per_length"
 # Add 128 and 192 (about 2.5 and 8.5 minutes on 2 cores) with
-#   -s steps.sim.config.solver.grid.cells_per_length=48,64,96,128,192 --multirun
+#   -s 'steps.convergence.config.cells_per_length=[48, 64, 96, 128, 192]'
+# and change the solver with e.g. -s steps.convergence.config.solver.config.ib.method=conjugate-gradient.
 name: swimmer-convergence
-description: larva swimming speed at 48, 64 and 96 cells per body length
+description: larva swimming speed at 48, 64 and 96 cells per body length, its order and extrapolation
 seed: 0
-sweep:
-  steps.sim.config.solver.grid.cells_per_length: [48, 64, 96]
 steps:
   gait:
     uses: gait/parametric
-  sim:
-    uses: solver/ib-lbm
+  convergence:
+    uses: analysis/convergence
     inputs:
       gait: gait.gait
     config:
+      cells_per_length: [48, 64, 96]
       cycles: 3
       solver:
-        record:
-          frames_per_cycle: 50
-          vorticity_per_cycle: 4
-          vorticity_stride: 4
-  summary:
-    uses: analysis/summary
-    inputs:
-      rollouts: sim.rollouts
+        uses: solver/ib-lbm
+        config:
+          record:
+            frames_per_cycle: 50
+            vorticity_per_cycle: 4
+            vorticity_stride: 4

@@ -129,6 +129,25 @@ impl SolverSpec {
         Ok(Self::from_prepared(&self.uses, self.prepared()?.clone()))
     }
 
+    /// This spec, checked, at `cells` cells per body length: a lattice CFD's `grid.cells_per_length` replaced
+    /// (the resolution studies' one knob); an issue at `uses` for a solver without one. Issues are relative
+    /// to the spec (`uses`, `config.<path>`).
+    pub fn at_resolution(&self, cells: u32) -> Result<SolverSpec, ConfigIssue> {
+        let checked = self.checked()?;
+        let mut config = checked.config().clone();
+        let Some(grid) = config.get_mut("grid").and_then(|g| g.as_object_mut()) else {
+            return Err(ConfigIssue::at(
+                "uses",
+                format!(
+                    "{} has no grid.cells_per_length to vary: name a lattice CFD (solver/ib-lbm)",
+                    checked.uses()
+                ),
+            ));
+        };
+        grid.insert("cells_per_length".into(), serde_json::json!(cells));
+        SolverSpec::new(checked.uses(), config).checked()
+    }
+
     /// This spec completed from a step's inputs (a surrogate's `model` input) and checked; issues are at
     /// `<key>.uses` or `<key>.config.<path>`.
     pub fn bound(&self, key: &str, inputs: &Inputs) -> Result<SolverSpec, StepError> {

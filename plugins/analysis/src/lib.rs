@@ -2,6 +2,10 @@
 //!
 //! - `analysis/summary`: a Markdown table of the input rollouts (status, displacement, displacement per
 //!   cycle, mean speed, heading change), read from the lake's `rollouts` table with polars SQL.
+//! - `analysis/convergence` ([`convergence`]): one gait in the CFD at several resolutions, each gait
+//!   period's displacement, the observed order and the Richardson estimate.
+
+pub mod convergence;
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};

@@ -54,25 +54,8 @@ impl Default for ResolutionGainConfig {
 impl ResolutionGainConfig {
     /// The solver at `cells` cells per body length.
     fn at(&self, cells: u32) -> Result<SolverSpec, ConfigIssue> {
-        let checked = self.solver.checked().map_err(|i| i.under("solver"))?;
-        let mut config = checked.config().clone();
-        match config
-            .get_mut("grid")
-            .and_then(|g| g.get_mut("cells_per_length"))
-        {
-            Some(v) => *v = json!(cells),
-            None => {
-                return Err(ConfigIssue::at(
-                    "solver.uses",
-                    format!(
-                        "{} has no grid.cells_per_length to vary: name a lattice CFD (solver/ib-lbm)",
-                        checked.uses()
-                    ),
-                ));
-            }
-        }
-        SolverSpec::new(checked.uses(), config)
-            .checked()
+        self.solver
+            .at_resolution(cells)
             .map_err(|i| i.under("solver"))
     }
 }

@@ -173,9 +173,10 @@ impl CollisionConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RecordConfig {
-    /// Frames (outline, forces, state) per gait cycle. Default 50.
+    /// Frames (outline, forces, state) per gait cycle, the k-th at the time step nearest to k / n cycles (so
+    /// every whole cycle ends on a frame). Default 50.
     pub frames_per_cycle: u32,
-    /// Vorticity snapshots per gait cycle, 0 for none. Default 10.
+    /// Vorticity snapshots per gait cycle, 0 for none, placed the same way. Default 10.
     pub vorticity_per_cycle: u32,
     /// Keep every n-th lattice node of the vorticity field in x and y. Default 2.
     pub vorticity_stride: u32,
@@ -522,14 +523,54 @@ impl SolverPlugin for IbLbmPlugin {
 
 register_solver!(IbLbmPlugin);
 
+/// The steps at which something recorded `per_cycle` times per gait cycle of `steps_per_cycle` steps falls
+/// due: the k-th at the step nearest to k / `per_cycle` cycles, so that every whole cycle (and a rollout of
+/// whole cycles) ends on one even when the cycle's steps do not divide evenly; the intervals then differ by a
+/// step. (A fixed stride of floor(steps / per_cycle) steps drifted: at 64 cells per body length, 6075 steps
+/// per cycle, the 150th of 50 frames per cycle fell 0.4% of a cycle short of the third cycle's end.)
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct CycleSchedule {
+    per_cycle: u64,
+    steps_per_cycle: u64,
+    /// The next occurrence's index (the 0th is the state at t = 0).
+    next: u64,
+}
+
+impl CycleSchedule {
+    /// `per_cycle` = 0: never due.
+    fn new(per_cycle: u32, steps_per_cycle: u64) -> Self {
+        Self {
+            per_cycle: u64::from(per_cycle),
+            steps_per_cycle: steps_per_cycle.max(1),
+            next: 1,
+        }
+    }
+
+    /// The step of occurrence k: round(k steps_per_cycle / per_cycle).
+    fn step_of(&self, k: u64) -> u64 {
+        (2 * k * self.steps_per_cycle + self.per_cycle) / (2 * self.per_cycle)
+    }
+
+    /// Whether step `n` (the steps since t = 0, counted from 1) is due; moves past it.
+    fn due(&mut self, n: u64) -> bool {
+        if self.per_cycle == 0 || self.step_of(self.next) > n {
+            return false;
+        }
+        while self.step_of(self.next) <= n {
+            self.next += 1;
+        }
+        true
+    }
+}
+
 /// The CFD solver's state.
 pub struct IbLbmSolver {
     config: IbLbmConfig,
     kinematics: Kinematics,
     flow: Option<Flow>,
     derived: Option<Derived>,
-    record_every: u64,
-    vorticity_every: u64,
+    frames: CycleSchedule,
+    vorticity: CycleSchedule,
     fallback_state: RigidState,
     loads: crate::flow::LoadSums,
 }
@@ -546,8 +587,8 @@ impl IbLbmSolver {
             kinematics,
             flow: None,
             derived: None,
-            record_every: 1,
-            vorticity_every: 0,
+            frames: CycleSchedule::new(0, 1),
+            vorticity: CycleSchedule::new(0, 1),
             fallback_state: RigidState::at_rest(Vector2::zeros(), 0.0),
             loads: crate::flow::LoadSums::default(),
         })
@@ -696,11 +737,8 @@ impl Solver for IbLbmSolver {
             )));
         }
         let cycle = derived.steps_per_cycle;
-        self.record_every = (cycle / u64::from(self.config.record.frames_per_cycle)).max(1);
-        self.vorticity_every = match self.config.record.vorticity_per_cycle {
-            0 => 0,
-            n => (cycle / u64::from(n)).max(1),
-        };
+        self.frames = CycleSchedule::new(self.config.record.frames_per_cycle, cycle);
+        self.vorticity = CycleSchedule::new(self.config.record.vorticity_per_cycle, cycle);
         self.derived = Some(derived);
         self.flow = Some(flow);
         Ok(())
@@ -726,7 +764,7 @@ impl Solver for IbLbmSolver {
                 self.loads.add(&s.body);
             }
             let n = flow.steps;
-            if self.vorticity_every > 0 && n.is_multiple_of(self.vorticity_every) {
+            if self.vorticity.due(n) {
                 let field = flow.vorticity(stride);
                 sink.record_field(&FieldSnapshot {
                     time: flow.time,
@@ -739,7 +777,7 @@ impl Solver for IbLbmSolver {
                     data: field.data,
                 })?;
             }
-            if n.is_multiple_of(self.record_every) {
+            if self.frames.due(n) {
                 sink.record(&self.frame())?;
                 self.loads = crate::flow::LoadSums::default();
             }
@@ -801,5 +839,31 @@ impl Solver for IbLbmSolver {
             force,
             torque,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::CycleSchedule;
+
+    #[test]
+    fn a_cycle_schedule_ends_every_cycle_on_a_record_however_the_steps_divide() {
+        let (per_cycle, steps) = (50, 6075);
+        let mut schedule = CycleSchedule::new(per_cycle, steps);
+        let due: Vec<u64> = (1..=3 * steps).filter(|&n| schedule.due(n)).collect();
+        assert_eq!(due.len(), 150);
+        for cycle in 1..=3 {
+            assert_eq!(due[50 * cycle - 1], cycle as u64 * steps);
+        }
+        let mut previous = 0;
+        for &n in &due {
+            assert!((121..=122).contains(&(n - previous)), "{previous} -> {n}");
+            previous = n;
+        }
+        // Never when not asked for; every step when asked for more than a cycle has.
+        let mut never = CycleSchedule::new(0, steps);
+        assert!((1..=steps).all(|n| !never.due(n)));
+        let mut dense = CycleSchedule::new(10, 4);
+        assert!((1..=8).all(|n| dense.due(n)));
     }
 }
