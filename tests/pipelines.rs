@@ -238,12 +238,12 @@ fn a_nested_solvers_defaults_are_in_the_resolved_config_and_the_hash() {
 
 #[test]
 fn an_override_pins_or_replaces_a_sweep_axis_of_the_file() {
-    let study = root().join("pipelines/validation/swimmer-convergence.yaml");
+    let study = root().join("pipelines/paper/clone-depth.yaml");
     let pinned = load(
         &study,
         registry(),
         &LoadOptions {
-            overrides: vec!["steps.sim.config.solver.grid.cells_per_length=128".into()],
+            overrides: vec!["steps.lstm.config.layers=3".into()],
             multirun: false,
             ..LoadOptions::default()
         },
@@ -254,7 +254,7 @@ fn an_override_pins_or_replaces_a_sweep_axis_of_the_file() {
         &study,
         registry(),
         &LoadOptions {
-            overrides: vec!["sim.solver.grid.cells_per_length=64,128".into()],
+            overrides: vec!["lstm.layers=2,4".into()],
             multirun: true,
             ..LoadOptions::default()
         },
