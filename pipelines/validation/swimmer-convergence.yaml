@@ -4,7 +4,7 @@
 # converged value from the three finest (analysis/convergence: a Markdown report and the `convergence` table).
 #   cargo wriggler run pipelines/validation/swimmer-convergence.yaml
 #   cargo wriggler query "SELECT cells_per_length, quantity, value, change_to_finer, extrapolated, \"order\", error_to_extrapolated FROM convergence ORDER BY quantity, cells_per_length"
-# Add 128 and 192 (about 2.5 and 8.5 minutes on 2 cores) with
+# Add 128 and 192 (the five resolutions take about 9 minutes on 2 cores, two rollouts at a time) with
 #   -s 'steps.convergence.config.cells_per_length=[48, 64, 96, 128, 192]'
 # and change the solver with e.g. -s steps.convergence.config.solver.config.ib.method=conjugate-gradient.
 name: swimmer-convergence
