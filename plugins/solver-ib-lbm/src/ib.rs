@@ -598,6 +598,8 @@ impl ImmersedBoundary {
                 }
                 let (x0, wx) = kernel.weights(p[0]);
                 let (y0, wy) = kernel.weights(p[1]);
+                // Entries past a narrower kernel's width keep slot 0 (valid: the first node is written
+                // below) and weigh zero.
                 let mut stencil = Stencil {
                     slot: [0; MAX_KERNEL_WIDTH * MAX_KERNEL_WIDTH],
                     wx,
@@ -621,14 +623,6 @@ impl ImmersedBoundary {
                             self.slot_of[node] = self.nodes.len() as u32;
                         }
                         stencil.slot[MAX_KERNEL_WIDTH * j + i] = self.slot_of[node] - 1;
-                    }
-                }
-                if width < MAX_KERNEL_WIDTH {
-                    // The unused entries weigh zero; any valid slot will do.
-                    for (k, slot) in stencil.slot.iter_mut().enumerate() {
-                        if k % MAX_KERNEL_WIDTH >= width || k / MAX_KERNEL_WIDTH >= width {
-                            *slot = 0;
-                        }
                     }
                 }
                 self.stencil.push(stencil);
@@ -1163,7 +1157,18 @@ mod tests {
     #[test]
     fn a_body_across_a_periodic_edge_gets_the_forces_it_gets_inside() {
         // Fluid at rest is the same everywhere, so a disc whose supports wrap around the periodic corner
-        // must get the same marker forces as the same disc in the middle.
+        // must get the same marker forces as the same disc in the middle, with either kernel (the 3-point
+        // one's supports fill only part of the 4 x 4 block).
+        for kernel in [Kernel::Peskin4, Kernel::Roma3] {
+            let config = IbConfig {
+                kernel,
+                ..IbConfig::default()
+            };
+            check_periodic_corner(&config);
+        }
+    }
+
+    fn check_periodic_corner(config: &IbConfig) {
         let forces = |cx: f64, cy: f64| {
             let mut lattice =
                 Lattice::new(32, 24, Edges::periodic(), Rates::trt(0.8, 0.25)).unwrap();
@@ -1176,9 +1181,7 @@ mod tests {
                 .collect();
             let markers = Markers::closed_polygon(position, vec![[0.01, -0.005]; n]);
             let mut ib = ImmersedBoundary::default();
-            let forcing = ib
-                .apply(&mut lattice, &[markers], &IbConfig::default(), 0.01)
-                .unwrap();
+            let forcing = ib.apply(&mut lattice, &[markers], config, 0.01).unwrap();
             forcing.marker_force[0].clone()
         };
         let (wrapped, inside) = (forces(0.3, 0.6), forces(16.3, 12.6));
@@ -1187,7 +1190,8 @@ mod tests {
         for (a, b) in wrapped.iter().zip(&inside) {
             assert!(
                 (a[0] - b[0]).abs() < 1e-12 * scale && (a[1] - b[1]).abs() < 1e-12 * scale,
-                "{a:?} against {b:?}"
+                "{:?}: {a:?} against {b:?}",
+                config.kernel
             );
         }
     }
