@@ -633,7 +633,7 @@ impl Flow {
         let implicit = self.implicit_rigid_velocities(&mut markers, &predicted, &old_states)?;
         lap(&mut timing.rigid_coupling);
         let forcing = self.final_forcing(&markers, &predicted, &implicit)?;
-        self.ib.commit(&mut self.lattice);
+        self.ib.commit(&mut self.lattice, &forcing);
         lap(&mut timing.final_forcing);
         self.lattice.step();
         lap(&mut timing.lattice);

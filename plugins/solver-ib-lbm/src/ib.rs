@@ -505,7 +505,7 @@ pub struct ImmersedBoundary {
     /// Per support node: the velocity the iterations have reached (the conjugate gradients: the velocity
     /// change of the spread search direction).
     velocity: Vec<[f64; 2]>,
-    /// Per support node: the force density of the last solve's marker forces, for [`Self::commit`].
+    /// Per support node: the force density [`Self::commit`] writes into the lattice.
     force: Vec<[f64; 2]>,
     /// Per marker (all bodies, flattened): its support and weights.
     stencil: Vec<Stencil>,
@@ -551,7 +551,7 @@ impl ImmersedBoundary {
         let positions: Vec<&[[f64; 2]]> = bodies.iter().map(|b| &b.position[..]).collect();
         self.prepare(lattice, &positions, config.kernel)?;
         let forcing = self.solve(bodies, config, reference_speed, true, None);
-        self.commit(lattice);
+        self.commit(lattice, &forcing);
         Ok(forcing)
     }
 
@@ -693,7 +693,7 @@ impl ImmersedBoundary {
             .map(|b| vec![[0.0, 0.0]; b.position.len()])
             .collect();
         let scale = reference_speed.max(1e-12);
-        let forcing = match config.method {
+        match config.method {
             ForcingMethod::MultiDirect => {
                 self.solve_multi_direct(bodies, config, scale, with_fluid, marker_force)
             }
@@ -709,13 +709,7 @@ impl ImmersedBoundary {
                 }
                 self.solve_conjugate_gradient(bodies, config, scale, with_fluid, marker_force)
             }
-        };
-        self.force.clear();
-        self.force.resize(self.nodes.len(), [0.0, 0.0]);
-        for (g, stencil) in forcing.marker_force.iter().flatten().zip(&self.stencil) {
-            stencil.spread_force(*g, &mut self.force);
         }
-        forcing
     }
 
     /// [`ForcingMethod::MultiDirect`]: Jacobi sweeps that interpolate at every marker, then spread every
@@ -896,8 +890,16 @@ impl ImmersedBoundary {
         }
     }
 
-    /// Writes the nodal force of the last [`Self::solve`] into `lattice.force` (cleared first).
-    pub fn commit(&self, lattice: &mut Lattice) {
+    /// Spreads the marker forces of `forcing` (a [`Self::solve`] on the stencils of the last
+    /// [`Self::prepare`]) and writes the force density into `lattice.force` (cleared first). Only the forcing
+    /// the lattice takes is spread: the predicted and rigid-mode solves of a step need only their marker
+    /// forces.
+    pub fn commit(&mut self, lattice: &mut Lattice, forcing: &Forcing) {
+        self.force.clear();
+        self.force.resize(self.nodes.len(), [0.0, 0.0]);
+        for (g, stencil) in forcing.marker_force.iter().flatten().zip(&self.stencil) {
+            stencil.spread_force(*g, &mut self.force);
+        }
         let nx = lattice.nx();
         lattice.force.clear();
         for (&node, f) in self.nodes.iter().zip(&self.force) {
