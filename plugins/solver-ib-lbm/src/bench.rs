@@ -1,13 +1,14 @@
 //! The lattice benchmark: MLUPS of the fused stream-collide on a periodic domain against the memory
 //! bandwidth measured in the same run by a STREAM-style copy, for a list of thread counts.
 //!
-//! The bound is bandwidth / 144 bytes per cell update (nine f64 loads and nine stores); the ratio of the
-//! measured MLUPS to it says how close the kernel comes to the machine's limit. Every kernel runs twice, with
-//! the two-array pull streaming the solvers use and with in-place (AA) streaming on one array
+//! The bound is bandwidth / bytes per cell update (nine loads and nine stores: 144 bytes with f64
+//! populations, 72 with f32); the ratio of the measured MLUPS to it says how close the kernel comes to the
+//! machine's limit. Every kernel runs with the two-array pull streaming the solvers use, in every population
+//! storage asked for, and (f64 only) with in-place (AA) streaming on one array
 //! ([`crate::lattice::InPlaceLattice`]), on the same grid in the same run.
 
 use crate::lattice::{
-    BYTES_PER_CELL_UPDATE, Edges, InPlaceLattice, Isa, KernelChoice, Lattice, Rates, RowLoop,
+    Edges, InPlaceLattice, Isa, KernelChoice, Lattice, Q, Rates, RowLoop, Storage,
 };
 use serde::Serialize;
 use std::time::Instant;
@@ -22,11 +23,15 @@ pub struct BenchRow {
     pub kernel: KernelChoice,
     /// `two-array` (pull from one array into the other, what the solvers run) or `in-place` (AA pattern).
     pub streaming: &'static str,
+    /// How the populations are stored (`f64` or `f32`).
+    pub storage: Storage,
+    /// Bytes per cell update of that storage, which the bound uses.
+    pub bytes_per_cell_update: f64,
     /// Million lattice-cell updates per second (best of the repetitions).
     pub mlups: f64,
     /// Copy bandwidth (GB/s, 1e9 bytes, counting one read and one write per element as STREAM does).
     pub bandwidth_gb_s: f64,
-    /// bandwidth / 144 bytes (MLUPS).
+    /// bandwidth / bytes per cell update (MLUPS).
     pub bound_mlups: f64,
     /// mlups / bound_mlups.
     pub ratio: f64,
@@ -43,10 +48,13 @@ pub struct BenchReport {
     pub steps: usize,
     /// Repetitions (the best counts).
     pub repeats: usize,
-    /// Bytes per cell update used for the bound.
-    pub bytes_per_cell_update: f64,
-    /// One row per thread count and kernel.
+    /// One row per thread count, kernel, storage and streaming.
     pub rows: Vec<BenchRow>,
+}
+
+/// Bytes one cell update moves: nine populations loaded and nine stored.
+pub fn bytes_per_cell_update(storage: Storage) -> f64 {
+    (2 * Q * storage.bytes()) as f64
 }
 
 /// A STREAM-style copy between two arrays of `len` f64, split over the current rayon pool.
@@ -82,8 +90,9 @@ impl CopyProbe {
 }
 
 /// A periodic lattice with a smooth flow, for timing.
-fn benchmark_lattice(nx: usize, ny: usize) -> Lattice {
-    let mut lattice = Lattice::new(nx, ny, Edges::periodic(), Rates::trt(0.6, 0.25))
+fn benchmark_lattice(nx: usize, ny: usize, storage: Storage) -> Lattice {
+    let rates = Rates::trt(0.6, 0.25);
+    let mut lattice = Lattice::with_storage(nx, ny, Edges::periodic(), rates, storage)
         .expect("benchmark lattice is at least 3 x 3");
     lattice.fill_equilibrium(|x, y| {
         let (kx, ky) = (
@@ -123,10 +132,11 @@ fn measure_lattice(lattice: &mut Lattice, steps: usize) -> f64 {
     (lattice.nx() * lattice.ny() * steps) as f64 / seconds / 1e6
 }
 
-/// Runs the benchmark for every thread count and kernel. The copy moves as many bytes as one lattice step
-/// (two arrays of 9 nx ny f64), so both numbers see the same memory level; the copy and every kernel
-/// alternate `repeats` times and the best of each counts, so that all are measured under the same conditions
-/// (these machines are shared and their bandwidth varies by tens of percent from second to second).
+/// Runs the benchmark for every thread count, kernel and storage. The copy moves as many bytes as one f64
+/// lattice step (two arrays of 9 nx ny f64), so both numbers see the same memory level; the copy and every
+/// kernel alternate `repeats` times and the best of each counts, so that all are measured under the same
+/// conditions (these machines are shared and their bandwidth varies by tens of percent from second to
+/// second).
 pub fn run(
     nx: usize,
     ny: usize,
@@ -134,7 +144,17 @@ pub fn run(
     repeats: usize,
     threads: &[usize],
     kernels: &[KernelChoice],
+    storages: &[Storage],
 ) -> BenchReport {
+    // What each measurement runs: (kernel, streaming, storage), in the order of the report's rows.
+    let cases: Vec<(KernelChoice, &'static str, Storage)> = (kernels.iter())
+        .flat_map(|&kernel| {
+            storages.iter().flat_map(move |&storage| {
+                let in_place = (storage == Storage::F64).then_some((kernel, "in-place", storage));
+                std::iter::once((kernel, "two-array", storage)).chain(in_place)
+            })
+        })
+        .collect();
     let rows = threads
         .iter()
         .flat_map(|&t| {
@@ -144,37 +164,50 @@ pub fn run(
                 .expect("a rayon pool");
             pool.install(|| {
                 let mut copy = CopyProbe::new(9 * nx * ny);
-                let mut lattice = benchmark_lattice(nx, ny);
-                let mut in_place = InPlaceLattice::from_lattice(&lattice)
-                    .expect("the benchmark lattice is periodic");
+                let mut lattices: Vec<Lattice> = (storages.iter())
+                    .map(|&storage| benchmark_lattice(nx, ny, storage))
+                    .collect();
+                let mut in_place = storages.contains(&Storage::F64).then(|| {
+                    InPlaceLattice::from_lattice(&benchmark_lattice(nx, ny, Storage::F64))
+                        .expect("the benchmark lattice is periodic")
+                });
                 let mut bandwidth = 0.0f64;
-                let mut mlups = vec![[0.0f64; 2]; kernels.len()];
+                let mut mlups = vec![0.0f64; cases.len()];
                 for _ in 0..repeats.max(1) {
                     bandwidth = bandwidth.max(copy.measure()).max(copy.measure());
-                    for (best, kernel) in mlups.iter_mut().zip(kernels) {
-                        lattice
-                            .set_kernel(*kernel)
-                            .expect("kernels are checked against the CPU before the run");
-                        in_place
-                            .set_kernel(*kernel)
-                            .expect("kernels are checked against the CPU before the run");
-                        best[0] = best[0].max(measure_lattice(&mut lattice, steps));
-                        best[1] = best[1].max(measure_in_place(&mut in_place, steps));
+                    for (best, &(kernel, streaming, storage)) in mlups.iter_mut().zip(&cases) {
+                        let measured = if streaming == "in-place" {
+                            let lattice = in_place.as_mut().expect("made when f64 is measured");
+                            lattice
+                                .set_kernel(kernel)
+                                .expect("kernels are checked against the CPU before the run");
+                            measure_in_place(lattice, steps)
+                        } else {
+                            let at = storages.iter().position(|s| *s == storage);
+                            let lattice = &mut lattices[at.expect("one lattice per storage")];
+                            lattice
+                                .set_kernel(kernel)
+                                .expect("kernels are checked against the CPU before the run");
+                            measure_lattice(lattice, steps)
+                        };
+                        *best = best.max(measured);
                     }
                 }
-                let bound = bandwidth * 1e9 / BYTES_PER_CELL_UPDATE / 1e6;
-                (kernels.iter().zip(mlups))
-                    .flat_map(|(kernel, pair)| {
-                        [("two-array", pair[0]), ("in-place", pair[1])].map(|(s, m)| (kernel, s, m))
-                    })
-                    .map(|(kernel, streaming, mlups)| BenchRow {
-                        threads: t,
-                        kernel: *kernel,
-                        streaming,
-                        mlups,
-                        bandwidth_gb_s: bandwidth,
-                        bound_mlups: bound,
-                        ratio: mlups / bound,
+                (cases.iter().zip(mlups))
+                    .map(|(&(kernel, streaming, storage), mlups)| {
+                        let bytes = bytes_per_cell_update(storage);
+                        let bound = bandwidth * 1e9 / bytes / 1e6;
+                        BenchRow {
+                            threads: t,
+                            kernel,
+                            streaming,
+                            storage,
+                            bytes_per_cell_update: bytes,
+                            mlups,
+                            bandwidth_gb_s: bandwidth,
+                            bound_mlups: bound,
+                            ratio: mlups / bound,
+                        }
                     })
                     .collect::<Vec<_>>()
             })
@@ -185,7 +218,6 @@ pub fn run(
         ny,
         steps,
         repeats,
-        bytes_per_cell_update: BYTES_PER_CELL_UPDATE,
         rows,
     }
 }
@@ -195,6 +227,8 @@ pub fn run(
 pub struct SwimmerThroughput {
     /// Cells per body length.
     pub cells_per_length: u32,
+    /// How the populations were stored.
+    pub storage: Storage,
     /// Lattice nodes.
     pub nodes: [usize; 2],
     /// Time steps per gait cycle.
@@ -213,15 +247,18 @@ pub struct SwimmerThroughput {
     pub stages: Vec<(String, f64)>,
 }
 
-/// Runs the default larva for `cycles` gait cycles at `cells_per_length` and times it.
+/// Runs the default larva for `cycles` gait cycles at `cells_per_length` with its populations in `storage`
+/// and times it.
 pub fn swimmer_throughput(
     cells_per_length: u32,
     cycles: f64,
+    storage: Storage,
 ) -> Result<SwimmerThroughput, wriggler_plugin::SolverError> {
     use wriggler_plugin::{Solver, StartPose};
     use wriggler_swimmer::GaitParams;
     let mut config = crate::IbLbmConfig::default();
     config.grid.cells_per_length = cells_per_length;
+    config.collision.populations = storage;
     config.record.vorticity_per_cycle = 0;
     let gait = GaitParams::larva_default();
     let mut solver = crate::IbLbmSolver::new(config)?;
@@ -236,6 +273,7 @@ pub fn swimmer_throughput(
     let [nx, ny] = derived.report.nodes;
     Ok(SwimmerThroughput {
         cells_per_length,
+        storage,
         nodes: [nx, ny],
         steps_per_cycle: derived.steps_per_cycle,
         steps,
@@ -294,38 +332,66 @@ pub fn parse_kernels(values: &[String]) -> Result<Vec<KernelChoice>, String> {
     Ok(out)
 }
 
+/// The storages `--storage` asks for (`f64`, `f32`), in the order given, each once.
+pub fn parse_storages(values: &[String]) -> Result<Vec<Storage>, String> {
+    let mut out: Vec<Storage> = Vec::new();
+    for value in values {
+        let storage = (Storage::ALL.into_iter())
+            .find(|s| s.name() == value)
+            .ok_or_else(|| format!("--storage {value:?}: expected f64 or f32"))?;
+        if !out.contains(&storage) {
+            out.push(storage);
+        }
+    }
+    if out.is_empty() {
+        return Err("--storage: name at least one of f64, f32".into());
+    }
+    Ok(out)
+}
+
 /// The benchmark as a plain-text table.
-pub fn format_report(report: &BenchReport, swimmer: Option<&SwimmerThroughput>) -> String {
+pub fn format_report(report: &BenchReport, swimmers: &[SwimmerThroughput]) -> String {
     use std::fmt::Write as _;
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "D2Q9 TRT f64, periodic {} x {}, {} steps x {} repeats (best), {} bytes per cell update",
-        report.nx, report.ny, report.steps, report.repeats, report.bytes_per_cell_update
+        "D2Q9 TRT (collision in f64), periodic {} x {}, {} steps x {} repeats (best); bound = copy bandwidth / bytes per cell update",
+        report.nx, report.ny, report.steps, report.repeats
     );
     let _ = writeln!(
         out,
-        "{:>7} {:>16} {:>10} {:>10} {:>16} {:>12} {:>8}",
-        "threads", "kernel", "streaming", "MLUPS", "copy GB/s", "bound MLUPS", "ratio"
+        "{:>7} {:>16} {:>10} {:>7} {:>6} {:>10} {:>10} {:>12} {:>8}",
+        "threads",
+        "kernel",
+        "streaming",
+        "storage",
+        "bytes",
+        "MLUPS",
+        "copy GB/s",
+        "bound MLUPS",
+        "ratio"
     );
     for r in &report.rows {
         let _ = writeln!(
             out,
-            "{:>7} {:>16} {:>10} {:>10.1} {:>16.2} {:>12.1} {:>8.3}",
+            "{:>7} {:>16} {:>10} {:>7} {:>6} {:>10.1} {:>10.2} {:>12.1} {:>8.3}",
             r.threads,
             kernel_name(r.kernel),
             r.streaming,
+            r.storage.name(),
+            r.bytes_per_cell_update,
             r.mlups,
             r.bandwidth_gb_s,
             r.bound_mlups,
             r.ratio
         );
     }
-    if let Some(s) = swimmer {
+    for s in swimmers {
         let _ = writeln!(
             out,
-            "swimmer at {} cells/L ({} x {} nodes, {} steps/cycle): {:.0} steps/s, {:.1} s per cycle, lattice {:.1} MLUPS, {:.0}% of the time outside the lattice update",
+            "swimmer at {} cells/L, {} populations ({} x {} nodes, {} steps/cycle): {:.0} steps/s, {:.1} s per cycle, lattice {:.1} MLUPS, {:.0}% of the time outside the lattice update",
             s.cells_per_length,
+            s.storage.name(),
             s.nodes[0],
             s.nodes[1],
             s.steps_per_cycle,
@@ -346,13 +412,33 @@ pub fn format_report(report: &BenchReport, swimmer: Option<&SwimmerThroughput>) 
 mod tests {
     #[test]
     fn small_benchmark_reports_consistent_numbers() {
+        use super::Storage;
         let kernels = super::parse_kernels(&["all".to_string()]).unwrap();
-        let report = super::run(64, 32, 3, 1, &[1], &kernels);
-        assert_eq!(report.rows.len(), 2 * kernels.len());
-        assert_eq!(report.rows[0].streaming, "two-array");
-        assert_eq!(report.rows[1].streaming, "in-place");
+        let report = super::run(64, 32, 3, 1, &[1], &kernels, &Storage::ALL);
+        assert_eq!(report.rows.len(), 3 * kernels.len());
+        let labels: Vec<_> = (report.rows.iter().take(3))
+            .map(|r| (r.streaming, r.storage, r.bytes_per_cell_update))
+            .collect();
+        assert_eq!(
+            labels,
+            [
+                ("two-array", Storage::F64, 144.0),
+                ("in-place", Storage::F64, 144.0),
+                ("two-array", Storage::F32, 72.0)
+            ]
+        );
+        let f32_row = &report.rows[2];
+        assert!(
+            (f32_row.bound_mlups - f32_row.bandwidth_gb_s * 1e3 / 72.0).abs()
+                < 1e-9 * f32_row.bound_mlups
+        );
         assert!(super::parse_kernels(&["avx3/pairs".to_string()]).is_err());
         assert!(super::parse_kernels(&["baseline/spiral".to_string()]).is_err());
+        assert!(super::parse_storages(&["f16".to_string()]).is_err());
+        assert_eq!(
+            super::parse_storages(&["f32".into(), "f64".into(), "f32".into()]),
+            Ok(vec![Storage::F32, Storage::F64])
+        );
         let row = &report.rows[0];
         assert!(row.mlups > 0.0 && row.bandwidth_gb_s > 0.0);
         assert!(
@@ -384,6 +470,10 @@ struct BenchArgs {
     /// this CPU can run) or ISA/LOOP with ISA baseline, avx2 or avx512 and LOOP fused or pairs.
     #[arg(long, value_delimiter = ',', default_value = "all")]
     kernel: Vec<String>,
+    /// Population storages to measure side by side, comma-separated: `f64`, `f32` (the lattice rows and the
+    /// swimmer both run each).
+    #[arg(long, value_delimiter = ',', default_value = "f64,f32")]
+    storage: Vec<String>,
     /// Cells per body length of the swimmer measurement (0 skips it).
     #[arg(long, default_value_t = 64)]
     swimmer_cells: u32,
@@ -410,6 +500,7 @@ fn run_bench(matches: &clap::ArgMatches, _: ToolContext<'_>) -> Result<(), ToolE
         ));
     }
     let kernels = parse_kernels(&args.kernel).map_err(ToolError::Invalid)?;
+    let storages = parse_storages(&args.storage).map_err(ToolError::Invalid)?;
     let lattice = run(
         args.nx,
         args.ny,
@@ -417,15 +508,18 @@ fn run_bench(matches: &clap::ArgMatches, _: ToolContext<'_>) -> Result<(), ToolE
         args.repeats,
         &args.threads,
         &kernels,
+        &storages,
     );
-    let swimmer = (args.swimmer_cells > 0)
-        .then(|| swimmer_throughput(args.swimmer_cells, args.swimmer_cycles))
-        .transpose()
-        .map_err(|e| ToolError::Failed(format!("swimmer benchmark: {e}")))?;
-    let value = serde_json::json!({ "lattice": lattice, "swimmer": swimmer });
-    print_report(args.json, &value, || {
-        format_report(&lattice, swimmer.as_ref())
-    })
+    let swimmers = if args.swimmer_cells > 0 {
+        (storages.iter())
+            .map(|&storage| swimmer_throughput(args.swimmer_cells, args.swimmer_cycles, storage))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| ToolError::Failed(format!("swimmer benchmark: {e}")))?
+    } else {
+        Vec::new()
+    };
+    let value = serde_json::json!({ "lattice": lattice, "swimmers": swimmers });
+    print_report(args.json, &value, || format_report(&lattice, &swimmers))
 }
 
 wriggler_plugin::register_tool!(Some("bench"), bench_command, run_bench);

@@ -7,7 +7,7 @@
 
 use crate::flow::{Body, Flow, FlowError, Motion, Swimmer, cylinder};
 use crate::ib::IbConfig;
-use crate::lattice::{Edge, Edges, Lattice, Rates};
+use crate::lattice::{Edge, Edges, Lattice, LatticeError, Rates, Storage};
 use crate::units::{LatticeReport, SOUND_SPEED, Units};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -120,7 +120,7 @@ pub enum CollisionModel {
     Bgk,
 }
 
-/// Collision settings (of the solver and of the validation cases).
+/// Collision and population-storage settings (of the solver, the scenes and the validation cases).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct CollisionConfig {
@@ -129,6 +129,11 @@ pub struct CollisionConfig {
     /// TRT magic parameter Lambda. Default 3/16 (exact halfway walls for Poiseuille flow; 1/4 is the most
     /// stable).
     pub magic: f64,
+    /// How the populations are kept between steps: `f64` (default) or `f32` (shifted by the lattice
+    /// weights, half the memory traffic; the collision computes in f64 either way; errors against f64 in the
+    /// README).
+    #[serde(skip_serializing_if = "Storage::is_f64")]
+    pub populations: Storage,
 }
 
 impl Default for CollisionConfig {
@@ -136,6 +141,7 @@ impl Default for CollisionConfig {
         Self {
             model: CollisionModel::Trt,
             magic: 3.0 / 16.0,
+            populations: Storage::F64,
         }
     }
 }
@@ -149,11 +155,26 @@ impl CollisionConfig {
         }
     }
 
-    /// A short name for reports: `trt(magic=0.1875)` or `bgk`.
+    /// A lattice of `nx` x `ny` nodes at rest with these rates at relaxation time `tau` and this storage.
+    pub fn lattice(
+        &self,
+        nx: usize,
+        ny: usize,
+        edges: Edges,
+        tau: f64,
+    ) -> Result<Lattice, LatticeError> {
+        Lattice::with_storage(nx, ny, edges, self.rates(tau), self.populations)
+    }
+
+    /// A short name for reports: `trt(magic=0.1875)` or `bgk`, with `+f32` for f32 populations.
     pub fn label(&self) -> String {
+        let storage = match self.populations {
+            Storage::F64 => "",
+            Storage::F32 => "+f32",
+        };
         match self.model {
-            CollisionModel::Trt => format!("trt(magic={})", self.magic),
-            CollisionModel::Bgk => "bgk".to_string(),
+            CollisionModel::Trt => format!("trt(magic={}){storage}", self.magic),
+            CollisionModel::Bgk => format!("bgk{storage}"),
         }
     }
 
@@ -665,8 +686,8 @@ impl Solver for IbLbmSolver {
             south: edge.clone(),
             north: edge,
         };
-        let rates = self.config.collision.rates(derived.report.tau);
-        let lattice = Lattice::new(nx, ny, edges, rates)
+        let lattice = (self.config.collision)
+            .lattice(nx, ny, edges, derived.report.tau)
             .map_err(|e| SolverError::Invalid(format!("solver/ib-lbm: {e}")))?;
         let units = derived.report.units;
         // The swimmer's COM sits at the middle of the domain.

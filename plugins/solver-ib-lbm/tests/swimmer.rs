@@ -286,3 +286,30 @@ fn conjugate_gradients_from_the_last_step_bring_the_swimmer_to_its_slip_toleranc
     let slip = |r: &serde_json::Value| r["mean_relative_slip"].as_f64().unwrap();
     assert!(slip(&solved) < slip(&swept), "{solved} vs {swept}");
 }
+
+/// Half a cycle at 24 cells per L with f32 populations (shifted by the weights) stays on the f64 path to
+/// rounding.
+#[test]
+fn f32_populations_swim_the_f64_path_to_their_rounding() {
+    use wriggler_solver_ib_lbm::lattice::Storage;
+    let wide = coarse(Boundary::Outflow, [3.0, 3.0]);
+    let mut narrow = wide.clone();
+    narrow.collision.populations = Storage::F32;
+    // The default leaves its storage out of the configuration's serialised form (and so out of the hash
+    // that keys the lake's cache); f32 is written.
+    let text = |c: &IbLbmConfig| serde_json::to_string(c).unwrap();
+    assert!(!text(&wide).contains("populations"));
+    assert!(text(&narrow).contains(r#""populations":"f32""#));
+    let gait = GaitParams::larva_default();
+    let (a, _) = swim(wide, &gait, StartPose::default(), 0.5);
+    let (b, solver) = swim(narrow, &gait, StartPose::default(), 0.5);
+    let flow = solver.flow().unwrap();
+    assert_eq!(flow.lattice.storage(), Storage::F32);
+    let travel = (a.last().unwrap().x - a[0].x).hypot(a.last().unwrap().y - a[0].y);
+    assert!(travel > 1e-5, "the body moved: {travel:e} m");
+    let worst = (a.iter().zip(&b))
+        .map(|(fa, fb)| (fa.x - fb.x).hypot(fa.y - fb.y))
+        .fold(0.0, f64::max);
+    // 3e-8 of the travel measured.
+    assert!(worst < 1e-6 * travel, "paths apart by {worst:e} m");
+}

@@ -29,6 +29,9 @@ pub struct DfgSettings {
     pub max_velocity: f64,
     /// TRT magic parameter. Default 3/16.
     pub magic: f64,
+    /// Population storage, `f64` (default) or `f32` (see the solver's `collision.populations`).
+    #[serde(skip_serializing_if = "Storage::is_f64")]
+    pub populations: Storage,
     /// Steady when the drag coefficient changes by less than this (relative) over one characteristic time
     /// D / U_mean. Default 1e-5.
     pub tolerance: f64,
@@ -44,6 +47,7 @@ impl Default for DfgSettings {
             cells_per_diameter: vec![10],
             max_velocity: 0.075,
             magic: 3.0 / 16.0,
+            populations: Storage::F64,
             tolerance: 1e-5,
             max_time: 150.0,
             ib: IbConfig::default(),
@@ -159,6 +163,7 @@ pub fn dfg_2d1_until(
         collision: CollisionConfig {
             model: CollisionModel::Trt,
             magic: settings.magic,
+            populations: settings.populations,
         },
         ib: settings.ib.clone(),
         sample: SceneSampling::default(),

@@ -19,6 +19,9 @@ pub struct TowedSettings {
     pub duration: f64,
     /// TRT magic parameter. Default 1/4.
     pub magic: f64,
+    /// Population storage, `f64` (default) or `f32` (see the solver's `collision.populations`).
+    #[serde(skip_serializing_if = "Storage::is_f64")]
+    pub populations: Storage,
     /// Largest relative difference of the mean drags accepted. Default 0.03.
     pub tolerance: f64,
     /// Immersed-boundary forcing.
@@ -34,6 +37,7 @@ impl Default for TowedSettings {
             domain: [8.0, 4.0],
             duration: 4.0,
             magic: 0.25,
+            populations: Storage::F64,
             tolerance: 0.03,
             ib: IbConfig::default(),
         }
@@ -149,6 +153,7 @@ pub fn towed_cylinder(settings: &TowedSettings) -> Result<TowedResult, CaseError
         collision: CollisionConfig {
             model: CollisionModel::Trt,
             magic: settings.magic,
+            populations: settings.populations,
         },
         ib: settings.ib.clone(),
         sample: SceneSampling::default(),

@@ -17,7 +17,7 @@
 
 use crate::flow::FlowError;
 use crate::ib::IbConfig;
-use crate::lattice::{Edge, Edges, Lattice, LatticeError, Rates};
+use crate::lattice::{Edge, Edges, Lattice, LatticeError, Rates, Storage};
 use crate::scene::{
     CylinderBody, DomainConfig, EdgeConfig, InitialFlow, InletConfig, InletProfile,
     ReferenceScales, SceneBody, SceneConfig, SceneEdges, SceneFluid, SceneSampling, SceneTime,

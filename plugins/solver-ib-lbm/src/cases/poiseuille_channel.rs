@@ -13,6 +13,9 @@ pub struct PoiseuilleSettings {
     pub taus: Vec<f64>,
     /// TRT magic parameter. Default 3/16 (exact halfway walls).
     pub magic: f64,
+    /// Population storage, `f64` (default) or `f32` (see the solver's `collision.populations`).
+    #[serde(skip_serializing_if = "Storage::is_f64")]
+    pub populations: Storage,
     /// Centreline velocity of the analytic profile (lattice units); sets the body force. Default 0.05.
     pub max_velocity: f64,
     /// Largest TRT error accepted. Default 1e-10.
@@ -25,6 +28,7 @@ impl Default for PoiseuilleSettings {
             ny: 16,
             taus: vec![0.6, 0.8, 1.0, 1.5],
             magic: 3.0 / 16.0,
+            populations: Storage::F64,
             max_velocity: 0.05,
             trt_tolerance: 1e-10,
         }
@@ -100,7 +104,7 @@ pub fn poiseuille(
         north: wall,
     };
     let nx = 3;
-    let mut lattice = Lattice::new(nx, ny, edges, rates)?;
+    let mut lattice = collision.lattice(nx, ny, edges, tau)?;
     lattice.body_force = [g, 0.0];
     lattice.fill_equilibrium(|_, y| (1.0, exact(y), 0.0));
     let profile = |lattice: &Lattice| (0..ny).map(|y| lattice.moments(1, y).1).collect::<Vec<_>>();
@@ -125,7 +129,13 @@ pub fn poiseuille(
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         previous = now;
-        if change < 1e-13 * max_velocity || steps >= cap {
+        // Steady to the storage's rounding: with f32 populations the profile never settles to f64's 1e-13
+        // (the case ran to its cap of 100 H^2 / nu steps).
+        let steady = match collision.populations {
+            Storage::F64 => 1e-13,
+            Storage::F32 => 1e-9,
+        };
+        if change < steady * max_velocity || steps >= cap {
             break;
         }
     }
@@ -164,9 +174,11 @@ pub fn poiseuille_suite(settings: &PoiseuilleSettings) -> Result<PoiseuilleSuite
         trt: run(CollisionConfig {
             model: CollisionModel::Trt,
             magic: settings.magic,
+            populations: settings.populations,
         })?,
         bgk: run(CollisionConfig {
             model: CollisionModel::Bgk,
+            populations: settings.populations,
             ..CollisionConfig::default()
         })?,
         trt_tolerance: settings.trt_tolerance,

@@ -13,6 +13,9 @@ pub struct TaylorGreenSettings {
     pub tau: f64,
     /// TRT magic parameter. Default 1/4.
     pub magic: f64,
+    /// Population storage, `f64` (default) or `f32` (see the solver's `collision.populations`).
+    #[serde(skip_serializing_if = "Storage::is_f64")]
+    pub populations: Storage,
     /// Reynolds number U n / nu, the same at every resolution, so the lattice velocity falls as 1/n. Default 10.
     pub reynolds: f64,
     /// Compare after this fraction of the decay time 1 / (2 nu k^2) (the amplitude has then fallen to
@@ -28,6 +31,7 @@ impl Default for TaylorGreenSettings {
             resolutions: vec![16, 32, 64],
             tau: 0.8,
             magic: 0.25,
+            populations: Storage::F64,
             reynolds: 10.0,
             decay_fraction: 0.5,
             order_interval: [1.8, 2.2],
@@ -89,7 +93,7 @@ pub fn taylor_green(
     let nu = rates.viscosity();
     let k = TAU / n as f64;
     let u0 = settings.reynolds * nu / n as f64;
-    let mut lattice = Lattice::new(n, n, Edges::periodic(), rates)?;
+    let mut lattice = Lattice::with_storage(n, n, Edges::periodic(), rates, settings.populations)?;
     let shape = |x: usize, y: usize| {
         let (kx, ky) = (k * x as f64, k * y as f64);
         (-kx.cos() * ky.sin(), kx.sin() * ky.cos())

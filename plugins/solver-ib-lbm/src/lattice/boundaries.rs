@@ -2,6 +2,7 @@
 //! of a node's populations with those edge rules.
 
 use super::stencil::{C, OPPOSITE, Q, W, equilibrium_q, raw_moments};
+use super::storage::Stored;
 
 /// The direction mirrored in a horizontal wall (c_y -> -c_y) and in a vertical one (c_x -> -c_x).
 const MIRROR_Y: [usize; Q] = [0, 1, 4, 3, 2, 8, 7, 6, 5];
@@ -97,15 +98,15 @@ impl Edges {
 
 /// The general pull of all nine populations into node (x, y), with the edge rules. A source beyond a
 /// south/north edge is resolved by that edge first, so corners follow the south/north rule.
-pub(super) fn gather(
-    src: &[f64],
+pub(super) fn gather<P: Stored>(
+    src: &[P],
     nx: usize,
     ny: usize,
     edges: &Edges,
     x: usize,
     y: usize,
 ) -> [f64; Q] {
-    let at = |x: usize, y: usize, q: usize| src[(y * Q + q) * nx + x];
+    let at = |x: usize, y: usize, q: usize| src[(y * Q + q) * nx + x].load(W[q]);
     if x > 0 && y > 0 && x + 1 < nx && y + 1 < ny {
         // Every upstream neighbour is inside the domain.
         return std::array::from_fn(|q| {

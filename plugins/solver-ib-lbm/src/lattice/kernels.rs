@@ -2,6 +2,7 @@
 
 use super::collision::{Rates, collide};
 use super::stencil::{C, Q, W, raw_moments};
+use super::storage::Stored;
 use super::{ForceField, RowSources};
 
 #[inline(always)]
@@ -11,9 +12,9 @@ pub(super) fn force_at(force: &ForceField, body: [f64; 2], x: usize, y: usize) -
 }
 
 #[inline(always)]
-pub(super) fn store(out: &mut [f64], nx: usize, x: usize, f: [f64; Q]) {
-    for (q, v) in f.iter().enumerate() {
-        out[q * nx + x] = *v;
+pub(super) fn store<P: Stored>(out: &mut [P], nx: usize, x: usize, f: [f64; Q]) {
+    for (q, v) in f.into_iter().enumerate() {
+        out[q * nx + x] = P::keep(v, W[q]);
     }
 }
 
@@ -23,9 +24,10 @@ pub(super) fn store(out: &mut [f64], nx: usize, x: usize, f: [f64; Q]) {
 /// its moments in registers; with the 16 of AVX2 and the baseline it spills them to the stack on every node,
 /// which halved its speed, so those run the loop split by direction pairs ([`interior_row_by_pairs`]).
 /// Results are bit-identical across the copies and the two loops: both evaluate the collision's formulas in
-/// the same order, and Rust never contracts a * b + c into an FMA on its own.
+/// the same order, and Rust never contracts a * b + c into an FMA on its own. Every loop is generic over the
+/// stored format ([`Stored`]); f64 loads and stores are the identity.
 pub(super) mod simd {
-    use super::{Q, Rates, RowMoments};
+    use super::{Q, Rates, RowMoments, Stored};
 
     /// The instruction set the interior loop is compiled for.
     #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -127,17 +129,17 @@ pub(super) mod simd {
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = $features)]
             #[allow(clippy::too_many_arguments)]
-            fn $name<const FORCED: bool, const PAIRS: bool>(
+            fn $name<const FORCED: bool, const PAIRS: bool, P: Stored>(
                 scratch: &mut RowMoments,
-                src: [&[f64]; Q],
-                out: [&mut [f64]; Q],
+                src: [&[P]; Q],
+                out: [&mut [P]; Q],
                 n: usize,
                 rates: Rates,
                 body_force: [f64; 2],
                 force_x: &[f64],
                 force_y: &[f64],
             ) {
-                portable::<FORCED, PAIRS>(
+                portable::<FORCED, PAIRS, P>(
                     scratch, src, out, n, rates, body_force, force_x, force_y,
                 );
             }
@@ -220,10 +222,10 @@ pub(super) mod simd {
 
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn portable<const FORCED: bool, const PAIRS: bool>(
+    fn portable<const FORCED: bool, const PAIRS: bool, P: Stored>(
         scratch: &mut RowMoments,
-        src: [&[f64]; Q],
-        out: [&mut [f64]; Q],
+        src: [&[P]; Q],
+        out: [&mut [P]; Q],
         n: usize,
         rates: Rates,
         body_force: [f64; 2],
@@ -231,11 +233,11 @@ pub(super) mod simd {
         force_y: &[f64],
     ) {
         if PAIRS {
-            super::collide_lanes_by_pairs::<FORCED>(
+            super::collide_lanes_by_pairs::<FORCED, P>(
                 scratch, src, out, n, rates, body_force, force_x, force_y,
             );
         } else {
-            super::collide_lanes::<FORCED>(src, out, n, rates, body_force, force_x, force_y);
+            super::collide_lanes::<FORCED, P>(src, out, n, rates, body_force, force_x, force_y);
         }
     }
 
@@ -245,11 +247,11 @@ pub(super) mod simd {
     /// `FORCED`) add to the uniform `body_force`.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    pub(crate) fn collide_row<const FORCED: bool>(
+    pub(crate) fn collide_row<const FORCED: bool, P: Stored>(
         kernel: KernelChoice,
         scratch: &mut RowMoments,
-        src: [&[f64]; Q],
-        out: [&mut [f64]; Q],
+        src: [&[P]; Q],
+        out: [&mut [P]; Q],
         n: usize,
         rates: Rates,
         body_force: [f64; 2],
@@ -262,33 +264,37 @@ pub(super) mod simd {
             #[cfg(target_arch = "x86_64")]
             #[allow(unsafe_code)]
             (Isa::Avx2, RowLoop::Pairs) => unsafe {
-                row_avx2::<FORCED, true>(scratch, src, out, n, rates, body_force, force_x, force_y)
+                row_avx2::<FORCED, true, P>(
+                    scratch, src, out, n, rates, body_force, force_x, force_y,
+                )
             },
             #[cfg(target_arch = "x86_64")]
             #[allow(unsafe_code)]
             (Isa::Avx2, RowLoop::Fused) => unsafe {
-                row_avx2::<FORCED, false>(scratch, src, out, n, rates, body_force, force_x, force_y)
+                row_avx2::<FORCED, false, P>(
+                    scratch, src, out, n, rates, body_force, force_x, force_y,
+                )
             },
             #[cfg(target_arch = "x86_64")]
             #[allow(unsafe_code)]
             (Isa::Avx512, RowLoop::Pairs) => unsafe {
-                row_avx512::<FORCED, true>(
+                row_avx512::<FORCED, true, P>(
                     scratch, src, out, n, rates, body_force, force_x, force_y,
                 )
             },
             #[cfg(target_arch = "x86_64")]
             #[allow(unsafe_code)]
             (Isa::Avx512, RowLoop::Fused) => unsafe {
-                row_avx512::<FORCED, false>(
+                row_avx512::<FORCED, false, P>(
                     scratch, src, out, n, rates, body_force, force_x, force_y,
                 )
             },
-            (_, RowLoop::Pairs) => {
-                portable::<FORCED, true>(scratch, src, out, n, rates, body_force, force_x, force_y)
-            }
-            (_, RowLoop::Fused) => {
-                portable::<FORCED, false>(scratch, src, out, n, rates, body_force, force_x, force_y)
-            }
+            (_, RowLoop::Pairs) => portable::<FORCED, true, P>(
+                scratch, src, out, n, rates, body_force, force_x, force_y,
+            ),
+            (_, RowLoop::Fused) => portable::<FORCED, false, P>(
+                scratch, src, out, n, rates, body_force, force_x, force_y,
+            ),
         }
     }
 }
@@ -312,41 +318,44 @@ pub(super) struct RowMoments {
 /// [`collide`]'s, formula for formula.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn collide_lanes_by_pairs<const FORCED: bool>(
+fn collide_lanes_by_pairs<const FORCED: bool, P: Stored>(
     m: &mut RowMoments,
-    s: [&[f64]; Q],
-    mut o: [&mut [f64]; Q],
+    s: [&[P]; Q],
+    mut o: [&mut [P]; Q],
     n: usize,
     rates: Rates,
     body_force: [f64; 2],
     force_x: &[f64],
     force_y: &[f64],
 ) {
-    row_moments::<FORCED>(m, s, n, body_force, force_x, force_y);
+    row_moments::<FORCED, P>(m, s, n, body_force, force_x, force_y);
     let m = &*m;
     let (wp, wm) = (rates.plus, rates.minus);
     let (ap, am) = (1.0 - 0.5 * wp, 1.0 - 0.5 * wm);
     let (f0, o0) = (&s[0][..n], &mut o[0][..n]);
     let (rho, usq, uf) = (&m.rho[..n], &m.usq[..n], &m.uf[..n]);
     for i in 0..n {
-        o0[i] = rest_update(f0[i], rho[i], usq[i], uf[i], wp, ap);
+        o0[i] = P::keep(
+            rest_update(f0[i].load(W[0]), rho[i], usq[i], uf[i], wp, ap),
+            W[0],
+        );
     }
     let [_, o1, o2, o3, o4, o5, o6, o7, o8] = &mut o;
     let rates = (wp, wm, ap, am);
-    pair_pass::<0>(m, n, (s[1], s[3]), (o1, o3), W[1], rates);
-    pair_pass::<1>(m, n, (s[2], s[4]), (o2, o4), W[2], rates);
-    pair_pass::<2>(m, n, (s[5], s[7]), (o5, o7), W[5], rates);
-    pair_pass::<3>(m, n, (s[6], s[8]), (o6, o8), W[6], rates);
+    pair_pass::<0, P>(m, n, (s[1], s[3]), (o1, o3), W[1], rates);
+    pair_pass::<1, P>(m, n, (s[2], s[4]), (o2, o4), W[2], rates);
+    pair_pass::<2, P>(m, n, (s[5], s[7]), (o5, o7), W[5], rates);
+    pair_pass::<3, P>(m, n, (s[6], s[8]), (o6, o8), W[6], rates);
 }
 
 /// One direction pair over a row: `PAIR` 0..3 is (E, W), (N, S), (NE, SW), (NW, SE), whose c . u and c . F
 /// are ux, uy, ux + uy, uy - ux (and the same of F), as in [`collide`].
 #[inline(always)]
-fn pair_pass<const PAIR: usize>(
+fn pair_pass<const PAIR: usize, P: Stored>(
     m: &RowMoments,
     n: usize,
-    (fq, fo): (&[f64], &[f64]),
-    (oq, oo): (&mut &mut [f64], &mut &mut [f64]),
+    (fq, fo): (&[P], &[P]),
+    (oq, oo): (&mut &mut [P], &mut &mut [P]),
     w: f64,
     (wp, wm, ap, am): (f64, f64, f64, f64),
 ) {
@@ -355,9 +364,9 @@ fn pair_pass<const PAIR: usize>(
     let (fxs, fys) = (&m.fx[..n], &m.fy[..n]);
     for i in 0..n {
         let (cu, cf) = pair_projections::<PAIR>(ux[i], uy[i], fxs[i], fys[i]);
-        (oq[i], oo[i]) = pair_update(
-            fq[i],
-            fo[i],
+        let (q, o) = pair_update(
+            fq[i].load(w),
+            fo[i].load(w),
             rho[i],
             usq[i],
             uf[i],
@@ -366,6 +375,7 @@ fn pair_pass<const PAIR: usize>(
             w,
             (wp, wm, ap, am),
         );
+        (oq[i], oo[i]) = (P::keep(q, w), P::keep(o, w));
     }
 }
 
@@ -413,9 +423,9 @@ fn rest_update(f0: f64, rho: f64, usq: f64, uf: f64, wp: f64, ap: f64) -> f64 {
 
 /// Every node's moments and force density of `n` nodes in the lanes `s`, for the pair loops.
 #[inline(always)]
-fn row_moments<const FORCED: bool>(
+fn row_moments<const FORCED: bool, P: Stored>(
     m: &mut RowMoments,
-    s: [&[f64]; Q],
+    s: [&[P]; Q],
     n: usize,
     body_force: [f64; 2],
     force_x: &[f64],
@@ -436,9 +446,7 @@ fn row_moments<const FORCED: bool>(
             (&[][..], &[][..])
         };
         for i in 0..n {
-            let f = [
-                s[0][i], s[1][i], s[2][i], s[3][i], s[4][i], s[5][i], s[6][i], s[7][i], s[8][i],
-            ];
+            let f: [f64; Q] = std::array::from_fn(|q| s[q][i].load(W[q]));
             let (fx, fy) = if FORCED {
                 (gx[i] + body_force[0], gy[i] + body_force[1])
             } else {
@@ -469,7 +477,7 @@ fn collide_lanes_in_place_by_pairs(
     rates: Rates,
     body_force: [f64; 2],
 ) {
-    row_moments::<false>(m, lanes.each_ref().map(|l| &**l), n, body_force, &[], &[]);
+    row_moments::<false, f64>(m, lanes.each_ref().map(|l| &**l), n, body_force, &[], &[]);
     let (wp, wm) = (rates.plus, rates.minus);
     let (ap, am) = (1.0 - 0.5 * wp, 1.0 - 0.5 * wm);
     let [l0, l1, l2, l3, l4, l5, l6, l7, l8] = lanes;
@@ -540,7 +548,7 @@ fn collide_lanes_in_place(lanes: [&mut [f64]; Q], n: usize, rates: Rates, body_f
 /// The nine source lanes of an output row's interior nodes 1..nx-1: direction q's populations upstream of
 /// them, one contiguous slice of length nx - 2 each.
 #[inline(always)]
-pub(super) fn source_lanes<'a>(src: &RowSources<'a>, nx: usize) -> [&'a [f64]; Q] {
+pub(super) fn source_lanes<'a, P>(src: &RowSources<'a, P>, nx: usize) -> [&'a [P]; Q] {
     std::array::from_fn(|q| {
         // Upstream of x is x - c_x: the slice for output nodes 1..nx-1 starts at 1 - c_x.
         let row = match C[q][1] {
@@ -555,7 +563,7 @@ pub(super) fn source_lanes<'a>(src: &RowSources<'a>, nx: usize) -> [&'a [f64]; Q
 
 /// The nine output lanes of a row's interior nodes 1..nx-1.
 #[inline(always)]
-pub(super) fn output_lanes(out: &mut [f64], nx: usize) -> [&mut [f64]; Q] {
+pub(super) fn output_lanes<P>(out: &mut [P], nx: usize) -> [&mut [P]; Q] {
     let mut rest = out;
     std::array::from_fn(|_| {
         let (head, tail) = std::mem::take(&mut rest).split_at_mut(nx);
@@ -568,9 +576,9 @@ pub(super) fn output_lanes(out: &mut [f64], nx: usize) -> [&mut [f64]; Q] {
 /// three source rows. Every direction reads one contiguous, equally long slice, so the loop carries no
 /// bounds checks and vectorises.
 #[inline(always)]
-fn collide_lanes<const FORCED: bool>(
-    src: [&[f64]; Q],
-    mut outs: [&mut [f64]; Q],
+fn collide_lanes<const FORCED: bool, P: Stored>(
+    src: [&[P]; Q],
+    mut outs: [&mut [P]; Q],
     n: usize,
     rates: Rates,
     body_force: [f64; 2],
@@ -608,7 +616,15 @@ fn collide_lanes<const FORCED: bool>(
     );
     for i in 0..n {
         let f = [
-            s0[i], s1[i], s2[i], s3[i], s4[i], s5[i], s6[i], s7[i], s8[i],
+            s0[i].load(W[0]),
+            s1[i].load(W[1]),
+            s2[i].load(W[2]),
+            s3[i].load(W[3]),
+            s4[i].load(W[4]),
+            s5[i].load(W[5]),
+            s6[i].load(W[6]),
+            s7[i].load(W[7]),
+            s8[i].load(W[8]),
         ];
         let (fx, fy) = if FORCED {
             (fxs[i] + body_force[0], fys[i] + body_force[1])
@@ -616,14 +632,14 @@ fn collide_lanes<const FORCED: bool>(
             (body_force[0], body_force[1])
         };
         let post = collide(f, fx, fy, rates);
-        o0[i] = post[0];
-        o1[i] = post[1];
-        o2[i] = post[2];
-        o3[i] = post[3];
-        o4[i] = post[4];
-        o5[i] = post[5];
-        o6[i] = post[6];
-        o7[i] = post[7];
-        o8[i] = post[8];
+        o0[i] = P::keep(post[0], W[0]);
+        o1[i] = P::keep(post[1], W[1]);
+        o2[i] = P::keep(post[2], W[2]);
+        o3[i] = P::keep(post[3], W[3]);
+        o4[i] = P::keep(post[4], W[4]);
+        o5[i] = P::keep(post[5], W[5]);
+        o6[i] = P::keep(post[6], W[6]);
+        o7[i] = P::keep(post[7], W[7]);
+        o8[i] = P::keep(post[8], W[8]);
     }
 }

@@ -8,12 +8,14 @@
 //! one step pulls each population from its upstream neighbour, collides, and writes the other array.
 //!
 //! [`in_place`] streams a fully periodic lattice in one array by the AA pattern, with the same row kernels.
+//! [`storage`] keeps the populations as f64 or as f32 shifted by their weight; the kernels compute in f64.
 //!
 //! Everything here is in lattice units: dx = dt = 1, reference density 1, c_s^2 = 1/3.
 
 //!
 //! Parts: [`stencil`] (velocities, weights, equilibrium), [`collision`] (rates and the collision of a node),
-//! [`boundaries`] (the edge rules and the general pull), [`kernels`] (the interior row and its SIMD dispatch).
+//! [`boundaries`] (the edge rules and the general pull), [`kernels`] (the interior row and its SIMD dispatch),
+//! [`storage`] (the stored number format).
 
 use rayon::prelude::*;
 
@@ -22,15 +24,18 @@ pub mod collision;
 pub mod in_place;
 mod kernels;
 pub mod stencil;
+pub mod storage;
 
 pub use boundaries::{Edge, Edges};
 pub use collision::{Rates, collide};
 pub use in_place::InPlaceLattice;
 pub use kernels::simd::{Isa, KernelChoice, RowLoop};
 pub use stencil::*;
+pub use storage::Storage;
 
 use boundaries::gather;
 use kernels::{RowMoments, force_at, simd, store};
+use storage::Stored;
 
 /// A lattice problem that cannot be set up.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -150,13 +155,35 @@ impl ForceField {
     }
 }
 
+/// The populations' two arrays (the current one and the one the next step writes) in their stored format.
+#[derive(Clone, Debug)]
+enum Populations {
+    F64 { f: Vec<f64>, spare: Vec<f64> },
+    F32 { f: Vec<f32>, spare: Vec<f32> },
+}
+
+/// Runs `$body` with `$f` (and `$spare`) bound to the arrays of whichever format `$populations` holds.
+macro_rules! with_arrays {
+    ($populations:expr, |$f:ident, $spare:ident| $body:expr) => {
+        match $populations {
+            Populations::F64 {
+                f: $f,
+                spare: $spare,
+            } => $body,
+            Populations::F32 {
+                f: $f,
+                spare: $spare,
+            } => $body,
+        }
+    };
+}
+
 /// The populations of a rectangular D2Q9 domain and how to advance them.
 #[derive(Clone, Debug)]
 pub struct Lattice {
     nx: usize,
     ny: usize,
-    f: Vec<f64>,
-    spare: Vec<f64>,
+    arrays: Populations,
     edges: Edges,
     rates: Rates,
     /// Uniform body force density added at every node (lattice units).
@@ -168,24 +195,45 @@ pub struct Lattice {
 }
 
 /// The read-only view one output row needs.
-struct RowSources<'a> {
-    below: &'a [f64],
-    here: &'a [f64],
-    above: &'a [f64],
+struct RowSources<'a, P> {
+    below: &'a [P],
+    here: &'a [P],
+    above: &'a [P],
 }
 
 impl Lattice {
-    /// A domain of `nx` x `ny` nodes at rest at density 1.
+    /// A domain of `nx` x `ny` nodes at rest at density 1, its populations kept as f64.
     pub fn new(nx: usize, ny: usize, edges: Edges, rates: Rates) -> Result<Self, LatticeError> {
+        Self::with_storage(nx, ny, edges, rates, Storage::F64)
+    }
+
+    /// A domain of `nx` x `ny` nodes at rest at density 1, its populations kept in `storage`.
+    pub fn with_storage(
+        nx: usize,
+        ny: usize,
+        edges: Edges,
+        rates: Rates,
+        storage: Storage,
+    ) -> Result<Self, LatticeError> {
         if nx < 3 || ny < 3 {
             return Err(LatticeError::TooSmall { nx, ny });
         }
         edges.check(nx, ny)?;
+        let len = nx * ny * Q;
+        let populations = match storage {
+            Storage::F64 => Populations::F64 {
+                f: vec![0.0; len],
+                spare: vec![0.0; len],
+            },
+            Storage::F32 => Populations::F32 {
+                f: vec![0.0; len],
+                spare: vec![0.0; len],
+            },
+        };
         let mut lattice = Self {
             nx,
             ny,
-            f: vec![0.0; nx * ny * Q],
-            spare: vec![0.0; nx * ny * Q],
+            arrays: populations,
             edges,
             rates,
             body_force: [0.0, 0.0],
@@ -225,6 +273,14 @@ impl Lattice {
         self.ny
     }
 
+    /// The format the populations are kept in.
+    pub fn storage(&self) -> Storage {
+        match self.arrays {
+            Populations::F64 { .. } => Storage::F64,
+            Populations::F32 { .. } => Storage::F32,
+        }
+    }
+
     /// The collision's relaxation rates.
     pub fn rates(&self) -> Rates {
         self.rates
@@ -245,19 +301,27 @@ impl Lattice {
         for y in 0..self.ny {
             for x in 0..self.nx {
                 let (rho, ux, uy) = init(x, y);
-                let feq = equilibrium(rho, ux, uy);
-                for (q, v) in feq.iter().enumerate() {
-                    let i = self.index(x, y, q);
-                    self.f[i] = *v;
-                }
+                self.set_populations(x, y, equilibrium(rho, ux, uy));
             }
         }
+    }
+
+    /// Sets the stored (post-collision) populations at a node (rounded to the stored format).
+    pub fn set_populations(&mut self, x: usize, y: usize, values: [f64; Q]) {
+        let at = |q: usize| (y * Q + q) * self.nx + x;
+        with_arrays!(&mut self.arrays, |f, _spare| {
+            for (q, v) in values.into_iter().enumerate() {
+                f[at(q)] = Stored::keep(v, W[q]);
+            }
+        })
     }
 
     /// The stored (post-collision) populations at a node.
     #[inline]
     pub fn populations(&self, x: usize, y: usize) -> [f64; Q] {
-        std::array::from_fn(|q| self.f[self.index(x, y, q)])
+        with_arrays!(&self.arrays, |f, _spare| {
+            std::array::from_fn(|q| f[self.index(x, y, q)].load(W[q]))
+        })
     }
 
     /// Density and velocity at a node at the current time, from the stored post-collision populations and the
@@ -308,7 +372,14 @@ impl Lattice {
     /// time level), with the edge rules applied. This is the general path; the step uses a branch-free copy
     /// of it for interior nodes.
     pub fn gather(&self, x: usize, y: usize) -> [f64; Q] {
-        gather(&self.f, self.nx, self.ny, &self.edges, x, y)
+        with_arrays!(&self.arrays, |f, _spare| gather(
+            f,
+            self.nx,
+            self.ny,
+            &self.edges,
+            x,
+            y
+        ))
     }
 
     /// Velocity the next step's collision would see at (x, y) without any immersed-boundary force: the
@@ -325,99 +396,129 @@ impl Lattice {
     /// One time step: stream (pull) and collide every node with the body force and the immersed-boundary
     /// force, in parallel over rows.
     pub fn step(&mut self) {
-        let (nx, ny) = (self.nx, self.ny);
-        let src = &self.f;
-        let edges = &self.edges;
-        let rates = self.rates;
-        let force = &self.force;
-        let body_force = self.body_force;
-        let forced_rows = force.rows();
-        let y_periodic = edges.y_periodic();
-        let kernel = self.kernel;
-        self.spare
-            .par_chunks_mut(Q * nx)
-            .enumerate()
-            .with_min_len(4)
-            .for_each_init(RowMoments::default, |scratch, (y, out)| {
-                let edge_row = !y_periodic && (y == 0 || y == ny - 1);
-                if edge_row {
-                    for x in 0..nx {
-                        let f = gather(src, nx, ny, edges, x, y);
-                        let (fx, fy) = force_at(force, body_force, x, y);
-                        store(out, nx, x, collide(f, fx, fy, rates));
-                    }
-                    return;
-                }
-                let row = |r: usize| &src[r * Q * nx..(r + 1) * Q * nx];
-                let sources = RowSources {
-                    below: row((y + ny - 1) % ny),
-                    here: row(y),
-                    above: row((y + 1) % ny),
-                };
-                let lanes = kernels::source_lanes(&sources, nx);
-                let out_lanes = kernels::output_lanes(out, nx);
-                if forced_rows.contains(&y) {
-                    // The interior nodes 1..nx-1 of the row.
-                    let span = y * nx + 1..(y + 1) * nx - 1;
-                    simd::collide_row::<true>(
-                        kernel,
-                        scratch,
-                        lanes,
-                        out_lanes,
-                        nx - 2,
-                        rates,
-                        body_force,
-                        &force.fx[span.clone()],
-                        &force.fy[span],
-                    );
-                } else {
-                    simd::collide_row::<false>(
-                        kernel,
-                        scratch,
-                        lanes,
-                        out_lanes,
-                        nx - 2,
-                        rates,
-                        body_force,
-                        &[],
-                        &[],
-                    );
-                }
-                for x in [0, nx - 1] {
-                    let f = gather(src, nx, ny, edges, x, y);
-                    let (fx, fy) = force_at(force, body_force, x, y);
-                    store(out, nx, x, collide(f, fx, fy, rates));
-                }
-            });
-        std::mem::swap(&mut self.f, &mut self.spare);
+        let setting = StepSetting {
+            nx: self.nx,
+            ny: self.ny,
+            edges: &self.edges,
+            rates: self.rates,
+            force: &self.force,
+            body_force: self.body_force,
+            kernel: self.kernel,
+        };
+        with_arrays!(&mut self.arrays, |f, spare| {
+            setting.step(f, spare);
+            std::mem::swap(f, spare);
+        })
     }
 
     /// Shifts the whole flow field by whole cells so that what was at node (x + sx, y + sy) is now at (x, y);
     /// nodes uncovered at the edges copy their nearest neighbour (zero gradient). Used to keep a travelling
     /// body near the middle of the domain.
     pub fn shift(&mut self, sx: i64, sy: i64) {
-        let (nx, ny) = (self.nx as i64, self.ny as i64);
-        let src = &self.f;
-        self.spare
-            .par_chunks_mut(Q * self.nx)
-            .enumerate()
-            .for_each(|(y, out)| {
-                let sy_row = (y as i64 + sy).clamp(0, ny - 1) as usize;
-                for q in 0..Q {
-                    let from = &src[(sy_row * Q + q) * nx as usize..][..nx as usize];
-                    let to = &mut out[q * nx as usize..(q + 1) * nx as usize];
-                    for (x, v) in to.iter_mut().enumerate() {
-                        *v = from[(x as i64 + sx).clamp(0, nx - 1) as usize];
-                    }
-                }
-            });
-        std::mem::swap(&mut self.f, &mut self.spare);
+        let nx = self.nx;
+        with_arrays!(&mut self.arrays, |f, spare| {
+            shift_into(f, spare, nx, self.ny, sx, sy);
+            std::mem::swap(f, spare);
+        })
     }
 
     /// True if every stored population is finite (checked after a divergence is suspected; O(cells)).
     pub fn all_finite(&self) -> bool {
-        self.f.par_iter().all(|v| v.is_finite())
+        with_arrays!(&self.arrays, |f, _spare| f.par_iter().all(|v| v.finite()))
     }
+}
+
+/// What one step needs besides the arrays.
+struct StepSetting<'a> {
+    nx: usize,
+    ny: usize,
+    edges: &'a Edges,
+    rates: Rates,
+    force: &'a ForceField,
+    body_force: [f64; 2],
+    kernel: KernelChoice,
+}
+
+impl StepSetting<'_> {
+    /// Streams and collides `src` into `out`, in parallel over rows.
+    fn step<P: Stored>(&self, src: &[P], out: &mut [P]) {
+        out.par_chunks_mut(Q * self.nx)
+            .enumerate()
+            .with_min_len(4)
+            .for_each_init(RowMoments::default, |scratch, (y, out)| {
+                self.row(src, y, out, scratch)
+            });
+    }
+
+    /// Row `y` of the next step into `out`.
+    fn row<P: Stored>(&self, src: &[P], y: usize, out: &mut [P], scratch: &mut RowMoments) {
+        let (nx, ny, edges, rates) = (self.nx, self.ny, self.edges, self.rates);
+        let (force, body_force, kernel) = (self.force, self.body_force, self.kernel);
+        let edge_row = !edges.y_periodic() && (y == 0 || y == ny - 1);
+        if edge_row {
+            for x in 0..nx {
+                let f = gather(src, nx, ny, edges, x, y);
+                let (fx, fy) = force_at(force, body_force, x, y);
+                store(out, nx, x, collide(f, fx, fy, rates));
+            }
+            return;
+        }
+        let row = |r: usize| &src[r * Q * nx..(r + 1) * Q * nx];
+        let sources = RowSources {
+            below: row((y + ny - 1) % ny),
+            here: row(y),
+            above: row((y + 1) % ny),
+        };
+        let lanes = kernels::source_lanes(&sources, nx);
+        let out_lanes = kernels::output_lanes(out, nx);
+        if force.rows().contains(&y) {
+            // The interior nodes 1..nx-1 of the row.
+            let span = y * nx + 1..(y + 1) * nx - 1;
+            simd::collide_row::<true, P>(
+                kernel,
+                scratch,
+                lanes,
+                out_lanes,
+                nx - 2,
+                rates,
+                body_force,
+                &force.fx[span.clone()],
+                &force.fy[span],
+            );
+        } else {
+            simd::collide_row::<false, P>(
+                kernel,
+                scratch,
+                lanes,
+                out_lanes,
+                nx - 2,
+                rates,
+                body_force,
+                &[],
+                &[],
+            );
+        }
+        for x in [0, nx - 1] {
+            let f = gather(src, nx, ny, edges, x, y);
+            let (fx, fy) = force_at(force, body_force, x, y);
+            store(out, nx, x, collide(f, fx, fy, rates));
+        }
+    }
+}
+
+/// [`Lattice::shift`] from `src` into `out` (stored values copied as they are).
+fn shift_into<P: Stored>(src: &[P], out: &mut [P], nx: usize, ny: usize, sx: i64, sy: i64) {
+    let (nxi, nyi) = (nx as i64, ny as i64);
+    out.par_chunks_mut(Q * nx).enumerate().for_each(|(y, out)| {
+        let sy_row = (y as i64 + sy).clamp(0, nyi - 1) as usize;
+        for q in 0..Q {
+            let from = &src[(sy_row * Q + q) * nx..][..nx];
+            let to = &mut out[q * nx..(q + 1) * nx];
+            for (x, v) in to.iter_mut().enumerate() {
+                *v = from[(x as i64 + sx).clamp(0, nxi - 1) as usize];
+            }
+        }
+    });
 }
 
 #[cfg(test)]
@@ -474,8 +575,16 @@ mod tests {
     /// bit for bit on a periodic domain.
     #[test]
     fn interior_loop_matches_general_gather() {
+        for storage in Storage::ALL {
+            interior_loop_matches_general_gather_in(storage);
+        }
+    }
+
+    fn interior_loop_matches_general_gather_in(storage: Storage) {
         let (nx, ny) = (11, 7);
-        let mut lattice = Lattice::new(nx, ny, Edges::periodic(), Rates::trt(0.57, 0.25)).unwrap();
+        let mut lattice =
+            Lattice::with_storage(nx, ny, Edges::periodic(), Rates::trt(0.57, 0.25), storage)
+                .unwrap();
         let mut seed = 0;
         lattice.fill_equilibrium(|x, y| {
             (
@@ -487,11 +596,7 @@ mod tests {
         for y in 0..ny {
             for x in 0..nx {
                 seed += 1;
-                let f = random_populations(seed);
-                for (q, value) in f.iter().enumerate() {
-                    let i = lattice.index(x, y, q);
-                    lattice.f[i] = *value;
-                }
+                lattice.set_populations(x, y, random_populations(seed));
             }
         }
         lattice.force.add(4, 3, 1e-3, 2e-3);
@@ -511,10 +616,15 @@ mod tests {
                 copy.step();
                 for y in 0..ny {
                     for x in 0..nx {
+                        let expected = expected[y * nx + x];
+                        let stored: [f64; Q] = std::array::from_fn(|q| match storage {
+                            Storage::F64 => expected[q],
+                            Storage::F32 => f32::keep(expected[q], W[q]).load(W[q]),
+                        });
                         assert_eq!(
                             copy.populations(x, y),
-                            expected[y * nx + x],
-                            "node {x} {y}, {isa:?} {row_loop:?}"
+                            stored,
+                            "node {x} {y}, {isa:?} {row_loop:?}, {storage:?}"
                         );
                     }
                 }
@@ -522,6 +632,46 @@ mod tests {
             }
         }
         assert!(ran >= 2, "the baseline loops at least");
+    }
+
+    /// f32 populations shifted by their weights follow the f64 ones to the rounding of the deviation from
+    /// rest: a shear wave of amplitude 0.05 decaying to 0.034 over 1000 steps stays within 1e-7 of the f64
+    /// velocity (8e-9 measured, 2.4e-7 of the amplitude).
+    #[test]
+    fn f32_populations_follow_f64_to_their_rounding() {
+        let (nx, ny) = (24, 32);
+        let make = |storage| {
+            let mut lattice =
+                Lattice::with_storage(nx, ny, Edges::periodic(), Rates::trt(0.53, 0.25), storage)
+                    .unwrap();
+            lattice.fill_equilibrium(|_, y| {
+                let phase = std::f64::consts::TAU * y as f64 / ny as f64;
+                (1.0, 0.05 * phase.sin(), 0.0)
+            });
+            lattice
+        };
+        let (mut wide, mut narrow) = (make(Storage::F64), make(Storage::F32));
+        assert_eq!(narrow.storage(), Storage::F32);
+        let mass = narrow.totals().0;
+        for _ in 0..1000 {
+            wide.step();
+            narrow.step();
+        }
+        let mut worst = 0.0f64;
+        for y in 0..ny {
+            for x in 0..nx {
+                let (a, b) = (wide.moments(x, y), narrow.moments(x, y));
+                worst = worst.max((a.1 - b.1).abs()).max((a.2 - b.2).abs());
+            }
+        }
+        let amplitude = wide.moments(0, ny / 4).1;
+        assert!(amplitude > 0.03 && amplitude < 0.04, "{amplitude}");
+        assert!(worst < 1e-7, "velocity difference {worst:e}");
+        // Rounding is not mass-conserving: 1.1e-8 per node here, a random walk of the nine roundings per node
+        // and step (the worst case, every one in the same direction, would be 2e-5).
+        let drift = (narrow.totals().0 - mass).abs() / (nx * ny) as f64;
+        assert!(drift < 1e-7, "mass drift per node {drift:e}");
+        assert!(narrow.all_finite());
     }
 
     #[test]

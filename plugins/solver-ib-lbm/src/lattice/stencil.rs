@@ -28,8 +28,6 @@ pub const W: [f64; Q] = [
 ];
 /// Index of -c_q.
 pub const OPPOSITE: [usize; Q] = [0, 3, 4, 1, 2, 7, 8, 5, 6];
-/// Bytes moved per cell update by a two-array D2Q9 f64 scheme: nine loads and nine stores of 8 bytes.
-pub const BYTES_PER_CELL_UPDATE: f64 = 144.0;
 
 /// Second-order equilibrium populations at density `rho` and velocity (ux, uy).
 #[inline(always)]

@@ -5,7 +5,7 @@ use super::config::{
 };
 use crate::cases::CaseError;
 use crate::flow::{Body, Flow, Motion, Swimmer, cylinder};
-use crate::lattice::{Edge, Edges, Lattice};
+use crate::lattice::{Edge, Edges};
 use crate::solver::ObstacleMotion;
 use crate::units::Units;
 use rand::{Rng, SeedableRng};
@@ -109,8 +109,8 @@ pub fn build_scene(config: &SceneConfig) -> Result<BuiltScene, CaseError> {
     } else {
         edges.clone()
     };
-    let rates = config.collision.rates(units.tau(config.viscosity()));
-    let mut lattice = Lattice::new(nx, ny, start_edges, rates)?;
+    let tau = units.tau(config.viscosity());
+    let mut lattice = config.collision.lattice(nx, ny, start_edges, tau)?;
     {
         let initial = initial_velocity(config, &edges, nx, ny, to_lattice);
         let perturbation = config
