@@ -454,12 +454,16 @@ impl StepSetting<'_> {
     fn row<P: Stored>(&self, src: &[P], y: usize, out: &mut [P], scratch: &mut RowMoments) {
         let (nx, ny, edges, rates) = (self.nx, self.ny, self.edges, self.rates);
         let (force, body_force, kernel) = (self.force, self.body_force, self.kernel);
+        // A node by the general pull, with the edge rules.
+        let general = |out: &mut [P], x: usize| {
+            let f = gather(src, nx, ny, edges, x, y);
+            let (fx, fy) = force_at(force, body_force, x, y);
+            store(out, nx, x, collide(f, fx, fy, rates));
+        };
         let edge_row = !edges.y_periodic() && (y == 0 || y == ny - 1);
         if edge_row {
             for x in 0..nx {
-                let f = gather(src, nx, ny, edges, x, y);
-                let (fx, fy) = force_at(force, body_force, x, y);
-                store(out, nx, x, collide(f, fx, fy, rates));
+                general(out, x);
             }
             return;
         }
@@ -499,9 +503,7 @@ impl StepSetting<'_> {
             );
         }
         for x in [0, nx - 1] {
-            let f = gather(src, nx, ny, edges, x, y);
-            let (fx, fy) = force_at(force, body_force, x, y);
-            store(out, nx, x, collide(f, fx, fy, rates));
+            general(out, x);
         }
     }
 }
