@@ -167,10 +167,13 @@ pub fn run(
                 let mut lattices: Vec<Lattice> = (storages.iter())
                     .map(|&storage| benchmark_lattice(nx, ny, storage))
                     .collect();
-                let mut in_place = storages.contains(&Storage::F64).then(|| {
-                    InPlaceLattice::from_lattice(&benchmark_lattice(nx, ny, Storage::F64))
-                        .expect("the benchmark lattice is periodic")
-                });
+                let mut in_place =
+                    (lattices.iter())
+                        .find(|l| l.storage() == Storage::F64)
+                        .map(|l| {
+                            InPlaceLattice::from_lattice(l)
+                                .expect("the benchmark lattice is periodic")
+                        });
                 let mut bandwidth = 0.0f64;
                 let mut mlups = vec![0.0f64; cases.len()];
                 for _ in 0..repeats.max(1) {

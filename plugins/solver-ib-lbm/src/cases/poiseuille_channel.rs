@@ -111,6 +111,12 @@ pub fn poiseuille(
     let mut previous = profile(&lattice);
     let cap = (100.0 * h * h / nu).ceil() as u64;
     let mut steps = 0;
+    // Steady to the storage's rounding: with f32 populations the profile never settles to f64's 1e-13
+    // (the case ran to its cap of 100 H^2 / nu steps).
+    let steady = match collision.populations {
+        Storage::F64 => 1e-13,
+        Storage::F32 => 1e-9,
+    };
     loop {
         for _ in 0..100 {
             lattice.step();
@@ -129,12 +135,6 @@ pub fn poiseuille(
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         previous = now;
-        // Steady to the storage's rounding: with f32 populations the profile never settles to f64's 1e-13
-        // (the case ran to its cap of 100 H^2 / nu steps).
-        let steady = match collision.populations {
-            Storage::F64 => 1e-13,
-            Storage::F32 => 1e-9,
-        };
         if change < steady * max_velocity || steps >= cap {
             break;
         }

@@ -89,11 +89,15 @@ pub fn taylor_green(
             "taylor-green: n must be at least 4, got {n}"
         )));
     }
-    let rates = Rates::trt(settings.tau, settings.magic);
-    let nu = rates.viscosity();
+    let collision = CollisionConfig {
+        model: CollisionModel::Trt,
+        magic: settings.magic,
+        populations: settings.populations,
+    };
+    let mut lattice = collision.lattice(n, n, Edges::periodic(), settings.tau)?;
+    let nu = lattice.rates().viscosity();
     let k = TAU / n as f64;
     let u0 = settings.reynolds * nu / n as f64;
-    let mut lattice = Lattice::with_storage(n, n, Edges::periodic(), rates, settings.populations)?;
     let shape = |x: usize, y: usize| {
         let (kx, ky) = (k * x as f64, k * y as f64);
         (-kx.cos() * ky.sin(), kx.sin() * ky.cos())

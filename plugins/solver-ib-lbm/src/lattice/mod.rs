@@ -293,7 +293,7 @@ impl Lattice {
 
     #[inline(always)]
     fn index(&self, x: usize, y: usize, q: usize) -> usize {
-        (y * Q + q) * self.nx + x
+        node_index(self.nx, x, y, q)
     }
 
     /// Sets every node to the equilibrium of `init(x, y) = (rho, ux, uy)`.
@@ -308,10 +308,10 @@ impl Lattice {
 
     /// Sets the stored (post-collision) populations at a node (rounded to the stored format).
     pub fn set_populations(&mut self, x: usize, y: usize, values: [f64; Q]) {
-        let at = |q: usize| (y * Q + q) * self.nx + x;
+        let nx = self.nx;
         with_arrays!(&mut self.arrays, |f, _spare| {
             for (q, v) in values.into_iter().enumerate() {
-                f[at(q)] = Stored::keep(v, W[q]);
+                f[node_index(nx, x, y, q)] = Stored::keep(v, W[q]);
             }
         })
     }
@@ -426,6 +426,12 @@ impl Lattice {
     pub fn all_finite(&self) -> bool {
         with_arrays!(&self.arrays, |f, _spare| f.par_iter().all(|v| v.finite()))
     }
+}
+
+/// Where population q of node (x, y) lies in a lattice `nx` nodes wide.
+#[inline(always)]
+fn node_index(nx: usize, x: usize, y: usize, q: usize) -> usize {
+    (y * Q + q) * nx + x
 }
 
 /// What one step needs besides the arrays.
