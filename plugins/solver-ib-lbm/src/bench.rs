@@ -244,10 +244,14 @@ pub struct SwimmerThroughput {
     pub seconds_per_cycle: f64,
     /// Lattice MLUPS inside the rollout.
     pub mlups: f64,
-    /// Fraction of the wall time spent outside the lattice update (immersed boundary, coupling, guards).
+    /// Fraction of the wall time spent in the stages besides the lattice update (immersed boundary, coupling,
+    /// guards); the lattice rows away from the bodies stream on the other threads during part of it.
     pub body_fraction: f64,
     /// Each stage's share of the stepping time, in the order a step runs them.
     pub stages: Vec<(String, f64)>,
+    /// The lattice rows away from the bodies, streamed on the other threads alongside the forcing stages:
+    /// their wall time as a share of the stepping time (overlapping the stages', not part of their sum).
+    pub lattice_away_fraction: f64,
 }
 
 /// Runs the default larva for `cycles` gait cycles at `cells_per_length` with its populations in `storage`
@@ -290,6 +294,8 @@ pub fn swimmer_throughput(
                 .map(|(name, seconds)| (name.to_string(), seconds / total))
                 .collect()
         },
+        lattice_away_fraction: flow.timing.lattice_away
+            / (flow.timing.bodies() + flow.timing.lattice),
     })
 }
 
@@ -392,7 +398,7 @@ pub fn format_report(report: &BenchReport, swimmers: &[SwimmerThroughput]) -> St
     for s in swimmers {
         let _ = writeln!(
             out,
-            "swimmer at {} cells/L, {} populations ({} x {} nodes, {} steps/cycle): {:.0} steps/s, {:.1} s per cycle, lattice {:.1} MLUPS, {:.0}% of the time outside the lattice update",
+            "swimmer at {} cells/L, {} populations ({} x {} nodes, {} steps/cycle): {:.0} steps/s, {:.1} s per cycle, lattice {:.1} MLUPS, {:.0}% of the time in the body stages",
             s.cells_per_length,
             s.storage.name(),
             s.nodes[0],
@@ -407,6 +413,11 @@ pub fn format_report(report: &BenchReport, swimmers: &[SwimmerThroughput]) -> St
             .map(|(name, share)| format!("{name} {:.1}%", 100.0 * share))
             .collect();
         let _ = writeln!(out, "  per stage: {}", shares.join(", "));
+        let _ = writeln!(
+            out,
+            "  the lattice rows away from the body stream alongside the forcing stages for {:.1}% of the time",
+            100.0 * s.lattice_away_fraction
+        );
     }
     out
 }

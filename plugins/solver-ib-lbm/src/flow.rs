@@ -397,8 +397,12 @@ pub struct StepTiming {
     pub rigid_coupling: f64,
     /// Stage 4: the final forcing and the free bodies' loads, and writing the forcing into the lattice (s).
     pub final_forcing: f64,
-    /// Stream-collide of the lattice (s).
+    /// Stream-collide of the lattice (s): of the rows near the bodies, and of the rest for as long as it
+    /// outlasted stages 2-4, which it runs alongside.
     pub lattice: f64,
+    /// Stream-collide of the rows away from the bodies, on other threads while stages 2-4 run (s; wall
+    /// time, overlapping theirs, not part of [`StepTiming::bodies`] or of the stages' sum).
+    pub lattice_away: f64,
     /// Stage 5: surface forces and the guards (s).
     pub surface: f64,
     /// Stage 6: following the body (s).
@@ -617,26 +621,47 @@ impl Flow {
     ///
     /// `gaits` drive the swimmers, the first gait the first swimmer among the bodies and so on.
     pub fn step(&mut self, gaits: &[&dyn Gait]) -> Result<(), FlowError> {
+        use std::time::Instant;
         self.time += self.units.dt;
         self.steps += 1;
-        let mut clock = std::time::Instant::now();
+        let mut clock = Instant::now();
         let mut lap = |slot: &mut f64| {
-            let now = std::time::Instant::now();
+            let now = Instant::now();
             *slot += (now - clock).as_secs_f64();
             clock = now;
         };
         let mut timing = self.timing;
         let old_states = self.predict_bodies(gaits)?;
         lap(&mut timing.predict);
-        let (mut markers, predicted) = self.predicted_forcing()?;
+        let mut markers = self.prepare_forcing()?;
         lap(&mut timing.predicted_forcing);
-        let implicit = self.implicit_rigid_velocities(&mut markers, &predicted, &old_states)?;
-        lap(&mut timing.rigid_coupling);
-        let forcing = self.final_forcing(&markers, &predicted, &implicit)?;
-        self.ib.commit(&mut self.lattice, &forcing);
-        lap(&mut timing.final_forcing);
-        self.lattice.step();
+        // The force goes only into the rows of the supports, so the rest of the lattice streams and
+        // collides on the other threads while stages 2-4 compute it.
+        let joined = Instant::now();
+        let mut away = self.lattice.begin_step(self.ib.rows());
+        let (away_seconds, forcing) = rayon::join(
+            || {
+                let start = Instant::now();
+                away.run();
+                start.elapsed().as_secs_f64()
+            },
+            || self.forcing_stages(&mut markers, &old_states),
+        );
+        let (forcing, stages) = match forcing {
+            Ok(done) => done,
+            Err(error) => {
+                self.lattice.abandon_step(away);
+                return Err(error);
+            }
+        };
+        let joined = joined.elapsed().as_secs_f64();
+        self.lattice.finish_step(away);
+        timing.predicted_forcing += stages[0];
+        timing.rigid_coupling += stages[1];
+        timing.final_forcing += stages[2];
+        timing.lattice_away += away_seconds;
         lap(&mut timing.lattice);
+        timing.lattice -= stages.iter().sum::<f64>().min(joined);
         self.surface_forces(&markers, &forcing)?;
         if self.steps.is_multiple_of(200) && !self.lattice.all_finite() {
             return Err(self.non_finite("lattice populations"));
@@ -646,6 +671,29 @@ impl Flow {
         lap(&mut timing.follow);
         self.timing = timing;
         Ok(())
+    }
+
+    /// Stages 2 (its solve), 3 and 4 and the force written into the lattice, with the wall time of each;
+    /// they read no populations, which [`Flow::step`] streams meanwhile.
+    fn forcing_stages(
+        &mut self,
+        markers: &mut [Markers],
+        old_states: &[RigidState],
+    ) -> Result<(Forcing, [f64; 3]), FlowError> {
+        let mut clock = std::time::Instant::now();
+        let mut lap = || {
+            let now = std::time::Instant::now();
+            let seconds = (now - clock).as_secs_f64();
+            clock = now;
+            seconds
+        };
+        let predicted = self.predicted_forcing(markers);
+        let predicted_seconds = lap();
+        let implicit = self.implicit_rigid_velocities(markers, &predicted, old_states)?;
+        let rigid_seconds = lap();
+        let forcing = self.final_forcing(markers, &predicted, &implicit)?;
+        self.ib.commit(&mut self.lattice, &forcing);
+        Ok((forcing, [predicted_seconds, rigid_seconds, lap()]))
     }
 
     /// The error for a quantity that turned non-finite in the current step.
@@ -700,25 +748,29 @@ impl Flow {
         Ok(old_states)
     }
 
-    /// Stage 2: the interpolation stencils at the predicted marker positions and the forcing of the
-    /// predicted targets.
-    fn predicted_forcing(&mut self) -> Result<(Vec<Markers>, Forcing), FlowError> {
+    /// Stage 2, first part: the markers at the predicted positions and their interpolation stencils, with
+    /// the fluid's velocity at the support nodes.
+    fn prepare_forcing(&mut self) -> Result<Vec<Markers>, FlowError> {
         let time = self.time;
         let markers: Vec<Markers> = (0..self.bodies.len()).map(|i| self.markers(i)).collect();
         let positions: Vec<&[[f64; 2]]> = markers.iter().map(|m| &m.position[..]).collect();
         self.ib
             .prepare(&self.lattice, &positions, self.ib_config.kernel)
             .map_err(|source| FlowError::Outside { time, source })?;
+        Ok(markers)
+    }
+
+    /// Stage 2, second part: the forcing of the predicted targets.
+    fn predicted_forcing(&mut self, markers: &[Markers]) -> Forcing {
         let predicted = self.ib.solve(
-            &markers,
+            markers,
             &self.ib_config,
             self.reference_speed,
             true,
             Some(&self.last_marker_force),
         );
         self.forcing_stats.predicted_iterations += u64::from(predicted.iterations);
-
-        Ok((markers, predicted))
+        predicted
     }
 
     /// Stage 3: the implicit rigid velocities of the free bodies (see [`Flow::step`]); moves each free

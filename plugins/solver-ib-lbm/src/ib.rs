@@ -429,10 +429,18 @@ pub const MAX_KERNEL_WIDTH: usize = 4;
 /// A marker's support: [`MAX_KERNEL_WIDTH`]^2 nodes, each weighted by the product of one weight per axis.
 /// Fixed-size, so that the loops over it unroll; a narrower kernel's extra entries weigh zero and point at
 /// the support's first node.
+///
+/// The support nodes' local slots follow memory order (row by row), so the nodes of one row of a support
+/// sit at consecutive slots unless the row wraps around a periodic edge: such a support is `contiguous`,
+/// and its loops read and write each row as one run of [`MAX_KERNEL_WIDTH`] slots from the row's first
+/// (the slot arrays carry [`MAX_KERNEL_WIDTH`] of padding, so a narrower kernel's run stays in bounds; its
+/// extra entries weigh zero). The sums are taken in the same order on either path.
 #[derive(Clone, Copy, Debug, Default)]
 struct Stencil {
     /// Local slot of support node (i, j), at `slot[MAX_KERNEL_WIDTH * j + i]`.
     slot: [u32; MAX_KERNEL_WIDTH * MAX_KERNEL_WIDTH],
+    /// Whether each row's nodes are at consecutive slots from the row's first.
+    contiguous: bool,
     /// Weights along x, of columns i.
     wx: [f64; MAX_KERNEL_WIDTH],
     /// Weights along y, of rows j.
@@ -442,17 +450,45 @@ struct Stencil {
     half_weight: [f64; MAX_KERNEL_WIDTH * MAX_KERNEL_WIDTH],
 }
 
+/// The values at one row of a contiguous support.
+#[inline(always)]
+fn run<T>(values: &[T], first: u32) -> &[T; MAX_KERNEL_WIDTH] {
+    let first = first as usize;
+    (values[first..first + MAX_KERNEL_WIDTH])
+        .try_into()
+        .unwrap()
+}
+
+/// The same, to write.
+#[inline(always)]
+fn run_mut<T>(values: &mut [T], first: u32) -> &mut [T; MAX_KERNEL_WIDTH] {
+    let first = first as usize;
+    (&mut values[first..first + MAX_KERNEL_WIDTH])
+        .try_into()
+        .unwrap()
+}
+
 impl Stencil {
-    /// The kernel-weighted sum of `field` over the support. One partial sum per column, so that the sixteen
-    /// products form four short dependency chains instead of one long one.
+    /// The kernel-weighted sum over the support of the per-slot `values`. One partial sum per column, so
+    /// that the sixteen products form four short dependency chains instead of one long one.
     #[inline(always)]
-    fn interpolate(&self, field: impl Fn(usize) -> [f64; 2]) -> [f64; 2] {
+    fn interpolate(&self, values: &[[f64; 2]]) -> [f64; 2] {
         let mut column = [[0.0; 2]; MAX_KERNEL_WIDTH];
-        for (j, &wy) in self.wy.iter().enumerate() {
-            for (i, sum) in column.iter_mut().enumerate() {
-                let value = field(self.slot[MAX_KERNEL_WIDTH * j + i] as usize);
-                sum[0] += wy * value[0];
-                sum[1] += wy * value[1];
+        if self.contiguous {
+            for (j, &wy) in self.wy.iter().enumerate() {
+                let row = run(values, self.slot[MAX_KERNEL_WIDTH * j]);
+                for (sum, value) in column.iter_mut().zip(row) {
+                    sum[0] += wy * value[0];
+                    sum[1] += wy * value[1];
+                }
+            }
+        } else {
+            for (j, &wy) in self.wy.iter().enumerate() {
+                for (i, sum) in column.iter_mut().enumerate() {
+                    let value = values[self.slot[MAX_KERNEL_WIDTH * j + i] as usize];
+                    sum[0] += wy * value[0];
+                    sum[1] += wy * value[1];
+                }
             }
         }
         let mut u = [0.0, 0.0];
@@ -468,10 +504,18 @@ impl Stencil {
     fn spread_force(&self, g: [f64; 2], force: &mut [[f64; 2]]) {
         for (j, &wy) in self.wy.iter().enumerate() {
             let row = [wy * g[0], wy * g[1]];
-            for (i, &wx) in self.wx.iter().enumerate() {
-                let node = &mut force[self.slot[MAX_KERNEL_WIDTH * j + i] as usize];
-                node[0] += wx * row[0];
-                node[1] += wx * row[1];
+            if self.contiguous {
+                let nodes = run_mut(force, self.slot[MAX_KERNEL_WIDTH * j]);
+                for (node, &wx) in nodes.iter_mut().zip(&self.wx) {
+                    node[0] += wx * row[0];
+                    node[1] += wx * row[1];
+                }
+            } else {
+                for (i, &wx) in self.wx.iter().enumerate() {
+                    let node = &mut force[self.slot[MAX_KERNEL_WIDTH * j + i] as usize];
+                    node[0] += wx * row[0];
+                    node[1] += wx * row[1];
+                }
             }
         }
     }
@@ -479,10 +523,21 @@ impl Stencil {
     /// Adds the half-force velocity change of the marker force `g` to `velocity` at every node of the support.
     #[inline(always)]
     fn spread_velocity(&self, g: [f64; 2], velocity: &mut [[f64; 2]]) {
-        for (&slot, &h) in self.slot.iter().zip(&self.half_weight) {
-            let node = &mut velocity[slot as usize];
-            node[0] += h * g[0];
-            node[1] += h * g[1];
+        if self.contiguous {
+            let rows = self.half_weight.chunks_exact(MAX_KERNEL_WIDTH);
+            for (j, h) in rows.enumerate() {
+                let nodes = run_mut(velocity, self.slot[MAX_KERNEL_WIDTH * j]);
+                for (node, &h) in nodes.iter_mut().zip(h) {
+                    node[0] += h * g[0];
+                    node[1] += h * g[1];
+                }
+            }
+        } else {
+            for (&slot, &h) in self.slot.iter().zip(&self.half_weight) {
+                let node = &mut velocity[slot as usize];
+                node[0] += h * g[0];
+                node[1] += h * g[1];
+            }
         }
     }
 }
@@ -492,23 +547,27 @@ impl Stencil {
 pub struct ImmersedBoundary {
     /// Node index -> local slot + 1 (0: not in any support).
     slot_of: Vec<u32>,
+    /// The support nodes in memory order: local slot s is node `nodes[s]`.
     nodes: Vec<usize>,
-    /// The support nodes in memory order, for reading the fluid.
-    read_order: Vec<usize>,
-    rho: Vec<f64>,
-    /// 0.5 / rho per support node: the velocity change per unit force density (Guo's half-force shift).
+    /// Per marker: its support's first node (x, y), unwrapped, between the two passes of [`Self::prepare`].
+    origins: Vec<[i64; 2]>,
+    /// Per slot: the fluid density, as (rho, 0).
+    rho: Vec<[f64; 2]>,
+    /// Per slot: 0.5 / rho, the velocity change per unit force density (Guo's half-force shift).
     half_inv_rho: Vec<f64>,
     /// Per marker (flattened): the fluid density interpolated to it, fixed during the iterations.
     marker_rho: Vec<f64>,
-    base_ux: Vec<f64>,
-    base_uy: Vec<f64>,
-    /// Per support node: the velocity the iterations have reached (the conjugate gradients: the velocity
-    /// change of the spread search direction).
+    /// Per slot: the unforced fluid velocity.
+    base: Vec<[f64; 2]>,
+    /// Per slot: the velocity the iterations have reached (the conjugate gradients: the velocity change of
+    /// the spread search direction).
     velocity: Vec<[f64; 2]>,
-    /// Per support node: the force density [`Self::commit`] writes into the lattice.
+    /// Per slot: the force density [`Self::commit`] writes into the lattice.
     force: Vec<[f64; 2]>,
     /// Per marker (all bodies, flattened): its support and weights.
     stencil: Vec<Stencil>,
+    /// The rows the supports cover (all rows when one wraps around a periodic edge).
+    rows: std::ops::Range<usize>,
 }
 
 /// A body whose support leaves a non-periodic domain.
@@ -574,8 +633,19 @@ impl ImmersedBoundary {
         }
         self.nodes.clear();
         self.stencil.clear();
+        self.origins.clear();
         let width = kernel.width();
-        // The box of rows and columns the supports cover (of wrapped node coordinates).
+        // The wrapped columns and the first nodes of the rows of the support that starts at node (x0, y0).
+        let support =
+            |x0: i64, y0: i64| -> ([usize; MAX_KERNEL_WIDTH], [usize; MAX_KERNEL_WIDTH]) {
+                (
+                    std::array::from_fn(|i| (x0 + i as i64).rem_euclid(nx as i64) as usize),
+                    std::array::from_fn(|j| (y0 + j as i64).rem_euclid(ny as i64) as usize * nx),
+                )
+            };
+        // First pass: the weights, and the support nodes marked in the order the markers touch them, with the
+        // box of rows and columns they cover (of wrapped node coordinates).
+        let mut touched = std::mem::take(&mut self.nodes);
         let (mut rows, mut columns) = ((usize::MAX, 0), (usize::MAX, 0));
         for (b, body) in positions.iter().enumerate() {
             for (m, p) in body.iter().enumerate() {
@@ -587,6 +657,7 @@ impl ImmersedBoundary {
                     && inside(p[0], nx, wrap_x)
                     && inside(p[1], ny, wrap_y))
                 {
+                    self.nodes = touched;
                     return Err(OutsideDomain {
                         body: b,
                         marker: m,
@@ -598,80 +669,108 @@ impl ImmersedBoundary {
                 }
                 let (x0, wx) = kernel.weights(p[0]);
                 let (y0, wy) = kernel.weights(p[1]);
-                // Entries past a narrower kernel's width keep slot 0 (valid: the first node is written
-                // below) and weigh zero.
-                let mut stencil = Stencil {
-                    slot: [0; MAX_KERNEL_WIDTH * MAX_KERNEL_WIDTH],
-                    wx,
-                    wy,
-                    half_weight: [0.0; MAX_KERNEL_WIDTH * MAX_KERNEL_WIDTH],
-                };
-                let column: [usize; MAX_KERNEL_WIDTH] =
-                    std::array::from_fn(|i| (x0 + i as i64).rem_euclid(nx as i64) as usize);
+                let (column, row) = support(x0, y0);
+                // Each column and row on its own: a support that wraps around a periodic edge spans the box.
                 for &x in &column[..width] {
-                    // Each column on its own: a support that wraps around a periodic edge spans the box.
                     columns = (columns.0.min(x), columns.1.max(x + 1));
                 }
-                for j in 0..width {
-                    let y = (y0 + j as i64).rem_euclid(ny as i64) as usize;
-                    let row = y * nx;
+                for &first in &row[..width] {
+                    let y = first / nx;
                     rows = (rows.0.min(y), rows.1.max(y + 1));
-                    for (i, &x) in column.iter().enumerate().take(width) {
-                        let node = row + x;
+                    for &x in &column[..width] {
+                        let node = first + x;
                         if self.slot_of[node] == 0 {
-                            self.nodes.push(node);
-                            self.slot_of[node] = self.nodes.len() as u32;
+                            self.slot_of[node] = 1;
+                            touched.push(node);
                         }
-                        stencil.slot[MAX_KERNEL_WIDTH * j + i] = self.slot_of[node] - 1;
                     }
                 }
-                self.stencil.push(stencil);
+                self.origins.push([x0, y0]);
+                self.stencil.push(Stencil {
+                    wx,
+                    wy,
+                    ..Stencil::default()
+                });
             }
         }
-        let count = self.nodes.len();
-        self.rho.resize(count, 0.0);
-        self.base_ux.resize(count, 0.0);
-        self.base_uy.resize(count, 0.0);
-        // Read the fluid at the support nodes in memory order, so that the nodes of a row share the
-        // populations' cache lines: the reads are a third of the forcing's time at 128 cells per body length
-        // (60 ns a node, the lines just written by the lattice update's other threads), and 15% faster in
-        // this order than in the order the markers first touch the nodes. The nodes in order come from a
-        // scan of the box the supports cover when it is small, else from a sort.
-        self.read_order.clear();
+        // The slots follow memory order, so that the nodes of a support's row are consecutive slots and the
+        // fluid is read in the order it lies in: the reads are a third of the forcing's time at 128 cells per
+        // body length (60 ns a node, the lines just written by the lattice update's other threads), and 15%
+        // faster in this order than in the order the markers first touch the nodes. The nodes in order come
+        // from a scan of the box the supports cover when it is small, else from a sort.
+        let count = touched.len();
         let area = rows.1.saturating_sub(rows.0) * columns.1.saturating_sub(columns.0);
         if area <= 8 * count {
             for y in rows.0..rows.1 {
                 let row = &self.slot_of[y * nx..(y + 1) * nx];
                 let found = (columns.0..columns.1).filter(|&x| row[x] != 0);
-                self.read_order.extend(found.map(|x| y * nx + x));
+                self.nodes.extend(found.map(|x| y * nx + x));
             }
+            touched.clear();
         } else {
-            self.read_order.extend_from_slice(&self.nodes);
-            self.read_order.sort_unstable();
+            touched.sort_unstable();
+            self.nodes = touched;
         }
-        debug_assert_eq!(self.read_order.len(), count);
-        for &node in &self.read_order {
-            let s = self.slot_of[node] as usize - 1;
+        debug_assert_eq!(self.nodes.len(), count);
+        self.rows = if count == 0 { 0..0 } else { rows.0..rows.1 };
+        for (s, &node) in self.nodes.iter().enumerate() {
+            self.slot_of[node] = s as u32 + 1;
+        }
+        // Second pass: each support's slots. Entries past a narrower kernel's width keep the first node's
+        // slot and weigh zero.
+        for (stencil, &[x0, y0]) in self.stencil.iter_mut().zip(&self.origins) {
+            let (column, row) = support(x0, y0);
+            let first = self.slot_of[row[0] + column[0]] - 1;
+            stencil.slot = [first; MAX_KERNEL_WIDTH * MAX_KERNEL_WIDTH];
+            let mut contiguous = true;
+            for (j, &row) in row.iter().enumerate().take(width) {
+                let slots = &mut stencil.slot[MAX_KERNEL_WIDTH * j..][..width];
+                for (slot, &x) in slots.iter_mut().zip(&column) {
+                    *slot = self.slot_of[row + x] - 1;
+                }
+                contiguous &= slots
+                    .iter()
+                    .zip(slots[0]..)
+                    .all(|(&slot, next)| slot == next);
+            }
+            stencil.contiguous = contiguous;
+        }
+        // Padding past the last slot, where a narrower kernel's contiguous rows may reach.
+        let slots = count + MAX_KERNEL_WIDTH;
+        // Per slot: the density (as a vector, to interpolate it like a velocity) and Guo's half-force shift
+        // per unit force density, 0.5 / rho, once per node rather than per entry.
+        self.rho.resize(slots, [1.0, 0.0]);
+        self.half_inv_rho.resize(slots, 0.5);
+        self.base.resize(slots, [0.0, 0.0]);
+        for (s, &node) in self.nodes.iter().enumerate() {
             let (rho, ux, uy) = lattice.unforced_velocity(node % nx, node / nx);
-            self.rho[s] = rho;
-            self.base_ux[s] = ux;
-            self.base_uy[s] = uy;
+            self.rho[s] = [rho, 0.0];
+            self.half_inv_rho[s] = 0.5 / rho;
+            self.base[s] = [ux, uy];
         }
-        // Guo's half-force shift per unit force density, 0.5 / rho, once per node rather than per entry.
-        self.half_inv_rho.clear();
-        self.half_inv_rho
-            .extend(self.rho.iter().map(|rho| 0.5 / rho));
-        let (rho, half_inv_rho) = (&self.rho, &self.half_inv_rho);
+        self.rho[count..].fill([1.0, 0.0]);
+        self.half_inv_rho[count..].fill(0.5);
+        self.base[count..].fill([0.0, 0.0]);
         self.marker_rho.clear();
         for stencil in &mut self.stencil {
-            self.marker_rho
-                .push(stencil.interpolate(|s| [rho[s], 0.0])[0]);
+            self.marker_rho.push(stencil.interpolate(&self.rho)[0]);
             for (k, h) in stencil.half_weight.iter_mut().enumerate() {
                 let (i, j) = (k % MAX_KERNEL_WIDTH, k / MAX_KERNEL_WIDTH);
-                *h = stencil.wx[i] * stencil.wy[j] * half_inv_rho[stencil.slot[k] as usize];
+                *h = stencil.wx[i] * stencil.wy[j] * self.half_inv_rho[stencil.slot[k] as usize];
             }
         }
         Ok(())
+    }
+
+    /// The lattice rows the last [`Self::prepare`]'s supports cover: [`Self::commit`] writes force in no
+    /// other row.
+    pub fn rows(&self) -> std::ops::Range<usize> {
+        self.rows.clone()
+    }
+
+    /// The slots the per-slot arrays hold: the support nodes and the padding of contiguous rows.
+    fn slots(&self) -> usize {
+        self.nodes.len() + MAX_KERNEL_WIDTH
     }
 
     /// Runs the forcing iterations for marker targets `bodies[b].velocity` (and weights) on the stencils of
@@ -725,10 +824,9 @@ impl ImmersedBoundary {
     ) -> Forcing {
         self.velocity.clear();
         if with_fluid {
-            let base = self.base_ux.iter().zip(&self.base_uy);
-            self.velocity.extend(base.map(|(&ux, &uy)| [ux, uy]));
+            self.velocity.extend_from_slice(&self.base);
         } else {
-            self.velocity.resize(self.nodes.len(), [0.0, 0.0]);
+            self.velocity.resize(self.slots(), [0.0, 0.0]);
         }
         let mut residual = f64::INFINITY;
         let mut iterations = 0;
@@ -742,7 +840,7 @@ impl ImmersedBoundary {
             correction.clear();
             let targets = bodies.iter().flat_map(|b| b.velocity.iter().zip(&b.weight));
             for (((target, weight), stencil), rho) in targets.zip(stencils).zip(marker_rho) {
-                let [u, v] = stencil.interpolate(|s| velocity[s]);
+                let [u, v] = stencil.interpolate(velocity);
                 let (du, dv) = (target[0] - u, target[1] - v);
                 residual = f64::max(residual, du * du + dv * dv);
                 // Force density correcting the slip, times the arc length it acts on.
@@ -789,12 +887,12 @@ impl ImmersedBoundary {
         // A p spreads.
         let mut slip: Vec<[f64; 2]> = Vec::with_capacity(marker_rho.len());
         let mut precondition: Vec<f64> = Vec::with_capacity(marker_rho.len());
-        let (base_ux, base_uy) = (&self.base_ux[..], &self.base_uy[..]);
+        let base = &self.base[..];
         let mut largest_target: f64 = 0.0;
         let targets = bodies.iter().flat_map(|b| b.velocity.iter().zip(&b.weight));
         for (((target, weight), stencil), rho) in targets.zip(stencils).zip(marker_rho) {
             let u = if with_fluid {
-                stencil.interpolate(|s| [base_ux[s], base_uy[s]])
+                stencil.interpolate(base)
             } else {
                 [0.0, 0.0]
             };
@@ -822,7 +920,7 @@ impl ImmersedBoundary {
                 .sum::<f64>()
         };
         self.velocity.clear();
-        self.velocity.resize(self.nodes.len(), [0.0, 0.0]);
+        self.velocity.resize(self.slots(), [0.0, 0.0]);
         let velocity = &mut self.velocity[..];
         if marker_force.iter().flatten().any(|f| *f != [0.0, 0.0]) {
             // The guess's velocity at the markers: spread its half-force velocity and interpolate it back.
@@ -830,7 +928,7 @@ impl ImmersedBoundary {
                 stencil.spread_velocity(*f, velocity);
             }
             for (r, stencil) in slip.iter_mut().zip(stencils) {
-                let u = stencil.interpolate(|s| velocity[s]);
+                let u = stencil.interpolate(velocity);
                 r[0] -= u[0];
                 r[1] -= u[1];
             }
@@ -851,7 +949,7 @@ impl ImmersedBoundary {
                 stencil.spread_velocity(*p, velocity);
             }
             for (q, stencil) in response.iter_mut().zip(stencils) {
-                *q = stencil.interpolate(|s| velocity[s]);
+                *q = stencil.interpolate(velocity);
             }
             let curvature = dot(&direction, &response);
             if !(curvature > 0.0 && rz > 0.0) {
@@ -896,7 +994,7 @@ impl ImmersedBoundary {
     /// forces.
     pub fn commit(&mut self, lattice: &mut Lattice, forcing: &Forcing) {
         self.force.clear();
-        self.force.resize(self.nodes.len(), [0.0, 0.0]);
+        self.force.resize(self.slots(), [0.0, 0.0]);
         for (g, stencil) in forcing.marker_force.iter().flatten().zip(&self.stencil) {
             stencil.spread_force(*g, &mut self.force);
         }
@@ -1184,9 +1282,15 @@ mod tests {
             let markers = Markers::closed_polygon(position, vec![[0.01, -0.005]; n]);
             let mut ib = ImmersedBoundary::default();
             let forcing = ib.apply(&mut lattice, &[markers], config, 0.01).unwrap();
-            forcing.marker_force[0].clone()
+            let contiguous = ib.stencil.iter().filter(|s| s.contiguous).count();
+            (forcing.marker_force[0].clone(), contiguous)
         };
-        let (wrapped, inside) = (forces(0.3, 0.6), forces(16.3, 12.6));
+        let ((wrapped, contiguous_wrapped), (inside, contiguous_inside)) =
+            (forces(0.3, 0.6), forces(16.3, 12.6));
+        // Inside, every support's rows are runs of consecutive slots; across the periodic west/east edge
+        // those of the markers near it are not, and take the general path.
+        assert_eq!(contiguous_inside, 40);
+        assert!(contiguous_wrapped < 40, "{contiguous_wrapped}");
         let scale = inside.iter().map(|f| f[0].hypot(f[1])).fold(0.0, f64::max);
         assert!(scale > 0.0);
         for (a, b) in wrapped.iter().zip(&inside) {

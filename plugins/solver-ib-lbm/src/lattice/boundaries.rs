@@ -96,13 +96,76 @@ impl Edges {
     }
 }
 
+/// The density and velocity of every node along each outflow edge, from which the ghosts beyond it are built:
+/// an edge node's are shared by the ghosts of up to three of its neighbours, so a step computes them once
+/// rather than once per ghost population.
+#[derive(Clone, Debug, Default)]
+pub(super) struct OutflowMoments {
+    /// Per side (west, east, south, north), per node along it: (rho, ux, uy); empty unless an outflow.
+    sides: [Vec<[f64; 3]>; 4],
+}
+
+/// The four sides, in [`OutflowMoments`]'s order.
+#[derive(Clone, Copy, Debug)]
+enum Side {
+    West,
+    East,
+    South,
+    North,
+}
+
+/// The density and velocity of populations `f`, as the outflow rule takes them.
+#[inline(always)]
+fn outflow_moments(f: &[f64; Q]) -> [f64; 3] {
+    let (rho, jx, jy) = raw_moments(f);
+    [rho, jx / rho, jy / rho]
+}
+
+impl OutflowMoments {
+    /// The moments of the outflow edges' nodes of `src`.
+    pub(super) fn of<P: Stored>(src: &[P], nx: usize, ny: usize, edges: &Edges) -> Self {
+        let at = |x: usize, y: usize| -> [f64; 3] {
+            outflow_moments(&std::array::from_fn(|q| {
+                src[(y * Q + q) * nx + x].load(W[q])
+            }))
+        };
+        let side = |edge: &Edge, nodes: usize, node: &dyn Fn(usize) -> [f64; 3]| {
+            if *edge == Edge::Outflow {
+                (0..nodes).map(node).collect()
+            } else {
+                Vec::new()
+            }
+        };
+        Self {
+            sides: [
+                side(&edges.west, ny, &|y| at(0, y)),
+                side(&edges.east, ny, &|y| at(nx - 1, y)),
+                side(&edges.south, nx, &|x| at(x, 0)),
+                side(&edges.north, nx, &|x| at(x, ny - 1)),
+            ],
+        }
+    }
+
+    /// The moments of edge node (x, y) of `side`, if computed.
+    #[inline]
+    fn at(&self, side: Side, x: usize, y: usize) -> Option<[f64; 3]> {
+        let along = match side {
+            Side::West | Side::East => y,
+            Side::South | Side::North => x,
+        };
+        self.sides[side as usize].get(along).copied()
+    }
+}
+
 /// The general pull of all nine populations into node (x, y), with the edge rules. A source beyond a
-/// south/north edge is resolved by that edge first, so corners follow the south/north rule.
+/// south/north edge is resolved by that edge first, so corners follow the south/north rule. `outflow` holds
+/// the moments of the outflow edges' nodes of `src` (computed here, node by node, where it does not).
 pub(super) fn gather<P: Stored>(
     src: &[P],
     nx: usize,
     ny: usize,
     edges: &Edges,
+    outflow: &OutflowMoments,
     x: usize,
     y: usize,
 ) -> [f64; Q] {
@@ -121,29 +184,38 @@ pub(super) fn gather<P: Stored>(
         let (nxi, nyi) = (nx as i64, ny as i64);
         // Which edge, if any, the source lies beyond, and the coordinate along that edge.
         let beyond_south_north = if sy < 0 {
-            Some((&edges.south, x))
+            Some((Side::South, &edges.south, x))
         } else if sy >= nyi {
-            Some((&edges.north, x))
+            Some((Side::North, &edges.north, x))
         } else {
             None
         };
         let mut across_y = true;
         let beyond = match beyond_south_north {
-            Some((Edge::Periodic, _)) | None => {
+            Some((_, Edge::Periodic, _)) | None => {
                 across_y = false;
                 if sx < 0 {
-                    Some((&edges.west, y))
+                    Some((Side::West, &edges.west, y))
                 } else if sx >= nxi {
-                    Some((&edges.east, y))
+                    Some((Side::East, &edges.east, y))
                 } else {
                     None
                 }
             }
             other => other,
         };
-        let wrap = |s: i64, n: i64| s.rem_euclid(n) as usize;
+        // A source is at most one node outside, so wrapping needs no division.
+        let wrap = |s: i64, n: i64| {
+            if s < 0 {
+                (s + n) as usize
+            } else if s >= n {
+                (s - n) as usize
+            } else {
+                s as usize
+            }
+        };
         match beyond {
-            Some((Edge::FreeSlip, _)) => {
+            Some((_, Edge::FreeSlip, _)) => {
                 // The source along the wall is inside the domain or across a periodic side (wrapped).
                 let along_inside = (0..nxi).contains(&sx) || edges.west == Edge::Periodic;
                 if across_y && along_inside {
@@ -157,24 +229,24 @@ pub(super) fn gather<P: Stored>(
                     at(x, wrap(sy, nyi), MIRROR_X[q])
                 }
             }
-            None | Some((Edge::Periodic, _)) => at(wrap(sx, nxi), wrap(sy, nyi), q),
-            Some((Edge::Wall { velocity }, _)) => {
+            None | Some((_, Edge::Periodic, _)) => at(wrap(sx, nxi), wrap(sy, nyi), q),
+            Some((_, Edge::Wall { velocity }, _)) => {
                 let cu = f64::from(C[q][0]) * velocity[0] + f64::from(C[q][1]) * velocity[1];
                 at(x, y, OPPOSITE[q]) + 6.0 * W[q] * cu
             }
-            Some((Edge::Inlet { velocity }, along)) => {
+            Some((_, Edge::Inlet { velocity }, along)) => {
                 let u = velocity[along];
                 let cu = f64::from(C[q][0]) * u[0] + f64::from(C[q][1]) * u[1];
                 at(x, y, OPPOSITE[q]) + 6.0 * W[q] * cu
             }
-            Some((Edge::Outflow, _)) => {
+            Some((side, Edge::Outflow, _)) => {
                 // Ghost = equilibrium at density 1 with the neighbour's velocity + its non-equilibrium part.
                 let bx = sx.clamp(0, nxi - 1) as usize;
                 let by = sy.clamp(0, nyi - 1) as usize;
-                let fb: [f64; Q] = std::array::from_fn(|k| at(bx, by, k));
-                let (rho, jx, jy) = raw_moments(&fb);
-                let (ux, uy) = (jx / rho, jy / rho);
-                equilibrium_q(q, 1.0, ux, uy) + fb[q] - equilibrium_q(q, rho, ux, uy)
+                let [rho, ux, uy] = outflow
+                    .at(side, bx, by)
+                    .unwrap_or_else(|| outflow_moments(&std::array::from_fn(|k| at(bx, by, k))));
+                equilibrium_q(q, 1.0, ux, uy) + at(bx, by, q) - equilibrium_q(q, rho, ux, uy)
             }
         }
     })

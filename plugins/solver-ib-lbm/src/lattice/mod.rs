@@ -33,7 +33,7 @@ pub use kernels::simd::{Isa, KernelChoice, RowLoop};
 pub use stencil::*;
 pub use storage::Storage;
 
-use boundaries::gather;
+use boundaries::{OutflowMoments, gather};
 use kernels::{RowMoments, force_at, simd, store};
 use storage::Stored;
 
@@ -377,6 +377,7 @@ impl Lattice {
             self.nx,
             self.ny,
             &self.edges,
+            &OutflowMoments::default(),
             x,
             y
         ))
@@ -396,19 +397,75 @@ impl Lattice {
     /// One time step: stream (pull) and collide every node with the body force and the immersed-boundary
     /// force, in parallel over rows.
     pub fn step(&mut self) {
-        let setting = StepSetting {
-            nx: self.nx,
-            ny: self.ny,
-            edges: &self.edges,
-            rates: self.rates,
-            force: &self.force,
-            body_force: self.body_force,
-            kernel: self.kernel,
-        };
+        let setting = step_setting!(self, &self.force);
         with_arrays!(&mut self.arrays, |f, spare| {
-            setting.step(f, spare);
+            let outflow = OutflowMoments::of(f, self.nx, self.ny, &self.edges);
+            setting.step(f, spare, &outflow, |_| true);
             std::mem::swap(f, spare);
         })
+    }
+
+    /// Begins a time step in two parts, for a step whose immersed-boundary force is not known yet but will
+    /// lie in the rows `band`: the returned [`RowsAway`] owns the populations and streams and collides the
+    /// rows outside the band ([`RowsAway::run`], on any thread), while the caller computes the force, which
+    /// [`Lattice::finish_step`] then applies to the band's rows. The result is the same as [`Lattice::step`]
+    /// to the bit. Until the step is finished the lattice holds no populations (reading them panics).
+    pub fn begin_step(&mut self, band: std::ops::Range<usize>) -> RowsAway {
+        let empty = match self.arrays {
+            Populations::F64 { .. } => Populations::F64 {
+                f: Vec::new(),
+                spare: Vec::new(),
+            },
+            Populations::F32 { .. } => Populations::F32 {
+                f: Vec::new(),
+                spare: Vec::new(),
+            },
+        };
+        let arrays = std::mem::replace(&mut self.arrays, empty);
+        RowsAway {
+            arrays,
+            edges: self.edges.clone(),
+            no_force: ForceField {
+                nx: self.nx,
+                fx: Vec::new(),
+                fy: Vec::new(),
+                rows: 0..0,
+                written: Vec::new(),
+            },
+            nx: self.nx,
+            ny: self.ny,
+            rates: self.rates,
+            body_force: self.body_force,
+            kernel: self.kernel,
+            band,
+            outflow: OutflowMoments::default(),
+        }
+    }
+
+    /// Finishes a step begun with [`Lattice::begin_step`] after [`RowsAway::run`]: streams and collides the
+    /// band's rows with the force field as it is now, and swaps the arrays.
+    ///
+    /// # Panics
+    /// If the force field carries force outside the band, which the rows away from it did not get.
+    pub fn finish_step(&mut self, away: RowsAway) {
+        let band = away.band.clone();
+        let rows = self.force.rows();
+        assert!(
+            rows.is_empty() || (band.start <= rows.start && rows.end <= band.end),
+            "force in rows {rows:?}, outside the band {band:?} the step was begun with"
+        );
+        self.arrays = away.arrays;
+        let setting = step_setting!(self, &self.force);
+        with_arrays!(&mut self.arrays, |f, spare| {
+            setting.step(f, spare, &away.outflow, |y| band.contains(&y));
+            std::mem::swap(f, spare);
+        })
+    }
+
+    /// Gives a begun step's populations back unchanged (the step abandoned, say on an error while the force
+    /// was computed): the lattice is as before [`Lattice::begin_step`].
+    pub fn abandon_step(&mut self, away: RowsAway) {
+        self.arrays = away.arrays;
     }
 
     /// Shifts the whole flow field by whole cells so that what was at node (x + sx, y + sy) is now at (x, y);
@@ -434,6 +491,23 @@ fn node_index(nx: usize, x: usize, y: usize, q: usize) -> usize {
     (y * Q + q) * nx + x
 }
 
+/// The [`StepSetting`] of a lattice (or of [`RowsAway`], which has the same fields) with force field `$force`;
+/// a macro, so that it borrows the fields apart from the arrays the step writes.
+macro_rules! step_setting {
+    ($of:expr, $force:expr) => {
+        StepSetting {
+            nx: $of.nx,
+            ny: $of.ny,
+            edges: &$of.edges,
+            rates: $of.rates,
+            force: $force,
+            body_force: $of.body_force,
+            kernel: $of.kernel,
+        }
+    };
+}
+use step_setting;
+
 /// What one step needs besides the arrays.
 struct StepSetting<'a> {
     nx: usize,
@@ -445,24 +519,68 @@ struct StepSetting<'a> {
     kernel: KernelChoice,
 }
 
+/// The rows away from the bodies of a step begun with [`Lattice::begin_step`], with what they need.
+pub struct RowsAway {
+    arrays: Populations,
+    edges: Edges,
+    /// An empty force field: these rows carry the uniform body force only.
+    no_force: ForceField,
+    nx: usize,
+    ny: usize,
+    rates: Rates,
+    body_force: [f64; 2],
+    kernel: KernelChoice,
+    band: std::ops::Range<usize>,
+    /// The outflow edges' moments, computed by [`RowsAway::run`] for both parts of the step.
+    outflow: OutflowMoments,
+}
+
+impl RowsAway {
+    /// Streams and collides every row outside the band, in parallel over rows.
+    pub fn run(&mut self) {
+        let setting = step_setting!(self, &self.no_force);
+        let band = &self.band;
+        let outflow = &mut self.outflow;
+        with_arrays!(&mut self.arrays, |f, spare| {
+            *outflow = OutflowMoments::of(f, setting.nx, setting.ny, setting.edges);
+            setting.step(f, spare, outflow, |y| !band.contains(&y))
+        })
+    }
+}
+
 impl StepSetting<'_> {
-    /// Streams and collides `src` into `out`, in parallel over rows.
-    fn step<P: Stored>(&self, src: &[P], out: &mut [P]) {
+    /// Streams and collides the rows `y` of `src` for which `rows(y)` holds into `out`, in parallel over rows.
+    /// `outflow` holds the moments of the outflow edges' nodes of `src`.
+    fn step<P: Stored>(
+        &self,
+        src: &[P],
+        out: &mut [P],
+        outflow: &OutflowMoments,
+        rows: impl Fn(usize) -> bool + Sync,
+    ) {
         out.par_chunks_mut(Q * self.nx)
             .enumerate()
             .with_min_len(4)
+            .filter(|(y, _)| rows(*y))
             .for_each_init(RowMoments::default, |scratch, (y, out)| {
-                self.row(src, y, out, scratch)
+                self.row(src, outflow, y, out, scratch)
             });
     }
 
     /// Row `y` of the next step into `out`.
-    fn row<P: Stored>(&self, src: &[P], y: usize, out: &mut [P], scratch: &mut RowMoments) {
+    fn row<P: Stored>(
+        &self,
+        src: &[P],
+        outflow: &OutflowMoments,
+        y: usize,
+        out: &mut [P],
+        scratch: &mut RowMoments,
+    ) {
         let (nx, ny, edges, rates) = (self.nx, self.ny, self.edges, self.rates);
         let (force, body_force, kernel) = (self.force, self.body_force, self.kernel);
         // A node by the general pull, with the edge rules.
         let general = |out: &mut [P], x: usize| {
-            let f = gather(src, nx, ny, edges, x, y);
+            let f = gather(src, nx, ny, edges, outflow, x, y);
             let (fx, fy) = force_at(force, body_force, x, y);
             store(out, nx, x, collide(f, fx, fy, rates));
         };
@@ -680,6 +798,82 @@ mod tests {
         let drift = (narrow.totals().0 - mass).abs() / (nx * ny) as f64;
         assert!(drift < 1e-7, "mass drift per node {drift:e}");
         assert!(narrow.all_finite());
+    }
+
+    /// A lattice with every kind of edge, random populations and force in rows 3-4.
+    fn every_edge_lattice() -> Lattice {
+        let (nx, ny) = (13, 9);
+        let edges = Edges {
+            west: Edge::Inlet {
+                velocity: (0..ny).map(|y| [0.01 + 0.001 * y as f64, 0.0]).collect(),
+            },
+            east: Edge::Outflow,
+            south: Edge::Outflow,
+            north: Edge::Wall {
+                velocity: [0.02, 0.0],
+            },
+        };
+        let mut lattice = Lattice::new(nx, ny, edges, Rates::trt(0.57, 0.25)).unwrap();
+        let mut seed = 100;
+        for y in 0..ny {
+            for x in 0..nx {
+                seed += 1;
+                lattice.set_populations(x, y, random_populations(seed));
+            }
+        }
+        lattice.force.add(5, 3, 1e-3, 2e-3);
+        lattice.force.add(6, 4, -1e-3, 5e-4);
+        lattice.body_force = [1e-5, -2e-6];
+        lattice
+    }
+
+    /// The step computes the outflow edges' moments once per step, the general gather node by node, and a
+    /// step in two parts (the rows away from the force, then the band) is the whole step: all three must
+    /// agree bit for bit, at every edge.
+    #[test]
+    fn split_step_and_shared_outflow_moments_match_the_node_by_node_step() {
+        let lattice = every_edge_lattice();
+        let (nx, ny) = (lattice.nx(), lattice.ny());
+        let expected: Vec<[f64; Q]> = (0..ny)
+            .flat_map(|y| (0..nx).map(move |x| (x, y)))
+            .map(|(x, y)| {
+                let (fx, fy) = lattice.total_force(x, y);
+                collide(lattice.gather(x, y), fx, fy, lattice.rates)
+            })
+            .collect();
+        let mut whole = lattice.clone();
+        whole.step();
+        let mut split = lattice.clone();
+        let mut away = split.begin_step(2..6);
+        away.run();
+        split.finish_step(away);
+        for y in 0..ny {
+            for x in 0..nx {
+                assert_eq!(
+                    whole.populations(x, y),
+                    expected[y * nx + x],
+                    "whole, node {x} {y}"
+                );
+                assert_eq!(
+                    split.populations(x, y),
+                    expected[y * nx + x],
+                    "split, node {x} {y}"
+                );
+            }
+        }
+        let mut abandoned = lattice.clone();
+        let away = abandoned.begin_step(2..6);
+        abandoned.abandon_step(away);
+        assert_eq!(abandoned.populations(7, 4), lattice.populations(7, 4));
+    }
+
+    #[test]
+    #[should_panic(expected = "outside the band")]
+    fn a_split_step_refuses_force_outside_its_band() {
+        let mut lattice = every_edge_lattice();
+        let mut away = lattice.begin_step(4..6);
+        away.run();
+        lattice.finish_step(away);
     }
 
     #[test]
