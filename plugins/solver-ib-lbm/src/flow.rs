@@ -390,7 +390,10 @@ impl ForcingStats {
 pub struct StepTiming {
     /// Stage 1: the bodies' shapes and predicted states (s).
     pub predict: f64,
-    /// Stage 2: the stencils at the predicted markers and the forcing of the predicted targets (s).
+    /// Stage 2, first part: the predicted markers, their stencils and the fluid's velocity at the support
+    /// nodes (s).
+    pub stencils: f64,
+    /// Stage 2, second part: the forcing of the predicted targets (s).
     pub predicted_forcing: f64,
     /// Stage 3: the implicit rigid velocities of the free bodies, with the refreshes of their rigid-mode
     /// response (s).
@@ -413,6 +416,7 @@ impl StepTiming {
     /// Everything but the lattice update: the immersed boundary, the body coupling, guards and following (s).
     pub fn bodies(&self) -> f64 {
         self.predict
+            + self.stencils
             + self.predicted_forcing
             + self.rigid_coupling
             + self.final_forcing
@@ -421,9 +425,10 @@ impl StepTiming {
     }
 
     /// The stages by name, in the order a step runs them, with the lattice update among them.
-    pub fn stages(&self) -> [(&'static str, f64); 7] {
+    pub fn stages(&self) -> [(&'static str, f64); 8] {
         [
             ("predict", self.predict),
+            ("stencils", self.stencils),
             ("predicted forcing", self.predicted_forcing),
             ("rigid coupling", self.rigid_coupling),
             ("final forcing", self.final_forcing),
@@ -634,7 +639,7 @@ impl Flow {
         let old_states = self.predict_bodies(gaits)?;
         lap(&mut timing.predict);
         let mut markers = self.prepare_forcing()?;
-        lap(&mut timing.predicted_forcing);
+        lap(&mut timing.stencils);
         // The force goes only into the rows of the supports, so the rest of the lattice streams and
         // collides on the other threads while stages 2-4 compute it.
         let joined = Instant::now();

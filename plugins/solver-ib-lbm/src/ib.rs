@@ -8,6 +8,7 @@
 //! spacing.
 
 use crate::lattice::{Edge, Lattice};
+use rayon::prelude::*;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -557,6 +558,8 @@ pub struct ImmersedBoundary {
     half_inv_rho: Vec<f64>,
     /// Per marker (flattened): the fluid density interpolated to it, fixed during the iterations.
     marker_rho: Vec<f64>,
+    /// Per support node, in slot order: the fluid's density and unforced velocity as read.
+    fluid: Vec<(f64, f64, f64)>,
     /// Per slot: the unforced fluid velocity.
     base: Vec<[f64; 2]>,
     /// Per slot: the velocity the iterations have reached (the conjugate gradients: the velocity change of
@@ -632,21 +635,30 @@ impl ImmersedBoundary {
             self.slot_of[n] = 0;
         }
         self.nodes.clear();
-        self.stencil.clear();
         self.origins.clear();
         let width = kernel.width();
         // The wrapped columns and the first nodes of the rows of the support that starts at node (x0, y0).
         let support =
             |x0: i64, y0: i64| -> ([usize; MAX_KERNEL_WIDTH], [usize; MAX_KERNEL_WIDTH]) {
+                // One division per axis: the support is narrower than the domain.
+                let (x0, y0) = (
+                    x0.rem_euclid(nx as i64) as usize,
+                    y0.rem_euclid(ny as i64) as usize,
+                );
+                let wrap = |v: usize, n: usize| if v >= n { v - n } else { v };
                 (
-                    std::array::from_fn(|i| (x0 + i as i64).rem_euclid(nx as i64) as usize),
-                    std::array::from_fn(|j| (y0 + j as i64).rem_euclid(ny as i64) as usize * nx),
+                    std::array::from_fn(|i| wrap(x0 + i, nx)),
+                    std::array::from_fn(|j| wrap(y0 + j, ny) * nx),
                 )
             };
         // First pass: the weights, and the support nodes marked in the order the markers touch them, with the
         // box of rows and columns they cover (of wrapped node coordinates).
         let mut touched = std::mem::take(&mut self.nodes);
         let (mut rows, mut columns) = ((usize::MAX, 0), (usize::MAX, 0));
+        // Every field of a reused stencil is overwritten below, so the vector is only resized.
+        let markers: usize = positions.iter().map(|body| body.len()).sum();
+        self.stencil.resize(markers, Stencil::default());
+        let mut next = 0;
         for (b, body) in positions.iter().enumerate() {
             for (m, p) in body.iter().enumerate() {
                 let inside = |v: f64, n: usize, wraps: bool| {
@@ -686,11 +698,9 @@ impl ImmersedBoundary {
                     }
                 }
                 self.origins.push([x0, y0]);
-                self.stencil.push(Stencil {
-                    wx,
-                    wy,
-                    ..Stencil::default()
-                });
+                let stencil = &mut self.stencil[next];
+                (stencil.wx, stencil.wy) = (wx, wy);
+                next += 1;
             }
         }
         // The slots follow memory order, so that the nodes of a support's row are consecutive slots and the
@@ -742,8 +752,12 @@ impl ImmersedBoundary {
         self.rho.resize(slots, [1.0, 0.0]);
         self.half_inv_rho.resize(slots, 0.5);
         self.base.resize(slots, [0.0, 0.0]);
-        for (s, &node) in self.nodes.iter().enumerate() {
-            let (rho, ux, uy) = lattice.unforced_velocity(node % nx, node / nx);
+        // The reads wait on memory (the lines were just written by the lattice update's threads), so they
+        // are spread over the threads, which are idle until the step's lattice rows begin.
+        (self.nodes.par_iter().with_min_len(256))
+            .map(|&node| lattice.unforced_velocity(node % nx, node / nx))
+            .collect_into_vec(&mut self.fluid);
+        for (s, &(rho, ux, uy)) in self.fluid.iter().enumerate() {
             self.rho[s] = [rho, 0.0];
             self.half_inv_rho[s] = 0.5 / rho;
             self.base[s] = [ux, uy];
