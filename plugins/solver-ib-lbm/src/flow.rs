@@ -13,9 +13,9 @@
 
 use crate::ib::{
     Forcing, IbConfig, ImmersedBoundary, InteriorMarker, Markers, OutsideDomain, arc_weights,
-    interior_values, resample_closed, share_resampled_forces,
+    interior_values, resample_closed, share_resampled_forces, support_rows,
 };
-use crate::lattice::Lattice;
+use crate::lattice::{FluidView, Lattice};
 use crate::units::Units;
 use wriggler_swimmer::{Gait, Kinematics, RigidState, Shape, Vector2, loads};
 
@@ -638,20 +638,22 @@ impl Flow {
         let mut timing = self.timing;
         let old_states = self.predict_bodies(gaits)?;
         lap(&mut timing.predict);
-        let mut markers = self.prepare_forcing()?;
+        let mut markers: Vec<Markers> = (0..self.bodies.len()).map(|i| self.markers(i)).collect();
+        let positions: Vec<&[[f64; 2]]> = markers.iter().map(|m| &m.position[..]).collect();
+        let band = support_rows(
+            &positions,
+            self.ib_config.kernel,
+            self.lattice.edges(),
+            self.lattice.ny(),
+        );
         lap(&mut timing.stencils);
         // The force goes only into the rows of the supports, so the rest of the lattice streams and
-        // collides on the other threads while stages 2-4 compute it.
+        // collides on the other threads while stages 2-4 build the stencils and compute the force.
         let joined = Instant::now();
-        let mut away = self.lattice.begin_step(self.ib.rows());
-        let (away_seconds, forcing) = rayon::join(
-            || {
-                let start = Instant::now();
-                away.run();
-                start.elapsed().as_secs_f64()
-            },
-            || self.forcing_stages(&mut markers, &old_states),
-        );
+        let mut away = self.lattice.begin_step(band);
+        let forcing =
+            away.run_alongside(|fluid| self.forcing_stages(fluid, &mut markers, &old_states));
+        let joined = joined.elapsed().as_secs_f64();
         let (forcing, stages) = match forcing {
             Ok(done) => done,
             Err(error) => {
@@ -659,12 +661,12 @@ impl Flow {
                 return Err(error);
             }
         };
-        let joined = joined.elapsed().as_secs_f64();
+        timing.lattice_away += away.seconds();
         self.lattice.finish_step(away);
-        timing.predicted_forcing += stages[0];
-        timing.rigid_coupling += stages[1];
-        timing.final_forcing += stages[2];
-        timing.lattice_away += away_seconds;
+        timing.stencils += stages[0];
+        timing.predicted_forcing += stages[1];
+        timing.rigid_coupling += stages[2];
+        timing.final_forcing += stages[3];
         lap(&mut timing.lattice);
         timing.lattice -= stages.iter().sum::<f64>().min(joined);
         self.surface_forces(&markers, &forcing)?;
@@ -678,13 +680,15 @@ impl Flow {
         Ok(())
     }
 
-    /// Stages 2 (its solve), 3 and 4 and the force written into the lattice, with the wall time of each;
-    /// they read no populations, which [`Flow::step`] streams meanwhile.
+    /// Stages 2 (the stencils and the fluid's velocity at their nodes, from `fluid`, and the predicted
+    /// solve), 3 and 4 and the force written into the lattice, with the wall time of each; [`Flow::step`]
+    /// streams the rows away from the bodies meanwhile.
     fn forcing_stages(
         &mut self,
+        fluid: FluidView<'_>,
         markers: &mut [Markers],
         old_states: &[RigidState],
-    ) -> Result<(Forcing, [f64; 3]), FlowError> {
+    ) -> Result<(Forcing, [f64; 4]), FlowError> {
         let mut clock = std::time::Instant::now();
         let mut lap = || {
             let now = std::time::Instant::now();
@@ -692,13 +696,22 @@ impl Flow {
             clock = now;
             seconds
         };
+        let time = self.time;
+        let positions: Vec<&[[f64; 2]]> = markers.iter().map(|m| &m.position[..]).collect();
+        self.ib
+            .prepare(fluid, &positions, self.ib_config.kernel)
+            .map_err(|source| FlowError::Outside { time, source })?;
+        let stencil_seconds = lap();
         let predicted = self.predicted_forcing(markers);
         let predicted_seconds = lap();
         let implicit = self.implicit_rigid_velocities(markers, &predicted, old_states)?;
         let rigid_seconds = lap();
         let forcing = self.final_forcing(markers, &predicted, &implicit)?;
         self.ib.commit(&mut self.lattice, &forcing);
-        Ok((forcing, [predicted_seconds, rigid_seconds, lap()]))
+        Ok((
+            forcing,
+            [stencil_seconds, predicted_seconds, rigid_seconds, lap()],
+        ))
     }
 
     /// The error for a quantity that turned non-finite in the current step.
@@ -751,18 +764,6 @@ impl Flow {
         }
 
         Ok(old_states)
-    }
-
-    /// Stage 2, first part: the markers at the predicted positions and their interpolation stencils, with
-    /// the fluid's velocity at the support nodes.
-    fn prepare_forcing(&mut self) -> Result<Vec<Markers>, FlowError> {
-        let time = self.time;
-        let markers: Vec<Markers> = (0..self.bodies.len()).map(|i| self.markers(i)).collect();
-        let positions: Vec<&[[f64; 2]]> = markers.iter().map(|m| &m.position[..]).collect();
-        self.ib
-            .prepare(&self.lattice, &positions, self.ib_config.kernel)
-            .map_err(|source| FlowError::Outside { time, source })?;
-        Ok(markers)
     }
 
     /// Stage 2, second part: the forcing of the predicted targets.

@@ -7,7 +7,7 @@
 //! Marker weights are the arc length each marker stands for, so the forcing does not depend on the marker
 //! spacing.
 
-use crate::lattice::{Edge, Lattice};
+use crate::lattice::{Edge, Edges, FluidView, Lattice};
 use rayon::prelude::*;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -46,7 +46,7 @@ impl Kernel {
                 let root = (1.0 + 4.0 * d * (1.0 - d)).sqrt();
                 let eighth = 0.125;
                 (
-                    below as i64 - 1,
+                    self.first_node(x),
                     [
                         eighth * (3.0 - 2.0 * d - root),
                         eighth * (3.0 - 2.0 * d + root),
@@ -56,13 +56,23 @@ impl Kernel {
                 )
             }
             Kernel::Roma3 => {
-                let first = (x - self.radius()).floor() as i64 + 1;
+                let first = self.first_node(x);
                 let mut w = [0.0; MAX_KERNEL_WIDTH];
                 for (k, w) in w.iter_mut().enumerate().take(3) {
                     *w = self.weight(x - (first + k as i64) as f64);
                 }
                 (first, w)
             }
+        }
+    }
+
+    /// The first node of the support of a marker at coordinate `x` along one axis (as [`Kernel::weights`]
+    /// gives it).
+    #[inline]
+    pub fn first_node(self, x: f64) -> i64 {
+        match self {
+            Kernel::Peskin4 => x.floor() as i64 - 1,
+            Kernel::Roma3 => (x - self.radius()).floor() as i64 + 1,
         }
     }
 
@@ -569,8 +579,6 @@ pub struct ImmersedBoundary {
     force: Vec<[f64; 2]>,
     /// Per marker (all bodies, flattened): its support and weights.
     stencil: Vec<Stencil>,
-    /// The rows the supports cover (all rows when one wraps around a periodic edge).
-    rows: std::ops::Range<usize>,
 }
 
 /// A body whose support leaves a non-periodic domain.
@@ -594,9 +602,40 @@ pub struct OutsideDomain {
 }
 
 /// Whether node coordinates wrap along x and y.
-fn periodic_axes(lattice: &Lattice) -> (bool, bool) {
-    let e = lattice.edges();
-    (e.west == Edge::Periodic, e.south == Edge::Periodic)
+fn periodic_axes(edges: &Edges) -> (bool, bool) {
+    (edges.west == Edge::Periodic, edges.south == Edge::Periodic)
+}
+
+/// The rows of an `ny`-row domain that the supports of markers at `positions` cover (all rows if one wraps
+/// around a periodic edge, or a position is not finite): where [`ImmersedBoundary::prepare`] and
+/// [`ImmersedBoundary::commit`] will put force, known before the stencils are built.
+pub fn support_rows(
+    positions: &[&[[f64; 2]]],
+    kernel: Kernel,
+    edges: &Edges,
+    ny: usize,
+) -> std::ops::Range<usize> {
+    let (_, wrap_y) = periodic_axes(edges);
+    let width = kernel.width() as i64;
+    let (mut first, mut last) = (i64::MAX, i64::MIN);
+    for p in positions.iter().flat_map(|body| body.iter()) {
+        if !p[1].is_finite() {
+            return 0..ny;
+        }
+        let mut y0 = kernel.first_node(p[1]);
+        if wrap_y {
+            y0 = y0.rem_euclid(ny as i64);
+        }
+        first = first.min(y0);
+        last = last.max(y0 + width);
+    }
+    if first > last {
+        0..0
+    } else if first < 0 || last > ny as i64 {
+        0..ny
+    } else {
+        first as usize..last as usize
+    }
 }
 
 impl ImmersedBoundary {
@@ -611,7 +650,7 @@ impl ImmersedBoundary {
         reference_speed: f64,
     ) -> Result<Forcing, OutsideDomain> {
         let positions: Vec<&[[f64; 2]]> = bodies.iter().map(|b| &b.position[..]).collect();
-        self.prepare(lattice, &positions, config.kernel)?;
+        self.prepare(lattice.fluid(), &positions, config.kernel)?;
         let forcing = self.solve(bodies, config, reference_speed, true, None);
         self.commit(lattice, &forcing);
         Ok(forcing)
@@ -621,12 +660,12 @@ impl ImmersedBoundary {
     /// fluid at the support nodes.
     pub fn prepare(
         &mut self,
-        lattice: &Lattice,
+        fluid: FluidView<'_>,
         positions: &[&[[f64; 2]]],
         kernel: Kernel,
     ) -> Result<(), OutsideDomain> {
-        let (nx, ny) = (lattice.nx(), lattice.ny());
-        let (wrap_x, wrap_y) = periodic_axes(lattice);
+        let (nx, ny) = (fluid.nx(), fluid.ny());
+        let (wrap_x, wrap_y) = periodic_axes(fluid.edges());
         let reach = kernel.radius();
         if self.slot_of.len() != nx * ny {
             self.slot_of = vec![0; nx * ny];
@@ -722,7 +761,13 @@ impl ImmersedBoundary {
             self.nodes = touched;
         }
         debug_assert_eq!(self.nodes.len(), count);
-        self.rows = if count == 0 { 0..0 } else { rows.0..rows.1 };
+        debug_assert!(
+            count == 0 || {
+                let band = support_rows(positions, kernel, fluid.edges(), ny);
+                band.start <= rows.0 && rows.1 <= band.end
+            },
+            "the supports' rows lie in support_rows"
+        );
         for (s, &node) in self.nodes.iter().enumerate() {
             self.slot_of[node] = s as u32 + 1;
         }
@@ -755,7 +800,7 @@ impl ImmersedBoundary {
         // The reads wait on memory (the lines were just written by the lattice update's threads), so they
         // are spread over the threads, which are idle until the step's lattice rows begin.
         (self.nodes.par_iter().with_min_len(256))
-            .map(|&node| lattice.unforced_velocity(node % nx, node / nx))
+            .map(|&node| fluid.unforced_velocity(node % nx, node / nx))
             .collect_into_vec(&mut self.fluid);
         for (s, &(rho, ux, uy)) in self.fluid.iter().enumerate() {
             self.rho[s] = [rho, 0.0];
@@ -774,12 +819,6 @@ impl ImmersedBoundary {
             }
         }
         Ok(())
-    }
-
-    /// The lattice rows the last [`Self::prepare`]'s supports cover: [`Self::commit`] writes force in no
-    /// other row.
-    pub fn rows(&self) -> std::ops::Range<usize> {
-        self.rows.clone()
     }
 
     /// The slots the per-slot arrays hold: the support nodes and the padding of contiguous rows.

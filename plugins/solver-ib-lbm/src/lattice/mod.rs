@@ -155,6 +155,61 @@ impl ForceField {
     }
 }
 
+/// The current populations, read-only, in their stored format.
+#[derive(Clone, Copy, Debug)]
+enum PopulationsRef<'a> {
+    F64(&'a [f64]),
+    F32(&'a [f32]),
+}
+
+/// A read-only view of a flow's populations with what reading them needs (size, edges, body force): what the
+/// immersed boundary reads of the fluid, from a [`Lattice`] or from a step under way ([`RowsAway`]).
+#[derive(Clone, Copy, Debug)]
+pub struct FluidView<'a> {
+    populations: PopulationsRef<'a>,
+    nx: usize,
+    ny: usize,
+    edges: &'a Edges,
+    body_force: [f64; 2],
+}
+
+impl FluidView<'_> {
+    /// Nodes along x.
+    pub fn nx(&self) -> usize {
+        self.nx
+    }
+
+    /// Nodes along y.
+    pub fn ny(&self) -> usize {
+        self.ny
+    }
+
+    /// The domain's edges.
+    pub fn edges(&self) -> &Edges {
+        self.edges
+    }
+
+    /// See [`Lattice::gather`].
+    pub fn gather(&self, x: usize, y: usize) -> [f64; Q] {
+        let (nx, ny, edges) = (self.nx, self.ny, self.edges);
+        let outflow = OutflowMoments::default();
+        match self.populations {
+            PopulationsRef::F64(f) => gather(f, nx, ny, edges, &outflow, x, y),
+            PopulationsRef::F32(f) => gather(f, nx, ny, edges, &outflow, x, y),
+        }
+    }
+
+    /// See [`Lattice::unforced_velocity`].
+    pub fn unforced_velocity(&self, x: usize, y: usize) -> (f64, f64, f64) {
+        let (rho, jx, jy) = raw_moments(&self.gather(x, y));
+        (
+            rho,
+            (jx + 0.5 * self.body_force[0]) / rho,
+            (jy + 0.5 * self.body_force[1]) / rho,
+        )
+    }
+}
+
 /// The populations' two arrays (the current one and the one the next step writes) in their stored format.
 #[derive(Clone, Debug)]
 enum Populations {
@@ -372,26 +427,27 @@ impl Lattice {
     /// time level), with the edge rules applied. This is the general path; the step uses a branch-free copy
     /// of it for interior nodes.
     pub fn gather(&self, x: usize, y: usize) -> [f64; Q] {
-        with_arrays!(&self.arrays, |f, _spare| gather(
-            f,
-            self.nx,
-            self.ny,
-            &self.edges,
-            &OutflowMoments::default(),
-            x,
-            y
-        ))
+        self.fluid().gather(x, y)
     }
 
     /// Velocity the next step's collision would see at (x, y) without any immersed-boundary force: the
     /// streamed populations plus half of the uniform body force.
     pub fn unforced_velocity(&self, x: usize, y: usize) -> (f64, f64, f64) {
-        let (rho, jx, jy) = raw_moments(&self.gather(x, y));
-        (
-            rho,
-            (jx + 0.5 * self.body_force[0]) / rho,
-            (jy + 0.5 * self.body_force[1]) / rho,
-        )
+        self.fluid().unforced_velocity(x, y)
+    }
+
+    /// What the immersed boundary reads of the flow.
+    pub fn fluid(&self) -> FluidView<'_> {
+        FluidView {
+            populations: match &self.arrays {
+                Populations::F64 { f, .. } => PopulationsRef::F64(f),
+                Populations::F32 { f, .. } => PopulationsRef::F32(f),
+            },
+            nx: self.nx,
+            ny: self.ny,
+            edges: &self.edges,
+            body_force: self.body_force,
+        }
     }
 
     /// One time step: stream (pull) and collide every node with the body force and the immersed-boundary
@@ -439,6 +495,7 @@ impl Lattice {
             kernel: self.kernel,
             band,
             outflow: OutflowMoments::default(),
+            seconds: 0.0,
         }
     }
 
@@ -533,18 +590,56 @@ pub struct RowsAway {
     band: std::ops::Range<usize>,
     /// The outflow edges' moments, computed by [`RowsAway::run`] for both parts of the step.
     outflow: OutflowMoments,
+    /// Wall time of the last [`RowsAway::run_alongside`]'s rows (s).
+    seconds: f64,
 }
 
 impl RowsAway {
+    /// Wall time the rows took in the last [`RowsAway::run_alongside`] (s).
+    pub fn seconds(&self) -> f64 {
+        self.seconds
+    }
+
     /// Streams and collides every row outside the band, in parallel over rows.
     pub fn run(&mut self) {
+        self.run_alongside(|_| ());
+    }
+
+    /// The same, while `during` runs on another thread with a view of the populations the rows stream from
+    /// (those of the time level the step begins at); returns what `during` returns.
+    pub fn run_alongside<R: Send>(&mut self, during: impl FnOnce(FluidView<'_>) -> R + Send) -> R {
         let setting = step_setting!(self, &self.no_force);
         let band = &self.band;
         let outflow = &mut self.outflow;
-        with_arrays!(&mut self.arrays, |f, spare| {
-            *outflow = OutflowMoments::of(f, setting.nx, setting.ny, setting.edges);
-            setting.step(f, spare, outflow, |y| !band.contains(&y))
-        })
+        let rows_seconds = &mut self.seconds;
+        macro_rules! alongside {
+            ($f:expr, $spare:expr, $populations:expr) => {{
+                let (f, spare) = ($f, $spare);
+                *outflow = OutflowMoments::of(f, setting.nx, setting.ny, setting.edges);
+                let view = FluidView {
+                    populations: $populations(&f[..]),
+                    nx: setting.nx,
+                    ny: setting.ny,
+                    edges: setting.edges,
+                    body_force: setting.body_force,
+                };
+                let outflow = &*outflow;
+                let (seconds, result) = rayon::join(
+                    || {
+                        let start = std::time::Instant::now();
+                        setting.step(f, spare, outflow, |y| !band.contains(&y));
+                        start.elapsed().as_secs_f64()
+                    },
+                    || during(view),
+                );
+                *rows_seconds = seconds;
+                result
+            }};
+        }
+        match &mut self.arrays {
+            Populations::F64 { f, spare } => alongside!(f, spare, PopulationsRef::F64),
+            Populations::F32 { f, spare } => alongside!(f, spare, PopulationsRef::F32),
+        }
     }
 }
 
