@@ -651,8 +651,12 @@ impl Flow {
         // collides on the other threads while stages 2-4 build the stencils and compute the force.
         let joined = Instant::now();
         let mut away = self.lattice.begin_step(band);
-        let forcing =
-            away.run_alongside(|fluid| self.forcing_stages(fluid, &mut markers, &old_states));
+        // With the force committed, the forcing's thread streams the band's rows too.
+        let forcing = away.run_alongside(|fluid| {
+            let outcome = self.forcing_stages(fluid, &mut markers, &old_states);
+            let force = outcome.is_ok().then_some(&self.lattice.force);
+            (outcome, force)
+        });
         let joined = joined.elapsed().as_secs_f64();
         let (forcing, stages) = match forcing {
             Ok(done) => done,

@@ -456,7 +456,7 @@ impl Lattice {
         let setting = step_setting!(self, &self.force);
         with_arrays!(&mut self.arrays, |f, spare| {
             let outflow = OutflowMoments::of(f, self.nx, self.ny, &self.edges);
-            setting.step(f, spare, &outflow, |_| true);
+            setting.step(f, spare, 0, &outflow);
             std::mem::swap(f, spare);
         })
     }
@@ -496,27 +496,29 @@ impl Lattice {
             band,
             outflow: OutflowMoments::default(),
             seconds: 0.0,
+            band_done: false,
         }
     }
 
-    /// Finishes a step begun with [`Lattice::begin_step`] after [`RowsAway::run`]: streams and collides the
-    /// band's rows with the force field as it is now, and swaps the arrays.
+    /// Finishes a step begun with [`Lattice::begin_step`] after [`RowsAway::run`] or
+    /// [`RowsAway::run_alongside`]: streams and collides the band's rows with the force field as it is now,
+    /// unless the run did, and swaps the arrays.
     ///
     /// # Panics
     /// If the force field carries force outside the band, which the rows away from it did not get.
     pub fn finish_step(&mut self, away: RowsAway) {
         let band = away.band.clone();
-        let rows = self.force.rows();
-        assert!(
-            rows.is_empty() || (band.start <= rows.start && rows.end <= band.end),
-            "force in rows {rows:?}, outside the band {band:?} the step was begun with"
-        );
+        check_band(&self.force, &band);
         self.arrays = away.arrays;
-        let setting = step_setting!(self, &self.force);
-        with_arrays!(&mut self.arrays, |f, spare| {
-            setting.step(f, spare, &away.outflow, |y| band.contains(&y));
-            std::mem::swap(f, spare);
-        })
+        if !away.band_done {
+            let row_len = Q * self.nx;
+            let setting = step_setting!(self, &self.force);
+            with_arrays!(&mut self.arrays, |f, spare| {
+                let out = &mut spare[band.start * row_len..band.end * row_len];
+                setting.step(f, out, band.start, &away.outflow);
+            })
+        }
+        with_arrays!(&mut self.arrays, |f, spare| std::mem::swap(f, spare))
     }
 
     /// Gives a begun step's populations back unchanged (the step abandoned, say on an error while the force
@@ -576,6 +578,15 @@ struct StepSetting<'a> {
     kernel: KernelChoice,
 }
 
+/// Panics unless `force` is zero outside the rows `band`.
+fn check_band(force: &ForceField, band: &std::ops::Range<usize>) {
+    let rows = force.rows();
+    assert!(
+        rows.is_empty() || (band.start <= rows.start && rows.end <= band.end),
+        "force in rows {rows:?}, outside the band {band:?} the step was begun with"
+    );
+}
+
 /// The rows away from the bodies of a step begun with [`Lattice::begin_step`], with what they need.
 pub struct RowsAway {
     arrays: Populations,
@@ -592,6 +603,8 @@ pub struct RowsAway {
     outflow: OutflowMoments,
     /// Wall time of the last [`RowsAway::run_alongside`]'s rows (s).
     seconds: f64,
+    /// Whether the band's rows are done too (by [`RowsAway::run_alongside`], with the force it was given).
+    band_done: bool,
 }
 
 impl RowsAway {
@@ -602,16 +615,25 @@ impl RowsAway {
 
     /// Streams and collides every row outside the band, in parallel over rows.
     pub fn run(&mut self) {
-        self.run_alongside(|_| ());
+        self.run_alongside(|_| ((), None));
     }
 
     /// The same, while `during` runs on another thread with a view of the populations the rows stream from
-    /// (those of the time level the step begins at); returns what `during` returns.
-    pub fn run_alongside<R: Send>(&mut self, during: impl FnOnce(FluidView<'_>) -> R + Send) -> R {
+    /// (those of the time level the step begins at); returns what `during` returns with the force field it
+    /// computed, with which its thread then streams and collides the band's rows (the rows away may still be
+    /// under way). Without a force field the band is left to [`Lattice::finish_step`].
+    ///
+    /// # Panics
+    /// If the force field carries force outside the band.
+    pub fn run_alongside<'f, R: Send>(
+        &mut self,
+        during: impl FnOnce(FluidView<'_>) -> (R, Option<&'f ForceField>) + Send,
+    ) -> R {
         let setting = step_setting!(self, &self.no_force);
-        let band = &self.band;
+        let band = self.band.clone();
+        let row_len = Q * self.nx;
         let outflow = &mut self.outflow;
-        let rows_seconds = &mut self.seconds;
+        let (rows_seconds, band_done) = (&mut self.seconds, &mut self.band_done);
         macro_rules! alongside {
             ($f:expr, $spare:expr, $populations:expr) => {{
                 let (f, spare) = ($f, $spare);
@@ -624,15 +646,28 @@ impl RowsAway {
                     body_force: setting.body_force,
                 };
                 let outflow = &*outflow;
-                let (seconds, result) = rayon::join(
+                let (below, rest) = spare.split_at_mut(band.start * row_len);
+                let (inside, above) = rest.split_at_mut(band.len() * row_len);
+                let (seconds, (result, done)) = rayon::join(
                     || {
                         let start = std::time::Instant::now();
-                        setting.step(f, spare, outflow, |y| !band.contains(&y));
+                        rayon::join(
+                            || setting.step(f, below, 0, outflow),
+                            || setting.step(f, above, band.end, outflow),
+                        );
                         start.elapsed().as_secs_f64()
                     },
-                    || during(view),
+                    || {
+                        let (result, force) = during(view);
+                        if let Some(force) = force {
+                            check_band(force, &band);
+                            let with_force = StepSetting { force, ..setting };
+                            with_force.step(f, inside, band.start, outflow);
+                        }
+                        (result, force.is_some())
+                    },
                 );
-                *rows_seconds = seconds;
+                (*rows_seconds, *band_done) = (seconds, done);
                 result
             }};
         }
@@ -644,21 +679,14 @@ impl RowsAway {
 }
 
 impl StepSetting<'_> {
-    /// Streams and collides the rows `y` of `src` for which `rows(y)` holds into `out`, in parallel over rows.
-    /// `outflow` holds the moments of the outflow edges' nodes of `src`.
-    fn step<P: Stored>(
-        &self,
-        src: &[P],
-        out: &mut [P],
-        outflow: &OutflowMoments,
-        rows: impl Fn(usize) -> bool + Sync,
-    ) {
+    /// Streams and collides `src` into the rows `out` holds, the first of them row `first`, in parallel over
+    /// rows. `outflow` holds the moments of the outflow edges' nodes of `src`.
+    fn step<P: Stored>(&self, src: &[P], out: &mut [P], first: usize, outflow: &OutflowMoments) {
         out.par_chunks_mut(Q * self.nx)
             .enumerate()
             .with_min_len(4)
-            .filter(|(y, _)| rows(*y))
             .for_each_init(RowMoments::default, |scratch, (y, out)| {
-                self.row(src, outflow, y, out, scratch)
+                self.row(src, outflow, first + y, out, scratch)
             });
     }
 
@@ -942,18 +970,18 @@ mod tests {
         let mut away = split.begin_step(2..6);
         away.run();
         split.finish_step(away);
+        // The band streamed by the thread that computed the force, alongside the rows away from it.
+        let mut alongside = lattice.clone();
+        let mut away = alongside.begin_step(2..6);
+        let read = away.run_alongside(|fluid| (fluid.gather(7, 4), Some(&alongside.force)));
+        assert_eq!(read, lattice.gather(7, 4));
+        alongside.finish_step(away);
         for y in 0..ny {
             for x in 0..nx {
-                assert_eq!(
-                    whole.populations(x, y),
-                    expected[y * nx + x],
-                    "whole, node {x} {y}"
-                );
-                assert_eq!(
-                    split.populations(x, y),
-                    expected[y * nx + x],
-                    "split, node {x} {y}"
-                );
+                let expected = expected[y * nx + x];
+                assert_eq!(whole.populations(x, y), expected, "whole, node {x} {y}");
+                assert_eq!(split.populations(x, y), expected, "split, node {x} {y}");
+                assert_eq!(alongside.populations(x, y), expected, "alongside, {x} {y}");
             }
         }
         let mut abandoned = lattice.clone();
