@@ -242,8 +242,10 @@ pub struct SwimmerThroughput {
     pub steps_per_second: f64,
     /// Wall seconds per simulated gait cycle.
     pub seconds_per_cycle: f64,
-    /// Lattice MLUPS inside the rollout.
+    /// MLUPS of the rollout's lattice stepped bare (the same domain and edges, no bodies), timed after it.
     pub mlups: f64,
+    /// The share of a swimmer step that the bodies add to the bare lattice step: 1 - bare step / swimmer step.
+    pub bodies_overhead: f64,
     /// Fraction of the wall time spent in the stages besides the lattice update (immersed boundary, coupling,
     /// guards); the lattice rows away from the bodies stream on the other threads during part of it.
     pub body_fraction: f64,
@@ -278,6 +280,15 @@ pub fn swimmer_throughput(
     let derived = solver.derived().expect("reset");
     let steps = flow.steps;
     let [nx, ny] = derived.report.nodes;
+    // The same lattice without its bodies: what the swimmer's step would cost if the bodies cost nothing.
+    let mut bare = flow.lattice.clone();
+    bare.force.clear();
+    let bare_steps = steps.clamp(20, 400);
+    let bare_start = Instant::now();
+    for _ in 0..bare_steps {
+        bare.step();
+    }
+    let bare_step = bare_start.elapsed().as_secs_f64() / bare_steps as f64;
     Ok(SwimmerThroughput {
         cells_per_length,
         storage,
@@ -286,7 +297,8 @@ pub fn swimmer_throughput(
         steps,
         steps_per_second: steps as f64 / wall,
         seconds_per_cycle: wall / (steps as f64 / derived.steps_per_cycle as f64),
-        mlups: (nx * ny) as f64 * steps as f64 / flow.timing.lattice / 1e6,
+        mlups: (nx * ny) as f64 / bare_step / 1e6,
+        bodies_overhead: 1.0 - bare_step * steps as f64 / wall,
         body_fraction: flow.timing.bodies() / (flow.timing.bodies() + flow.timing.lattice),
         stages: {
             let total = flow.timing.bodies() + flow.timing.lattice;
@@ -398,7 +410,7 @@ pub fn format_report(report: &BenchReport, swimmers: &[SwimmerThroughput]) -> St
     for s in swimmers {
         let _ = writeln!(
             out,
-            "swimmer at {} cells/L, {} populations ({} x {} nodes, {} steps/cycle): {:.0} steps/s, {:.1} s per cycle, lattice {:.1} MLUPS, {:.0}% of the time in the body stages",
+            "swimmer at {} cells/L, {} populations ({} x {} nodes, {} steps/cycle): {:.0} steps/s, {:.1} s per cycle; the bodies add {:.0}% to the bare lattice step ({:.1} MLUPS)",
             s.cells_per_length,
             s.storage.name(),
             s.nodes[0],
@@ -406,8 +418,8 @@ pub fn format_report(report: &BenchReport, swimmers: &[SwimmerThroughput]) -> St
             s.steps_per_cycle,
             s.steps_per_second,
             s.seconds_per_cycle,
+            100.0 * s.bodies_overhead,
             s.mlups,
-            100.0 * s.body_fraction
         );
         let shares: Vec<String> = (s.stages.iter())
             .map(|(name, share)| format!("{name} {:.1}%", 100.0 * share))
@@ -415,7 +427,8 @@ pub fn format_report(report: &BenchReport, swimmers: &[SwimmerThroughput]) -> St
         let _ = writeln!(out, "  per stage: {}", shares.join(", "));
         let _ = writeln!(
             out,
-            "  the lattice rows away from the body stream alongside the forcing stages for {:.1}% of the time",
+            "  the body stages take {:.0}% of the wall time, the lattice rows away from the body streaming alongside for {:.0}%",
+            100.0 * s.body_fraction,
             100.0 * s.lattice_away_fraction
         );
     }
@@ -424,6 +437,20 @@ pub fn format_report(report: &BenchReport, swimmers: &[SwimmerThroughput]) -> St
 
 #[cfg(test)]
 mod tests {
+    /// The swimmer's stage shares add up to its step, and the bare lattice it is compared with runs.
+    #[test]
+    fn swimmer_throughput_accounts_for_its_step() {
+        let s = super::swimmer_throughput(32, 0.02, super::Storage::F64).unwrap();
+        assert!(s.steps > 0 && s.steps_per_second > 0.0 && s.mlups > 0.0);
+        let total: f64 = s.stages.iter().map(|(_, share)| share).sum();
+        assert!((total - 1.0).abs() < 1e-9, "stage shares sum to {total}");
+        assert!(s.body_fraction > 0.0 && s.body_fraction < 1.0);
+        assert!((0.0..=1.0).contains(&s.lattice_away_fraction));
+        assert!(s.bodies_overhead < 1.0, "{}", s.bodies_overhead);
+        let lines = super::format_report(&super::run(16, 16, 1, 1, &[1], &[], &[]), &[s]);
+        assert!(lines.contains("the bodies add"), "{lines}");
+    }
+
     #[test]
     fn small_benchmark_reports_consistent_numbers() {
         use super::Storage;
