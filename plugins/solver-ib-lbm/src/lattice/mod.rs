@@ -463,9 +463,10 @@ impl Lattice {
 
     /// Begins a time step in two parts, for a step whose immersed-boundary force is not known yet but will
     /// lie in the rows `band`: the returned [`RowsAway`] owns the populations and streams and collides the
-    /// rows outside the band ([`RowsAway::run`], on any thread), while the caller computes the force, which
-    /// [`Lattice::finish_step`] then applies to the band's rows. The result is the same as [`Lattice::step`]
-    /// to the bit. Until the step is finished the lattice holds no populations (reading them panics).
+    /// rows outside the band ([`RowsAway::run`], or [`RowsAway::run_alongside`] while the force is computed
+    /// from the same populations, which then streams the band's rows too); [`Lattice::finish_step`] streams
+    /// the band's rows if that has not been done and swaps. The result is the same as [`Lattice::step`] to
+    /// the bit. Until the step is finished the lattice holds no populations (reading them panics).
     pub fn begin_step(&mut self, band: std::ops::Range<usize>) -> RowsAway {
         let empty = match self.arrays {
             Populations::F64 { .. } => Populations::F64 {
@@ -618,10 +619,11 @@ impl RowsAway {
         self.run_alongside(|_| ((), None));
     }
 
-    /// The same, while `during` runs on another thread with a view of the populations the rows stream from
-    /// (those of the time level the step begins at); returns what `during` returns with the force field it
-    /// computed, with which its thread then streams and collides the band's rows (the rows away may still be
-    /// under way). Without a force field the band is left to [`Lattice::finish_step`].
+    /// The same, while `during` runs alongside (on another thread of the pool, when it has one) with a view
+    /// of the populations the rows stream from (those of the time level the step begins at); returns what
+    /// `during` returns with the force field it computed, with which its thread then streams and collides the
+    /// band's rows (the rows away may still be under way). Without a force field the band is left to
+    /// [`Lattice::finish_step`].
     ///
     /// # Panics
     /// If the force field carries force outside the band.
