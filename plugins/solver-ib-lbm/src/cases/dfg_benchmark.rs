@@ -21,7 +21,7 @@ pub const DFG_PRESSURE_INTERVAL: [f64; 2] = [0.1172, 0.1176];
 #[serde(deny_unknown_fields, default)]
 pub struct DfgSettings {
     /// Lattice cells per cylinder diameter, one run each; the channel height 0.41 spans round(4.1 x this)
-    /// cells. Default [10].
+    /// cells. Default `[10]`.
     pub cells_per_diameter: Vec<usize>,
     /// Peak inflow velocity U_max in lattice units; sets the time step and with it tau = 0.5 + 3 U_mean D_cells / 20
     /// (U_mean = 2/3 U_max, Re = 20), e.g. 0.575 at D = 10 and 0.8 at D = 40 with the default.
