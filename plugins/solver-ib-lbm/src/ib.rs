@@ -560,8 +560,11 @@ pub struct ImmersedBoundary {
     slot_of: Vec<u32>,
     /// The support nodes in memory order: local slot s is node `nodes[s]`.
     nodes: Vec<usize>,
-    /// Per marker: its support's first node (x, y), unwrapped, between the two passes of [`Self::prepare`].
-    origins: Vec<[i64; 2]>,
+    /// Per marker, between the two passes of [`Self::prepare`]: its support's wrapped columns and the first
+    /// nodes of its rows.
+    supports: Vec<([usize; MAX_KERNEL_WIDTH], [usize; MAX_KERNEL_WIDTH])>,
+    /// The support nodes in the order the markers first touch them (scratch of [`Self::prepare`]).
+    touched: Vec<usize>,
     /// Per slot: the fluid density, as (rho, 0).
     rho: Vec<[f64; 2]>,
     /// Per slot: 0.5 / rho, the velocity change per unit force density (Guo's half-force shift).
@@ -674,7 +677,8 @@ impl ImmersedBoundary {
             self.slot_of[n] = 0;
         }
         self.nodes.clear();
-        self.origins.clear();
+        self.touched.clear();
+        self.supports.clear();
         let width = kernel.width();
         // The wrapped columns and the first nodes of the rows of the support that starts at node (x0, y0).
         let support =
@@ -692,7 +696,6 @@ impl ImmersedBoundary {
             };
         // First pass: the weights, and the support nodes marked in the order the markers touch them, with the
         // box of rows and columns they cover (of wrapped node coordinates).
-        let mut touched = std::mem::take(&mut self.nodes);
         let (mut rows, mut columns) = ((usize::MAX, 0), (usize::MAX, 0));
         // Every field of a reused stencil is overwritten below, so the vector is only resized.
         let markers: usize = positions.iter().map(|body| body.len()).sum();
@@ -708,7 +711,8 @@ impl ImmersedBoundary {
                     && inside(p[0], nx, wrap_x)
                     && inside(p[1], ny, wrap_y))
                 {
-                    self.nodes = touched;
+                    // The next call clears the nodes marked so far.
+                    std::mem::swap(&mut self.nodes, &mut self.touched);
                     return Err(OutsideDomain {
                         body: b,
                         marker: m,
@@ -732,11 +736,11 @@ impl ImmersedBoundary {
                         let node = first + x;
                         if self.slot_of[node] == 0 {
                             self.slot_of[node] = 1;
-                            touched.push(node);
+                            self.touched.push(node);
                         }
                     }
                 }
-                self.origins.push([x0, y0]);
+                self.supports.push((column, row));
                 let stencil = &mut self.stencil[next];
                 (stencil.wx, stencil.wy) = (wx, wy);
                 next += 1;
@@ -747,7 +751,7 @@ impl ImmersedBoundary {
         // body length (60 ns a node, the lines just written by the lattice update's other threads), and 15%
         // faster in this order than in the order the markers first touch the nodes. The nodes in order come
         // from a scan of the box the supports cover when it is small, else from a sort.
-        let count = touched.len();
+        let count = self.touched.len();
         let area = rows.1.saturating_sub(rows.0) * columns.1.saturating_sub(columns.0);
         if area <= 8 * count {
             for y in rows.0..rows.1 {
@@ -755,10 +759,9 @@ impl ImmersedBoundary {
                 let found = (columns.0..columns.1).filter(|&x| row[x] != 0);
                 self.nodes.extend(found.map(|x| y * nx + x));
             }
-            touched.clear();
         } else {
-            touched.sort_unstable();
-            self.nodes = touched;
+            self.touched.sort_unstable();
+            std::mem::swap(&mut self.nodes, &mut self.touched);
         }
         debug_assert_eq!(self.nodes.len(), count);
         debug_assert!(
@@ -773,14 +776,13 @@ impl ImmersedBoundary {
         }
         // Second pass: each support's slots. Entries past a narrower kernel's width keep the first node's
         // slot and weigh zero.
-        for (stencil, &[x0, y0]) in self.stencil.iter_mut().zip(&self.origins) {
-            let (column, row) = support(x0, y0);
+        for (stencil, (column, row)) in self.stencil.iter_mut().zip(&self.supports) {
             let first = self.slot_of[row[0] + column[0]] - 1;
             stencil.slot = [first; MAX_KERNEL_WIDTH * MAX_KERNEL_WIDTH];
             let mut contiguous = true;
             for (j, &row) in row.iter().enumerate().take(width) {
                 let slots = &mut stencil.slot[MAX_KERNEL_WIDTH * j..][..width];
-                for (slot, &x) in slots.iter_mut().zip(&column) {
+                for (slot, &x) in slots.iter_mut().zip(column) {
                     *slot = self.slot_of[row + x] - 1;
                 }
                 contiguous &= slots
@@ -1373,5 +1375,24 @@ mod tests {
             .apply(&mut lattice, &[markers], &IbConfig::default(), 0.01)
             .unwrap_err();
         assert_eq!(err.marker, 0);
+        // A marker after the first is outside, so some support nodes were marked before the error: the next
+        // forcing must not see them.
+        let markers =
+            Markers::closed_polygon(vec![[6.0, 8.0], [5.0, 0.5], [4.0, 8.0]], vec![[0.0; 2]; 3]);
+        let mut reused = ImmersedBoundary::default();
+        let err = reused
+            .apply(&mut lattice, &[markers], &IbConfig::default(), 0.01)
+            .unwrap_err();
+        assert_eq!(err.marker, 1);
+        let inside = Markers::closed_polygon(
+            vec![[6.0, 8.0], [5.0, 10.0], [4.0, 8.0]],
+            vec![[0.01, 0.0]; 3],
+        );
+        let config = IbConfig::default();
+        let again = reused.apply(&mut lattice, std::slice::from_ref(&inside), &config, 0.01);
+        let mut fresh = ImmersedBoundary::default();
+        let first = fresh.apply(&mut lattice, &[inside], &config, 0.01);
+        assert_eq!(again.unwrap().marker_force, first.unwrap().marker_force);
+        assert_eq!(reused.nodes, fresh.nodes, "the supports' nodes only");
     }
 }
