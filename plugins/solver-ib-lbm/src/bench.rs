@@ -299,15 +299,14 @@ pub fn swimmer_throughput(
         seconds_per_cycle: wall / (steps as f64 / derived.steps_per_cycle as f64),
         mlups: (nx * ny) as f64 / bare_step / 1e6,
         bodies_overhead: 1.0 - bare_step * steps as f64 / wall,
-        body_fraction: flow.timing.bodies() / (flow.timing.bodies() + flow.timing.lattice),
+        body_fraction: flow.timing.bodies() / flow.timing.total(),
         stages: {
-            let total = flow.timing.bodies() + flow.timing.lattice;
+            let total = flow.timing.total();
             (flow.timing.stages().iter())
                 .map(|(name, seconds)| (name.to_string(), seconds / total))
                 .collect()
         },
-        lattice_away_fraction: flow.timing.lattice_away
-            / (flow.timing.bodies() + flow.timing.lattice),
+        lattice_away_fraction: flow.timing.lattice_away / flow.timing.total(),
     })
 }
 

@@ -15,7 +15,7 @@ use crate::ib::{
     Forcing, IbConfig, ImmersedBoundary, InteriorMarker, Markers, OutsideDomain, arc_weights,
     interior_values, resample_closed, share_resampled_forces, support_rows,
 };
-use crate::lattice::{FluidView, Lattice};
+use crate::lattice::{FluidView, Lattice, Refinement};
 use crate::units::Units;
 use wriggler_swimmer::{Gait, Kinematics, RigidState, Shape, Vector2, loads};
 
@@ -310,8 +310,12 @@ pub struct Flow {
     pub time: f64,
     /// Steps taken.
     pub steps: u64,
-    /// Keep this body within one cell of the domain centre by shifting the flow field.
+    /// Keep this body within one cell of the domain centre by shifting the flow field (two cells of
+    /// `lattice`, one coarse cell, with a refined patch).
     pub follow: Option<usize>,
+    /// The coarser lattice over the whole domain when `lattice` is a refined patch of it around the bodies
+    /// ([`Refinement`]): `units` are then the patch's, and each of its steps is half a coarse step.
+    pub surroundings: Option<Refinement>,
     /// Gravity (m/s^2), acting on the bodies' excess weight ([`Flow::set_gravity`]).
     gravity: [f64; 2],
     /// Settings of the forcing.
@@ -410,6 +414,8 @@ pub struct StepTiming {
     pub surface: f64,
     /// Stage 6: following the body (s).
     pub follow: f64,
+    /// The coarse lattice around a refined patch and the coupling of the two (s).
+    pub coarse: f64,
 }
 
 impl StepTiming {
@@ -424,9 +430,15 @@ impl StepTiming {
             + self.follow
     }
 
+    /// The whole step: the bodies, the lattice update and the coarse lattice (s).
+    pub fn total(&self) -> f64 {
+        self.bodies() + self.lattice + self.coarse
+    }
+
     /// The stages by name, in the order a step runs them, with the lattice update among them.
-    pub fn stages(&self) -> [(&'static str, f64); 8] {
+    pub fn stages(&self) -> [(&'static str, f64); 9] {
         [
+            ("coarse lattice", self.coarse),
             ("predict", self.predict),
             ("stencils", self.stencils),
             ("predicted forcing", self.predicted_forcing),
@@ -450,6 +462,7 @@ impl Flow {
             time: 0.0,
             steps: 0,
             follow: None,
+            surroundings: None,
             gravity: [0.0, 0.0],
             ib_config,
             reference_speed: 0.05,
@@ -636,6 +649,10 @@ impl Flow {
             clock = now;
         };
         let mut timing = self.timing;
+        if let Some(surroundings) = self.surroundings.as_mut() {
+            surroundings.before_patch_step(&mut self.lattice);
+            lap(&mut timing.coarse);
+        }
         let old_states = self.predict_bodies(gaits)?;
         lap(&mut timing.predict);
         let mut markers: Vec<Markers> = (0..self.bodies.len()).map(|i| self.markers(i)).collect();
@@ -678,6 +695,10 @@ impl Flow {
             return Err(self.non_finite("lattice populations"));
         }
         lap(&mut timing.surface);
+        if let Some(surroundings) = self.surroundings.as_mut() {
+            surroundings.after_patch_step(&self.lattice);
+            lap(&mut timing.coarse);
+        }
         self.follow_body();
         lap(&mut timing.follow);
         self.timing = timing;
@@ -1027,10 +1048,24 @@ impl Flow {
                 0.5 * (self.lattice.nx() - 1) as f64,
                 0.5 * (self.lattice.ny() - 1) as f64,
             ];
-            let (sx, sy) = ((com[0] - centre[0]).round(), (com[1] - centre[1]).round());
-            if sx != 0.0 || sy != 0.0 {
-                self.lattice.shift(sx as i64, sy as i64);
-                self.origin += Vector2::new(sx, sy) * dx;
+            let offset = [com[0] - centre[0], com[1] - centre[1]];
+            match self.surroundings.as_mut() {
+                None => {
+                    let (sx, sy) = (offset[0].round(), offset[1].round());
+                    if sx != 0.0 || sy != 0.0 {
+                        self.lattice.shift(sx as i64, sy as i64);
+                        self.origin += Vector2::new(sx, sy) * dx;
+                    }
+                }
+                // Whole coarse cells, between coarse steps.
+                Some(surroundings) if !surroundings.halfway() => {
+                    let (sx, sy) = ((0.5 * offset[0]).round(), (0.5 * offset[1]).round());
+                    if sx != 0.0 || sy != 0.0 {
+                        surroundings.shift(&mut self.lattice, sx as i64, sy as i64);
+                        self.origin += Vector2::new(sx, sy) * (2.0 * dx);
+                    }
+                }
+                Some(_) => {}
             }
         }
     }

@@ -7,7 +7,7 @@
 
 use crate::flow::{Body, Flow, FlowError, Motion, Swimmer, cylinder};
 use crate::ib::IbConfig;
-use crate::lattice::{Edge, Edges, Lattice, LatticeError, Rates, Storage};
+use crate::lattice::{Edge, Edges, Lattice, LatticeError, Rates, Refinement, Storage};
 use crate::units::{LatticeReport, SOUND_SPEED, Units};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -76,6 +76,10 @@ pub struct GridConfig {
     pub boundary: Boundary,
     /// Shift the flow field by whole cells to keep the swimmer in the middle. Default true.
     pub follow: bool,
+    /// A patch [along x, along y] of this many body lengths around the swimmer at `cells_per_length`, the
+    /// rest of `domain` at half that (grid refinement by 2, [`crate::lattice::refinement`]). Default none:
+    /// the whole domain at `cells_per_length`.
+    pub refined_patch: Option<[f64; 2]>,
 }
 
 impl Default for GridConfig {
@@ -85,6 +89,7 @@ impl Default for GridConfig {
             domain: [5.0, 4.0],
             boundary: Boundary::Outflow,
             follow: true,
+            refined_patch: None,
         }
     }
 }
@@ -326,6 +331,28 @@ impl IbLbmConfig {
                 ));
             }
         }
+        if let Some(patch) = self.grid.refined_patch {
+            if !self.grid.cells_per_length.is_multiple_of(2) {
+                return Err(ConfigIssue::at(
+                    "grid.cells_per_length",
+                    format!(
+                        "must be even with grid.refined_patch (the coarse lattice has half as many), got {}",
+                        self.grid.cells_per_length
+                    ),
+                ));
+            }
+            for (i, (p, d)) in patch.iter().zip(self.grid.domain).enumerate() {
+                if !(p.is_finite() && *p >= 1.2 && *p <= d - 0.5) {
+                    return Err(ConfigIssue::at(
+                        &format!("grid.refined_patch[{i}]"),
+                        format!(
+                            "must be between 1.2 body lengths and the domain's {d} less 0.5 (the patch holds \
+                             the swimmer and lies inside the domain), got {p}"
+                        ),
+                    ));
+                }
+            }
+        }
         let speed = self.time.max_lattice_speed;
         if !(speed.is_finite() && speed > 0.0 && speed <= crate::units::MAX_LATTICE_SPEED) {
             return Err(ConfigIssue::at(
@@ -448,6 +475,19 @@ pub struct Derived {
     pub viscosity: f64,
     /// Steps per gait cycle.
     pub steps_per_cycle: u64,
+    /// The coarse lattice around a refined patch (`report` is then the patch's).
+    pub coarse: Option<CoarseLattice>,
+}
+
+/// The coarse lattice of a refined set-up.
+#[derive(Clone, Debug, Serialize)]
+pub struct CoarseLattice {
+    /// Nodes along x and y.
+    pub nodes: [usize; 2],
+    /// Relaxation time.
+    pub tau: f64,
+    /// The coarse node the patch's node (0, 0) lies on.
+    pub patch_origin: [usize; 2],
 }
 
 /// Derives dx, dt, tau for `config` and `gait` and checks them against the stable range.
@@ -484,10 +524,29 @@ pub fn derive_lattice(
         dt,
         density: config.fluid.density,
     };
-    let nodes = [
-        (config.grid.domain[0] * f64::from(config.grid.cells_per_length)).round() as usize,
-        (config.grid.domain[1] * f64::from(config.grid.cells_per_length)).round() as usize,
-    ];
+    let cells = f64::from(config.grid.cells_per_length);
+    let domain_nodes = config.grid.domain.map(|d| (d * cells).round() as usize);
+    let (nodes, coarse) = match config.grid.refined_patch {
+        None => (domain_nodes, None),
+        Some(patch) => {
+            // Odd patch sizes put its edges on coarse grid lines; centred in the coarse lattice.
+            let spans = patch.map(|p| (0.5 * p * cells).round() as usize);
+            let coarse_nodes = config
+                .grid
+                .domain
+                .map(|d| (0.5 * d * cells).round() as usize);
+            let origin = [0, 1].map(|a| (coarse_nodes[a] - 1 - spans[a]) / 2);
+            let tau = crate::lattice::refinement::coarse_tau(units.tau(viscosity));
+            (
+                spans.map(|s| 2 * s + 1),
+                Some(CoarseLattice {
+                    nodes: coarse_nodes,
+                    tau,
+                    patch_origin: origin,
+                }),
+            )
+        }
+    };
     let peak_speed = units.speed_to_lattice(peak);
     let report = LatticeReport {
         nodes,
@@ -504,10 +563,24 @@ pub fn derive_lattice(
              solver.time.steps_per_cycle higher (Mach), or change the fluid viscosity",
         )
         .map_err(|e| SolverError::Invalid(format!("solver/ib-lbm: {e}")))?;
+    if let Some(c) = &coarse {
+        let coarse_report = LatticeReport {
+            nodes: c.nodes,
+            tau: c.tau,
+            ..report.clone()
+        };
+        coarse_report
+            .check(
+                "the coarse lattice of grid.refined_patch relaxes closer to 1/2 than the patch: raise \
+                 solver.grid.cells_per_length or solver.time.max_lattice_speed, or drop the refinement",
+            )
+            .map_err(|e| SolverError::Invalid(format!("solver/ib-lbm: {e}")))?;
+    }
     Ok(Derived {
         report,
         viscosity,
         steps_per_cycle,
+        coarse,
     })
 }
 
@@ -680,15 +753,24 @@ impl Solver for IbLbmSolver {
             },
             Boundary::FreeSlip => Edge::FreeSlip,
         };
-        let edges = Edges {
-            west: edge.clone(),
-            east: edge.clone(),
-            south: edge.clone(),
-            north: edge,
+        let edges = Edges::all(edge);
+        let invalid =
+            |e: crate::lattice::LatticeError| SolverError::Invalid(format!("solver/ib-lbm: {e}"));
+        let collision = self.config.collision;
+        // A refined patch's own edges are rebuilt from the coarse lattice before every step; open edges
+        // keep the forcing from wrapping a support around them.
+        let (lattice, coarse) = match &derived.coarse {
+            None => (collision.lattice(nx, ny, edges, derived.report.tau), None),
+            Some(c) => (
+                collision.lattice(nx, ny, Edges::all(Edge::Outflow), derived.report.tau),
+                Some(
+                    collision
+                        .lattice(c.nodes[0], c.nodes[1], edges, c.tau)
+                        .map_err(invalid)?,
+                ),
+            ),
         };
-        let lattice = (self.config.collision)
-            .lattice(nx, ny, edges, derived.report.tau)
-            .map_err(|e| SolverError::Invalid(format!("solver/ib-lbm: {e}")))?;
+        let lattice = lattice.map_err(invalid)?;
         let units = derived.report.units;
         // The swimmer's COM sits at the middle of the domain.
         let centre = [0.5 * (nx - 1) as f64, 0.5 * (ny - 1) as f64];
@@ -697,6 +779,10 @@ impl Solver for IbLbmSolver {
             start.y - centre[1] * units.dx,
         ];
         let mut flow = Flow::new(lattice, units, origin, self.config.ib.clone());
+        if let (Some(coarse), Some(c)) = (coarse, &derived.coarse) {
+            flow.surroundings =
+                Some(Refinement::new(coarse, c.patch_origin, &mut flow.lattice).map_err(invalid)?);
+        }
         flow.set_gravity(self.config.fluid.gravity);
         flow.reference_speed = derived.report.peak_speed;
         flow.follow = self.config.grid.follow.then_some(0);
@@ -715,9 +801,13 @@ impl Solver for IbLbmSolver {
                 || q[0] > nx as f64 - 1.0 - reach
                 || q[1] > ny as f64 - 1.0 - reach
             {
+                let (what, size) = match self.config.grid.refined_patch {
+                    Some(patch) => ("refined patch (grid.refined_patch)", patch),
+                    None => ("domain (grid.domain)", self.config.grid.domain),
+                };
                 return Err(SolverError::Invalid(format!(
-                    "solver/ib-lbm: the swimmer does not fit in the {} x {} body-length domain (grid.domain)",
-                    self.config.grid.domain[0], self.config.grid.domain[1]
+                    "solver/ib-lbm: the swimmer does not fit in the {} x {} body-length {what}",
+                    size[0], size[1]
                 )));
             }
         }
@@ -827,6 +917,7 @@ impl Solver for IbLbmSolver {
             "lattice": derived.report,
             "viscosity": derived.viscosity,
             "steps_per_cycle": derived.steps_per_cycle,
+            "coarse_lattice": derived.coarse,
             "markers": markers.map(|(points, outline, interior)| serde_json::json!({
                 "surface": points,
                 "outline": outline,

@@ -158,6 +158,40 @@ fn unstable_set_ups_are_refused_before_a_step_runs() {
     let issue = config.check().unwrap_err();
     assert_eq!(issue.path.to_string(), "ib.swimmer_marker_spacing");
     assert!(issue.message.contains("[0, 4]"), "{}", issue.message);
+
+    // Refinement: an odd resolution has no coarse half, a patch must lie inside the domain, and the coarse
+    // lattice (tau - 1/2 halved) must stay stable and the patch hold the swimmer.
+    let mut config = coarse(Boundary::Outflow, [3.0, 3.0]);
+    config.grid.refined_patch = Some([1.5, 1.5]);
+    config.grid.cells_per_length = 25;
+    let issue = config.check().unwrap_err();
+    assert_eq!(issue.path.to_string(), "grid.cells_per_length");
+    config.grid.cells_per_length = 24;
+    config.grid.refined_patch = Some([1.5, 2.8]);
+    let issue = config.check().unwrap_err();
+    assert_eq!(issue.path.to_string(), "grid.refined_patch[1]");
+    let mut larva = IbLbmConfig::default();
+    larva.grid.cells_per_length = 40;
+    larva.grid.refined_patch = Some([1.5, 1.2]);
+    let err = IbLbmSolver::new(larva)
+        .unwrap()
+        .reset(&gait, &StartPose::default())
+        .unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("coarse lattice of grid.refined_patch"),
+        "{err}"
+    );
+    config.grid.refined_patch = Some([1.2, 1.2]);
+    let err = IbLbmSolver::new(config)
+        .unwrap()
+        .reset(&gait, &StartPose::default())
+        .unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("refined patch (grid.refined_patch)"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -312,4 +346,38 @@ fn f32_populations_swim_the_f64_path_to_their_rounding() {
         .fold(0.0, f64::max);
     // 3e-8 of the travel measured.
     assert!(worst < 1e-6 * travel, "paths apart by {worst:e} m");
+}
+
+#[test]
+fn a_refined_patch_around_the_swimmer_swims_the_uniform_lattice_path() {
+    let gait = GaitParams::larva_default();
+    let cycles = 0.5;
+    let uniform = coarse(Boundary::Outflow, [5.0, 4.0]);
+    let mut refined = uniform.clone();
+    refined.grid.refined_patch = Some([1.8, 1.4]);
+    let (_, a) = swim(uniform, &gait, StartPose::default(), cycles);
+    let (frames, b) = swim(refined, &gait, StartPose::default(), cycles);
+    let (pa, pb) = (a.state().position, b.state().position);
+    // Measured: 7.3536e-4 m uniform, 7.3666e-4 m refined (+0.18%), the end points 0.7% of the path apart.
+    assert!(
+        (pb.norm() / pa.norm() - 1.0).abs() < 0.01,
+        "{pa} against {pb}"
+    );
+    assert!((pa - pb).norm() < 0.02 * pa.norm(), "{pa} against {pb}");
+    let setup = b.setup().unwrap();
+    assert_eq!(
+        setup["coarse_lattice"]["nodes"],
+        serde_json::json!([60, 48])
+    );
+    assert_eq!(setup["lattice"]["nodes"], serde_json::json!([45, 35]));
+    // The patch followed the swimmer by whole coarse cells.
+    let flow = b.flow().unwrap();
+    let dx = flow.units.dx;
+    let start = -0.5 * (flow.lattice.nx() - 1) as f64 * dx;
+    let moved = (flow.origin.x - start) / (2.0 * dx);
+    assert!(
+        moved.abs() > 0.5 && (moved - moved.round()).abs() < 1e-9,
+        "{moved}"
+    );
+    assert_eq!(frames.len(), 10);
 }

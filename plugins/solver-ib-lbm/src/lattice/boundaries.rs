@@ -83,11 +83,16 @@ impl Edges {
 
     /// Fully periodic.
     pub fn periodic() -> Self {
+        Self::all(Edge::Periodic)
+    }
+
+    /// The same edge on all four sides.
+    pub fn all(edge: Edge) -> Self {
         Self {
-            west: Edge::Periodic,
-            east: Edge::Periodic,
-            south: Edge::Periodic,
-            north: Edge::Periodic,
+            west: edge.clone(),
+            east: edge.clone(),
+            south: edge.clone(),
+            north: edge,
         }
     }
 

@@ -23,6 +23,7 @@ pub mod boundaries;
 pub mod collision;
 pub mod in_place;
 mod kernels;
+pub mod refinement;
 pub mod stencil;
 pub mod storage;
 
@@ -30,6 +31,7 @@ pub use boundaries::{Edge, Edges};
 pub use collision::{Rates, collide};
 pub use in_place::InPlaceLattice;
 pub use kernels::simd::{Isa, KernelChoice, RowLoop};
+pub use refinement::Refinement;
 pub use stencil::*;
 pub use storage::Storage;
 
@@ -73,6 +75,9 @@ pub enum LatticeError {
     /// In-place streaming asked of a domain that is not periodic all round.
     #[error("in-place (AA) streaming runs on fully periodic domains only")]
     InPlaceNeedsPeriodic,
+    /// A refined patch that does not fit its coarse lattice.
+    #[error("grid refinement: {0}")]
+    Refinement(String),
 }
 
 /// `kernel`, if this CPU runs its instruction set.
