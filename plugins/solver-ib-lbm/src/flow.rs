@@ -1088,34 +1088,80 @@ impl Flow {
     }
 
     /// Vorticity (1/s) on every `stride`-th node in x and y, row-major from node (0, 0), with the world
-    /// position of the first sample and the sample spacing (m).
+    /// position of the first sample and the sample spacing (m). With a refined patch, of the whole domain on
+    /// the coarse lattice's nodes (the patch's state at those inside it).
     pub fn vorticity(&self, stride: usize) -> VorticityField {
-        let (nx, ny) = (self.lattice.nx(), self.lattice.ny());
-        let stride = stride.max(1);
-        let velocity = |x: usize, y: usize| {
-            let (_, u, v) = self.lattice.moments(x, y);
-            (u, v)
-        };
-        let (width, height) = (nx.div_ceil(stride), ny.div_ceil(stride));
-        let mut data = Vec::with_capacity(width * height);
-        for j in 0..height {
-            let y = j * stride;
-            let (ym, yp) = (y.saturating_sub(1), (y + 1).min(ny - 1));
-            for i in 0..width {
-                let x = i * stride;
-                let (xm, xp) = (x.saturating_sub(1), (x + 1).min(nx - 1));
-                let dv_dx = (velocity(xp, y).1 - velocity(xm, y).1) / (xp - xm) as f64;
-                let du_dy = (velocity(x, yp).0 - velocity(x, ym).0) / (yp - ym) as f64;
-                data.push(((dv_dx - du_dy) / self.units.dt) as f32);
+        let patch = &self.lattice;
+        match &self.surroundings {
+            None => vorticity_of(
+                |x, y| patch.moments(x, y),
+                [patch.nx(), patch.ny()],
+                stride,
+                [self.origin.x, self.origin.y],
+                self.units.dx,
+                self.units.dt,
+            ),
+            // The whole domain on the coarse lattice, with the patch's state at the coarse nodes inside it.
+            Some(refinement) => {
+                let coarse = refinement.coarse();
+                let [ox, oy] = refinement.origin();
+                let [px, py] = [(patch.nx() - 1) / 2, (patch.ny() - 1) / 2];
+                let inside = |x: usize, y: usize| x > ox && x < ox + px && y > oy && y < oy + py;
+                let (dx, dt) = (2.0 * self.units.dx, 2.0 * self.units.dt);
+                vorticity_of(
+                    |x, y| match inside(x, y) {
+                        true => patch.moments(2 * (x - ox), 2 * (y - oy)),
+                        false => coarse.moments(x, y),
+                    },
+                    [coarse.nx(), coarse.ny()],
+                    stride,
+                    [
+                        self.origin.x - ox as f64 * dx,
+                        self.origin.y - oy as f64 * dx,
+                    ],
+                    dx,
+                    dt,
+                )
             }
         }
-        VorticityField {
-            origin: [self.origin.x, self.origin.y],
-            spacing: self.units.dx * stride as f64,
-            width,
-            height,
-            data,
+    }
+}
+
+/// Vorticity (1/s) of the lattice velocities `moments(x, y) = (rho, u, v)` on a `nodes` lattice of spacing
+/// `dx` and time step `dt`, on every `stride`-th node from node (0, 0) at world position `origin`, by central
+/// differences (one-sided at the edges).
+fn vorticity_of(
+    moments: impl Fn(usize, usize) -> (f64, f64, f64),
+    [nx, ny]: [usize; 2],
+    stride: usize,
+    origin: [f64; 2],
+    dx: f64,
+    dt: f64,
+) -> VorticityField {
+    let stride = stride.max(1);
+    let velocity = |x: usize, y: usize| {
+        let (_, u, v) = moments(x, y);
+        (u, v)
+    };
+    let (width, height) = (nx.div_ceil(stride), ny.div_ceil(stride));
+    let mut data = Vec::with_capacity(width * height);
+    for j in 0..height {
+        let y = j * stride;
+        let (ym, yp) = (y.saturating_sub(1), (y + 1).min(ny - 1));
+        for i in 0..width {
+            let x = i * stride;
+            let (xm, xp) = (x.saturating_sub(1), (x + 1).min(nx - 1));
+            let dv_dx = (velocity(xp, y).1 - velocity(xm, y).1) / (xp - xm) as f64;
+            let du_dy = (velocity(x, yp).0 - velocity(x, ym).0) / (yp - ym) as f64;
+            data.push(((dv_dx - du_dy) / dt) as f32);
         }
+    }
+    VorticityField {
+        origin,
+        spacing: dx * stride as f64,
+        width,
+        height,
+        data,
     }
 }
 

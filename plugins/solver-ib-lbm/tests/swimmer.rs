@@ -380,4 +380,33 @@ fn a_refined_patch_around_the_swimmer_swims_the_uniform_lattice_path() {
         "{moved}"
     );
     assert_eq!(frames.len(), 10);
+    // The vorticity covers the whole domain at the coarse spacing and matches the uniform lattice's,
+    // interpolated to the same points (the lattices' nodes are half a patch spacing apart).
+    let (wa, wb) = (a.flow().unwrap().vorticity(1), flow.vorticity(1));
+    assert_eq!((wb.width, wb.height), (60, 48));
+    assert!((2.0 * wa.spacing - wb.spacing).abs() < 1e-12 * wb.spacing);
+    let (mut difference, mut norm) = (0.0, 0.0);
+    for j in 0..wb.height {
+        for i in 0..wb.width {
+            let at = |k: usize, axis: usize| {
+                (wb.origin[axis] + k as f64 * wb.spacing - wa.origin[axis]) / wa.spacing
+            };
+            let (x, y) = (at(i, 0), at(j, 1));
+            if x < 0.0 || y < 0.0 || x >= (wa.width - 1) as f64 || y >= (wa.height - 1) as f64 {
+                continue;
+            }
+            let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+            let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+            let value = |x: usize, y: usize| f64::from(wa.data[y * wa.width + x]);
+            let u = (1.0 - fy) * ((1.0 - fx) * value(x0, y0) + fx * value(x0 + 1, y0))
+                + fy * ((1.0 - fx) * value(x0, y0 + 1) + fx * value(x0 + 1, y0 + 1));
+            let v = f64::from(wb.data[j * wb.width + i]);
+            difference += (u - v).powi(2);
+            norm += u * u;
+        }
+    }
+    // Measured 0.28: the coarse spacing's central differences flatten the peaks at the body (179 against
+    // 231 1/s); the nearest samples, a quarter of a coarse spacing off, differ by 0.49.
+    let relative = (difference / norm).sqrt();
+    assert!(relative < 0.4, "{relative}");
 }
