@@ -7,6 +7,8 @@
 # Add 128 and 192 (the five resolutions take about 9 minutes on 2 cores, two rollouts at a time) with
 #   -s 'steps.convergence.config.cells_per_length=[48, 64, 96, 128, 192]'
 # and change the solver with e.g. -s steps.convergence.config.solver.config.ib.method=conjugate-gradient.
+# With grid refinement around the swimmer (64-256 cells per body length in about 10 minutes on 2 cores):
+#   -s 'steps.convergence.config.solver.config.grid.refined_patch=[1.6, 1.4]' -s 'steps.convergence.config.cells_per_length=[64, 96, 128, 192, 256]'
 name: swimmer-convergence
 description: larva swimming speed at 48, 64 and 96 cells per body length, its order and extrapolation
 seed: 0

@@ -79,6 +79,7 @@ pub struct GridConfig {
     /// A patch [along x, along y] of this many body lengths around the swimmer at `cells_per_length`, the
     /// rest of `domain` at half that (grid refinement by 2, [`crate::lattice::refinement`]). Default none:
     /// the whole domain at `cells_per_length`.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub refined_patch: Option<[f64; 2]>,
 }
 
