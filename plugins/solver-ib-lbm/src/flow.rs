@@ -17,6 +17,7 @@ use crate::ib::{
 };
 use crate::lattice::{FluidView, Lattice, Refinement};
 use crate::units::Units;
+use std::time::Instant;
 use wriggler_swimmer::{Gait, Kinematics, RigidState, Shape, Vector2, loads};
 
 /// How a cylinder moves.
@@ -404,8 +405,9 @@ pub struct StepTiming {
     pub rigid_coupling: f64,
     /// Stage 4: the final forcing and the free bodies' loads, and writing the forcing into the lattice (s).
     pub final_forcing: f64,
-    /// Stream-collide of the lattice (s): of the rows near the bodies, and of the rest for as long as it
-    /// outlasted stages 2-4, which it runs alongside.
+    /// Stream-collide of the lattice (s): of the rows near the bodies, and of the rest (with the coarse
+    /// lattice's step around a refined patch) for as long as they outlasted stages 2-4, which they run
+    /// alongside.
     pub lattice: f64,
     /// Stream-collide of the rows away from the bodies, on other threads while stages 2-4 run (s; wall
     /// time, overlapping theirs, not part of [`StepTiming::bodies`] or of the stages' sum).
@@ -414,8 +416,12 @@ pub struct StepTiming {
     pub surface: f64,
     /// Stage 6: following the body (s).
     pub follow: f64,
-    /// The coarse lattice around a refined patch and the coupling of the two (s).
+    /// The coupling of a refined patch to the coarse lattice around it: its ring rebuilt, the coarse nodes
+    /// inside it set, both shifted (s).
     pub coarse: f64,
+    /// The coarse lattice's own steps, alongside the patch's forcing after the rows away from the bodies (s;
+    /// wall time, overlapping the stages like [`StepTiming::lattice_away`]).
+    pub coarse_alongside: f64,
 }
 
 impl StepTiming {
@@ -438,7 +444,7 @@ impl StepTiming {
     /// The stages by name, in the order a step runs them, with the lattice update among them.
     pub fn stages(&self) -> [(&'static str, f64); 9] {
         [
-            ("coarse lattice", self.coarse),
+            ("refinement coupling", self.coarse),
             ("predict", self.predict),
             ("stencils", self.stencils),
             ("predicted forcing", self.predicted_forcing),
@@ -639,7 +645,6 @@ impl Flow {
     ///
     /// `gaits` drive the swimmers, the first gait the first swimmer among the bodies and so on.
     pub fn step(&mut self, gaits: &[&dyn Gait]) -> Result<(), FlowError> {
-        use std::time::Instant;
         self.time += self.units.dt;
         self.steps += 1;
         let mut clock = Instant::now();
@@ -649,10 +654,34 @@ impl Flow {
             clock = now;
         };
         let mut timing = self.timing;
+        // The coarse lattice around a refined patch steps after the patch's rows away from the bodies, on
+        // their thread, while the forcing is computed.
+        let mut surroundings = self.surroundings.take();
+        let coarse_due = (surroundings.as_mut()).is_some_and(|s| s.set_ring(&mut self.lattice));
+        lap(&mut timing.coarse);
+        let coarse = surroundings.as_mut().filter(|_| coarse_due);
+        let stepped = self.step_patch(gaits, &mut timing, &mut lap, coarse);
+        self.surroundings = surroundings;
+        stepped?;
         if let Some(surroundings) = self.surroundings.as_mut() {
-            surroundings.before_patch_step(&mut self.lattice);
+            surroundings.after_patch_step(&self.lattice);
             lap(&mut timing.coarse);
         }
+        self.follow_body();
+        lap(&mut timing.follow);
+        self.timing = timing;
+        Ok(())
+    }
+
+    /// The step of `lattice` and its bodies, with the coarse lattice's step (`coarse`, around a refined patch,
+    /// when due) alongside.
+    fn step_patch(
+        &mut self,
+        gaits: &[&dyn Gait],
+        timing: &mut StepTiming,
+        lap: &mut impl FnMut(&mut f64),
+        coarse: Option<&mut Refinement>,
+    ) -> Result<(), FlowError> {
         let old_states = self.predict_bodies(gaits)?;
         lap(&mut timing.predict);
         let mut markers: Vec<Markers> = (0..self.bodies.len()).map(|i| self.markers(i)).collect();
@@ -669,11 +698,22 @@ impl Flow {
         let joined = Instant::now();
         let mut away = self.lattice.begin_step(band);
         // With the force committed, the forcing's thread streams the band's rows too.
-        let forcing = away.run_alongside(|fluid| {
-            let outcome = self.forcing_stages(fluid, &mut markers, &old_states);
-            let force = outcome.is_ok().then_some(&self.lattice.force);
-            (outcome, force)
-        });
+        let mut coarse_seconds = 0.0;
+        let forcing = away.run_alongside_then(
+            |fluid| {
+                let outcome = self.forcing_stages(fluid, &mut markers, &old_states);
+                let force = outcome.is_ok().then_some(&self.lattice.force);
+                (outcome, force)
+            },
+            || {
+                if let Some(coarse) = coarse {
+                    let start = Instant::now();
+                    coarse.step_coarse();
+                    coarse_seconds = start.elapsed().as_secs_f64();
+                }
+            },
+        );
+        timing.coarse_alongside += coarse_seconds;
         let joined = joined.elapsed().as_secs_f64();
         let (forcing, stages) = match forcing {
             Ok(done) => done,
@@ -695,13 +735,6 @@ impl Flow {
             return Err(self.non_finite("lattice populations"));
         }
         lap(&mut timing.surface);
-        if let Some(surroundings) = self.surroundings.as_mut() {
-            surroundings.after_patch_step(&self.lattice);
-            lap(&mut timing.coarse);
-        }
-        self.follow_body();
-        lap(&mut timing.follow);
-        self.timing = timing;
         Ok(())
     }
 

@@ -636,6 +636,16 @@ impl RowsAway {
         &mut self,
         during: impl FnOnce(FluidView<'_>) -> (R, Option<&'f ForceField>) + Send,
     ) -> R {
+        self.run_alongside_then(during, || {})
+    }
+
+    /// [`RowsAway::run_alongside`], and `then` once the rows away are done, on the thread that streamed them
+    /// (other work that does not wait for the force, such as the coarse lattice around a refined patch).
+    pub fn run_alongside_then<'f, R: Send>(
+        &mut self,
+        during: impl FnOnce(FluidView<'_>) -> (R, Option<&'f ForceField>) + Send,
+        then: impl FnOnce() + Send,
+    ) -> R {
         let setting = step_setting!(self, &self.no_force);
         let band = self.band.clone();
         let row_len = Q * self.nx;
@@ -662,7 +672,9 @@ impl RowsAway {
                             || setting.step(f, below, 0, outflow),
                             || setting.step(f, above, band.end, outflow),
                         );
-                        start.elapsed().as_secs_f64()
+                        let seconds = start.elapsed().as_secs_f64();
+                        then();
+                        seconds
                     },
                     || {
                         let (result, force) = during(view);

@@ -216,20 +216,33 @@ impl Refinement {
         }
     }
 
-    /// Before each patch step: on the first of a coarse step's two, steps the coarse lattice and sets the ring
-    /// from the coarse level before it; on the second, from the mean of the levels before and after.
-    pub fn before_patch_step(&mut self, patch: &mut Lattice) {
-        if self.halfway {
-            for (k, &[i, j]) in self.ring.iter().enumerate() {
-                let (before, after) = (&self.ring_before[k], &self.ring_after[k]);
+    /// Before each patch step: sets the patch's ring from the coarse level the step starts from (on the first
+    /// of a coarse step's two) or from the mean of the levels before and after it (on the second). Returns
+    /// whether the coarse lattice must take its step ([`Refinement::step_coarse`]) before the second.
+    pub fn set_ring(&self, patch: &mut Lattice) -> bool {
+        for (k, &[i, j]) in self.ring.iter().enumerate() {
+            let before = &self.ring_before[k];
+            if self.halfway {
+                let after = &self.ring_after[k];
                 patch.set_populations(i, j, std::array::from_fn(|q| 0.5 * (before[q] + after[q])));
+            } else {
+                patch.set_populations(i, j, *before);
             }
-        } else {
-            for (k, &[i, j]) in self.ring.iter().enumerate() {
-                patch.set_populations(i, j, self.ring_before[k]);
-            }
-            self.coarse.step();
-            self.ring_after = self.sample_ring();
+        }
+        !self.halfway
+    }
+
+    /// The coarse lattice's step, taken while the patch takes the first of its two, and the ring's state at
+    /// the coarse level it reaches.
+    pub fn step_coarse(&mut self) {
+        self.coarse.step();
+        self.ring_after = self.sample_ring();
+    }
+
+    /// [`Refinement::set_ring`] and, when due, [`Refinement::step_coarse`], one after the other.
+    pub fn before_patch_step(&mut self, patch: &mut Lattice) {
+        if self.set_ring(patch) {
+            self.step_coarse();
         }
     }
 
