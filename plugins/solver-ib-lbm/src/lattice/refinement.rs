@@ -524,4 +524,45 @@ mod tests {
         );
         assert!(err_inside < err_fine, "{err_inside} against {err_fine}");
     }
+
+    #[test]
+    fn a_shift_moves_both_lattices_and_fills_the_uncovered_patch_nodes_from_the_coarse_state() {
+        let (n, u0, tau_coarse) = (32, 0.03, 0.6);
+        let nu = (tau_coarse - 0.5) / 3.0;
+        let (mut coarse, mut patch, origin) = pair(n, 8, tau_coarse);
+        coarse.fill_equilibrium(|x, y| taylor_green(n, u0, nu, 0.0, x as f64, y as f64));
+        let mut refined = Refinement::new(coarse, origin, &mut patch).unwrap();
+        let before = patch.clone();
+        let (sx, sy) = (1, -2);
+        refined.shift(&mut patch, sx, sy);
+        let (nx, ny) = (patch.nx(), patch.ny());
+        let mut worst: f64 = 0.0;
+        for j in 0..ny {
+            for i in 0..nx {
+                let (from_x, from_y) = (i as i64 + 2 * sx, j as i64 + 2 * sy);
+                let f = patch.populations(i, j);
+                if (0..nx as i64).contains(&from_x) && (0..ny as i64).contains(&from_y) {
+                    // Covered: the node the shift brought here, unchanged.
+                    assert_eq!(
+                        f,
+                        before.populations(from_x as usize, from_y as usize),
+                        "({i}, {j})"
+                    );
+                } else {
+                    // Uncovered: the flow that is now there, from the coarse lattice.
+                    let x = (origin[0] as i64 + sx) as f64 + 0.5 * i as f64;
+                    let y = (origin[1] as i64 + sy) as f64 + 0.5 * j as f64;
+                    let (rho, ux, uy) = taylor_green(n, u0, nu, 0.0, x, y);
+                    let expected = equilibrium(rho, ux, uy);
+                    for q in 0..Q {
+                        worst = worst.max((f[q] - expected[q]).abs());
+                    }
+                }
+            }
+        }
+        // Measured 6.5e-7: the four-point interpolation's error on this vortex (k h = 0.2 on the coarse
+        // lattice), against populations of 0.01 around their weights.
+        assert!(worst < 2e-6, "{worst}");
+        assert!(!refined.halfway());
+    }
 }
