@@ -232,8 +232,10 @@ pub struct SwimmerThroughput {
     pub cells_per_length: u32,
     /// How the populations were stored.
     pub storage: Storage,
-    /// Lattice nodes.
+    /// Lattice nodes (of the refined patch, with one).
     pub nodes: [usize; 2],
+    /// The coarse lattice's nodes around a refined patch.
+    pub coarse_nodes: Option<[usize; 2]>,
     /// Time steps per gait cycle.
     pub steps_per_cycle: u64,
     /// Steps measured.
@@ -242,7 +244,9 @@ pub struct SwimmerThroughput {
     pub steps_per_second: f64,
     /// Wall seconds per simulated gait cycle.
     pub seconds_per_cycle: f64,
-    /// MLUPS of the rollout's lattice stepped bare (the same domain and edges, no bodies), timed after it.
+    /// MLUPS of the rollout's lattice stepped bare (the same domain and edges, no bodies), timed after it;
+    /// with a refined patch, of the patch's two steps and the coarse lattice's one together, counted per patch
+    /// step (the patch's nodes plus half the coarse ones).
     pub mlups: f64,
     /// The share of a swimmer step that the bodies add to the bare lattice step: 1 - bare step / swimmer step.
     pub bodies_overhead: f64,
@@ -257,16 +261,18 @@ pub struct SwimmerThroughput {
 }
 
 /// Runs the default larva for `cycles` gait cycles at `cells_per_length` with its populations in `storage`
-/// and times it.
+/// (and `refined_patch` as `grid.refined_patch`) and times it.
 pub fn swimmer_throughput(
     cells_per_length: u32,
     cycles: f64,
     storage: Storage,
+    refined_patch: Option<[f64; 2]>,
 ) -> Result<SwimmerThroughput, wriggler_plugin::SolverError> {
     use wriggler_plugin::{Solver, StartPose};
     use wriggler_swimmer::GaitParams;
     let mut config = crate::IbLbmConfig::default();
     config.grid.cells_per_length = cells_per_length;
+    config.grid.refined_patch = refined_patch;
     config.collision.populations = storage;
     config.record.vorticity_per_cycle = 0;
     let gait = GaitParams::larva_default();
@@ -283,21 +289,28 @@ pub fn swimmer_throughput(
     // The same lattice without its bodies: what the swimmer's step would cost if the bodies cost nothing.
     let mut bare = flow.lattice.clone();
     bare.force.clear();
-    let bare_steps = steps.clamp(20, 400);
+    let mut bare_coarse = flow.surroundings.as_ref().map(|r| r.coarse().clone());
+    let bare_steps = steps.clamp(20, 400).next_multiple_of(2);
     let bare_start = Instant::now();
-    for _ in 0..bare_steps {
+    for k in 0..bare_steps {
         bare.step();
+        if let Some(coarse) = bare_coarse.as_mut().filter(|_| k % 2 == 0) {
+            coarse.step();
+        }
     }
     let bare_step = bare_start.elapsed().as_secs_f64() / bare_steps as f64;
+    let coarse_nodes = (flow.surroundings.as_ref()).map(|r| [r.coarse().nx(), r.coarse().ny()]);
+    let updates = (nx * ny) as f64 + coarse_nodes.map_or(0.0, |[cx, cy]| 0.5 * (cx * cy) as f64);
     Ok(SwimmerThroughput {
         cells_per_length,
         storage,
         nodes: [nx, ny],
+        coarse_nodes,
         steps_per_cycle: derived.steps_per_cycle,
         steps,
         steps_per_second: steps as f64 / wall,
         seconds_per_cycle: wall / (steps as f64 / derived.steps_per_cycle as f64),
-        mlups: (nx * ny) as f64 / bare_step / 1e6,
+        mlups: updates / bare_step / 1e6,
         bodies_overhead: 1.0 - bare_step * steps as f64 / wall,
         body_fraction: flow.timing.bodies() / flow.timing.total(),
         stages: {
@@ -407,20 +420,27 @@ pub fn format_report(report: &BenchReport, swimmers: &[SwimmerThroughput]) -> St
         );
     }
     for s in swimmers {
+        let nodes = match s.coarse_nodes {
+            None => format!("{} x {} nodes", s.nodes[0], s.nodes[1]),
+            Some([cx, cy]) => format!(
+                "a refined patch of {} x {} nodes in {} x {} coarse ones",
+                s.nodes[0], s.nodes[1], cx, cy
+            ),
+        };
         let _ = writeln!(
             out,
-            "swimmer at {} cells/L, {} populations ({} x {} nodes, {} steps/cycle): {:.0} steps/s, {:.1} s per cycle; the bodies add {:.0}% to the bare lattice step ({:.1} MLUPS)",
+            "swimmer at {} cells/L, {} populations ({nodes}, {} steps/cycle): {:.0} steps/s, {:.1} s per cycle; the bodies add {:.0}% to the bare lattice step ({:.1} MLUPS)",
             s.cells_per_length,
             s.storage.name(),
-            s.nodes[0],
-            s.nodes[1],
             s.steps_per_cycle,
             s.steps_per_second,
             s.seconds_per_cycle,
             100.0 * s.bodies_overhead,
             s.mlups,
         );
+        // A stage that never ran (the refinement coupling without a patch) is left out.
         let shares: Vec<String> = (s.stages.iter())
+            .filter(|(_, share)| *share > 0.0)
             .map(|(name, share)| format!("{name} {:.1}%", 100.0 * share))
             .collect();
         let _ = writeln!(out, "  per stage: {}", shares.join(", "));
@@ -439,15 +459,27 @@ mod tests {
     /// The swimmer's stage shares add up to its step, and the bare lattice it is compared with runs.
     #[test]
     fn swimmer_throughput_accounts_for_its_step() {
-        let s = super::swimmer_throughput(32, 0.02, super::Storage::F64).unwrap();
-        assert!(s.steps > 0 && s.steps_per_second > 0.0 && s.mlups > 0.0);
-        let total: f64 = s.stages.iter().map(|(_, share)| share).sum();
-        assert!((total - 1.0).abs() < 1e-9, "stage shares sum to {total}");
-        assert!(s.body_fraction > 0.0 && s.body_fraction < 1.0);
-        assert!((0.0..=1.0).contains(&s.lattice_away_fraction));
-        assert!(s.bodies_overhead < 1.0, "{}", s.bodies_overhead);
-        let lines = super::format_report(&super::run(16, 16, 1, 1, &[1], &[], &[]), &[s]);
+        let uniform = super::swimmer_throughput(32, 0.02, super::Storage::F64, None).unwrap();
+        let refined =
+            super::swimmer_throughput(48, 0.01, super::Storage::F64, Some([1.6, 1.4])).unwrap();
+        assert_eq!(refined.coarse_nodes, Some([120, 96]));
+        for s in [&uniform, &refined] {
+            assert!(s.steps > 0 && s.steps_per_second > 0.0 && s.mlups > 0.0);
+            let total: f64 = s.stages.iter().map(|(_, share)| share).sum();
+            assert!((total - 1.0).abs() < 1e-9, "stage shares sum to {total}");
+            assert!(s.body_fraction > 0.0 && s.body_fraction < 1.0);
+            assert!((0.0..=1.0).contains(&s.lattice_away_fraction));
+            assert!(s.bodies_overhead < 1.0, "{}", s.bodies_overhead);
+        }
+        let lines = super::format_report(
+            &super::run(16, 16, 1, 1, &[1], &[], &[]),
+            &[uniform, refined],
+        );
         assert!(lines.contains("the bodies add"), "{lines}");
+        assert!(
+            lines.contains("a refined patch of 77 x 69 nodes in 120 x 96 coarse ones"),
+            "{lines}"
+        );
     }
 
     #[test]
@@ -520,6 +552,10 @@ struct BenchArgs {
     /// Gait cycles the swimmer measurement runs.
     #[arg(long, default_value_t = 0.25)]
     swimmer_cycles: f64,
+    /// Run the swimmer on a refined patch of A,B body lengths (`grid.refined_patch`), the rest of the domain
+    /// at half the resolution.
+    #[arg(long, value_delimiter = ',', num_args = 2)]
+    swimmer_refined_patch: Option<Vec<f64>>,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -550,9 +586,12 @@ fn run_bench(matches: &clap::ArgMatches, _: ToolContext<'_>) -> Result<(), ToolE
         &kernels,
         &storages,
     );
+    let patch = args.swimmer_refined_patch.as_deref().map(|p| [p[0], p[1]]);
     let swimmers = if args.swimmer_cells > 0 {
         (storages.iter())
-            .map(|&storage| swimmer_throughput(args.swimmer_cells, args.swimmer_cycles, storage))
+            .map(|&storage| {
+                swimmer_throughput(args.swimmer_cells, args.swimmer_cycles, storage, patch)
+            })
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| ToolError::Failed(format!("swimmer benchmark: {e}")))?
     } else {
