@@ -830,8 +830,12 @@ impl Solver for IbLbmSolver {
             let q = flow.to_lattice(&Vector2::new(centre[0], centre[1]));
             let r = radius / units.dx + reach;
             if q[0] < r || q[1] < r || q[0] > nx as f64 - 1.0 - r || q[1] > ny as f64 - 1.0 - r {
+                let region = match self.config.grid.refined_patch {
+                    Some(_) => "refined patch (grid.refined_patch), where the bodies live",
+                    None => "domain (grid.domain)",
+                };
                 return Err(SolverError::Invalid(format!(
-                    "solver/ib-lbm: obstacles[{i}] lies outside the domain (grid.domain)"
+                    "solver/ib-lbm: obstacles[{i}] lies outside the {region}"
                 )));
             }
             let motion = match o.motion {

@@ -192,6 +192,23 @@ fn unstable_set_ups_are_refused_before_a_step_runs() {
             .contains("refined patch (grid.refined_patch)"),
         "{err}"
     );
+    // An obstacle inside the domain but outside the patch, where no body can be.
+    let mut far = coarse(Boundary::Outflow, [5.0, 4.0]);
+    far.grid.refined_patch = Some([1.8, 1.4]);
+    far.obstacles = vec![wriggler_solver_ib_lbm::solver::ObstacleConfig {
+        centre: [1.5 * far.body.length, 0.0],
+        diameter: 0.1 * far.body.length,
+        motion: wriggler_solver_ib_lbm::solver::ObstacleMotion::Fixed,
+    }];
+    let err = IbLbmSolver::new(far)
+        .unwrap()
+        .reset(&gait, &StartPose::default())
+        .unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("obstacles[0] lies outside the refined patch"),
+        "{err}"
+    );
 }
 
 #[test]
