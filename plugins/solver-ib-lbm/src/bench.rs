@@ -554,7 +554,7 @@ struct BenchArgs {
     swimmer_cycles: f64,
     /// Run the swimmer on a refined patch of A,B body lengths (`grid.refined_patch`), the rest of the domain
     /// at half the resolution.
-    #[arg(long, value_delimiter = ',', num_args = 2)]
+    #[arg(long, value_delimiter = ',')]
     swimmer_refined_patch: Option<Vec<f64>>,
     /// Print JSON instead of a table.
     #[arg(long)]
@@ -586,7 +586,16 @@ fn run_bench(matches: &clap::ArgMatches, _: ToolContext<'_>) -> Result<(), ToolE
         &kernels,
         &storages,
     );
-    let patch = args.swimmer_refined_patch.as_deref().map(|p| [p[0], p[1]]);
+    let patch = match args.swimmer_refined_patch.as_deref() {
+        None => None,
+        Some(&[a, b]) => Some([a, b]),
+        Some(other) => {
+            return Err(ToolError::Invalid(format!(
+                "--swimmer-refined-patch takes two sizes in body lengths, A,B; got {}",
+                other.len()
+            )));
+        }
+    };
     let swimmers = if args.swimmer_cells > 0 {
         (storages.iter())
             .map(|&storage| {

@@ -658,7 +658,9 @@ impl Flow {
         // their thread, while the forcing is computed.
         let mut surroundings = self.surroundings.take();
         let coarse_due = (surroundings.as_mut()).is_some_and(|s| s.set_ring(&mut self.lattice));
-        lap(&mut timing.coarse);
+        if surroundings.is_some() {
+            lap(&mut timing.coarse);
+        }
         let coarse = surroundings.as_mut().filter(|_| coarse_due);
         let stepped = self.step_patch(gaits, &mut timing, &mut lap, coarse);
         self.surroundings = surroundings;
