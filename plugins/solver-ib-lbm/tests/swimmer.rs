@@ -127,6 +127,14 @@ fn rotated_start_gives_the_rotated_path() {
     );
 }
 
+/// Asserts that `config` passes its own check but is refused when the solver resets to `gait`, with an error
+/// that contains `expected`.
+fn refused_at_reset(config: IbLbmConfig, gait: &GaitParams, expected: &str) {
+    let mut solver = IbLbmSolver::new(config).unwrap();
+    let err = solver.reset(gait, &StartPose::default()).unwrap_err();
+    assert!(err.to_string().contains(expected), "{err}");
+}
+
 #[test]
 fn unstable_set_ups_are_refused_before_a_step_runs() {
     let gait = GaitParams::larva_default();
@@ -173,25 +181,9 @@ fn unstable_set_ups_are_refused_before_a_step_runs() {
     let mut larva = IbLbmConfig::default();
     larva.grid.cells_per_length = 40;
     larva.grid.refined_patch = Some([1.5, 1.2]);
-    let err = IbLbmSolver::new(larva)
-        .unwrap()
-        .reset(&gait, &StartPose::default())
-        .unwrap_err();
-    assert!(
-        err.to_string()
-            .contains("coarse lattice of grid.refined_patch"),
-        "{err}"
-    );
+    refused_at_reset(larva, &gait, "coarse lattice of grid.refined_patch");
     config.grid.refined_patch = Some([1.2, 1.2]);
-    let err = IbLbmSolver::new(config)
-        .unwrap()
-        .reset(&gait, &StartPose::default())
-        .unwrap_err();
-    assert!(
-        err.to_string()
-            .contains("refined patch (grid.refined_patch)"),
-        "{err}"
-    );
+    refused_at_reset(config, &gait, "refined patch (grid.refined_patch)");
     // An obstacle inside the domain but outside the patch, where no body can be.
     let mut far = coarse(Boundary::Outflow, [5.0, 4.0]);
     far.grid.refined_patch = Some([1.8, 1.4]);
@@ -200,15 +192,7 @@ fn unstable_set_ups_are_refused_before_a_step_runs() {
         diameter: 0.1 * far.body.length,
         motion: wriggler_solver_ib_lbm::solver::ObstacleMotion::Fixed,
     }];
-    let err = IbLbmSolver::new(far)
-        .unwrap()
-        .reset(&gait, &StartPose::default())
-        .unwrap_err();
-    assert!(
-        err.to_string()
-            .contains("obstacles[0] lies outside the refined patch"),
-        "{err}"
-    );
+    refused_at_reset(far, &gait, "obstacles[0] lies outside the refined patch");
 }
 
 #[test]
