@@ -1140,7 +1140,7 @@ impl Flow {
             Some(refinement) => {
                 let coarse = refinement.coarse();
                 let [ox, oy] = refinement.origin();
-                let [px, py] = [(patch.nx() - 1) / 2, (patch.ny() - 1) / 2];
+                let [px, py] = refinement.span();
                 let inside = |x: usize, y: usize| x > ox && x < ox + px && y > oy && y < oy + py;
                 let (dx, dt) = (2.0 * self.units.dx, 2.0 * self.units.dt);
                 vorticity_of(

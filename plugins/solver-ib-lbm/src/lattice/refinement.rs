@@ -173,6 +173,11 @@ impl Refinement {
         self.origin
     }
 
+    /// The coarse cells the patch spans along x and y (its nodes are twice that plus one).
+    pub fn span(&self) -> [usize; 2] {
+        self.patch.map(|n| (n - 1) / 2)
+    }
+
     /// Whether the patch is halfway through a coarse step.
     pub fn halfway(&self) -> bool {
         self.halfway
@@ -265,7 +270,7 @@ impl Refinement {
     /// The patch's state at the coarse nodes one inside its edge, the only ones the coarse nodes outside it
     /// stream from.
     fn restrict(&mut self, patch: &Lattice) {
-        let span = [(self.patch[0] - 1) / 2, (self.patch[1] - 1) / 2];
+        let span = self.span();
         for a in 1..span[0] {
             self.restrict_at(patch, a, 1);
             self.restrict_at(patch, a, span[1] - 1);
@@ -280,7 +285,7 @@ impl Refinement {
     /// composite of both. Between these calls the coarse nodes more than one inside the patch's edge hold the
     /// coarse lattice's own update, which nothing outside the patch streams from.
     pub fn restrict_interior(&mut self, patch: &Lattice) {
-        let span = [(self.patch[0] - 1) / 2, (self.patch[1] - 1) / 2];
+        let span = self.span();
         for b in 1..span[1] {
             for a in 1..span[0] {
                 self.restrict_at(patch, a, b);
