@@ -236,6 +236,51 @@ fn a_nested_solvers_defaults_are_in_the_resolved_config_and_the_hash() {
     assert_ne!(plain.config_hash, changed.config_hash);
 }
 
+/// One `*` override reaches every nested solver's grid of a pipeline (the dataset's and each optimiser's
+/// CFD), in the resolved config; one that matches nothing, or sweeps, is refused naming the override.
+#[test]
+fn a_wildcard_override_sets_every_match_and_refuses_none_or_a_sweep() {
+    let study = root().join("pipelines/paper/multi-fidelity.yaml");
+    let load_with = |overrides: &[&str]| {
+        let options = LoadOptions {
+            overrides: overrides.iter().map(|o| o.to_string()).collect(),
+            ..LoadOptions::default()
+        };
+        load(&study, registry(), &options)
+    };
+    let run = load_with(&["seed=0", "steps.*.config.*.config.grid.cells_per_length=96"])
+        .unwrap()
+        .remove(0);
+    let mut grids = Vec::new();
+    for step in &run.steps {
+        for (key, nested) in step.config.as_object().into_iter().flatten() {
+            if let Some(cells) = nested.pointer("/config/grid/cells_per_length") {
+                grids.push(format!("{}.{key}", step.id));
+                assert_eq!(cells, &serde_json::json!(96), "{}.{key}", step.id);
+            }
+        }
+    }
+    for expected in [
+        "dataset.solver",
+        "cmaes-clone.verify",
+        "trust-region.truth",
+        "cmaes-cfd.solver",
+    ] {
+        assert!(grids.contains(&expected.to_string()), "{grids:?}");
+    }
+    let none = load_with(&["seed=0", "steps.*.config.nothing.here=1"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        none.contains("steps.*.config.nothing.here") && none.contains("matches no value"),
+        "{none}"
+    );
+    let sweep = load_with(&["seed=0", "steps.*.config.cycles=2,3"])
+        .unwrap_err()
+        .to_string();
+    assert!(sweep.contains("takes one value"), "{sweep}");
+}
+
 #[test]
 fn an_override_pins_or_replaces_a_sweep_axis_of_the_file() {
     let study = root().join("pipelines/paper/clone-depth.yaml");

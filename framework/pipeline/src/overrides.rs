@@ -1,6 +1,8 @@
 //! Hydra-style command-line overrides (`-s steps.sim.config.cycles=4`) and sweep axes: a comma list
 //! (`-s gait.omega=20,30`), a range (`range(1,4)` = 1, 2, 3) or the file's `sweep:` block. Each axis has
-//! one or more values; the cartesian product of all axes is the set of runs.
+//! one or more values; the cartesian product of all axes is the set of runs. A path segment `*` matches every
+//! key of a mapping (or item of a list) the pipeline writes there (`-s 'steps.*.config.*.config.grid.cells_per_length=96'`:
+//! every nested solver's grid), [`expand_wildcards`].
 
 use serde_json::Value;
 use wriggler_plugin::{ConfigPath, PathSeg};
@@ -69,11 +71,12 @@ fn unknown_head(first: &str, tree: &Value) -> String {
     )
 }
 
-/// `gait.omega` → `steps.gait.config.omega` when `gait` is a step and not a top-level key.
+/// `gait.omega` → `steps.gait.config.omega` when `gait` is a step and not a top-level key (`*.cycles`: every
+/// step's).
 fn expand_shorthand(path: ConfigPath, tree: &Value) -> ConfigPath {
     if let Some(PathSeg::Key(first)) = path.0.first()
         && !TOP_LEVEL.contains(&first.as_str())
-        && tree.get("steps").and_then(|s| s.get(first)).is_some()
+        && (first == WILDCARD || tree.get("steps").and_then(|s| s.get(first)).is_some())
     {
         let mut segs = vec![
             PathSeg::Key("steps".into()),
@@ -223,6 +226,59 @@ fn split_top_level(text: &str) -> Vec<String> {
     parts
 }
 
+/// The path segment that matches any key of a mapping or item of a list.
+pub const WILDCARD: &str = "*";
+
+/// Whether `path` has a [`WILDCARD`] segment.
+pub fn has_wildcard(path: &ConfigPath) -> bool {
+    path.0
+        .iter()
+        .any(|s| matches!(s, PathSeg::Key(k) if k == WILDCARD))
+}
+
+/// The paths of `tree` that `pattern` matches, in the tree's order: each [`WILDCARD`] segment stands for every
+/// key (or index) present at that place, and every other segment must be present too, so that a wildcard
+/// override changes values the pipeline writes and creates none. A pattern without wildcards is returned as
+/// it is.
+pub fn expand_wildcards(pattern: &ConfigPath, tree: &Value) -> Vec<ConfigPath> {
+    fn walk(rest: &[PathSeg], node: &Value, at: ConfigPath, out: &mut Vec<ConfigPath>) {
+        let Some((seg, tail)) = rest.split_first() else {
+            out.push(at);
+            return;
+        };
+        let wild = matches!(seg, PathSeg::Key(k) if k == WILDCARD);
+        match (seg, node) {
+            (_, Value::Object(map)) if wild => {
+                for (key, child) in map {
+                    walk(tail, child, at.key(key.clone()), out);
+                }
+            }
+            (_, Value::Array(items)) if wild => {
+                for (index, child) in items.iter().enumerate() {
+                    walk(tail, child, at.index(index), out);
+                }
+            }
+            (PathSeg::Key(key), Value::Object(map)) if !wild => {
+                if let Some(child) = map.get(key) {
+                    walk(tail, child, at.key(key.clone()), out);
+                }
+            }
+            (PathSeg::Index(index), Value::Array(items)) => {
+                if let Some(child) = items.get(*index) {
+                    walk(tail, child, at.index(*index), out);
+                }
+            }
+            _ => {}
+        }
+    }
+    if !has_wildcard(pattern) {
+        return vec![pattern.clone()];
+    }
+    let mut out = Vec::new();
+    walk(&pattern.0, tree, ConfigPath::root(), &mut out);
+    out
+}
+
 /// Sets the value at `path`, creating missing mappings on the way; indices must address existing items (or
 /// the next one, which appends).
 pub fn set_path(tree: &mut Value, path: &ConfigPath, value: Value) -> Result<(), String> {
@@ -351,6 +407,40 @@ mod tests {
             err.contains("is not in the file") && err.contains("steps.g.config.phase=[...]"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_wildcard_matches_every_value_the_file_writes_there_and_creates_none() {
+        let tree = json!({"steps": {
+            "dataset": {"config": {"solver": {"config": {"grid": {"cells_per_length": 48}}}}},
+            "check": {"config": {"truth": {"config": {"grid": {"cells_per_length": 64}}}, "cycles": 2}},
+            "train": {"config": {"epochs": 3}},
+        }});
+        let paths = |text: &str| -> Vec<String> {
+            expand_wildcards(&ConfigPath::parse(text), &tree)
+                .iter()
+                .map(|p| p.to_string())
+                .collect()
+        };
+        let grids = paths("steps.*.config.*.config.grid.cells_per_length");
+        assert_eq!(
+            grids,
+            [
+                "steps.dataset.config.solver.config.grid.cells_per_length",
+                "steps.check.config.truth.config.grid.cells_per_length",
+            ]
+        );
+        // Every segment must be in the file: a wildcard creates nothing.
+        assert!(paths("steps.*.config.*.config.grid.refined_patch").is_empty());
+        assert_eq!(
+            paths("steps.*.config.cycles"),
+            ["steps.check.config.cycles"]
+        );
+        // Without a wildcard, the path as it is.
+        assert_eq!(paths("steps.x.config.y"), ["steps.x.config.y"]);
+        let list = json!({"a": [{"b": 1}, {"c": 2}]});
+        let items = expand_wildcards(&ConfigPath::parse("a.*.b"), &list);
+        assert_eq!(items, [ConfigPath::parse("a.0.b")]);
     }
 
     #[test]

@@ -2,7 +2,9 @@
 //! collected (unknown plugins with suggestions, config fields with file/line/column, dangling or cyclic
 //! references, missing inputs) before anything runs.
 
-use crate::overrides::{Override, parse_override, set_path, sweep_values};
+use crate::overrides::{
+    Override, expand_wildcards, has_wildcard, parse_override, set_path, sweep_values,
+};
 use crate::source::Source;
 use crate::spec::{InputRefs, PipelineSpec, StepSpec};
 use crate::{Diagnostic, Origin, PipelineError, Result};
@@ -113,13 +115,35 @@ pub fn load(path: &Path, registry: &Registry, options: &LoadOptions) -> Result<V
 
     let mut parsed: Vec<Override> = Vec::new();
     for text in &options.overrides {
+        let refused = |message: String| Diagnostic {
+            origin: Origin::Override(text.clone()),
+            path: String::new(),
+            message,
+        };
         match parse_override(text, &base) {
+            Ok(o) if has_wildcard(&o.path) => {
+                let matches = expand_wildcards(&o.path, &base);
+                if matches.is_empty() {
+                    diagnostics.push(refused(format!(
+                        "`{}` matches no value the pipeline writes (a `*` override changes values, it adds none)",
+                        o.path
+                    )));
+                } else if o.values.len() > 1 {
+                    diagnostics.push(refused(format!(
+                        "`{}` has a `*`, so it takes one value, not a sweep of {}",
+                        o.path,
+                        o.values.len()
+                    )));
+                } else {
+                    parsed.extend(
+                        matches
+                            .into_iter()
+                            .map(|path| Override { path, ..o.clone() }),
+                    );
+                }
+            }
             Ok(o) => parsed.push(o),
-            Err(message) => diagnostics.push(Diagnostic {
-                origin: Origin::Override(text.clone()),
-                path: String::new(),
-                message,
-            }),
+            Err(message) => diagnostics.push(refused(message)),
         }
     }
     for o in &parsed {
