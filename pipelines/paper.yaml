@@ -10,10 +10,10 @@
 #   7. analysis/report over all of it.
 # Steps share their configuration (and so the step and rollout caches) with pipelines/paper/*.yaml and
 # pipelines/quickstart.yaml: whatever those already computed is reused.
-#   cargo wriggler run pipelines/paper.yaml          # small scale; ~1.5 h on 2 cores from an empty lake
+#   cargo wriggler run pipelines/paper.yaml          # small scale; hours on 2 cores from an empty lake (the dataset alone 42 min)
 #   ls lake/runs/paper-*/reports/report/             # report.md and the figures
 # At the paper's scale, e.g.:
-#   -s dataset.sampling.samples=256 -s dataset.solver.config.grid.cells_per_length=96
+#   -s dataset.sampling.samples=256
 #   -s lstm.training.epochs=2000 -s dfg.cells_per_diameter=[10,20,40] -s dfg-retracted.cells_per_diameter=[10,20,40]
 #   -s bgps-tangent.iterations=20 -s bgps-joints.iterations=20
 name: paper
@@ -179,7 +179,8 @@ steps:
         uses: solver/ib-lbm
         config:
           grid:
-            cells_per_length: 48
+            cells_per_length: 128
+            refined_patch: [1.8, 1.6]
           record:
             frames_per_cycle: 40
             vorticity_per_cycle: 0
@@ -201,7 +202,8 @@ steps:
         uses: solver/ib-lbm
         config:
           grid:
-            cells_per_length: 48
+            cells_per_length: 128
+            refined_patch: [1.8, 1.6]
           record:
             frames_per_cycle: 40
             vorticity_per_cycle: 0
@@ -223,7 +225,8 @@ steps:
         uses: solver/ib-lbm
         config:
           grid:
-            cells_per_length: 48
+            cells_per_length: 128
+            refined_patch: [1.8, 1.6]
           record:
             frames_per_cycle: 40
             vorticity_per_cycle: 0
@@ -260,7 +263,8 @@ steps:
         uses: solver/ib-lbm
         config:
           grid:
-            cells_per_length: 48
+            cells_per_length: 128
+            refined_patch: [1.8, 1.6]
           record:
             frames_per_cycle: 40
             vorticity_per_cycle: 0

@@ -246,11 +246,24 @@ fn a_copied_lake_runs_with_the_original_gone_and_rollout_ids_do_not_depend_on_wh
     assert_eq!(surrogate_rollout(&other), first_rollout);
 }
 
-/// The clone shipped in `datasets/paper-48/lstm-3x128` loads and drives the surrogate: the larva gait's
-/// second-cycle displacement is the 6.0638 mm that `pipelines/paper/multi-fidelity.yaml`'s CMA-ES recorded
-/// for its start on the same checkpoint in the lake it was trained in.
+/// The clones shipped in `datasets/paper-128/lstm-3x128` and `datasets/paper-48/lstm-3x128` load and drive the
+/// surrogate: the larva gait's second-cycle displacement is the 4.8991 mm and 6.0638 mm that
+/// `pipelines/paper/multi-fidelity.yaml`'s CMA-ES on the clone recorded for its start on the same checkpoints
+/// in the lakes they were trained in.
 #[test]
-fn the_shipped_paper_clone_drives_the_surrogate_as_recorded() {
+fn the_shipped_paper_clones_drive_the_surrogate_as_recorded() {
+    for (clone, recorded) in [("paper-128", 4.8991e-3), ("paper-48", 6.0638e-3)] {
+        let second_cycle = shipped_clone_second_cycle(&format!("datasets/{clone}/lstm-3x128"));
+        assert!(
+            (second_cycle / recorded - 1.0).abs() < 1e-4,
+            "{clone}: {} mm",
+            second_cycle * 1e3
+        );
+    }
+}
+
+/// The larva gait's displacement over the second of 2 cycles on the surrogate with the checkpoint `model`.
+fn shipped_clone_second_cycle(model: &str) -> f64 {
     let tmp = tempfile::tempdir().unwrap();
     let lake = Lake::open(tmp.path().join("lake")).unwrap();
     let pipeline = tmp.path().join("shipped.yaml");
@@ -259,7 +272,7 @@ fn the_shipped_paper_clone_drives_the_surrogate_as_recorded() {
         format!(
             "name: shipped-clone\nsteps:\n  gait:\n    uses: gait/parametric\n  swim:\n    uses: solver/surrogate\n    \
              inputs:\n      gait: gait.gait\n    config:\n      cycles: 2\n      solver:\n        model: {}\n",
-            repo("datasets/paper-48/lstm-3x128")
+            repo(model)
         ),
     )
     .unwrap();
@@ -274,12 +287,7 @@ fn the_shipped_paper_clone_drives_the_surrogate_as_recorded() {
         .min_by(|a, b| (a.time - period).abs().total_cmp(&(b.time - period).abs()))
         .unwrap();
     let last = frames.last().unwrap();
-    let second_cycle = (last.x - first.x).hypot(last.y - first.y);
-    assert!(
-        (second_cycle / 6.0638e-3 - 1.0).abs() < 1e-4,
-        "{} mm",
-        second_cycle * 1e3
-    );
+    (last.x - first.x).hypot(last.y - first.y)
 }
 
 /// `analysis/clone-vs-cfd` compares on another dataset of the model's body and frame interval (here a sweep

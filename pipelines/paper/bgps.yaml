@@ -2,7 +2,7 @@
 # compare-optimisers.yaml): on the CFD clone (a 3-layer LSTM trained on the shared CFD dataset, as in
 # clone-models) PPO sets the gait parameters once per cycle within the clone's training range (+-5% of each
 # parameter's scale); the gait of its mean-action episode's last cycle (which the fitter recovers exactly) is
-# searched along on the clone, and the best point becomes the new baseline only if the IB-LBM (48 cells/L)
+# searched along on the clone, and the best point becomes the new baseline only if the IB-LBM (128 cells/L, refined)
 # confirms it (at most 4 CFD rollouts). Objective: the displacement over cycles 2-3 of 3. The paper's joint
 # residuals: -s bgps.env.action=joints (see bgps-joints in compare-optimisers.yaml for its settings).
 # Small by default (8 iterations of 6 PPO updates); larger with e.g.
@@ -35,7 +35,8 @@ steps:
         uses: solver/ib-lbm
         config:
           grid:
-            cells_per_length: 48
+            cells_per_length: 128
+            refined_patch: [1.8, 1.6]
           record:
             frames_per_cycle: 40
             vorticity_per_cycle: 0

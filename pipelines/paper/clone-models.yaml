@@ -1,10 +1,10 @@
 # The paper's clone comparison (its Figure of test losses): LSTM vs Elman RNN vs residual network, each 3 layers,
 # trained on the same CFD dataset with the same seed, compared by test loss on held-out gaits. The paper found
 # LSTM < RNN < ResNet.
-#   cargo wriggler run pipelines/paper/clone-models.yaml                 # ~6 min on 2 cores (CFD dataset ~4 min, cached after)
+#   cargo wriggler run pipelines/paper/clone-models.yaml                 # CFD dataset ~42 min on 2 cores (cached after), then a few minutes
 #   cargo wriggler query "SELECT model, test_loss, test_mse, cosine_similarity, net_force_relative_error FROM models"
 # Full size (the paper's scale: hundreds of gaits, finer grid) with overrides, e.g.
-#   -s dataset.sampling.samples=256 -s dataset.solver.config.grid.cells_per_length=96 -s lstm.training.epochs=2000
+#   -s dataset.sampling.samples=256 -s lstm.training.epochs=2000
 name: clone-models
 description: LSTM vs RNN vs ResNet clones of the IB-LBM surface forces, test loss on held-out gaits
 seed: 0

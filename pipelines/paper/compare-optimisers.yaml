@@ -2,7 +2,7 @@
 # climbing? Four optimisers start from the larva gait on the CFD clone (the 3x128 LSTM of clone-models, on the
 # shared 32-gait CFD dataset) within one search box (+-5% of each parameter's scale, the clone's training
 # range) and maximise one objective, the steady-state displacement over cycles 2-3 of a 3-cycle rollout from
-# rest. All four confirm gains by one rule: the IB-LBM at 48 cells/L runs the start, then each new best as
+# rest. All four confirm gains by one rule: the IB-LBM at 128 cells/L on a refined patch runs the start, then each new best as
 # it is found, at most 4 CFD rollouts per run (the start's included); a search's result is the best gait the
 # CFD confirmed.
 #   - bgps-joints: the paper's BGPS, PPO adding joint-angle residuals (0.04 rad at most) 10 times a cycle,
@@ -49,7 +49,8 @@ steps:
         uses: solver/ib-lbm
         config:
           grid:
-            cells_per_length: 48
+            cells_per_length: 128
+            refined_patch: [1.8, 1.6]
           record:
             frames_per_cycle: 40
             vorticity_per_cycle: 0

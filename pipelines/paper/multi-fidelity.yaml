@@ -48,7 +48,8 @@ steps:
         uses: solver/ib-lbm
         config:
           grid:
-            cells_per_length: 48
+            cells_per_length: 128
+            refined_patch: [1.8, 1.6]
           record:
             frames_per_cycle: 40
             vorticity_per_cycle: 0
@@ -101,7 +102,7 @@ steps:
       results: [cmaes-clone.gait, trust-region.gait, cmaes-cfd.gait]
     config:
       solver: *cfd
-      cells_per_length: [48, 96]
+      cells_per_length: [128, 192]
       names: [cmaes-clone, trust-region, cmaes-cfd]
       cycles: 2
       transient_cycles: 1

@@ -7,14 +7,16 @@
 #   - trust-region-hc: hill climbing, the paper's baseline.
 # Both have 100 clone rollouts per loop iteration, as CMA-ES has in multi-fidelity.yaml (whose
 # `trust-region` step is the CMA-ES row of this comparison). The clone is the shipped 3x128 LSTM
-# (datasets/paper-48/lstm-3x128, the `lstm` step of multi-fidelity.yaml: same dataset, same seed), so this
-# pipeline trains none. `resolutions` runs the start and both results again at 96 cells per body length.
+# (datasets/paper-128/lstm-3x128, the `lstm` step of multi-fidelity.yaml: same dataset, same seed), so this
+# pipeline trains none. The truth is the IB-LBM at 128 cells per body length on a refined patch; `resolutions`
+# runs the start and both results again at 128 and 192. The README's numbers were measured at 48 and 96 cells
+# with the 48-cell clone (README, "The paper pipelines' resolution", for the overrides).
 #   cargo wriggler run pipelines/paper/trust-region-inner.yaml --multirun -s 'seed=range(0,5)'   # README: seeds 0-4
 #   cargo wriggler query "SELECT run, step, iteration, radius, proposal_clone, proposal_cfd, clone_error, accepted, best_cfd, cfd_spent FROM trust_region ORDER BY run, step, iteration"
-# About 6-15 minutes per seed on 2 cores once the dataset is in the lake (pipelines/paper/dataset.yaml, about
-# 30 min; shared with every paper pipeline).
+# At 48 cells about 6-15 minutes per seed on 2 cores once the dataset is in the lake (pipelines/paper/dataset.yaml,
+# 42 min; shared with every paper pipeline); at 128 cells each CFD rollout takes about 100 s on one core.
 name: trust-region-inner
-description: the trust-region loop of multi-fidelity.yaml with BGPS and with hill climbing inside, confirmed in the IB-LBM at 48 and 96 cells/L
+description: the trust-region loop of multi-fidelity.yaml with BGPS and with hill climbing inside, confirmed in the IB-LBM at 128 and 192 cells/L on a refined patch
 seed: 0
 sweep:
   seed: "range(0, 2)"
@@ -32,12 +34,13 @@ steps:
       clone: &clone
         uses: solver/surrogate
         config:
-          model: datasets/paper-48/lstm-3x128
+          model: datasets/paper-128/lstm-3x128
       truth: &cfd
         uses: solver/ib-lbm
         config:
           grid:
-            cells_per_length: 48
+            cells_per_length: 128
+            refined_patch: [1.8, 1.6]
           record:
             frames_per_cycle: 40
             vorticity_per_cycle: 0
@@ -99,7 +102,7 @@ steps:
       results: [trust-region-bgps.gait, trust-region-hc.gait]
     config:
       solver: *cfd
-      cells_per_length: [48, 96]
+      cells_per_length: [128, 192]
       names: [trust-region-bgps, trust-region-hc]
       cycles: 2
       transient_cycles: 1
