@@ -228,7 +228,10 @@ fn a_nested_solvers_defaults_are_in_the_resolved_config_and_the_hash() {
     let solver = &step.config["solver"]["config"];
     assert_eq!(solver["fluid"]["density"], serde_json::json!(1000.0));
     assert_eq!(solver["grid"]["cells_per_length"], serde_json::json!(128));
-    assert_eq!(solver["grid"]["refined_patch"], serde_json::json!([1.6, 1.4]));
+    assert_eq!(
+        solver["grid"]["refined_patch"],
+        serde_json::json!([1.6, 1.4])
+    );
     assert!(solver["ib"]["iterations"].is_u64(), "{solver}");
     // Writing a nested default out changes nothing; changing it changes the run.
     let explicit = with(&["dataset.solver.config.fluid.density=1000.0"]);

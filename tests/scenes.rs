@@ -130,7 +130,7 @@ fn refused(file: &str, overrides: &[&str]) -> String {
 fn bad_scenes_are_refused_naming_the_field() {
     const SHEDDING: &str = "pipelines/validation/vortex-shedding.yaml";
     const SETTLING: &str = "pipelines/validation/settling-cylinder.yaml";
-    let cases: [(&str, &[&str], &[&str]); 9] = [
+    let cases: [(&str, &[&str], &[&str]); 13] = [
         (
             SHEDDING,
             &["steps.flow.config.domain.edges.east=periodic"],
@@ -193,6 +193,38 @@ fn bad_scenes_are_refused_naming_the_field() {
                 "steps.flow.config.bodies=[{cylinder: {id: a, centre: [0.2, 0.2], diameter: 0.1}}, {cylinder: {id: a, centre: [0.6, 0.2], diameter: 0.1}}]",
             ],
             &["bodies[1].cylinder.id", "`a` is the id of bodies[0] too"],
+        ),
+        (
+            SHEDDING,
+            &["steps.flow.config.domain.refined_patch={from: [0.01, 0.07], to: [0.6, 0.34]}"],
+            &[
+                "domain.refined_patch",
+                "along x",
+                "two coarse cells",
+                "inside the domain",
+            ],
+        ),
+        (
+            SHEDDING,
+            &["steps.flow.config.domain.refined_patch={from: [0.1, 0.1], to: [0.11, 0.3]}"],
+            &[
+                "domain.refined_patch",
+                "at least two coarse cells",
+                "along x",
+            ],
+        ),
+        (
+            SHEDDING,
+            &["steps.flow.config.domain.refined_patch={from: [0.3, 0.07], to: [0.6, 0.34]}"],
+            &["bodies[0].cylinder.centre", "outside the refined patch"],
+        ),
+        (
+            SHEDDING,
+            &[
+                "steps.flow.config.domain.refined_patch={from: [0.08, 0.07], to: [0.6, 0.34]}",
+                "steps.flow.config.time.max_lattice_speed=0.008",
+            ],
+            &["domain.refined_patch", "coarse lattice", "below 0.503"],
         ),
     ];
     for (file, overrides, needles) in cases {

@@ -145,6 +145,7 @@ pub fn dfg_2d1_until(
                 south: wall(),
                 north: wall(),
             },
+            refined_patch: None,
         },
         time: SceneTime {
             duration: settings.max_time * DIAMETER / u_mean,

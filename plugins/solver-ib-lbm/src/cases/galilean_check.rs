@@ -119,6 +119,7 @@ pub fn towed_cylinder(settings: &TowedSettings) -> Result<TowedResult, CaseError
                 south: periodic(),
                 north: periodic(),
             },
+            refined_patch: None,
         },
         time: SceneTime {
             duration: settings.duration,

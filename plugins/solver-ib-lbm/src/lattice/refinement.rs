@@ -168,6 +168,11 @@ impl Refinement {
         &self.coarse
     }
 
+    /// Sets the coarse lattice's edges (the domain's: a scene ramps its inlets up through them).
+    pub fn set_coarse_edges(&mut self, edges: super::Edges) -> Result<(), LatticeError> {
+        self.coarse.set_edges(edges)
+    }
+
     /// The coarse node patch node (0, 0) lies on.
     pub fn origin(&self) -> [usize; 2] {
         self.origin

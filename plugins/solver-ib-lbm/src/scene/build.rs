@@ -5,6 +5,7 @@ use super::config::{
 };
 use crate::cases::CaseError;
 use crate::flow::{Body, Flow, Motion, Swimmer, cylinder};
+use crate::lattice::refinement::{Refinement, coarse_tau};
 use crate::lattice::{Edge, Edges};
 use crate::solver::ObstacleMotion;
 use crate::units::Units;
@@ -30,7 +31,7 @@ pub struct SceneBodyInfo {
 }
 
 /// A scene built: the flow at t = 0, its bodies, the swimmers' gaits (in body order), and the inlets at
-/// full speed for the ramp.
+/// full speed for the ramp (of the coarse lattice around a refined patch).
 pub struct BuiltScene {
     /// The flow.
     pub flow: Flow,
@@ -52,17 +53,23 @@ pub fn build_scene(config: &SceneConfig) -> Result<BuiltScene, CaseError> {
         .check()
         .map_err(|e| CaseError::Invalid(format!("scene: {e}")))?;
     let (dx, dt) = (config.dx(), config.dt());
-    let [nx, ny] = config.nodes();
     let units = Units {
         dx,
         dt,
         density: config.fluid.density,
     };
+    // The lattice that covers the domain, with its edges and initial flow: the whole domain at dx, or around
+    // a refined patch at 2 dx (the same lattice speeds, acoustic scaling).
+    let layout = config.patch_layout();
+    let ([nx, ny], spacing) = match &layout {
+        None => (config.nodes(), dx),
+        Some(layout) => (layout.coarse_nodes, 2.0 * dx),
+    };
     let to_lattice = config.velocity_scale() * dt / dx;
     let length = config.length_scale();
-    // Node i sits at (i + 1/2) dx, so halfway walls lie exactly at 0 and at the domain's size.
-    let along = |k: usize| (k as f64 + 0.5) * dx / length;
-    let sizes = [nx as f64 * dx / length, ny as f64 * dx / length];
+    // Node i sits at (i + 1/2) spacing, so halfway walls lie exactly at 0 and at the domain's size.
+    let along = |k: usize| (k as f64 + 0.5) * spacing / length;
+    let sizes = [nx as f64 * spacing / length, ny as f64 * spacing / length];
     let edge = |name: &str, e: &EdgeConfig| -> Edge {
         match e {
             EdgeConfig::Periodic => Edge::Periodic,
@@ -110,7 +117,11 @@ pub fn build_scene(config: &SceneConfig) -> Result<BuiltScene, CaseError> {
         edges.clone()
     };
     let tau = units.tau(config.viscosity());
-    let mut lattice = config.collision.lattice(nx, ny, start_edges, tau)?;
+    let domain_tau = match layout {
+        None => tau,
+        Some(_) => coarse_tau(tau),
+    };
+    let mut lattice = config.collision.lattice(nx, ny, start_edges, domain_tau)?;
     {
         let initial = initial_velocity(config, &edges, nx, ny, to_lattice);
         let perturbation = config
@@ -127,7 +138,21 @@ pub fn build_scene(config: &SceneConfig) -> Result<BuiltScene, CaseError> {
             (1.0, u, v)
         });
     }
-    let mut flow = Flow::new(lattice, units, [0.5 * dx, 0.5 * dx], config.ib.clone());
+    let mut flow = match layout {
+        None => Flow::new(lattice, units, [0.5 * dx, 0.5 * dx], config.ib.clone()),
+        Some(layout) => {
+            // The patch's own edges are rebuilt from the coarse lattice before every step; open edges keep the
+            // forcing from wrapping a support around them. Its initial state is the coarse one, interpolated.
+            let [px, py] = layout.nodes;
+            let mut patch = config
+                .collision
+                .lattice(px, py, Edges::all(Edge::Outflow), tau)?;
+            let surroundings = Refinement::new(lattice, layout.origin, &mut patch)?;
+            let mut flow = Flow::new(patch, units, layout.first_node(dx), config.ib.clone());
+            flow.surroundings = Some(surroundings);
+            flow
+        }
+    };
     flow.reference_speed = config.reference_lattice_speed();
     let mut bodies = Vec::new();
     let mut gaits = Vec::new();

@@ -148,6 +148,42 @@ pub struct DomainConfig {
     pub cells_per_length: u32,
     /// The edges.
     pub edges: SceneEdges,
+    /// A rectangle of the domain at `cells_per_length` around the bodies, the rest of the domain at half
+    /// that (grid refinement by 2, [`crate::lattice::refinement`]). Default none: the whole domain at
+    /// `cells_per_length`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refined_patch: Option<RefinedPatch>,
+}
+
+/// A refined patch: the rectangle from `from` to `to` (the scene's units), each corner moved to the nearest
+/// node of the coarse lattice.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RefinedPatch {
+    /// Lower-left corner [x, y].
+    pub from: [f64; 2],
+    /// Upper-right corner [x, y].
+    pub to: [f64; 2],
+}
+
+/// Where a refined patch lies: the coarse lattice's nodes, the coarse node the patch's node (0, 0) lies on,
+/// and the patch's nodes (2 m + 1 along each axis, its edges on coarse grid lines).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PatchLayout {
+    /// Coarse lattice nodes along x and y (the whole domain at twice the spacing).
+    pub coarse_nodes: [usize; 2],
+    /// The coarse node under patch node (0, 0).
+    pub origin: [usize; 2],
+    /// Patch nodes along x and y.
+    pub nodes: [usize; 2],
+}
+
+impl PatchLayout {
+    /// The world position (m) of patch node (0, 0), for patch spacing `dx`: coarse node k lies at
+    /// (k + 1/2) 2 dx.
+    pub fn first_node(&self, dx: f64) -> [f64; 2] {
+        self.origin.map(|o| (2 * o + 1) as f64 * dx)
+    }
 }
 
 /// When to stop early: the flow has become steady.
@@ -405,6 +441,26 @@ impl SceneConfig {
         [cells(self.domain.size[0]), cells(self.domain.size[1])]
     }
 
+    /// The refined patch's layout, if the scene has one (unchecked: see [`SceneConfig::check`]).
+    pub fn patch_layout(&self) -> Option<PatchLayout> {
+        let patch = self.domain.refined_patch.as_ref()?;
+        let (scale, coarse_dx) = (self.length_scale(), 2.0 * self.dx());
+        let coarse_nodes = self
+            .domain
+            .size
+            .map(|size| (size * scale / coarse_dx).round().max(0.0) as usize);
+        // The coarse node nearest to a position: node k lies at (k + 1/2) coarse_dx.
+        let node = |v: f64| (v * scale / coarse_dx - 0.5).round().max(0.0) as usize;
+        let origin = patch.from.map(node);
+        let end = patch.to.map(node);
+        let nodes = [0, 1].map(|a| 2 * end[a].saturating_sub(origin[a]) + 1);
+        Some(PatchLayout {
+            coarse_nodes,
+            origin,
+            nodes,
+        })
+    }
+
     /// Every speed the scene sets (the reference velocity, inlets, moving walls, towed bodies, the initial flow,
     /// the swimmers' surfaces), SI.
     fn imposed_speeds(&self) -> Vec<f64> {
@@ -487,6 +543,7 @@ impl SceneConfig {
             ));
         }
         self.check_edges()?;
+        self.check_patch()?;
         positive("time.duration", self.time.duration)?;
         let speed = self.time.max_lattice_speed;
         if !(speed.is_finite() && speed > 0.0 && speed <= MAX_LATTICE_SPEED) {
@@ -588,6 +645,45 @@ impl SceneConfig {
         self.check_bodies()
     }
 
+    /// A refined patch spans at least two coarse cells each way and lies two coarse nodes clear of each edge
+    /// of the domain (its ring is rebuilt from the coarse nodes around it).
+    fn check_patch(&self) -> Result<(), ConfigIssue> {
+        let (Some(patch), Some(layout)) = (&self.domain.refined_patch, self.patch_layout()) else {
+            return Ok(());
+        };
+        finite("domain.refined_patch.from", &patch.from)?;
+        finite("domain.refined_patch.to", &patch.to)?;
+        for axis in 0..2 {
+            let name = ["x", "y"][axis];
+            let (first, last) = (
+                layout.origin[axis],
+                layout.origin[axis] + layout.nodes[axis] / 2,
+            );
+            if patch.to[axis] <= patch.from[axis] || last < first + 2 {
+                return Err(ConfigIssue::at(
+                    "domain.refined_patch",
+                    format!(
+                        "must span at least two coarse cells ({:.4} in the scene's units) along {name}, from `from` \
+                         to `to`",
+                        4.0 * self.dx() / self.length_scale()
+                    ),
+                ));
+            }
+            if first < 2 || last + 2 >= layout.coarse_nodes[axis] {
+                return Err(ConfigIssue::at(
+                    "domain.refined_patch",
+                    format!(
+                        "along {name} it covers coarse nodes {first}..={last} of the domain's {}: keep it two \
+                         coarse cells ({:.4} in the scene's units) inside the domain",
+                        layout.coarse_nodes[axis],
+                        4.0 * self.dx() / self.length_scale()
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     fn check_edges(&self) -> Result<(), ConfigIssue> {
         let edges = &self.domain.edges;
         for (a, b) in [("west", "east"), ("south", "north")] {
@@ -666,6 +762,30 @@ impl SceneConfig {
                      lower domain.cells_per_length, or raise the viscosity"
                 ),
             ));
+        }
+        if self.domain.refined_patch.is_some() {
+            use crate::lattice::refinement::{TAU_ONE_MARGIN, coarse_tau};
+            let coarse = coarse_tau(tau);
+            if coarse < MIN_TAU {
+                return Err(ConfigIssue::at(
+                    "domain.refined_patch",
+                    format!(
+                        "the coarse lattice around the patch relaxes at tau = {coarse:.5}, below {MIN_TAU} (the \
+                         patch's tau = {tau:.5}): raise domain.cells_per_length or time.max_lattice_speed, or drop \
+                         the refinement"
+                    ),
+                ));
+            }
+            if (tau - 1.0).abs() < TAU_ONE_MARGIN || (coarse - 1.0).abs() < TAU_ONE_MARGIN {
+                return Err(ConfigIssue::at(
+                    "domain.refined_patch",
+                    format!(
+                        "the patch's tau = {tau:.4} and the coarse tau = {coarse:.4} must both stay \
+                         {TAU_ONE_MARGIN} or more away from 1 (the stored populations carry no strain rate there): \
+                         change time.max_lattice_speed"
+                    ),
+                ));
+            }
         }
         let peak = self.imposed_speeds().into_iter().fold(0.0, f64::max) * dt / dx;
         if peak > MAX_LATTICE_SPEED {
@@ -777,6 +897,31 @@ impl SceneConfig {
                                 reach
                             ),
                         ));
+                    }
+                }
+            }
+            if let Some(layout) = self.patch_layout() {
+                // The supports stay off the patch's ring, which is rebuilt from the coarse lattice each step.
+                let first = layout.first_node(dx);
+                let clear = reach + dx;
+                for p in &outline {
+                    for axis in 0..2 {
+                        let last = first[axis] + (layout.nodes[axis] - 1) as f64 * dx;
+                        if p[axis] < first[axis] + clear || p[axis] > last - clear {
+                            return Err(ConfigIssue::at(
+                                &at(field),
+                                format!(
+                                    "the body reaches {:.4} m in {}, outside the refined patch \
+                                     (domain.refined_patch: {:.4} to {:.4} m after rounding to coarse nodes, with \
+                                     {:.2e} m kept clear of its edge), where the bodies live",
+                                    p[axis],
+                                    ["x", "y"][axis],
+                                    first[axis],
+                                    last,
+                                    clear
+                                ),
+                            ));
+                        }
                     }
                 }
             }

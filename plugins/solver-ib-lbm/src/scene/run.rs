@@ -37,8 +37,10 @@ pub struct BodySample {
 /// The lattice a scene ran on and how the run went.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct SceneSetup {
-    /// Lattice nodes [x, y].
+    /// Lattice nodes [x, y] (of the refined patch, if there is one).
     pub nodes: [usize; 2],
+    /// The coarse lattice's nodes [x, y] around a refined patch, at twice the spacing.
+    pub coarse_nodes: Option<[usize; 2]>,
     /// Lattice spacing (m).
     pub dx: f64,
     /// Time step (s).
@@ -166,8 +168,11 @@ pub fn run_scene(
     let mut failure = None;
     while flow.steps < steps {
         if scene.ramp > 0.0 && flow.time < scene.ramp + dt {
-            flow.lattice
-                .set_edges(ramped(&scene.edges, &scene.ramps, flow.time + dt))?;
+            let edges = ramped(&scene.edges, &scene.ramps, flow.time + dt);
+            match flow.surroundings.as_mut() {
+                Some(surroundings) => surroundings.set_coarse_edges(edges)?,
+                None => flow.lattice.set_edges(edges)?,
+            }
         }
         if let Err(e) = flow.step(&gaits) {
             failure = Some(e.to_string());
@@ -242,6 +247,7 @@ pub fn run_scene(
     Ok(SceneRecord {
         setup: SceneSetup {
             nodes: [flow.lattice.nx(), flow.lattice.ny()],
+            coarse_nodes: (flow.surroundings.as_ref()).map(|s| [s.coarse().nx(), s.coarse().ny()]),
             dx: flow.units.dx,
             dt,
             tau: flow.units.tau(viscosity),
