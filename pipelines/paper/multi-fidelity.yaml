@@ -7,16 +7,16 @@
 #     clone fine-tuned on every new CFD rollout (20 epochs at a third of its training rate);
 #   - cmaes-cfd: CMA-ES directly on the IB-LBM, the whole budget its own;
 #   - cmaes-clone: CMA-ES on the fixed clone, each new best confirmed in the IB-LBM (4 checks): today's route.
-# The objective is the displacement over the second cycle of a 2-cycle rollout from rest, in the IB-LBM at 48
-# cells per body length; `resolutions` runs the start and the three results again at 96 cells per body
-# length, where the CFD is closer to converged (README, swimmer convergence).
+# The objective is the displacement over the second cycle of a 2-cycle rollout from rest, in the IB-LBM at 128
+# cells per body length on a refined patch; `resolutions` runs the start and the three results again at 128 and
+# 192 cells per body length (README, "The paper pipelines' resolution").
 # One run per seed (the dataset and the clone are shared with the other paper pipelines):
 #   cargo wriggler run pipelines/paper/multi-fidelity.yaml --multirun
-#   cargo wriggler report 'multi-fidelity-*' -o pipelines/paper/figures/multi-fidelity
+#   cargo wriggler report 'multi-fidelity-*' -o pipelines/paper/figures/multi-fidelity-128
 #   cargo wriggler query "SELECT run, iteration, radius, proposal_clone, proposal_cfd, clone_error, accepted, best_cfd, cfd_spent FROM trust_region ORDER BY run, iteration"
-# A budget of 45 CFD rollouts (13 beyond the dataset) takes about 40 minutes per seed on 2 cores (measured,
-# seed 0: trust-region 15 min, cmaes-cfd about 13, the 96 cells/L check 9, cmaes-clone 3). A larger budget is
-# `-s trust-region.budget=300 -s cmaes-cfd.budget=300` (hours per seed).
+# A budget of 45 CFD rollouts (13 beyond the dataset) takes about 70 minutes per seed on 2 cores (measured,
+# seed 0: trust-region 19 min, cmaes-cfd 37, the 192 cells/L check 12, cmaes-clone 4); at 48 cells (README) about
+# 40 minutes. A larger budget is `-s trust-region.budget=300 -s cmaes-cfd.budget=300` (hours per seed).
 name: multi-fidelity
 description: trust-region (CMA-ES on a clone refined in the IB-LBM) vs CMA-ES on the IB-LBM vs CMA-ES on the fixed clone, one CFD budget, +-20% box, over seeds
 seed: 0
