@@ -14,9 +14,9 @@
 #   cargo wriggler run pipelines/paper/multi-fidelity.yaml --multirun
 #   cargo wriggler report 'multi-fidelity-*' -o pipelines/paper/figures/multi-fidelity-128
 #   cargo wriggler query "SELECT run, iteration, radius, proposal_clone, proposal_cfd, clone_error, accepted, best_cfd, cfd_spent FROM trust_region ORDER BY run, iteration"
-# A budget of 45 CFD rollouts (13 beyond the dataset) takes about 70 minutes per seed on 2 cores (measured,
-# seed 0: trust-region 19 min, cmaes-cfd 37, the 192 cells/L check 12, cmaes-clone 4); at 48 cells (README) about
-# 40 minutes. A larger budget is `-s trust-region.budget=300 -s cmaes-cfd.budget=300` (hours per seed).
+# A budget of 45 CFD rollouts (13 beyond the dataset) takes about 30 minutes per seed on 2 cores (measured, seed
+# 1 on an idle machine: trust-region 9 min, cmaes-cfd 14, the 192 cells/L check 5, cmaes-clone 2; seed 0 beside
+# other work 73 min). A larger budget is `-s trust-region.budget=300 -s cmaes-cfd.budget=300` (hours per seed).
 name: multi-fidelity
 description: trust-region (CMA-ES on a clone refined in the IB-LBM) vs CMA-ES on the IB-LBM vs CMA-ES on the fixed clone, one CFD budget, +-20% box, over seeds
 seed: 0
