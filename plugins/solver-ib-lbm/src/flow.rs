@@ -15,7 +15,7 @@ use crate::ib::{
     Forcing, IbConfig, ImmersedBoundary, InteriorMarker, Markers, OutsideDomain, arc_weights,
     interior_values, resample_closed, share_resampled_forces, support_rows,
 };
-use crate::lattice::{FluidView, Lattice, Refinement};
+use crate::lattice::{Edge, Edges, FluidView, Lattice, LatticeError, Rates, Refinement};
 use crate::units::Units;
 use std::time::Instant;
 use wriggler_swimmer::{Gait, Kinematics, RigidState, Shape, Vector2, loads};
@@ -478,6 +478,29 @@ impl Flow {
             ib: ImmersedBoundary::default(),
             last_marker_force: Vec::new(),
         }
+    }
+
+    /// A flow on a patch of `patch_nodes` relaxing at `patch_rates`, nested in `coarse` (twice its spacing,
+    /// the whole domain) with patch node (0, 0) on coarse node `patch_origin`, and no bodies yet; `origin` is
+    /// the world position of patch node (0, 0). The patch starts as the coarse state interpolated and stores
+    /// its populations as the coarse lattice does. Its own edges are rebuilt from the coarse lattice before
+    /// every step, so they are left open, which also keeps the forcing from wrapping a support around them.
+    pub fn refined(
+        coarse: Lattice,
+        patch_origin: [usize; 2],
+        patch_nodes: [usize; 2],
+        patch_rates: Rates,
+        units: Units,
+        origin: [f64; 2],
+        ib_config: IbConfig,
+    ) -> Result<Self, LatticeError> {
+        let [px, py] = patch_nodes;
+        let open = Edges::all(Edge::Outflow);
+        let mut patch = Lattice::with_storage(px, py, open, patch_rates, coarse.storage())?;
+        let surroundings = Refinement::new(coarse, patch_origin, &mut patch)?;
+        let mut flow = Self::new(patch, units, origin, ib_config);
+        flow.surroundings = Some(surroundings);
+        Ok(flow)
     }
 
     /// Gravity (m/s^2).

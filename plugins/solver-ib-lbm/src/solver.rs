@@ -7,7 +7,7 @@
 
 use crate::flow::{Body, Flow, FlowError, Motion, Swimmer, cylinder};
 use crate::ib::IbConfig;
-use crate::lattice::{Edge, Edges, Lattice, LatticeError, Rates, Refinement, Storage};
+use crate::lattice::{Edge, Edges, Lattice, LatticeError, Rates, Storage};
 use crate::units::{LatticeReport, SOUND_SPEED, Units};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -758,20 +758,6 @@ impl Solver for IbLbmSolver {
         let invalid =
             |e: crate::lattice::LatticeError| SolverError::Invalid(format!("solver/ib-lbm: {e}"));
         let collision = self.config.collision;
-        // A refined patch's own edges are rebuilt from the coarse lattice before every step; open edges
-        // keep the forcing from wrapping a support around them.
-        let (lattice, coarse) = match &derived.coarse {
-            None => (collision.lattice(nx, ny, edges, derived.report.tau), None),
-            Some(c) => (
-                collision.lattice(nx, ny, Edges::all(Edge::Outflow), derived.report.tau),
-                Some(
-                    collision
-                        .lattice(c.nodes[0], c.nodes[1], edges, c.tau)
-                        .map_err(invalid)?,
-                ),
-            ),
-        };
-        let lattice = lattice.map_err(invalid)?;
         let units = derived.report.units;
         // The swimmer's COM sits at the middle of the domain.
         let centre = [0.5 * (nx - 1) as f64, 0.5 * (ny - 1) as f64];
@@ -779,11 +765,24 @@ impl Solver for IbLbmSolver {
             start.x - centre[0] * units.dx,
             start.y - centre[1] * units.dx,
         ];
-        let mut flow = Flow::new(lattice, units, origin, self.config.ib.clone());
-        if let (Some(coarse), Some(c)) = (coarse, &derived.coarse) {
-            flow.surroundings =
-                Some(Refinement::new(coarse, c.patch_origin, &mut flow.lattice).map_err(invalid)?);
-        }
+        let ib = self.config.ib.clone();
+        let tau = derived.report.tau;
+        let mut flow = match &derived.coarse {
+            None => Flow::new(
+                collision.lattice(nx, ny, edges, tau).map_err(invalid)?,
+                units,
+                origin,
+                ib,
+            ),
+            Some(c) => {
+                let coarse = collision
+                    .lattice(c.nodes[0], c.nodes[1], edges, c.tau)
+                    .map_err(invalid)?;
+                let rates = collision.rates(tau);
+                Flow::refined(coarse, c.patch_origin, [nx, ny], rates, units, origin, ib)
+                    .map_err(invalid)?
+            }
+        };
         flow.set_gravity(self.config.fluid.gravity);
         flow.reference_speed = derived.report.peak_speed;
         flow.follow = self.config.grid.follow.then_some(0);

@@ -5,7 +5,7 @@ use super::config::{
 };
 use crate::cases::CaseError;
 use crate::flow::{Body, Flow, Motion, Swimmer, cylinder};
-use crate::lattice::refinement::{Refinement, coarse_tau};
+use crate::lattice::refinement::coarse_tau;
 use crate::lattice::{Edge, Edges};
 use crate::solver::ObstacleMotion;
 use crate::units::Units;
@@ -140,18 +140,15 @@ pub fn build_scene(config: &SceneConfig) -> Result<BuiltScene, CaseError> {
     }
     let mut flow = match layout {
         None => Flow::new(lattice, units, [0.5 * dx, 0.5 * dx], config.ib.clone()),
-        Some(layout) => {
-            // The patch's own edges are rebuilt from the coarse lattice before every step; open edges keep the
-            // forcing from wrapping a support around them. Its initial state is the coarse one, interpolated.
-            let [px, py] = layout.nodes;
-            let mut patch = config
-                .collision
-                .lattice(px, py, Edges::all(Edge::Outflow), tau)?;
-            let surroundings = Refinement::new(lattice, layout.origin, &mut patch)?;
-            let mut flow = Flow::new(patch, units, layout.first_node(dx), config.ib.clone());
-            flow.surroundings = Some(surroundings);
-            flow
-        }
+        Some(layout) => Flow::refined(
+            lattice,
+            layout.origin,
+            layout.nodes,
+            config.collision.rates(tau),
+            units,
+            layout.first_node(dx),
+            config.ib.clone(),
+        )?,
     };
     flow.reference_speed = config.reference_lattice_speed();
     let mut bodies = Vec::new();
