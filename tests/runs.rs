@@ -223,6 +223,43 @@ fn identical_rerun_is_served_from_cache_and_force_starts_a_new_run() {
 }
 
 #[test]
+fn the_runs_of_a_sweep_carry_their_own_values_beside_the_overrides_as_typed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = Lake::open(tmp.path()).unwrap();
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../pipelines/examples/vacuum.yaml");
+    let options = LoadOptions {
+        overrides: vec!["sim.cycles=1,2".into(), "seed=3".into()],
+        multirun: true,
+        ..LoadOptions::default()
+    };
+    let runs = load(&file, registry(), &options).unwrap();
+    assert_eq!(runs.len(), 2);
+    for resolved in &runs {
+        run(resolved, &lake, registry(), &quiet()).unwrap();
+    }
+    let query = "SELECT overrides, assignments FROM runs ORDER BY assignments";
+    let overrides = column_strs(&lake, query, "overrides");
+    let assignments = column_strs(&lake, query, "assignments");
+    assert_eq!(
+        overrides,
+        ["sim.cycles=1,2 seed=3", "sim.cycles=1,2 seed=3"]
+    );
+    // The values under their full paths, as the resolved pipeline has them.
+    assert_eq!(
+        assignments,
+        ["steps.sim.config.cycles=1", "steps.sim.config.cycles=2"]
+    );
+    // Outside a sweep the column is empty.
+    let single = vacuum(&["sim.cycles=1"]);
+    run(&single, &lake, registry(), &quiet()).unwrap();
+    let query = format!(
+        "SELECT assignments FROM runs WHERE run = '{}'",
+        single.run_id
+    );
+    assert_eq!(column_strs(&lake, &query, "assignments"), [""]);
+}
+
+#[test]
 fn an_interrupted_run_resumes_where_it_stopped() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = Lake::open(tmp.path()).unwrap();

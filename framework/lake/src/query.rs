@@ -130,8 +130,9 @@ register_table!(
 );
 register_table!(
     "runs",
-    "one row per attempt at a run: pipeline, config hash, git revision, seed, status, timestamps",
-    schema = crate::table::runs_schema
+    "one row per attempt at a run: pipeline, config hash, git revision, seed, status, timestamps, overrides as typed, this run's sweep values",
+    schema = crate::table::runs_schema,
+    added_columns = ["assignments"]
 );
 register_table!(
     "steps",

@@ -174,7 +174,10 @@ pub fn rollouts_batch(
     RecordBatch::try_new(rollouts_schema(), columns)
 }
 
-/// Columns of the runs table: one row per attempt at a run.
+/// Columns of the runs table: one row per attempt at a run. `overrides` are the overrides as typed (a
+/// multirun's sweeps whole, the same in each of its runs), `assignments` this run's own sweep values
+/// (`steps.<step>.config.<path>=value`, the full path, separated by spaces; empty outside a sweep), which
+/// tell the runs of one sweep apart.
 pub fn runs_schema() -> SchemaRef {
     let text = |name: &str| Field::new(name, DataType::Utf8, false);
     Arc::new(Schema::new(vec![
@@ -188,6 +191,7 @@ pub fn runs_schema() -> SchemaRef {
         text("started_at"),
         text("finished_at"),
         text("overrides"),
+        text("assignments"),
     ]))
 }
 

@@ -622,6 +622,15 @@ fn attempt_row_status(lake: &Lake, run_id: &str, attempt: usize) -> Result<Optio
     Ok(None)
 }
 
+/// A run's sweep values as the `runs` table's `assignments` column holds them: `path=value` (the value as
+/// compact JSON) separated by spaces.
+fn assignments_text(assignments: &[(String, serde_json::Value)]) -> String {
+    let each = assignments
+        .iter()
+        .map(|(path, value)| format!("{path}={value}"));
+    each.collect::<Vec<_>>().join(" ")
+}
+
 /// The `steps` rows of attempt `attempt` (1-based), then its `runs` row, in the shard's partition.
 fn write_attempt_tables(
     lake: &Lake,
@@ -654,6 +663,7 @@ fn write_attempt_tables(
             s(&last.started_at.to_rfc3339()),
             s(&last.finished_at.map(|t| t.to_rfc3339()).unwrap_or_default()),
             s(&record.overrides.join(" ")),
+            s(&assignments_text(&record.assignments)),
         ],
     );
     if !steps.is_empty() {
