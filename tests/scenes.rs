@@ -130,7 +130,7 @@ fn refused(file: &str, overrides: &[&str]) -> String {
 fn bad_scenes_are_refused_naming_the_field() {
     const SHEDDING: &str = "pipelines/validation/vortex-shedding.yaml";
     const SETTLING: &str = "pipelines/validation/settling-cylinder.yaml";
-    let cases: [(&str, &[&str], &[&str]); 13] = [
+    let cases: [(&str, &[&str], &[&str]); 14] = [
         (
             SHEDDING,
             &["steps.flow.config.domain.edges.east=periodic"],
@@ -225,6 +225,17 @@ fn bad_scenes_are_refused_naming_the_field() {
                 "steps.flow.config.time.max_lattice_speed=0.008",
             ],
             &["domain.refined_patch", "coarse lattice", "below 0.503"],
+        ),
+        (
+            SHEDDING,
+            &[
+                "steps.flow.config.domain.refined_patch={from: [0.08, 0.07], to: [0.6, 0.34], follow: particle}",
+            ],
+            &[
+                "domain.refined_patch.follow",
+                "`particle` is not the id of a body",
+                "(the bodies: `cylinder`)",
+            ],
         ),
     ];
     for (file, overrides, needles) in cases {

@@ -67,12 +67,14 @@ pub enum FlowError {
         limit: f64,
     },
     /// A body's markers left the domain.
-    #[error("at t = {time:.6} s: {source}")]
+    #[error("at t = {time:.6} s: {source}{}", if *.refined { REFINED_EDGE } else { "" })]
     Outside {
         /// Simulated time (s).
         time: f64,
         /// Which marker.
         source: OutsideDomain,
+        /// Whether the lattice it left is a refined patch (whose nodes `source` counts).
+        refined: bool,
     },
     /// A swimmer in the flow but no gait given for it.
     #[error("the flow holds more swimmers than gaits: each swimmer needs a gait to advance it")]
@@ -296,6 +298,31 @@ impl Swimmer {
     }
 }
 
+/// What [`FlowError::Outside`] adds when the lattice a body left is a refined patch.
+const REFINED_EDGE: &str = " (the refined patch, where the bodies must stay; a scene's \
+                            `domain.refined_patch.follow` moves the patch with a travelling body)";
+
+/// How a [`Flow`] keeps up with a travelling body (stage 6 of its step).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Follow {
+    /// Shift the whole flow field, a window travelling with the body through unbounded fluid, so that the
+    /// body stays within one cell of the domain's centre (two cells of `lattice`, one coarse cell, with a
+    /// refined patch).
+    Domain {
+        /// Index of the body in [`Flow::bodies`].
+        body: usize,
+    },
+    /// Move the refined patch through the coarse lattice, which stays where it is (walls, inlets), so that
+    /// the body stays within one coarse cell of `anchor` (the patch's lattice coordinates), as far as the
+    /// patch can go while two coarse nodes inside the coarse lattice ([`Refinement::move_patch`]).
+    Patch {
+        /// Index of the body in [`Flow::bodies`].
+        body: usize,
+        /// Where the body is kept in the patch (patch lattice coordinates).
+        anchor: [f64; 2],
+    },
+}
+
 /// The lattice, its bodies and the clock.
 #[derive(Clone, Debug)]
 pub struct Flow {
@@ -311,9 +338,8 @@ pub struct Flow {
     pub time: f64,
     /// Steps taken.
     pub steps: u64,
-    /// Keep this body within one cell of the domain centre by shifting the flow field (two cells of
-    /// `lattice`, one coarse cell, with a refined patch).
-    pub follow: Option<usize>,
+    /// How the flow keeps up with a travelling body, if it does.
+    pub follow: Option<Follow>,
     /// The coarser lattice over the whole domain when `lattice` is a refined patch of it around the bodies
     /// ([`Refinement`]): `units` are then the patch's, and each of its steps is half a coarse step.
     pub surroundings: Option<Refinement>,
@@ -686,8 +712,16 @@ impl Flow {
         }
         let coarse = surroundings.as_mut().filter(|_| coarse_due);
         let stepped = self.step_patch(gaits, &mut timing, &mut lap, coarse);
+        let refined = surroundings.is_some();
         self.surroundings = surroundings;
-        stepped?;
+        stepped.map_err(|e| match e {
+            FlowError::Outside { time, source, .. } => FlowError::Outside {
+                time,
+                source,
+                refined,
+            },
+            other => other,
+        })?;
         if let Some(surroundings) = self.surroundings.as_mut() {
             surroundings.after_patch_step(&self.lattice);
             lap(&mut timing.coarse);
@@ -783,7 +817,13 @@ impl Flow {
         let positions: Vec<&[[f64; 2]]> = markers.iter().map(|m| &m.position[..]).collect();
         self.ib
             .prepare(fluid, &positions, self.ib_config.kernel)
-            .map_err(|source| FlowError::Outside { time, source })?;
+            // Whether the lattice is a refined patch is added by `step`, which holds the coarse lattice
+            // while the patch steps.
+            .map_err(|source| FlowError::Outside {
+                time,
+                source,
+                refined: false,
+            })?;
         let stencil_seconds = lap();
         let predicted = self.predicted_forcing(markers);
         let predicted_seconds = lap();
@@ -1097,34 +1137,48 @@ impl Flow {
         Ok(())
     }
 
-    /// Stage 6: shifts the flow by whole cells to keep the followed body near the middle of the domain.
+    /// Stage 6: shifts the flow, or moves the refined patch, by whole cells to keep up with the followed body
+    /// ([`Follow`]). A refined flow moves by whole coarse cells, between coarse steps.
     fn follow_body(&mut self) {
-        let dx = self.units.dx;
-        if let Some(i) = self.follow {
-            let com = self.to_lattice(&self.bodies[i].state().state.position);
-            let centre = [
-                0.5 * (self.lattice.nx() - 1) as f64,
-                0.5 * (self.lattice.ny() - 1) as f64,
-            ];
-            let offset = [com[0] - centre[0], com[1] - centre[1]];
-            match self.surroundings.as_mut() {
-                None => {
-                    let (sx, sy) = (offset[0].round(), offset[1].round());
-                    if sx != 0.0 || sy != 0.0 {
-                        self.lattice.shift(sx as i64, sy as i64);
-                        self.origin += Vector2::new(sx, sy) * dx;
-                    }
-                }
-                // Whole coarse cells, between coarse steps.
-                Some(surroundings) if !surroundings.halfway() => {
-                    let (sx, sy) = ((0.5 * offset[0]).round(), (0.5 * offset[1]).round());
-                    if sx != 0.0 || sy != 0.0 {
-                        surroundings.shift(&mut self.lattice, sx as i64, sy as i64);
-                        self.origin += Vector2::new(sx, sy) * (2.0 * dx);
-                    }
-                }
-                Some(_) => {}
+        let Some(follow) = self.follow else {
+            return;
+        };
+        let (body, anchor) = match follow {
+            Follow::Domain { body } => {
+                let (nx, ny) = (self.lattice.nx(), self.lattice.ny());
+                (body, [0.5 * (nx - 1) as f64, 0.5 * (ny - 1) as f64])
             }
+            Follow::Patch { body, anchor } => (body, anchor),
+        };
+        let com = self.to_lattice(&self.bodies[body].state().state.position);
+        let offset = [com[0] - anchor[0], com[1] - anchor[1]];
+        let dx = self.units.dx;
+        match (follow, self.surroundings.as_mut()) {
+            (Follow::Domain { .. }, None) => {
+                let (sx, sy) = (offset[0].round(), offset[1].round());
+                if sx != 0.0 || sy != 0.0 {
+                    self.lattice.shift(sx as i64, sy as i64);
+                    self.origin += Vector2::new(sx, sy) * dx;
+                }
+            }
+            (_, Some(surroundings)) if !surroundings.halfway() => {
+                let (sx, sy) = ((0.5 * offset[0]).round(), (0.5 * offset[1]).round());
+                if sx == 0.0 && sy == 0.0 {
+                    return;
+                }
+                let (sx, sy) = (sx as i64, sy as i64);
+                let [mx, my] = match follow {
+                    Follow::Domain { .. } => {
+                        surroundings.shift(&mut self.lattice, sx, sy);
+                        [sx, sy]
+                    }
+                    Follow::Patch { .. } => surroundings.move_patch(&mut self.lattice, sx, sy),
+                };
+                self.origin += Vector2::new(mx as f64, my as f64) * (2.0 * dx);
+            }
+            // A patch with no coarse lattice around it has nowhere to move; halfway through a coarse step
+            // the two lattices are not at one time level.
+            _ => {}
         }
     }
 

@@ -5,7 +5,7 @@
 //! lattice, time step and relaxation time for the gait about to run, and refuses set-ups outside the stable
 //! range before a time step runs.
 
-use crate::flow::{Body, Flow, FlowError, Motion, Swimmer, cylinder};
+use crate::flow::{Body, Flow, FlowError, Follow, Motion, Swimmer, cylinder};
 use crate::ib::IbConfig;
 use crate::lattice::{Edge, Edges, Lattice, LatticeError, Rates, Storage};
 use crate::units::{LatticeReport, SOUND_SPEED, Units};
@@ -785,7 +785,7 @@ impl Solver for IbLbmSolver {
         };
         flow.set_gravity(self.config.fluid.gravity);
         flow.reference_speed = derived.report.peak_speed;
-        flow.follow = self.config.grid.follow.then_some(0);
+        flow.follow = (self.config.grid.follow).then_some(Follow::Domain { body: 0 });
         let swimmer = Swimmer::new(
             self.kinematics.clone(),
             gait,

@@ -1,6 +1,7 @@
 //! A scene on a refined patch against the same scene on one lattice: DFG 2D-1 (Schaefer & Turek 1996, a
 //! cylinder in a channel at Re 20) with the cylinder and its near wake at 16 cells per diameter and the rest
-//! of the channel at 8, against the whole channel at 16.
+//! of the channel at 8, against the whole channel at 16; and a settling particle inside a patch that follows
+//! it, against one lattice.
 
 use wriggler_solver_ib_lbm::scene::{SceneConfig, run_scene};
 
@@ -69,4 +70,63 @@ fn a_refined_patch_around_the_cylinder_gives_the_uniform_lattices_forces() {
         refined[1],
         uniform[1]
     );
+}
+
+/// The settling cylinder of `pipelines/validation/settling-cylinder.yaml` (D = 1 mm, density ratio 1.03,
+/// between walls 4 mm apart, Re 0.1) released at 12 mm, at 16 cells per diameter, tau 0.8 (1, as the
+/// pipeline holds it, is refused on a refined patch), for 1.5 s, on a refined patch if given.
+fn settling(refined_patch: Option<serde_json::Value>) -> SceneConfig {
+    let mut domain = serde_json::json!({
+        "size": [0.004, 0.016],
+        "cells_per_length": 16,
+        "edges": {"west": "wall", "east": "wall", "south": "wall", "north": "wall"},
+    });
+    if let Some(patch) = refined_patch {
+        domain["refined_patch"] = patch;
+    }
+    serde_json::from_value(serde_json::json!({
+        "reference": {"length": 0.001, "velocity": 0.001},
+        "fluid": {"viscosity": 1.0e-5, "density": 1000.0, "gravity": [0.0, -9.81]},
+        "domain": domain,
+        "time": {"duration": 1.5, "tau": 0.8},
+        "sample": {"interval": 0.005},
+        "bodies": [{"cylinder": {
+            "id": "particle", "centre": [0.002, 0.012], "diameter": 0.001,
+            "motion": {"free": {"density": 1030.0}},
+        }}],
+    }))
+    .unwrap()
+}
+
+/// The particle's mean velocity over the last 0.5 s and where it ended (m), or why the run failed.
+fn terminal(config: &SceneConfig) -> Result<(f64, [f64; 2]), String> {
+    let record = run_scene(config, &|| false, &|_, _| {}).unwrap();
+    if let Some(failure) = record.setup.failure {
+        return Err(failure);
+    }
+    let late: Vec<_> = record.samples.iter().filter(|s| s.time > 1.0).collect();
+    let mean = late.iter().map(|s| s.velocity[1]).sum::<f64>() / late.len() as f64;
+    Ok((mean, record.samples.last().unwrap().position))
+}
+
+/// Measured: the patch that follows the particle gives a terminal velocity within 0.03% of the uniform
+/// lattice's (-0.91400 against -0.91426 mm/s; both 13% below Faxen's -1.0523 mm/s at this tau, see the
+/// settling rung). The patch starts 2 mm tall around the particle, which falls 1.36 mm, past where the
+/// patch started: a patch that stays where it started loses the particle's kernel supports past its edge,
+/// which ends the run as failed.
+#[test]
+fn a_patch_that_follows_a_settling_particle_gives_the_uniform_lattices_terminal_velocity() {
+    let (uniform, _) = terminal(&settling(None)).unwrap();
+    let patch = serde_json::json!({"from": [0.0004, 0.011], "to": [0.0036, 0.013]});
+    let mut following = patch.clone();
+    following["follow"] = "particle".into();
+    let (refined, end) = terminal(&settling(Some(following))).unwrap();
+    assert!(end[1] < 0.0107, "the particle fell to {end:?}");
+    let error = refined / uniform - 1.0;
+    assert!(
+        error.abs() < 0.005,
+        "terminal velocity {refined} against {uniform}"
+    );
+    let fixed = terminal(&settling(Some(patch))).unwrap_err();
+    assert!(fixed.contains("refined_patch.follow"), "{fixed}");
 }

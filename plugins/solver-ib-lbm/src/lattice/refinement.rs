@@ -309,6 +309,41 @@ impl Refinement {
         // The uncovered patch nodes interpolate from coarse nodes inside the patch too.
         self.restrict_interior(patch);
         self.coarse.shift(sx, sy);
+        self.shift_patch(patch, sx, sy);
+    }
+
+    /// Moves the patch through the coarse lattice, which stays where it is, by (`sx`, `sy`) coarse cells (as
+    /// far as it can while its edges stay two coarse nodes inside the coarse lattice's), so that it keeps up
+    /// with a travelling body: the coarse nodes it leaves keep its state, the patch nodes it reaches start
+    /// from the coarse state. Returns the move made.
+    ///
+    /// # Panics
+    /// Halfway through a coarse step.
+    pub fn move_patch(&mut self, patch: &mut Lattice, sx: i64, sy: i64) -> [i64; 2] {
+        assert!(!self.halfway, "a refined patch moves between coarse steps");
+        let span = self.span();
+        let coarse = [self.coarse.nx(), self.coarse.ny()];
+        let moved: [i64; 2] = std::array::from_fn(|axis| {
+            let last = (coarse[axis] - 3 - span[axis]) as i64;
+            let to = (self.origin[axis] as i64 + [sx, sy][axis]).clamp(2, last.max(2));
+            to - self.origin[axis] as i64
+        });
+        if moved == [0, 0] {
+            return moved;
+        }
+        // The coarse nodes the patch leaves, and those the nodes it reaches interpolate from, get its state.
+        self.restrict_interior(patch);
+        for (origin, by) in self.origin.iter_mut().zip(moved) {
+            *origin = (*origin as i64 + by) as usize;
+        }
+        self.shift_patch(patch, moved[0], moved[1]);
+        moved
+    }
+
+    /// Shifts the patch's field by (2 `sx`, 2 `sy`) of its cells, fills the nodes it uncovers from the coarse
+    /// state and couples the two again: what [`Refinement::shift`] and [`Refinement::move_patch`] share once
+    /// the coarse lattice and the patch's origin are where they go.
+    fn shift_patch(&mut self, patch: &mut Lattice, sx: i64, sy: i64) {
         patch.shift(2 * sx, 2 * sy);
         let [nx, ny] = self.patch;
         let uncovered = |s: i64, n: usize| {
@@ -535,8 +570,10 @@ mod tests {
         assert!(err_inside < err_fine, "{err_inside} against {err_fine}");
     }
 
-    #[test]
-    fn a_shift_moves_both_lattices_and_fills_the_uncovered_patch_nodes_from_the_coarse_state() {
+    /// Shifts (`move_patch` false) or moves the patch of a coupled pair over a decaying vortex by (1, -2)
+    /// coarse cells and checks the patch: the nodes still covered keep the state the move brought there, the
+    /// uncovered ones hold the vortex at their new place, from the coarse state. Returns the coupling.
+    fn moved_pair(move_patch: bool) -> Refinement {
         let (n, u0, tau_coarse) = (32, 0.03, 0.6);
         let nu = (tau_coarse - 0.5) / 3.0;
         let (mut coarse, mut patch, origin) = pair(n, 8, tau_coarse);
@@ -544,7 +581,17 @@ mod tests {
         let mut refined = Refinement::new(coarse, origin, &mut patch).unwrap();
         let before = patch.clone();
         let (sx, sy) = (1, -2);
-        refined.shift(&mut patch, sx, sy);
+        if move_patch {
+            assert_eq!(refined.move_patch(&mut patch, sx, sy), [sx, sy]);
+            let moved = [
+                (origin[0] as i64 + sx) as usize,
+                (origin[1] as i64 + sy) as usize,
+            ];
+            assert_eq!(refined.origin(), moved);
+        } else {
+            refined.shift(&mut patch, sx, sy);
+            assert_eq!(refined.origin(), origin);
+        }
         let (nx, ny) = (patch.nx(), patch.ny());
         let mut worst: f64 = 0.0;
         for j in 0..ny {
@@ -574,5 +621,33 @@ mod tests {
         // lattice), against populations of 0.01 around their weights.
         assert!(worst < 2e-6, "{worst}");
         assert!(!refined.halfway());
+        refined
+    }
+
+    #[test]
+    fn a_shift_moves_both_lattices_and_fills_the_uncovered_patch_nodes_from_the_coarse_state() {
+        moved_pair(false);
+    }
+
+    #[test]
+    fn a_moving_patch_leaves_the_coarse_lattice_in_place_and_stops_two_nodes_inside_it() {
+        let (n, u0, tau_coarse) = (32, 0.03, 0.6);
+        let nu = (tau_coarse - 0.5) / 3.0;
+        let mut refined = moved_pair(true);
+        // Away from the patch's old and new places the coarse lattice holds the vortex where it was.
+        let at = |x: usize, y: usize| taylor_green(n, u0, nu, 0.0, x as f64, y as f64);
+        for (x, y) in [(0, 0), (3, 30), (31, 5)] {
+            let (rho, ux, uy) = at(x, y);
+            assert_eq!(refined.coarse().populations(x, y), equilibrium(rho, ux, uy));
+        }
+        // The patch spans 8 coarse cells of 32: its origin ranges over 2..=21.
+        let (_, mut patch, _) = pair(n, 8, tau_coarse);
+        let origin = refined.origin();
+        assert_eq!(
+            refined.move_patch(&mut patch, 100, -100),
+            [21 - origin[0] as i64, 2 - origin[1] as i64]
+        );
+        assert_eq!(refined.origin(), [21, 2]);
+        assert_eq!(refined.move_patch(&mut patch, 1, -1), [0, 0]);
     }
 }

@@ -4,7 +4,7 @@ use super::config::{
     CylinderBody, EdgeConfig, InitialFlow, Perturbation, SceneBody, SceneConfig, SwimmerBody,
 };
 use crate::cases::CaseError;
-use crate::flow::{Body, Flow, Motion, Swimmer, cylinder};
+use crate::flow::{Body, Flow, Follow, Motion, Swimmer, cylinder};
 use crate::lattice::refinement::coarse_tau;
 use crate::lattice::{Edge, Edges};
 use crate::solver::ObstacleMotion;
@@ -221,6 +221,10 @@ pub fn build_scene(config: &SceneConfig) -> Result<BuiltScene, CaseError> {
                 });
             }
         }
+    }
+    if let Some(body) = config.followed_body() {
+        let anchor = flow.to_lattice(&flow.bodies[body].state().state.position);
+        flow.follow = Some(Follow::Patch { body, anchor });
     }
     let g = config.length_scale() / config.time_scale().powi(2);
     flow.set_gravity([config.fluid.gravity[0] * g, config.fluid.gravity[1] * g]);

@@ -164,6 +164,11 @@ pub struct RefinedPatch {
     pub from: [f64; 2],
     /// Upper-right corner [x, y].
     pub to: [f64; 2],
+    /// The id of a body the patch travels with: it moves through the coarse lattice by whole coarse cells so
+    /// that the body stays within one coarse cell of where it started in the patch, until the patch's edge
+    /// is two coarse cells from the domain's. Default none: the patch stays where it is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub follow: Option<String>,
 }
 
 /// Where a refined patch lies: the coarse lattice's nodes, the coarse node the patch's node (0, 0) lies on,
@@ -647,12 +652,36 @@ impl SceneConfig {
 
     /// A refined patch spans at least two coarse cells each way and lies two coarse nodes clear of each edge
     /// of the domain (its ring is rebuilt from the coarse nodes around it).
+    /// The index of the body `domain.refined_patch.follow` names, if it names one.
+    pub fn followed_body(&self) -> Option<usize> {
+        let id = self.domain.refined_patch.as_ref()?.follow.as_ref()?;
+        (self.bodies.iter().enumerate()).position(|(i, body)| body.id(i) == *id)
+    }
+
     fn check_patch(&self) -> Result<(), ConfigIssue> {
         let (Some(patch), Some(layout)) = (&self.domain.refined_patch, self.patch_layout()) else {
             return Ok(());
         };
         finite("domain.refined_patch.from", &patch.from)?;
         finite("domain.refined_patch.to", &patch.to)?;
+        if let Some(id) = &patch.follow
+            && self.followed_body().is_none()
+        {
+            let ids: Vec<String> = (self.bodies.iter().enumerate())
+                .map(|(i, b)| format!("`{}`", b.id(i)))
+                .collect();
+            return Err(ConfigIssue::at(
+                "domain.refined_patch.follow",
+                format!(
+                    "`{id}` is not the id of a body (the bodies: {})",
+                    if ids.is_empty() {
+                        "none".to_string()
+                    } else {
+                        ids.join(", ")
+                    }
+                ),
+            ));
+        }
         for axis in 0..2 {
             let name = ["x", "y"][axis];
             let (first, last) = (
