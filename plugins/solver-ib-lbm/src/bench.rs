@@ -291,14 +291,17 @@ pub fn swimmer_throughput(
     bare.force.clear();
     let mut bare_coarse = flow.surroundings.as_ref().map(|r| r.coarse().clone());
     let bare_steps = steps.clamp(20, 400).next_multiple_of(2);
-    let bare_start = Instant::now();
-    for k in 0..bare_steps {
-        bare.step();
-        if let Some(coarse) = bare_coarse.as_mut().filter(|_| k % 2 == 0) {
-            coarse.step();
+    // On a thread of the pool, as the rollout's steps run.
+    let bare_step = crate::flow::on_pool(|| {
+        let bare_start = Instant::now();
+        for k in 0..bare_steps {
+            bare.step();
+            if let Some(coarse) = bare_coarse.as_mut().filter(|_| k % 2 == 0) {
+                coarse.step();
+            }
         }
-    }
-    let bare_step = bare_start.elapsed().as_secs_f64() / bare_steps as f64;
+        bare_start.elapsed().as_secs_f64() / bare_steps as f64
+    });
     let coarse_nodes = (flow.surroundings.as_ref()).map(|r| [r.coarse().nx(), r.coarse().ny()]);
     let updates = (nx * ny) as f64 + coarse_nodes.map_or(0.0, |[cx, cy]| 0.5 * (cx * cy) as f64);
     Ok(SwimmerThroughput {

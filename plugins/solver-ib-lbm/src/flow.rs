@@ -298,6 +298,21 @@ impl Swimmer {
     }
 }
 
+/// Runs `work` on a thread of rayon's pool: at once when called on one, else handed over once while the
+/// caller waits. A step's parallel stages called from outside the pool each hand their work over and wait
+/// (the caller sleeps and is woken): a swimmer at 64 cells per body length stepped from outside the pool
+/// made 2.4 context switches a step, 0.36 with its steps between two frames handed over together; that was
+/// up to 1.8 times slower on a busy machine and as fast on an idle one (one thread, alternated runs).
+/// Rollouts that a step runs in its own pool ([`wriggler_plugin::rollout_pool`]) are on a pool thread
+/// already.
+pub fn on_pool<R: Send>(work: impl FnOnce() -> R + Send) -> R {
+    if rayon::current_thread_index().is_some() {
+        work()
+    } else {
+        rayon::scope(|_| work())
+    }
+}
+
 /// What [`FlowError::Outside`] adds when the lattice a body left is a refined patch.
 const REFINED_EDGE: &str = " (the refined patch, where the bodies must stay; a scene's \
                             `domain.refined_patch.follow` moves the patch with a travelling body)";
@@ -692,8 +707,15 @@ impl Flow {
     /// neutrally buoyant body, which then swims force-free) and W its weight minus buoyancy. An explicit update
     /// is unstable for a slender body whose added mass exceeds its own.
     ///
-    /// `gaits` drive the swimmers, the first gait the first swimmer among the bodies and so on.
+    /// `gaits` drive the swimmers, the first gait the first swimmer among the bodies and so on. Called from
+    /// outside rayon's pool, the step runs on one of its threads ([`on_pool`]); a caller that takes many
+    /// steps in a row does better to run them all there.
     pub fn step(&mut self, gaits: &[&dyn Gait]) -> Result<(), FlowError> {
+        on_pool(|| self.step_in_pool(gaits))
+    }
+
+    /// [`Flow::step`] on a thread of rayon's pool.
+    fn step_in_pool(&mut self, gaits: &[&dyn Gait]) -> Result<(), FlowError> {
         self.time += self.units.dt;
         self.steps += 1;
         let mut clock = Instant::now();

@@ -5,7 +5,7 @@
 //! lattice, time step and relaxation time for the gait about to run, and refuses set-ups outside the stable
 //! range before a time step runs.
 
-use crate::flow::{Body, Flow, FlowError, Follow, Motion, Swimmer, cylinder};
+use crate::flow::{Body, Flow, FlowError, Follow, Motion, Swimmer, cylinder, on_pool};
 use crate::ib::IbConfig;
 use crate::lattice::{Edge, Edges, Lattice, LatticeError, Rates, Storage};
 use crate::units::{LatticeReport, SOUND_SPEED, Units};
@@ -646,6 +646,15 @@ impl CycleSchedule {
         (2 * k * self.steps_per_cycle + self.per_cycle) / (2 * self.per_cycle)
     }
 
+    /// The step the next occurrence falls due at (never, `u64::MAX`, for `per_cycle` = 0).
+    fn next_step(&self) -> u64 {
+        if self.per_cycle == 0 {
+            u64::MAX
+        } else {
+            self.step_of(self.next)
+        }
+    }
+
     /// Whether step `n` (the steps since t = 0, counted from 1) is due; moves past it.
     fn due(&mut self, n: u64) -> bool {
         if self.per_cycle == 0 || self.step_of(self.next) > n {
@@ -872,12 +881,25 @@ impl Solver for IbLbmSolver {
             .ok_or_else(|| SolverError::Invalid("advance called before reset".into()))?;
         let steps = (duration / dt).round().max(0.0) as u64;
         let stride = self.config.record.vorticity_stride as usize;
-        for _ in 0..steps {
+        let mut left = steps;
+        while left > 0 {
             let flow = self.flow.as_mut().expect("reset checked above");
-            flow.step(&[gait]).map_err(flow_error)?;
-            if let Some(Body::Swimmer(s)) = flow.bodies.first() {
-                self.loads.add(&s.body);
-            }
+            let first = flow.steps + 1;
+            // The steps up to the next recording, together on a thread of the pool.
+            let next = self.vorticity.next_step().min(self.frames.next_step());
+            let last = next.clamp(first, first + left - 1);
+            let loads = &mut self.loads;
+            on_pool(|| {
+                for _ in first..=last {
+                    flow.step(&[gait])?;
+                    if let Some(Body::Swimmer(s)) = flow.bodies.first() {
+                        loads.add(&s.body);
+                    }
+                }
+                Ok(())
+            })
+            .map_err(flow_error)?;
+            left -= last + 1 - first;
             let n = flow.steps;
             if self.vorticity.due(n) {
                 let field = flow.vorticity(stride);

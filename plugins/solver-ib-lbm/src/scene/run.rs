@@ -3,7 +3,7 @@
 use super::build::{SceneBodyInfo, build_scene, ramped};
 use super::config::SceneConfig;
 use crate::cases::CaseError;
-use crate::flow::{Body, ForcingStats, LoadSums, StepTiming};
+use crate::flow::{Body, ForcingStats, LoadSums, StepTiming, on_pool};
 use serde::Serialize;
 use std::time::Instant;
 use wriggler_lake::Frame;
@@ -166,20 +166,32 @@ pub fn run_scene(
     let mut last_forces: Option<Vec<[f64; 2]>> = None;
     let mut steady = config.time.steady.as_ref().map(|_| false);
     let mut failure = None;
+    let (edges, ramps, ramp) = (&scene.edges, &scene.ramps, scene.ramp);
     while flow.steps < steps {
-        if scene.ramp > 0.0 && flow.time < scene.ramp + dt {
-            let edges = ramped(&scene.edges, &scene.ramps, flow.time + dt);
-            match flow.surroundings.as_mut() {
-                Some(surroundings) => surroundings.set_coarse_edges(edges)?,
-                None => flow.lattice.set_edges(edges)?,
+        // The steps up to the next sample or check, together on a thread of the pool (see `on_pool`).
+        let next = |period: u64| (flow.steps / period + 1) * period;
+        let last = next(every).min(next(per_reference_time)).min(steps);
+        let stepped = on_pool(|| -> Result<Option<String>, CaseError> {
+            while flow.steps < last {
+                if ramp > 0.0 && flow.time < ramp + dt {
+                    let edges = ramped(edges, ramps, flow.time + dt);
+                    match flow.surroundings.as_mut() {
+                        Some(surroundings) => surroundings.set_coarse_edges(edges)?,
+                        None => flow.lattice.set_edges(edges)?,
+                    }
+                }
+                if let Err(e) = flow.step(&gaits) {
+                    return Ok(Some(e.to_string()));
+                }
+                for (sum, body) in loads.iter_mut().zip(&flow.bodies) {
+                    sum.add(body.state());
+                }
             }
-        }
-        if let Err(e) = flow.step(&gaits) {
-            failure = Some(e.to_string());
+            Ok(None)
+        })?;
+        if let Some(reason) = stepped {
+            failure = Some(reason);
             break;
-        }
-        for (sum, body) in loads.iter_mut().zip(&flow.bodies) {
-            sum.add(body.state());
         }
         if flow.steps.is_multiple_of(every) {
             let sample = flow.steps / every;
