@@ -692,9 +692,9 @@ impl SceneConfig {
                 return Err(ConfigIssue::at(
                     "domain.refined_patch",
                     format!(
-                        "must span at least two coarse cells ({:.4} in the scene's units) along {name}, from `from` \
+                        "must span at least two coarse cells ({} in the scene's units) along {name}, from `from` \
                          to `to`",
-                        4.0 * self.dx() / self.length_scale()
+                        significant(4.0 * self.dx() / self.length_scale())
                     ),
                 ));
             }
@@ -703,9 +703,9 @@ impl SceneConfig {
                     "domain.refined_patch",
                     format!(
                         "along {name} it covers coarse nodes {first}..={last} of the domain's {}: keep it two \
-                         coarse cells ({:.4} in the scene's units) inside the domain",
+                         coarse cells ({} in the scene's units) inside the domain",
                         layout.coarse_nodes[axis],
-                        4.0 * self.dx() / self.length_scale()
+                        significant(4.0 * self.dx() / self.length_scale())
                     ),
                 ));
             }
@@ -918,11 +918,11 @@ impl SceneConfig {
                         return Err(ConfigIssue::at(
                             &at(field),
                             format!(
-                                "the body reaches {:.4} m in {}, outside the domain (0 to {:.4} m, with the kernel's \
+                                "the body reaches {} m in {}, outside the domain (0 to {} m, with the kernel's \
                                  reach of {:.2e} m kept clear of each non-periodic edge)",
-                                p[axis],
+                                significant(p[axis]),
                                 ["x", "y"][axis],
-                                size[axis],
+                                significant(size[axis]),
                                 reach
                             ),
                         ));
@@ -940,13 +940,13 @@ impl SceneConfig {
                             return Err(ConfigIssue::at(
                                 &at(field),
                                 format!(
-                                    "the body reaches {:.4} m in {}, outside the refined patch \
-                                     (domain.refined_patch: {:.4} to {:.4} m after rounding to coarse nodes, with \
+                                    "the body reaches {} m in {}, outside the refined patch \
+                                     (domain.refined_patch: {} to {} m after rounding to coarse nodes, with \
                                      {:.2e} m kept clear of its edge), where the bodies live",
-                                    p[axis],
+                                    significant(p[axis]),
                                     ["x", "y"][axis],
-                                    first[axis],
-                                    last,
+                                    significant(first[axis]),
+                                    significant(last),
                                     clear
                                 ),
                             ));
@@ -1022,4 +1022,13 @@ fn outlines_overlap(a: &[Vector2<f64>], b: &[Vector2<f64>], clearance: f64) -> b
         || b.iter().any(|p| inside_polygon(a, [p.x, p.y]))
         || a.iter()
             .any(|p| b.iter().any(|q| (p - q).norm() < clearance))
+}
+
+/// `value` to four significant digits, for messages about lengths that may be metres or millimetres.
+fn significant(value: f64) -> String {
+    if value == 0.0 || !value.is_finite() {
+        return format!("{value}");
+    }
+    let decimals = (3 - value.abs().log10().floor() as i32).max(0) as usize;
+    format!("{value:.decimals$}")
 }
