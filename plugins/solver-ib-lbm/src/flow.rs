@@ -588,7 +588,9 @@ impl Flow {
         self.bodies.push(body);
         let index = self.bodies.len() - 1;
         if self.is_free(index) {
-            let layout = self.markers(index).interior_layout(INTERIOR_SPACING);
+            let layout = self
+                .markers(index)
+                .interior_layout(self.ib_config.interior_spacing);
             self.bodies[index].state_mut().interior = layout;
         }
         index
@@ -1318,11 +1320,6 @@ pub struct VorticityField {
 fn outline_points(shape: &Shape) -> Vec<[f64; 2]> {
     shape.outline.iter().map(|p| [p.x, p.y]).collect()
 }
-
-/// Spacing of the markers that fill a free body (lattice units): dense enough for the 4-point kernel to
-/// give a smooth force inside, sparse enough to cost a fraction of the outline's forcing at 64 cells per body
-/// length.
-pub const INTERIOR_SPACING: f64 = 2.0;
 
 /// The implicit solve of one free body, kept for its momentum-exact update after the final forcing.
 #[derive(Clone, Copy, Debug)]

@@ -165,10 +165,24 @@ pub struct IbConfig {
     /// How the marker equations are solved. Default `multi-direct` (left out of the settings' hash then).
     #[serde(skip_serializing_if = "ForcingMethod::is_default")]
     pub method: ForcingMethod,
+    /// Spacing of the markers that fill a free body (the swimmer, a free cylinder), in lattice spacings, in
+    /// [0.5, 2]: dense enough for the 4-point kernel to give a smooth force inside. Default 2 (left out of the
+    /// settings' hash then), which costs a fraction of the outline's forcing; 1 brings the swimmer at 64
+    /// cells per body length closer to 128 in the first and third cycles at 1.5 times the cost (README,
+    /// "Validation"); 4 ran away in the first step at 128 cells.
+    #[serde(skip_serializing_if = "is_default_interior_spacing")]
+    pub interior_spacing: f64,
 }
+
+/// The default [`IbConfig::interior_spacing`] (lattice spacings).
+pub const INTERIOR_SPACING: f64 = 2.0;
 
 fn is_zero(value: &f64) -> bool {
     *value == 0.0
+}
+
+fn is_default_interior_spacing(value: &f64) -> bool {
+    *value == INTERIOR_SPACING
 }
 
 impl Default for IbConfig {
@@ -181,6 +195,7 @@ impl Default for IbConfig {
             swimmer_retraction: 0.0,
             swimmer_marker_spacing: 0.0,
             method: ForcingMethod::MultiDirect,
+            interior_spacing: INTERIOR_SPACING,
         }
     }
 }
@@ -209,6 +224,7 @@ impl IbConfig {
                 self.swimmer_marker_spacing,
                 0.0..=4.0,
             ),
+            ("interior_spacing", self.interior_spacing, 0.5..=2.0),
         ] {
             if !range.contains(&value) {
                 return Err(ConfigIssue::at(

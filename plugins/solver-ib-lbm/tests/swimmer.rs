@@ -411,3 +411,36 @@ fn a_refined_patch_around_the_swimmer_swims_the_uniform_lattice_path() {
     let relative = (difference / norm).sqrt();
     assert!(relative < 0.4, "{relative}");
 }
+
+/// `ib.interior_spacing` fills the body at that spacing: half the spacing, more than three times the interior
+/// markers (the outline's stay); outside [0.5, 2] it is refused naming the field.
+#[test]
+fn the_interior_spacing_sets_how_densely_the_body_is_filled() {
+    let gait = GaitParams::larva_default();
+    let interior = |spacing: f64| {
+        let mut config = coarse(Boundary::Outflow, [5.0, 4.0]);
+        config.ib.interior_spacing = spacing;
+        let mut solver = IbLbmSolver::new(config).unwrap();
+        solver.reset(&gait, &StartPose::default()).unwrap();
+        let setup = solver.setup().unwrap();
+        let markers = &setup["markers"];
+        (
+            markers["interior"].as_u64().unwrap(),
+            markers["outline"].as_u64().unwrap(),
+        )
+    };
+    let (sparse, outline) = interior(2.0);
+    let (dense, outline_dense) = interior(1.0);
+    assert_eq!(outline, outline_dense);
+    // Measured: 68 against 13 at 24 cells per body length (the thin tail rounds to whole markers).
+    assert!(
+        dense > 3 * sparse,
+        "{dense} against {sparse} interior markers"
+    );
+    let mut config = coarse(Boundary::Outflow, [5.0, 4.0]);
+    config.ib.interior_spacing = 0.3;
+    let Err(err) = IbLbmSolver::new(config) else {
+        panic!("an interior spacing of 0.3 was accepted");
+    };
+    assert!(err.to_string().contains("interior_spacing"), "{err}");
+}
