@@ -650,14 +650,14 @@ impl SceneConfig {
         self.check_bodies()
     }
 
-    /// A refined patch spans at least two coarse cells each way and lies two coarse nodes clear of each edge
-    /// of the domain (its ring is rebuilt from the coarse nodes around it).
     /// The index of the body `domain.refined_patch.follow` names, if it names one.
     pub fn followed_body(&self) -> Option<usize> {
         let id = self.domain.refined_patch.as_ref()?.follow.as_ref()?;
         (self.bodies.iter().enumerate()).position(|(i, body)| body.id(i) == *id)
     }
 
+    /// A refined patch spans at least two coarse cells each way and lies two coarse nodes clear of each edge
+    /// of the domain (its ring is rebuilt from the coarse nodes around it); `follow` names a body.
     fn check_patch(&self) -> Result<(), ConfigIssue> {
         let (Some(patch), Some(layout)) = (&self.domain.refined_patch, self.patch_layout()) else {
             return Ok(());
